@@ -1,0 +1,219 @@
+"""The plugin contract: experts propose actions, a meta-controller decides who controls.
+
+Experts and meta-controllers see only dense state ids (ints from 0), action ids, rewards and
+time costs. They never see the simulator. To add one, subclass :class:`Expert` or
+:class:`MetaController`, give it a ``Params`` dataclass (see :func:`param`), and register it
+by entry point (groups ``habitbench.experts`` and ``habitbench.meta_controllers``).
+``decision/meta/fixed.py`` is the smallest example to copy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from decision.errors import ParameterError
+from decision.timing import TimeModel
+
+
+def param(default: Any, lo: float | None = None, hi: float | None = None, *,
+          lo_open: bool = False, hi_open: bool = False, choices: tuple | None = None,
+          doc: str = "") -> Any:
+    """A documented, range-checked plugin parameter (a dataclass field)."""
+    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "choices": choices,
+            "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class NoParams:
+    """For plugins without parameters."""
+
+
+def _coerce(name: str, value: Any, typ: type) -> Any:
+    if isinstance(value, str):
+        text = value.strip()
+        if typ is bool:
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ParameterError(f"{name} must be true or false, got {value!r}")
+        try:
+            return typ(text)
+        except ValueError:
+            raise ParameterError(f"{name} must be a {typ.__name__}, got {value!r}") from None
+    if typ is float and isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    if typ is int and isinstance(value, int) and not isinstance(value, bool):
+        return value
+    if isinstance(value, typ):
+        return value
+    raise ParameterError(f"{name} must be a {typ.__name__}, got {value!r}")
+
+
+def build_params(params_cls: type, values: Mapping[str, Any], owner: str) -> Any:
+    """Validate ``values`` against ``params_cls`` fields: names, types, ranges, choices."""
+    known = {f.name: f for f in dataclasses.fields(params_cls)}
+    unknown = set(values) - set(known)
+    if unknown:
+        raise ParameterError(
+            f"{owner} has no parameter {sorted(unknown)[0]!r}; known: {', '.join(known) or 'none'}"
+        )
+    kwargs = {}
+    hints = {f.name: type(f.default) for f in known.values()}
+    for name, value in values.items():
+        kwargs[name] = _coerce(f"{owner}.{name}", value, hints[name])
+    obj = params_cls(**kwargs)
+    for f in known.values():
+        v = getattr(obj, f.name)
+        m = f.metadata
+        label = f"{owner}.{f.name}"
+        if m.get("choices") and v not in m["choices"]:
+            raise ParameterError(f"{label} must be one of {m['choices']}, got {v!r}")
+        if isinstance(v, float) and not math.isfinite(v):
+            raise ParameterError(f"{label} must be finite, got {v!r}")
+        lo, hi = m.get("lo"), m.get("hi")
+        if lo is not None and (v < lo or (m.get("lo_open") and v == lo)):
+            raise ParameterError(f"{label}={v} is out of range {_range_text(m)}")
+        if hi is not None and (v > hi or (m.get("hi_open") and v == hi)):
+            raise ParameterError(f"{label}={v} is out of range {_range_text(m)}")
+    return obj
+
+
+def _range_text(m: Mapping[str, Any]) -> str:
+    lo = "-inf" if m["lo"] is None else m["lo"]
+    hi = "inf" if m["hi"] is None else m["hi"]
+    return f"{'(' if m['lo_open'] else '['}{lo}, {hi}{')' if m['hi_open'] else ']'}"
+
+
+def describe_params(params_cls: type) -> list[tuple[str, Any, str, str]]:
+    """``(name, default, range, doc)`` of every parameter, for ``--help`` and the README."""
+    out = []
+    for f in dataclasses.fields(params_cls):
+        m = f.metadata
+        rng = ""
+        if m.get("choices"):
+            rng = "|".join(map(str, m["choices"]))
+        elif m.get("lo") is not None or m.get("hi") is not None:
+            rng = _range_text(m)
+        out.append((f.name, f.default, rng, m.get("doc", "")))
+    return out
+
+
+@dataclass(slots=True)
+class Proposal:
+    """An expert's answer for one state.
+
+    Attributes:
+        action: the action the expert would take (sampled by its own softmax).
+        values: its action values for the state (length = number of actions).
+        probs: its action probabilities (the softmax it sampled from).
+        modelled_s: the modelled cost of producing this proposal, in seconds.
+        measured_ns: process time the call took (filled in by the decision layer).
+        latency_s: sim seconds charged under the run's time model (filled in by the layer).
+        info: counted work and diagnostics (e.g. ``backups``, ``sweeps``, ``focus``).
+    """
+
+    action: int
+    values: np.ndarray
+    probs: np.ndarray
+    modelled_s: float
+    measured_ns: int = 0
+    latency_s: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class Expert(ABC):
+    """A learner that proposes actions. Subclass, then register by entry point.
+
+    Contract:
+        * ``propose(state, n_states)`` is called at most once per decision, only when the
+          meta-controller consults this expert. ``n_states`` is the number of states known
+          to the decision layer (ids ``0 .. n_states-1``; ids only grow).
+        * ``learn`` is called after *every* executed transition, whoever chose the action.
+        * the expert draws random numbers only from ``self.rng``.
+    """
+
+    #: name under which the expert is registered
+    name: ClassVar[str] = ""
+    Params: ClassVar[type] = NoParams
+
+    def __init__(self, n_actions: int, params: Any, rng: np.random.Generator,
+                 time_model: TimeModel) -> None:
+        self.n_actions = n_actions
+        self.params = params
+        self.rng = rng
+        self.time_model = time_model
+
+    @abstractmethod
+    def propose(self, state: int, n_states: int) -> Proposal:
+        """Values, probabilities and a sampled action for ``state``, with their cost."""
+
+    @abstractmethod
+    def learn(self, state: int, action: int, reward: float, next_state: int,
+              terminal: bool = False) -> None:
+        """Learn from one experienced transition."""
+
+    def uncertainty(self, state: int) -> np.ndarray | None:
+        """Variance of each action value in ``state``, if the expert has one."""
+        return None
+
+    def end_trial(self) -> None:  # noqa: B027 - optional hook
+        """Called when a trial-based task ends a trial (e.g. to reset eligibility)."""
+
+
+@dataclass(slots=True)
+class Decision:
+    """What the meta-controller decided: the action, who chose it, and its latency."""
+
+    action: int
+    expert: str
+    latency_s: float
+    probs: np.ndarray | None = None
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+#: ``consult(role)`` runs the expert of that role on the current state (once per decision).
+Consult = Callable[[str], Proposal]
+
+
+class MetaController(ABC):
+    """Arbitrates between experts. Subclass, then register by entry point.
+
+    ``roles`` maps the role names the criterion uses (e.g. ``"mf"``, ``"mb"``) to the expert
+    plugins that fill them by default; users may swap an expert with ``--set roles.mf=NAME``.
+    ``decide`` consults the experts it needs through ``consult`` (the layer measures and
+    charges each call) and returns a :class:`Decision`. Its latency is the time the criterion
+    really waits for: the chosen expert's when experts run in parallel.
+    """
+
+    name: ClassVar[str] = ""
+    Params: ClassVar[type] = NoParams
+    roles: ClassVar[dict[str, str]] = {"mf": "mf", "mb": "mb"}
+
+    def __init__(self, experts: Mapping[str, Expert], params: Any, rng: np.random.Generator,
+                 n_actions: int) -> None:
+        self.experts = dict(experts)
+        self.params = params
+        self.rng = rng
+        self.n_actions = n_actions
+
+    @abstractmethod
+    def decide(self, state: int, consult: Consult) -> Decision:
+        """Choose the action for ``state``."""
+
+    def learn(self, state: int, action: int, reward: float, next_state: int,  # noqa: B027
+              terminal: bool, decision: Decision) -> None:
+        """Optional: learn from the executed transition (e.g. a gating network)."""
+
+    @staticmethod
+    def follow(role: str, proposal: Proposal) -> Decision:
+        """The decision of letting ``role`` act: its action, its probabilities, its latency."""
+        return Decision(proposal.action, role, proposal.latency_s, proposal.probs)

@@ -1,0 +1,17 @@
+"""Errors of the decision layer."""
+
+
+class DecisionError(Exception):
+    """Base class of decision-layer errors."""
+
+
+class ParameterError(DecisionError, ValueError):
+    """A plugin parameter is unknown, of the wrong type, or out of its documented range."""
+
+
+class PluginNotFound(DecisionError, LookupError):
+    """No expert or meta-controller is registered under that name."""
+
+
+class PluginFault(DecisionError, RuntimeError):
+    """A plugin raised, hung, or returned something invalid. The message names it."""

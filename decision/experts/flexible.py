@@ -1,0 +1,254 @@
+"""The Flexible Expert (MB): learned reward and transition models, bounded focused planning.
+
+Model (nothing given a priori):
+
+* ``R(s, a)`` = the last reward obtained for (s, a).
+* Eq. (5): ``T(s,a,s') += α_MB·(1 − T(s,a,s'))`` for the observed successor; the other
+  successors of (s, a) decay by ``(1 − α_MB)``, so T(s, a, ·) stays a distribution.
+
+Planning (value iteration from the current Q table, Jacobi sweeps on arrays), Eq. (6) as
+printed by default::
+
+    Q(s,a) = max( R(s,a), γ·Σ_s' T(s,a,s')·max_a' Q(s',a') )
+
+or the standard backup ``R + γ·Σ T·max Q`` (``backup=standard``). Sweeps stop at
+convergence (``max |ΔQ| < tolerance``) or when the next sweep would exceed the planning
+budget (sim seconds under the run's time model): the approximate Q values are then used.
+
+Focused planning, Eqs. (7)-(10): only the N most visited states (plus the current state,
+whose values the decision needs) are swept, with N from the entropy of the visit counts.
+The successors' values outside the focus are read, not updated.
+
+The transition model is stored as edge arrays (source state-action, successor, probability),
+and a sweep is a ``bincount`` over the focused edges: no dicts of dicts in the hot loop.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from decision.base import Expert, Proposal, param
+from decision.experts.habitual import GrowingTable
+from decision.softmax import sample_index, softmax
+from decision.timing import (
+    MB_BACKUP_S,
+    MB_DECISION_S,
+    MB_EDGE_S,
+    MB_FOCUS_PER_STATE_S,
+    MB_SWEEP_S,
+    TimeModel,
+)
+
+
+@dataclass(frozen=True)
+class FlexibleParams:
+    alpha: float = param(0.5, 0.0, 1.0, lo_open=True, doc="transition learning rate α_MB")
+    gamma: float = param(0.5, 0.0, 1.0, hi_open=True, doc="discount γ_MB")
+    tau: float = param(0.1, 0.0, None, lo_open=True, doc="softmax temperature τ_MB")
+    backup: str = param("printed", choices=("printed", "standard"),
+                        doc="Eq. (6) as printed (max of R and future) or R + γ·future")
+    budget_s: float = param(0.01, 0.0, None, lo_open=True,
+                            doc="planning budget per decision, sim seconds")
+    focus: bool = param(True, doc="focused planning on the N most visited states, Eqs. (7)-(10)")
+    sigma: float = param(0.05, 0.0, None, doc="σ of ω = 1/(1+exp(−σ·|S|)), Eq. (9)")
+    tolerance: float = param(1e-4, 0.0, None, lo_open=True, doc="convergence: max |ΔQ|")
+    max_sweeps: int = param(200, 1, None, doc="hard cap on sweeps per decision")
+    warm_start: bool = param(True, doc="start planning from the previous Q (else from 0)")
+    initial_value: float = param(0.0, doc="initial Q of new states")
+
+
+def visit_entropy(visits: np.ndarray) -> float:
+    """Eq. (7): Shannon entropy, in bits, of the visit distribution."""
+    total = visits.sum()
+    if total <= 0:
+        return 0.0
+    p = visits[visits > 0] / total
+    return float(-(p * np.log2(p)).sum())
+
+
+def focus_size(visits: np.ndarray, sigma: float) -> int:
+    """Eqs. (7)-(10): N = R_n·|S| with R_n = (1 − ω) + ω·H/H_max, ω = 1/(1+e^{−σ|S|}).
+
+    ``visits`` holds the counts of the |S| known states. With a single known state
+    (H_max = 0) the ratio R_c is taken as 1. N is rounded up, and at least 1.
+    """
+    n = len(visits)
+    if n == 0:
+        return 0
+    h_max = math.log2(n)
+    r_c = visit_entropy(visits) / h_max if h_max > 0 else 1.0
+    omega = 1.0 / (1.0 + math.exp(-sigma * n))
+    r_n = (1.0 - omega) + omega * r_c
+    return max(1, min(n, math.ceil(r_n * n - 1e-9)))
+
+
+class _Growable:
+    """A 1-D numpy array that grows by doubling."""
+
+    def __init__(self, dtype: type, capacity: int = 256) -> None:
+        self.data = np.zeros(capacity, dtype=dtype)
+        self.n = 0
+
+    def append(self, value: float) -> int:
+        if self.n == len(self.data):
+            grown = np.zeros(2 * len(self.data), dtype=self.data.dtype)
+            grown[: self.n] = self.data
+            self.data = grown
+        self.data[self.n] = value
+        self.n += 1
+        return self.n - 1
+
+    @property
+    def view(self) -> np.ndarray:
+        return self.data[: self.n]
+
+
+class FlexibleExpert(Expert):
+    """MB: learns T and R, plans with bounded, focused value iteration."""
+
+    name = "mb"
+    Params = FlexibleParams
+
+    def __init__(self, n_actions: int, params: FlexibleParams, rng: np.random.Generator,
+                 time_model: TimeModel) -> None:
+        super().__init__(n_actions, params, rng, time_model)
+        self.q = GrowingTable(n_actions, params.initial_value)
+        self.r = GrowingTable(n_actions, 0.0)
+        self.visits = _Growable(np.float64)
+        self.edge_sa = _Growable(np.int64)
+        self.edge_next = _Growable(np.int64)
+        self.edge_p = _Growable(np.float64)
+        self._edge_of: dict[tuple[int, int], int] = {}
+        self._edges_by_sa: dict[int, list[int]] = {}
+        self.n_states = 0
+        self.last_plan: dict[str, float] = {}
+
+    # -- model learning ---------------------------------------------------------------
+    def _know(self, n_states: int) -> None:
+        if n_states > self.n_states:
+            self.q.ensure(n_states)
+            self.r.ensure(n_states)
+            while self.visits.n < n_states:
+                self.visits.append(0.0)
+            self.n_states = n_states
+
+    def learn(self, state: int, action: int, reward: float, next_state: int,
+              terminal: bool = False) -> None:
+        self._know(max(state, next_state) + 1)
+        self.visits.data[state] += 1.0
+        self.r.data[state, action] = reward  # R_t(S, A) = the last reward obtained
+        if terminal:
+            return  # a trial ended: no successor to learn
+        sa = state * self.n_actions + action
+        alpha = self.params.alpha
+        p = self.edge_p.data
+        edges = self._edges_by_sa.setdefault(sa, [])
+        for e in edges:  # Eq. (5), other successors decay
+            p[e] *= 1.0 - alpha
+        e = self._edge_of.get((sa, next_state))
+        if e is None:
+            e = self.edge_sa.append(sa)
+            self.edge_next.append(next_state)
+            self.edge_p.append(alpha)  # T was 0: 0 + α(1 − 0)
+            self._edge_of[(sa, next_state)] = e
+            edges.append(e)
+        else:
+            self.edge_p.data[e] += alpha  # (1−α)T + α  ==  T + α(1 − T)
+
+    def transition(self, state: int, action: int) -> dict[int, float]:
+        """T(state, action, ·) as a dict, for inspection and tests."""
+        sa = state * self.n_actions + action
+        return {int(self.edge_next.data[e]): float(self.edge_p.data[e])
+                for e in self._edges_by_sa.get(sa, [])}
+
+    def reward(self, state: int, action: int) -> float:
+        return float(self.r.data[state, action])
+
+    # -- planning ---------------------------------------------------------------------
+    def focus_states(self, current: int) -> np.ndarray:
+        """Ids of the states to sweep: the N most visited (Eqs. 7-10) and ``current``."""
+        n = self.n_states
+        if not self.params.focus or n == 0:
+            return np.arange(max(n, current + 1))
+        visits = self.visits.view[:n]
+        k = focus_size(visits, self.params.sigma)
+        if k >= n:
+            top = np.arange(n)
+        else:
+            # stable ranking: most visits first, lower id first among ties (deterministic)
+            order = np.lexsort((np.arange(n), -visits))
+            top = np.sort(order[:k])
+        if current not in top:
+            top = np.sort(np.append(top, current))
+        return top
+
+    def plan(self, current: int) -> dict[str, float]:
+        """Value iteration on the focused sub-model, bounded by the planning budget."""
+        prm = self.params
+        n_a = self.n_actions
+        self._know(current + 1)
+        n = self.n_states
+        focus = self.focus_states(current)
+        sa_focus = (focus[:, None] * n_a + np.arange(n_a)).ravel()
+        in_focus = np.zeros(n, dtype=bool)
+        in_focus[focus] = True
+        e_sa = self.edge_sa.view
+        e_mask = in_focus[e_sa // n_a]
+        local = np.full(n * n_a, -1, dtype=np.int64)
+        local[sa_focus] = np.arange(len(sa_focus))
+        src = local[e_sa[e_mask]]
+        dst = self.edge_next.view[e_mask]
+        prob = self.edge_p.view[e_mask]
+        q = self.q.data[:n].reshape(-1)  # view: (state, action) flattened
+        r = self.r.data[:n].reshape(-1)[sa_focus]
+        if not prm.warm_start:
+            q[sa_focus] = prm.initial_value
+        sweep_cost = MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src)
+        spent = MB_DECISION_S + MB_FOCUS_PER_STATE_S * n
+        measured = self.time_model.bounds_in_measured_time
+        t0 = self.time_model.now_ns() if measured else 0
+        budget_ns = self.time_model.real_budget_ns(prm.budget_s) if measured else 0
+        sweeps = 0
+        delta = math.inf
+        q2 = self.q.data[:n]
+        printed = prm.backup == "printed"
+        while sweeps < prm.max_sweeps:
+            if measured:
+                if sweeps > 0 and self.time_model.now_ns() - t0 >= budget_ns:
+                    break
+            elif spent + sweep_cost > prm.budget_s:
+                break
+            v = q2.max(axis=1)
+            future = np.bincount(src, weights=prob * v[dst], minlength=len(sa_focus))
+            new = np.maximum(r, prm.gamma * future) if printed else r + prm.gamma * future
+            delta = float(np.abs(new - q[sa_focus]).max()) if len(new) else 0.0
+            q[sa_focus] = new
+            sweeps += 1
+            spent += sweep_cost
+            if delta < prm.tolerance:
+                break
+        self.last_plan = {
+            "sweeps": sweeps,
+            "backups": sweeps * len(sa_focus),
+            "edges": sweeps * len(src),
+            "focus": len(focus),
+            "known": n,
+            "converged": float(delta < prm.tolerance),
+            "modelled_s": spent,
+        }
+        return self.last_plan
+
+    def action_values(self, state: int) -> np.ndarray:
+        self._know(state + 1)
+        return self.q.data[state]
+
+    def propose(self, state: int, n_states: int) -> Proposal:
+        self._know(max(n_states, state + 1))
+        plan = self.plan(state)
+        values = self.q.data[state].copy()
+        probs = softmax(values, self.params.tau)
+        action = sample_index(probs, self.rng.random())
+        return Proposal(action, values, probs, plan["modelled_s"], info=dict(plan))

@@ -1,0 +1,192 @@
+"""The Decision Layer: experts, a meta-controller, a state index, and the time they cost.
+
+It is the one object every driver (headless runner, Gymnasium env, ROS decide node) uses:
+``decide(state)`` then ``learn(state, action, reward, next_state)``. It guards every plugin
+call: an exception, an invalid action, NaN values or a hung call become a
+:class:`~decision.errors.PluginFault` that names the plugin and the fault.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Hashable, Mapping
+from typing import Any
+
+import numpy as np
+
+from decision.base import Decision, Expert, MetaController, Proposal, build_params
+from decision.errors import ParameterError, PluginFault
+from decision.faults import Timeout, deadline
+from decision.perception import StateIndex
+from decision.registry import load_expert, load_meta_controller
+from decision.timing import TimeModel
+
+
+class DecisionLayer:
+    """Holds the experts and the meta-controller, and charges decision time."""
+
+    def __init__(self, meta: MetaController, experts: Mapping[str, Expert],
+                 time_model: TimeModel, n_actions: int, timeout_s: float | None = None,
+                 labels: Mapping[str, str] | None = None) -> None:
+        self.meta = meta
+        self.experts = dict(experts)
+        self.time_model = time_model
+        self.n_actions = n_actions
+        self.timeout_s = timeout_s
+        self.states = StateIndex()
+        self.labels = dict(labels or {})
+        self._consulted: dict[str, Proposal] = {}
+        self._state = 0
+
+    # -- construction -----------------------------------------------------------------
+    @classmethod
+    def build(cls, controller: str, n_actions: int, seed: int,
+              params: Mapping[str, Mapping[str, Any]] | None = None,
+              time_model: TimeModel | None = None, timeout_s: float | None = None
+              ) -> DecisionLayer:
+        """Build from registered names.
+
+        Args:
+            controller: meta-controller name (or ``module:attr``).
+            n_actions: size of the action set.
+            seed: master seed; every component gets its own independent stream.
+            params: per component: ``{"meta": {...}, "<role>": {...}, "roles": {role: expert}}``.
+            time_model: how decisions are charged (default: modelled).
+            timeout_s: wall-clock limit of one decision (None: no limit).
+        """
+        params = {k: dict(v) for k, v in (params or {}).items()}
+        time_model = time_model or TimeModel()
+        meta_cls = load_meta_controller(controller)
+        roles = dict(meta_cls.roles)
+        for role, expert_name in params.pop("roles", {}).items():
+            if role not in roles:
+                raise ParameterError(
+                    f"meta-controller {controller!r} has no role {role!r}; roles: {sorted(roles)}"
+                )
+            roles[role] = str(expert_name)
+        unknown = set(params) - set(roles) - {"meta"}
+        if unknown:
+            raise ParameterError(
+                f"no component {sorted(unknown)[0]!r} in controller {controller!r}; "
+                f"components: meta, {', '.join(sorted(roles))}"
+            )
+        seeds = np.random.SeedSequence(seed).spawn(1 + len(roles))
+        experts: dict[str, Expert] = {}
+        labels = {}
+        for (role, expert_name), ss in zip(sorted(roles.items()), seeds[1:], strict=True):
+            ecls = load_expert(expert_name)
+            eparams = build_params(ecls.Params, params.get(role, {}), role)
+            experts[role] = ecls(n_actions, eparams, np.random.default_rng(ss), time_model)
+            labels[role] = f"expert {role!r} ({expert_name})"
+        mparams = build_params(meta_cls.Params, params.get("meta", {}), "meta")
+        meta = meta_cls(experts, mparams, np.random.default_rng(seeds[0]), n_actions)
+        labels["meta"] = f"meta-controller {controller!r}"
+        return cls(meta, experts, time_model, n_actions, timeout_s, labels)
+
+    # -- the loop ---------------------------------------------------------------------
+    def state_id(self, key: Hashable) -> int:
+        return self.states.id(key)
+
+    def decide(self, state_key: Hashable) -> Decision:
+        """Let the meta-controller choose, consulting experts; returns the charged decision."""
+        s = self.states.id(state_key)
+        self._state = s
+        self._consulted = {}
+        try:
+            with deadline(self.timeout_s):
+                decision = self.meta.decide(s, self._consult)
+        except PluginFault:
+            raise
+        except Timeout:
+            who = self._current or "meta"
+            raise PluginFault(
+                f"{self.labels.get(who, who)} exceeded the decision timeout of {self.timeout_s} s"
+            ) from None
+        except Exception as exc:  # a plugin's own bug: name it, keep the message
+            raise PluginFault(
+                f"{self.labels.get('meta', 'meta-controller')} raised "
+                f"{type(exc).__name__}: {exc}"
+            ) from exc
+        self._check_decision(decision)
+        decision.info["consulted"] = {r: p.latency_s for r, p in self._consulted.items()}
+        return decision
+
+    _current: str | None = None
+
+    def _consult(self, role: str) -> Proposal:
+        cached = self._consulted.get(role)
+        if cached is not None:
+            return cached
+        expert = self.experts.get(role)
+        if expert is None:
+            raise PluginFault(f"{self.labels.get('meta')} consulted unknown role {role!r}")
+        self._current = role
+        t0 = self.time_model.now_ns()
+        try:
+            proposal = expert.propose(self._state, len(self.states))
+        except (PluginFault, Timeout):
+            raise
+        except Exception as exc:
+            raise PluginFault(
+                f"{self.labels.get(role, role)} raised {type(exc).__name__}: {exc}"
+            ) from exc
+        measured = self.time_model.now_ns() - t0
+        self._current = None
+        self._check_proposal(role, proposal)
+        proposal.measured_ns = measured
+        proposal.latency_s = self.time_model.charge(proposal.modelled_s, measured)
+        self._consulted[role] = proposal
+        return proposal
+
+    def learn(self, state_key: Hashable, action: int, reward: float, next_key: Hashable,
+              terminal: bool = False, decision: Decision | None = None) -> None:
+        """Every expert learns from the executed transition, whoever chose the action."""
+        s = self.states.id(state_key)
+        s2 = self.states.id(next_key)
+        for role, expert in self.experts.items():
+            try:
+                expert.learn(s, action, reward, s2, terminal)
+            except Exception as exc:
+                raise PluginFault(
+                    f"{self.labels.get(role, role)} raised {type(exc).__name__} while "
+                    f"learning: {exc}"
+                ) from exc
+        if decision is not None:
+            try:
+                self.meta.learn(s, action, reward, s2, terminal, decision)
+            except Exception as exc:
+                raise PluginFault(
+                    f"{self.labels.get('meta')} raised {type(exc).__name__} while learning: {exc}"
+                ) from exc
+
+    def end_trial(self) -> None:
+        for expert in self.experts.values():
+            expert.end_trial()
+
+    # -- validation -------------------------------------------------------------------
+    def _check_proposal(self, role: str, p: Proposal) -> None:
+        label = self.labels.get(role, role)
+        if not isinstance(p, Proposal):
+            raise PluginFault(f"{label} returned {type(p).__name__}, not a Proposal")
+        if not _valid_action(p.action, self.n_actions):
+            raise PluginFault(f"{label} proposed invalid action {p.action!r}")
+        if not np.all(np.isfinite(p.values)):
+            raise PluginFault(f"{label} returned non-finite action values {p.values!r}")
+        if not (math.isfinite(p.modelled_s) and p.modelled_s >= 0):
+            raise PluginFault(f"{label} reported an invalid cost {p.modelled_s!r}")
+
+    def _check_decision(self, d: Decision) -> None:
+        label = self.labels.get("meta", "meta-controller")
+        if not isinstance(d, Decision):
+            raise PluginFault(f"{label} returned {type(d).__name__}, not a Decision")
+        if not _valid_action(d.action, self.n_actions):
+            raise PluginFault(f"{label} chose invalid action {d.action!r}")
+        if not (isinstance(d.latency_s, int | float) and math.isfinite(d.latency_s)
+                and d.latency_s >= 0):
+            raise PluginFault(f"{label} returned an invalid latency {d.latency_s!r}")
+        if d.probs is not None and not np.all(np.isfinite(d.probs)):
+            raise PluginFault(f"{label} returned non-finite probabilities {d.probs!r}")
+
+
+def _valid_action(a: object, n: int) -> bool:
+    return isinstance(a, int | np.integer) and not isinstance(a, bool) and 0 <= int(a) < n

@@ -1,0 +1,1 @@
+"""Built-in meta-controllers. They register by entry point like any third-party plugin."""

@@ -1,0 +1,59 @@
+"""Plugin discovery: entry points, or an explicit ``module:attribute``.
+
+Groups: ``habitbench.experts`` (subclasses of :class:`decision.base.Expert`) and
+``habitbench.meta_controllers`` (subclasses of :class:`decision.base.MetaController`). The
+built-ins are declared in ``setup.cfg`` exactly as a third-party package declares its own.
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib.metadata import entry_points
+
+from decision.base import Expert, MetaController
+from decision.errors import PluginNotFound
+
+EXPERT_GROUP = "habitbench.experts"
+META_GROUP = "habitbench.meta_controllers"
+_KIND = {EXPERT_GROUP: ("expert", Expert), META_GROUP: ("meta-controller", MetaController)}
+
+
+def available(group: str) -> dict[str, str]:
+    """Registered names of a group, mapped to their ``module:attribute``."""
+    return {ep.name: ep.value for ep in entry_points(group=group)}
+
+
+def _import(target: str, kind: str) -> type:
+    module_name, _, attr = target.partition(":")
+    try:
+        obj = importlib.import_module(module_name)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError) as exc:
+        raise PluginNotFound(f"cannot load {kind} {target!r}: {exc}") from None
+    return obj  # type: ignore[return-value]
+
+
+def load(group: str, name: str) -> type:
+    """The plugin class registered as ``name`` in ``group``, or named by ``module:attr``."""
+    kind, base = _KIND[group]
+    if ":" in name:
+        cls = _import(name, kind)
+    else:
+        found = [ep for ep in entry_points(group=group) if ep.name == name]
+        if not found:
+            names = sorted(available(group))
+            hint = ", ".join(names) if names else "none (is habitbench installed? pip install -e .)"
+            raise PluginNotFound(f"unknown {kind} {name!r}; registered: {hint}")
+        cls = _import(found[0].value, kind)
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise PluginNotFound(f"{kind} {name!r} is not a subclass of {base.__module__}.{base.__name__}")
+    return cls
+
+
+def load_expert(name: str) -> type[Expert]:
+    return load(EXPERT_GROUP, name)
+
+
+def load_meta_controller(name: str) -> type[MetaController]:
+    return load(META_GROUP, name)

@@ -1,0 +1,17 @@
+"""Errors a user can fix. The CLI prints them as one line, without a traceback."""
+
+
+class HabitbenchError(Exception):
+    """Base class of every error meant for the user rather than the developer."""
+
+
+class ConfigError(HabitbenchError, ValueError):
+    """An option, config value or parameter is invalid; the message says which and why."""
+
+
+class OutputExistsError(HabitbenchError):
+    """The output directory is already used by another run; nothing was overwritten."""
+
+
+class RunFailed(HabitbenchError):
+    """A run stopped on a fault (e.g. a plugin that raised); its bag was closed."""

@@ -1,0 +1,315 @@
+"""The conveyor-belt cube-pushing task of Renaudo et al. (2014), as an executable specification.
+
+Geometry (all lengths in belt *spaces*; one space is ``space_length_m`` metres in PyBullet):
+
+* Blocks are points on a continuous belt moving downstream (+x) at ``belt_speed`` spaces/s.
+  Block ``j`` appears at position 0 when the belt has moved ``j * inter_block_distance``
+  spaces since t = 0, so at t = 0 block 0 enters the belt.
+* The camera looks at ``C_c = [camera_zone)``; the arm reaches ``C_a = [arm_zone)``.
+  A block is *in* a zone when its centre lies in the half-open interval.
+* A block that reaches ``belt_length`` without being pushed falls into the bin: missed.
+
+Actions (index: name, duration, effect, reward):
+
+* 0 ``DN`` (Do Nothing), 98.484848 ms: nothing is perceived; reward 0.
+* 1 ``LC`` (Look Cam), 98.484848 ms: at its midpoint, ``p_bs`` = a block is in C_c; −0.03.
+* 2 ``PA`` (Push Arm), 106.060608 ms: at its midpoint (the pusher crosses the belt) every
+  block in C_a is pushed off; ``p_bt`` = a block was pushed; −0.03 + 1 per pushed block.
+
+Why these durations: the paper states that at IBD = 4 the optimal cycle is DN-DN-DN-DN-PA at
+BS = 8 and DN-DN-PA at BS = 13.2, i.e. that one block period equals one cycle in both cases.
+With equal 0.1 s actions the 13.2 cycle (0.300 s) drifts against the block period
+(0.30303 s) by 3 ms a cycle, and a drifting DN-DN-PA is beaten by PA-PA-PA; so we solve
+``4·δ + π = 4/8`` and ``2·δ + π = 4/13.2`` for the durations δ (DN, LC) and π (PA), in integer
+nanoseconds so that ``4·δ + π`` is exactly 0.5 s. Both cycles then phase-lock exactly.
+
+Why these zones: C_a = [5.5, 6.5) is one space, as in the paper ("its arm can reach the space
+C_a"). With the durations above, the phase-locked rotation of both optimal cycles senses the
+block at position 6.0, the middle of C_a, at both speeds (8 · (2δ + π/2) = 2.0 and
+13.2 · (δ + π/2) = 2.0 modulo IBD), leaving half a space of margin on each side.
+C_c = [1.5, 2.5) is one space, four spaces (one IBD) upstream.
+
+``tests/test_conveyor_task.py`` checks the optimal-policy claims exhaustively.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from habitbench.errors import ConfigError
+from habitbench.tasks.base import NS_PER_S, StepResult, Task, seconds_to_ns
+
+ACTIONS: tuple[str, ...] = ("DN", "LC", "PA")
+DN, LC, PA = 0, 1, 2
+MODALITIES: tuple[str, ...] = ("bs", "bt")  # block seen (camera), block touched (contact)
+BS_MODALITY, BT_MODALITY = 0, 1
+
+#: Duration of DN and LC, in ns (δ in the module docstring).
+SHORT_ACTION_NS = 98_484_848
+#: Duration of PA, in ns (π in the module docstring): 4·δ + π = 0.5 s exactly.
+PUSH_ACTION_NS = 500_000_000 - 4 * SHORT_ACTION_NS
+
+
+@dataclass(frozen=True)
+class ConveyorConfig:
+    """Parameters of the conveyor task. Every backend builds the same world from it.
+
+    Attributes:
+        belt_speed: BS, spaces per second (> 0).
+        inter_block_distance: IBD, spaces between consecutive blocks (> 0).
+        belt_length: spaces from the spawn point to the bin.
+        camera_zone: C_c as ``(start, end)`` in spaces.
+        arm_zone: C_a as ``(start, end)`` in spaces; must lie downstream of C_c.
+        action_durations_ns: duration of DN, LC, PA.
+        action_cost: cost of LC and PA (the paper's 0.03).
+        push_reward: reward per pushed block (the paper's 1, net 0.97 with the cost).
+        space_length_m: metres per space in the physical world.
+    """
+
+    belt_speed: float = 8.0
+    inter_block_distance: float = 4.0
+    belt_length: float = 8.0
+    camera_zone: tuple[float, float] = (1.5, 2.5)
+    arm_zone: tuple[float, float] = (5.5, 6.5)
+    action_durations_ns: tuple[int, int, int] = (
+        SHORT_ACTION_NS,
+        SHORT_ACTION_NS,
+        PUSH_ACTION_NS,
+    )
+    action_cost: float = 0.03
+    push_reward: float = 1.0
+    space_length_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Refuse impossible worlds with a message that names the parameter."""
+        if not (isinstance(self.belt_speed, int | float) and math.isfinite(self.belt_speed)):
+            raise ConfigError(f"belt_speed must be a finite number, got {self.belt_speed!r}")
+        if self.belt_speed <= 0:
+            raise ConfigError(f"belt_speed (BS) must be > 0 spaces/s, got {self.belt_speed}")
+        if not math.isfinite(self.inter_block_distance) or self.inter_block_distance <= 0:
+            raise ConfigError(
+                f"inter_block_distance (IBD) must be > 0 spaces, got {self.inter_block_distance}"
+            )
+        if self.belt_length <= 0:
+            raise ConfigError(f"belt_length must be > 0 spaces, got {self.belt_length}")
+        for name in ("camera_zone", "arm_zone"):
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ConfigError(f"{name} must be (start, end) with start < end, got {(lo, hi)}")
+            if lo < 0 or hi > self.belt_length:
+                raise ConfigError(
+                    f"{name} {(lo, hi)} must lie on the belt [0, {self.belt_length}]"
+                )
+        if self.camera_zone[1] > self.arm_zone[0]:
+            raise ConfigError(
+                f"camera_zone {self.camera_zone} must lie upstream of arm_zone {self.arm_zone}: "
+                "a block is first seen, then touched"
+            )
+        if len(self.action_durations_ns) != len(ACTIONS) or min(self.action_durations_ns) <= 0:
+            raise ConfigError(
+                f"action_durations_ns must be {len(ACTIONS)} positive integers, "
+                f"got {self.action_durations_ns}"
+            )
+        if self.space_length_m <= 0:
+            raise ConfigError(f"space_length_m must be > 0, got {self.space_length_m}")
+
+    def with_updates(self, **changes: Any) -> ConveyorConfig:
+        """A copy with some fields changed (validated)."""
+        known = {f.name for f in fields(self)}
+        unknown = set(changes) - known
+        if unknown:
+            raise ConfigError(
+                f"unknown conveyor parameter(s) {sorted(unknown)}; known: {sorted(known)}"
+            )
+        return replace(self, **changes)
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @property
+    def block_period_s(self) -> float:
+        """Seconds between two blocks at the current belt speed."""
+        return self.inter_block_distance / self.belt_speed
+
+
+@dataclass
+class BeltKinematics:
+    """Exact belt displacement under piecewise-constant speed; blocks form a moving lattice.
+
+    The PyBullet backend uses the same object to know where cubes must be spawned, so both
+    backends agree on the lattice by construction.
+    """
+
+    speed: float
+    inter_block_distance: float
+    segment_start_ns: int = 0
+    segment_start_displacement: float = 0.0
+
+    def displacement(self, t_ns: int) -> float:
+        """Belt displacement (spaces) at sim time ``t_ns``."""
+        dt = (t_ns - self.segment_start_ns) / NS_PER_S
+        return self.segment_start_displacement + self.speed * dt
+
+    def set_speed(self, t_ns: int, speed: float) -> None:
+        """Change the speed from ``t_ns`` on, keeping the displacement continuous."""
+        self.segment_start_displacement = self.displacement(t_ns)
+        self.segment_start_ns = t_ns
+        self.speed = speed
+
+    def block_position(self, j: int, t_ns: int) -> float:
+        """Centre of block ``j`` (spaces from the spawn point) at ``t_ns``."""
+        return self.displacement(t_ns) - j * self.inter_block_distance
+
+    def blocks_between(self, lo: float, hi: float, t_ns: int) -> range:
+        """Indices of blocks (spawned or not yet) whose centre is in ``[lo, hi)`` at ``t_ns``."""
+        d = self.displacement(t_ns)
+        ibd = self.inter_block_distance
+        # x_j = d - j*ibd in [lo, hi)  <=>  (d - hi)/ibd < j <= (d - lo)/ibd
+        j_max = math.floor((d - lo) / ibd)
+        j_min = math.floor((d - hi) / ibd) + 1
+        return range(max(j_min, 0), j_max + 1)
+
+    def spawned_count(self, t_ns: int) -> int:
+        """Number of blocks that have entered the belt by ``t_ns``."""
+        return math.floor(self.displacement(t_ns) / self.inter_block_distance) + 1
+
+
+@dataclass
+class ConveyorCounters:
+    blocks_pushed: int = 0
+    blocks_missed: int = 0
+    looks: int = 0
+    pushes: int = 0
+    empty_pushes: int = 0
+    pushed_ids: list[int] = field(default_factory=list)
+
+
+class ReferenceConveyor(Task):
+    """The paper's discrete conveyor in plain Python: fast, exact, deterministic.
+
+    It has no randomness: the seed of :meth:`reset` is accepted for interface uniformity
+    (the PyBullet backend uses it for detection noise).
+    """
+
+    actions = ACTIONS
+    modalities = MODALITIES
+
+    def __init__(self, config: ConveyorConfig | None = None) -> None:
+        self.config = config or ConveyorConfig()
+        self.reset()
+
+    # -- Task interface ---------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> None:
+        cfg = self.config
+        self._t = 0
+        self.belt = BeltKinematics(cfg.belt_speed, cfg.inter_block_distance)
+        self.counters = ConveyorCounters()
+        self._pending_pushed: deque[int] = deque()  # pushed blocks not yet past the belt end
+        self._passed = 0  # blocks whose centre reached the belt end or was pushed before it
+
+    @property
+    def sim_time_ns(self) -> int:
+        return self._t
+
+    def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
+        if action not in (DN, LC, PA):
+            raise ValueError(f"invalid conveyor action {action!r}; expected 0 (DN), 1 (LC), 2 (PA)")
+        if not decision_time_s >= 0.0:
+            raise ValueError(f"decision time must be >= 0 s, got {decision_time_s!r}")
+        cfg = self.config
+        start = self._t
+        action_start = start + seconds_to_ns(decision_time_s)
+        duration = cfg.action_durations_ns[action]
+        end = action_start + duration
+        p_bs = p_bt = 0
+        perceived: int | None = None
+        sense: int | None = None
+        reward = 0.0
+        if action == LC:
+            sense = action_start + duration // 2
+            perceived = BS_MODALITY
+            p_bs = int(self.block_in_zone(cfg.camera_zone, sense))
+            reward = -cfg.action_cost
+            self.counters.looks += 1
+        elif action == PA:
+            sense = action_start + duration // 2
+            perceived = BT_MODALITY
+            hits = self._push(sense)
+            p_bt = int(hits > 0)
+            reward = -cfg.action_cost + cfg.push_reward * hits
+            self.counters.pushes += 1
+            if hits == 0:
+                self.counters.empty_pushes += 1
+        self._t = end
+        self._update_missed(end)
+        return StepResult(
+            perceptions=(p_bs, p_bt),
+            perceived=perceived,
+            sense_time_ns=sense,
+            reward=reward,
+            start_ns=start,
+            action_start_ns=action_start,
+            end_ns=end,
+            info={"belt_speed": self.belt.speed},
+        )
+
+    def stats(self) -> dict[str, Any]:
+        return {
+            "blocks_pushed": self.counters.blocks_pushed,
+            "blocks_missed": self.counters.blocks_missed,
+            "looks": self.counters.looks,
+            "pushes": self.counters.pushes,
+            "empty_pushes": self.counters.empty_pushes,
+        }
+
+    def set_parameter(self, name: str, value: float) -> None:
+        if name != "belt_speed":
+            raise KeyError(f"the conveyor can change only belt_speed mid-run, not {name!r}")
+        self.config = self.config.with_updates(belt_speed=float(value))
+        self.belt.set_speed(self._t, float(value))
+
+    # -- queries used by tests and by the PyBullet backend ----------------------------
+    def block_in_zone(self, zone: tuple[float, float], t_ns: int) -> bool:
+        """Is an unpushed, spawned block's centre inside ``zone`` at ``t_ns``?"""
+        return any(self._on_belt(j) for j in self.belt.blocks_between(zone[0], zone[1], t_ns))
+
+    def blocks_on_belt(self, t_ns: int | None = None) -> list[tuple[int, float]]:
+        """``(block id, position)`` of every block on the belt at ``t_ns`` (default: now)."""
+        t = self._t if t_ns is None else t_ns
+        out = []
+        for j in self.belt.blocks_between(0.0, self.config.belt_length, t):
+            if self._on_belt(j):
+                out.append((j, self.belt.block_position(j, t)))
+        return out
+
+    # -- internals --------------------------------------------------------------------
+    def _on_belt(self, j: int) -> bool:
+        return j >= self._passed and j not in self._pending_pushed
+
+    def _push(self, t_ns: int) -> int:
+        hits = 0
+        lo, hi = self.config.arm_zone
+        for j in self.belt.blocks_between(lo, hi, t_ns):
+            if self._on_belt(j):
+                self._pending_pushed.append(j)
+                self.counters.pushed_ids.append(j)
+                self.counters.blocks_pushed += 1
+                hits += 1
+        return hits
+
+    def _update_missed(self, t_ns: int) -> None:
+        # blocks j with x_j >= belt_length have left the belt (pushed or missed)
+        d = self.belt.displacement(t_ns)
+        reached_end = math.floor((d - self.config.belt_length) / self.config.inter_block_distance) + 1
+        while self._passed < reached_end:
+            if self._pending_pushed and self._pending_pushed[0] == self._passed:
+                self._pending_pushed.popleft()
+            else:
+                self.counters.blocks_missed += 1
+            self._passed += 1

@@ -1,0 +1,51 @@
+"""The tasks habitbench can run, and the backends that implement each."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from habitbench.config import coerce_task_params
+from habitbench.errors import ConfigError
+from habitbench.tasks.base import Task
+from habitbench.tasks.perception import MemoryStates, Perception
+
+
+@dataclass(frozen=True)
+class TaskEntry:
+    name: str
+    backends: tuple[str, ...]
+    cases: tuple[str, ...]
+    make: Callable[[str, Mapping[str, Any], int], Task]
+    make_perception: Callable[[Task], Perception]
+
+
+def _make_conveyor(backend: str, params: Mapping[str, Any], seed: int) -> Task:
+    from habitbench.tasks.conveyor import ConveyorConfig, ReferenceConveyor
+
+    cfg = ConveyorConfig(**coerce_task_params(ConveyorConfig(), params))
+    if backend == "reference":
+        return ReferenceConveyor(cfg)
+    if backend == "bullet":
+        from bullet_sim.conveyor_world import BulletConveyor
+
+        return BulletConveyor(cfg, seed=seed)
+    raise ConfigError(f"conveyor has no backend {backend!r}; choose reference or bullet")
+
+
+def _conveyor_perception(task: Task) -> Perception:
+    return MemoryStates(task.modalities)
+
+
+TASKS: dict[str, TaskEntry] = {
+    "conveyor": TaskEntry("conveyor", ("reference", "bullet"), ("regular", "speed-shift"),
+                          _make_conveyor, _conveyor_perception),
+}
+
+
+def get_task(name: str) -> TaskEntry:
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise ConfigError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}") from None

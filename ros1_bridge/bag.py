@@ -1,0 +1,249 @@
+"""ROS 1 bags written and read with ``rosbags`` (no ROS installation needed).
+
+:class:`BagRecorder` writes the topics of :mod:`ros1_bridge.topics`; :func:`read_run` reads
+any bag with those topics, whether the runner wrote it or ``rosbag record`` did, into
+per-decision arrays for offline analysis.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag1 import Reader, Writer
+from rosbags.typesys import Stores, get_typestore
+
+from ros1_bridge import topics as T
+
+_STORE = get_typestore(Stores.ROS1_NOETIC)
+_M = _STORE.types
+
+
+class BagError(Exception):
+    """A bag is missing, truncated, corrupt, or lacks the topics of a habitbench run."""
+
+
+def _time(t_ns: int) -> Any:
+    return _M["builtin_interfaces/msg/Time"](sec=t_ns // 1_000_000_000,
+                                            nanosec=t_ns % 1_000_000_000)
+
+
+def _layout(labels_sizes: Sequence[tuple[str, int]]) -> Any:
+    dims = []
+    stride = int(np.prod([s for _, s in labels_sizes])) if labels_sizes else 0
+    for label, size in labels_sizes:
+        dims.append(_M["std_msgs/msg/MultiArrayDimension"](label=label, size=size, stride=stride))
+        stride //= max(size, 1)
+    return _M["std_msgs/msg/MultiArrayLayout"](dim=dims, data_offset=0)
+
+
+class Messages:
+    """Builders of the standard messages habitbench publishes."""
+
+    @staticmethod
+    def header(t_ns: int, frame_id: str = "", seq: int = 0) -> Any:
+        return _M["std_msgs/msg/Header"](seq=seq, stamp=_time(t_ns), frame_id=frame_id)
+
+    @staticmethod
+    def clock(t_ns: int) -> Any:
+        return _M["rosgraph_msgs/msg/Clock"](clock=_time(t_ns))
+
+    @staticmethod
+    def string(text: str) -> Any:
+        return _M["std_msgs/msg/String"](data=text)
+
+    @staticmethod
+    def float64(x: float) -> Any:
+        return _M["std_msgs/msg/Float64"](data=float(x))
+
+    @staticmethod
+    def uint8_array(data: np.ndarray, dims: Sequence[tuple[str, int]]) -> Any:
+        return _M["std_msgs/msg/UInt8MultiArray"](
+            layout=_layout(dims), data=np.ascontiguousarray(data, dtype=np.uint8).ravel())
+
+    @staticmethod
+    def uint32_array(data: Sequence[int], label: str) -> Any:
+        arr = np.asarray(data, dtype=np.uint32)
+        return _M["std_msgs/msg/UInt32MultiArray"](layout=_layout([(label, len(arr))]), data=arr)
+
+    @staticmethod
+    def float64_array(data: Sequence[float], label: str) -> Any:
+        arr = np.asarray(data, dtype=np.float64)
+        return _M["std_msgs/msg/Float64MultiArray"](layout=_layout([(label, len(arr))]), data=arr)
+
+    @staticmethod
+    def joint_state(t_ns: int, names: Sequence[str], position: Sequence[float],
+                    velocity: Sequence[float], effort: Sequence[float]) -> Any:
+        return _M["sensor_msgs/msg/JointState"](
+            header=Messages.header(t_ns, "base_link"), name=list(names),
+            position=np.asarray(position, dtype=np.float64),
+            velocity=np.asarray(velocity, dtype=np.float64),
+            effort=np.asarray(effort, dtype=np.float64))
+
+    @staticmethod
+    def image(t_ns: int, rgb: np.ndarray, frame_id: str = "camera") -> Any:
+        h, w = rgb.shape[:2]
+        return _M["sensor_msgs/msg/Image"](
+            header=Messages.header(t_ns, frame_id), height=h, width=w, encoding="rgb8",
+            is_bigendian=0, step=3 * w, data=np.ascontiguousarray(rgb[..., :3],
+                                                                  dtype=np.uint8).ravel())
+
+    @staticmethod
+    def camera_info(t_ns: int, width: int, height: int, k: Sequence[float],
+                    frame_id: str = "camera") -> Any:
+        fx, fy, cx, cy = k
+        kmat = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
+        pmat = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
+        roi = _M["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
+                                                     do_rectify=False)
+        return _M["sensor_msgs/msg/CameraInfo"](
+            header=Messages.header(t_ns, frame_id), height=height, width=width,
+            distortion_model="plumb_bob", D=np.zeros(5), K=kmat,
+            R=np.eye(3).ravel(), P=pmat, binning_x=0, binning_y=0, roi=roi)
+
+
+def serialize(msg: Any, msgtype: str) -> bytes:
+    return bytes(_STORE.serialize_ros1(msg, msgtype))
+
+
+def deserialize(raw: bytes, msgtype: str) -> Any:
+    return _STORE.deserialize_ros1(raw, msgtype)
+
+
+class BagRecorder:
+    """Writes a ROS 1 bag; topics are added on first use with their standard type.
+
+    Used as a context manager, the bag is closed (and so indexed and readable) even when
+    the run stops on an error.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._writer = Writer(self.path)
+        self._conns: dict[str, Any] = {}
+        self._open = False
+        self.count = 0
+
+    def __enter__(self) -> BagRecorder:
+        self.open()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def open(self) -> None:
+        self._writer.open()
+        self._open = True
+
+    def close(self) -> None:
+        if self._open:
+            self._writer.close()
+            self._open = False
+
+    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+        conn = self._conns.get(topic)
+        msgtype = T.TYPES[topic]
+        if conn is None:
+            conn = self._writer.add_connection(topic, msgtype, typestore=_STORE,
+                                               callerid="/habitbench",
+                                               latching=1 if topic == T.RUN_INFO else None)
+            self._conns[topic] = conn
+        self._writer.write(conn, int(t_ns), serialize(msg, msgtype))
+        self.count += 1
+
+    def write_raw(self, topic: str, msgtype: str, t_ns: int, raw: bytes) -> None:
+        """Write already-serialized data (used by the live bridge's recorder)."""
+        conn = self._conns.get(topic)
+        if conn is None:
+            conn = self._writer.add_connection(topic, msgtype, typestore=_STORE)
+            self._conns[topic] = conn
+        self._writer.write(conn, int(t_ns), raw)
+        self.count += 1
+
+
+@dataclass
+class RunRecord:
+    """A run read back from a bag: per-decision arrays aligned by decision index."""
+
+    path: Path
+    info: dict[str, Any]
+    rewards: np.ndarray
+    actions: list[str]
+    experts: list[str]
+    latencies: np.ndarray
+    blocks: np.ndarray  # (decisions, 2) cumulative pushed, missed
+    belt_speed: np.ndarray
+    expert_cost: np.ndarray  # (decisions, n_roles), −1 when not consulted
+    cost_roles: list[str]
+    clock_ns: np.ndarray
+    decision_times_ns: np.ndarray
+    extra_topics: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def decisions(self) -> int:
+        return len(self.rewards)
+
+
+def _messages(reader: Reader, wanted: Iterable[str]) -> dict[str, list[tuple[int, Any]]]:
+    by_topic: dict[str, list[tuple[int, Any]]] = {t: [] for t in wanted}
+    conns = [c for c in reader.connections if c.topic in by_topic]
+    for conn, t_ns, raw in reader.messages(connections=conns):
+        by_topic[conn.topic].append((t_ns, deserialize(raw, conn.msgtype)))
+    return by_topic
+
+
+def read_run(path: str | Path) -> RunRecord:
+    """Read a habitbench run from any ROS 1 bag holding its topics.
+
+    Raises:
+        BagError: the file is missing, unreadable (truncated, corrupt), or not a run.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise BagError(f"{path}: no such bag")
+    wanted = [T.RUN_INFO, T.CLOCK, *T.PER_DECISION]
+    try:
+        with Reader(path) as reader:
+            msgs = _messages(reader, wanted)
+            counts = {c.topic: c.msgcount for c in reader.connections}
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags raises several types for damaged files
+        raise BagError(f"{path}: unreadable bag ({type(exc).__name__}: {exc})") from None
+    if not msgs[T.REWARD]:
+        raise BagError(f"{path}: no {T.REWARD} messages, not a habitbench run")
+    info = json.loads(msgs[T.RUN_INFO][0][1].data) if msgs[T.RUN_INFO] else {}
+    n = len(msgs[T.REWARD])
+
+    def col(topic: str, conv: Any, default: Any) -> list[Any]:
+        vals = [conv(m) for _, m in msgs[topic]]
+        if len(vals) < n:
+            vals += [default] * (n - len(vals))
+        return vals[:n]
+
+    cost_roles: list[str] = []
+    if msgs[T.EXPERT_COST]:
+        dims = msgs[T.EXPERT_COST][0][1].layout.dim
+        cost_roles = dims[0].label.split(",") if dims and dims[0].label else []
+    costs = col(T.EXPERT_COST, lambda m: np.asarray(m.data, dtype=float),
+                np.full(len(cost_roles), -1.0))
+    return RunRecord(
+        path=path,
+        info=info,
+        rewards=np.array(col(T.REWARD, lambda m: m.data, 0.0), dtype=float),
+        actions=col(T.ACTION, lambda m: m.data, ""),
+        experts=col(T.EXPERT, lambda m: m.data, ""),
+        latencies=np.array(col(T.LATENCY, lambda m: m.data, 0.0), dtype=float),
+        blocks=np.array(col(T.BLOCKS, lambda m: list(m.data[:2]), [0, 0]), dtype=np.int64)
+        .reshape(n, 2),
+        belt_speed=np.array(col(T.BELT_SPEED, lambda m: m.data, np.nan), dtype=float),
+        expert_cost=np.array(costs, dtype=float).reshape(n, len(cost_roles)),
+        cost_roles=cost_roles,
+        clock_ns=np.array([t for t, _ in msgs[T.CLOCK]], dtype=np.int64),
+        decision_times_ns=np.array([t for t, _ in msgs[T.REWARD]], dtype=np.int64),
+        extra_topics={k: v for k, v in counts.items() if k not in wanted},
+    )

@@ -1,0 +1,50 @@
+"""Topic names and message types: one table shared by the runner's bags and the live bridge.
+
+All types are standard (std_msgs, sensor_msgs, rosgraph_msgs), so ``rosbag``, ``rostopic``
+and rqt read them without custom packages. Per decision, each ``PER_DECISION`` topic carries
+exactly one message, in decision order; offline analysis aligns them by index.
+"""
+
+from __future__ import annotations
+
+NAMESPACE = "/habitbench"
+
+CLOCK = "/clock"
+RUN_INFO = f"{NAMESPACE}/run_info"  # std_msgs/String, JSON: task, controller, case, seed, ...
+STATE = f"{NAMESPACE}/state"  # std_msgs/UInt8MultiArray: memories, modality-major
+ACTION = f"{NAMESPACE}/action"  # std_msgs/String: executed action name (DN, LC, PA)
+EXPERT = f"{NAMESPACE}/expert"  # std_msgs/String: role that chose the action
+LATENCY = f"{NAMESPACE}/decision_latency"  # std_msgs/Float64: sim seconds charged
+EXPERT_COST = f"{NAMESPACE}/expert_cost"  # std_msgs/Float64MultiArray: per role, −1 = idle
+PERCEPTION = f"{NAMESPACE}/perception"  # std_msgs/UInt8MultiArray: (p_bs, p_bt)
+REWARD = f"{NAMESPACE}/reward"  # std_msgs/Float64
+BLOCKS = f"{NAMESPACE}/blocks"  # std_msgs/UInt32MultiArray: cumulative (pushed, missed)
+BELT_SPEED = f"{NAMESPACE}/belt_speed"  # std_msgs/Float64: true belt speed, spaces/s
+BELT_ESTIMATE = f"{NAMESPACE}/belt_tracker"  # std_msgs/Float64MultiArray: (speed, variance)
+JOINT_STATES = "/joint_states"  # sensor_msgs/JointState
+IMAGE = f"{NAMESPACE}/camera/image_raw"  # sensor_msgs/Image (when the camera looks)
+CAMERA_INFO = f"{NAMESPACE}/camera/camera_info"  # sensor_msgs/CameraInfo
+ACTION_CMD = f"{NAMESPACE}/action_cmd"  # std_msgs/String: actions requested by a controller
+
+TYPES: dict[str, str] = {
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    RUN_INFO: "std_msgs/msg/String",
+    STATE: "std_msgs/msg/UInt8MultiArray",
+    ACTION: "std_msgs/msg/String",
+    EXPERT: "std_msgs/msg/String",
+    LATENCY: "std_msgs/msg/Float64",
+    EXPERT_COST: "std_msgs/msg/Float64MultiArray",
+    PERCEPTION: "std_msgs/msg/UInt8MultiArray",
+    REWARD: "std_msgs/msg/Float64",
+    BLOCKS: "std_msgs/msg/UInt32MultiArray",
+    BELT_SPEED: "std_msgs/msg/Float64",
+    BELT_ESTIMATE: "std_msgs/msg/Float64MultiArray",
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    IMAGE: "sensor_msgs/msg/Image",
+    CAMERA_INFO: "sensor_msgs/msg/CameraInfo",
+    ACTION_CMD: "std_msgs/msg/String",
+}
+
+#: topics with exactly one message per decision
+PER_DECISION = (STATE, ACTION, EXPERT, LATENCY, EXPERT_COST, PERCEPTION, REWARD, BLOCKS,
+                BELT_SPEED)
