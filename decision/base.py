@@ -197,6 +197,8 @@ class MetaController(ABC):
     name: ClassVar[str] = ""
     Params: ClassVar[type] = NoParams
     roles: ClassVar[dict[str, str]] = {"mf": "mf", "mb": "mb"}
+    #: task-level signals of the last step (e.g. ``belt_innovation``), set before ``decide``
+    signals: Mapping[str, float] = {}
 
     def __init__(self, experts: Mapping[str, Expert], params: Any, rng: np.random.Generator,
                  n_actions: int) -> None:

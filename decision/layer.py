@@ -87,10 +87,16 @@ class DecisionLayer:
     def state_id(self, key: Hashable) -> int:
         return self.states.id(key)
 
-    def decide(self, state_key: Hashable) -> Decision:
-        """Let the meta-controller choose, consulting experts; returns the charged decision."""
+    def decide(self, state_key: Hashable,
+               signals: Mapping[str, float] | None = None) -> Decision:
+        """Let the meta-controller choose, consulting experts; returns the charged decision.
+
+        ``signals`` are optional task-level observations beyond the state (e.g. the belt
+        tracker's innovation), offered to the meta-controller as ``meta.signals``.
+        """
         s = self.states.id(state_key)
         self._state = s
+        self.meta.signals = signals or {}
         self._consulted = {}
         try:
             with deadline(self.timeout_s):

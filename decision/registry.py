@@ -47,7 +47,9 @@ def load(group: str, name: str) -> type:
             raise PluginNotFound(f"unknown {kind} {name!r}; registered: {hint}")
         cls = _import(found[0].value, kind)
     if not (isinstance(cls, type) and issubclass(cls, base)):
-        raise PluginNotFound(f"{kind} {name!r} is not a subclass of {base.__module__}.{base.__name__}")
+        raise PluginNotFound(
+            f"{kind} {name!r} is not a subclass of {base.__module__}.{base.__name__}"
+        )
     return cls
 
 

@@ -168,6 +168,7 @@ class Run:
         bar = _progress(n, progress, f"{spec.controller} s{spec.seed}")
         task.reset(spec.seed)
         state = perception.reset(task.sim_time_ns)
+        signals: dict[str, float] = {}
         with BagRecorder(bag_path) as bag:
             bag.write(T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True)))
             bag.write(T.CLOCK, 0, Messages.clock(0))
@@ -176,13 +177,14 @@ class Run:
                     if i == shift:
                         task.set_parameter("belt_speed", spec.shift_speed)
                     t0 = task.sim_time_ns
-                    decision = layer.decide(state)
+                    decision = layer.decide(state, signals)
                     result = task.step(int(decision.action), decision.latency_s)
                     next_state = perception.observe(result)
                     layer.learn(state, int(decision.action), result.reward, next_state,
                                 result.terminal, decision)
                     consulted = decision.info.get("consulted", {})
                     planning += consulted.get("mb", 0.0)
+                    signals = result.info.get("signals", {})
                     rewards[i] = result.reward
                     latencies[i] = decision.latency_s
                     experts.append(decision.expert)

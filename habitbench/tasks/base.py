@@ -84,5 +84,5 @@ class Task(ABC):
         """Change a world parameter mid-run (e.g. the belt speed at a speed shift)."""
         raise KeyError(f"task {type(self).__name__} has no parameter {name!r}")
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources (physics clients, files)."""

@@ -306,7 +306,8 @@ class ReferenceConveyor(Task):
     def _update_missed(self, t_ns: int) -> None:
         # blocks j with x_j >= belt_length have left the belt (pushed or missed)
         d = self.belt.displacement(t_ns)
-        reached_end = math.floor((d - self.config.belt_length) / self.config.inter_block_distance) + 1
+        ibd = self.config.inter_block_distance
+        reached_end = math.floor((d - self.config.belt_length) / ibd) + 1
         while self._passed < reached_end:
             if self._pending_pushed and self._pending_pushed[0] == self._passed:
                 self._pending_pushed.popleft()

@@ -1,0 +1,70 @@
+"""``habitbench``: the command line. Each subcommand lives in ``habitbench/commands/``.
+
+User errors (bad options, bad config, used output directories, broken inputs) print one
+line, ``habitbench: error: ...``, and exit with status 2; nothing is overwritten.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+import habitbench
+from decision.errors import DecisionError
+from habitbench.errors import HabitbenchError, RunFailed
+
+#: subcommand modules, in the order ``--help`` lists them
+COMMANDS = ("run", "paper", "sweep", "compare", "analyze", "ros")
+
+EXIT_USAGE = 2
+EXIT_FAILED = 1
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2, like argparse but shorter
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="habitbench",
+        description="Habit learning benchmark: habitual (MF) and flexible (MB) experts, "
+        "meta-controllers that arbitrate between them, on a conveyor-belt pushing task "
+        "(reference or PyBullet backend), recorded to ROS 1 bags.",
+    )
+    parser.add_argument("--version", action="version", version=habitbench.__version__)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"habitbench.commands.{name.replace('-', '_')}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"habitbench.commands.{name}":
+                continue  # command not built yet in this checkout
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "handler", None):
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        return int(args.handler(args) or 0)
+    except RunFailed as exc:
+        print(f"habitbench: run failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except (HabitbenchError, DecisionError) as exc:
+        print(f"habitbench: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("habitbench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""One module per ``habitbench`` subcommand; each defines ``register(subparsers)``."""
