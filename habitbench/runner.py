@@ -231,9 +231,21 @@ class Run:
         bag.write(T.BLOCKS, t1, Messages.uint32_array(
             [stats.get("blocks_pushed", 0), stats.get("blocks_missed", 0)], "pushed,missed"))
         bag.write(T.BELT_SPEED, t1, Messages.float64(result.info.get("belt_speed", 0.0)))
-        for topic, t_ns, msg in result.info.get("messages", ()):
-            if topic != T.IMAGE or self.spec.camera_images:
-                bag.write(topic, t_ns, msg)
+        info = result.info
+        joints = info.get("joint_state")  # (names, position, velocity, effort)
+        if joints is not None:
+            bag.write(T.JOINT_STATES, t1, Messages.joint_state(t1, *joints))
+        image = info.get("image")  # RGB uint8 (H, W, 3), when the camera looked
+        if image is not None and self.spec.camera_images:
+            ts = result.sense_time_ns or t1
+            bag.write(T.IMAGE, ts, Messages.image(ts, image))
+            intrinsics = info.get("camera_intrinsics")  # (fx, fy, cx, cy)
+            if intrinsics is not None:
+                h, w = image.shape[:2]
+                bag.write(T.CAMERA_INFO, ts, Messages.camera_info(ts, w, h, intrinsics))
+        estimate = info.get("belt_estimate")  # (speed, variance) of the belt tracker
+        if estimate is not None:
+            bag.write(T.BELT_ESTIMATE, t1, Messages.float64_array(estimate, "speed,variance"))
         bag.write(T.CLOCK, t1, Messages.clock(t1))
 
 
