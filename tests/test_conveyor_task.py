@@ -1,0 +1,158 @@
+"""The reference conveyor task against its specification (SPEC §5, issue 2 item 3)."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from habitbench.errors import ConfigError
+from habitbench.tasks.conveyor import DN, LC, PA, ConveyorConfig, ReferenceConveyor
+
+OPTIMAL_RATE = 0.97 / 5  # one pushed block (1 − 0.03) every 5 decisions
+
+
+def mean_reward(cycle: tuple[int, ...], belt_speed: float = 8.0, warmup: int = 40,
+                window: int = 2000) -> float:
+    """Mean reward per decision of a cyclic policy, after a warm-up of whole cycles."""
+    task = ReferenceConveyor(ConveyorConfig(belt_speed=belt_speed))
+    k = len(cycle)
+    warmup += -warmup % k
+    window -= window % k
+    total = 0.0
+    for i in range(warmup + window):
+        r = task.step(cycle[i % k]).reward
+        if i >= warmup:
+            total += r
+    return total / window
+
+
+def rotations(cycle: tuple[int, ...]) -> list[tuple[int, ...]]:
+    return [cycle[i:] + cycle[:i] for i in range(len(cycle))]
+
+
+def test_phase_locked_dn4_pa_pushes_every_block_at_bs8() -> None:
+    best = max(rotations((DN, DN, DN, DN, PA)), key=mean_reward)
+    task = ReferenceConveyor()
+    for i in range(10):  # the belt starts empty: block 0 reaches C_a at 0.6875 s
+        task.step(best[i % 5])
+    before = task.stats()
+    pushes = rewards = 0
+    for i in range(10, 2510):
+        r = task.step(best[i % 5])
+        rewards += r.reward
+        pushes += best[i % 5] == PA
+    after = task.stats()
+    assert after["empty_pushes"] == before["empty_pushes"]
+    assert after["blocks_missed"] == 0
+    assert rewards == pytest.approx(0.97 * pushes)  # 0.97 per 5 decisions
+    assert mean_reward(best) == pytest.approx(OPTIMAL_RATE, abs=1e-9)
+
+
+def test_no_cyclic_policy_up_to_length_8_beats_dn4_pa() -> None:
+    """Exhaustive over {DN, PA}^k, k <= 8; LC is handled by the next test's dominance."""
+    rates = {c: mean_reward(c) for k in range(1, 9) for c in itertools.product((DN, PA), repeat=k)}
+    best = max(rates, key=rates.get)
+    assert rates[best] == pytest.approx(OPTIMAL_RATE, abs=1e-9)
+    assert set(best) == {DN, PA} and best.count(PA) * 5 == len(best)
+    # every cycle that is not a DN4-PA arrangement is strictly worse
+    others = [r for c, r in rates.items() if sorted(c) != sorted((DN,) * 4 * (len(c) // 5)
+                                                                   + (PA,) * (len(c) // 5))]
+    assert max(others) < OPTIMAL_RATE - 0.005
+
+
+def test_look_cam_only_costs_so_it_never_helps_a_cyclic_policy() -> None:
+    """LC has DN's duration and leaves the belt untouched: replacing it by DN gains 0.03."""
+    for k in range(1, 6):
+        for cycle in itertools.product((DN, LC, PA), repeat=k):
+            if LC not in cycle:
+                continue
+            plain = tuple(DN if a == LC else a for a in cycle)
+            a, b = ReferenceConveyor(), ReferenceConveyor()
+            for i in range(60):
+                ra, rb = a.step(cycle[i % k]), b.step(plain[i % k])
+                assert ra.end_ns == rb.end_ns
+                extra = 0.03 if cycle[i % k] == LC else 0.0
+                assert ra.reward == pytest.approx(rb.reward - extra, abs=1e-12)
+
+
+def test_dn_dn_pa_is_the_best_cycle_of_length_3_at_bs_13_2() -> None:
+    rates = {c: mean_reward(c, belt_speed=13.2, window=3000)
+             for c in itertools.product((DN, LC, PA), repeat=3)}
+    best = max(rates, key=rates.get)
+    assert sorted(best) == [DN, DN, PA]
+    assert rates[best] == pytest.approx(0.97 / 3, abs=2e-3)
+    runner_up = max(r for c, r in rates.items() if sorted(c) != [DN, DN, PA])
+    assert runner_up < rates[best] - 0.005
+
+
+def test_action_rewards_and_perceptions() -> None:
+    task = ReferenceConveyor()
+    r = task.step(DN)
+    assert (r.reward, r.perceptions, r.perceived) == (0.0, (0, 0), None)
+    r = task.step(LC)
+    assert r.reward == pytest.approx(-0.03) and r.perceived == 0
+    r = task.step(PA)  # nothing in C_a yet: the first block enters at t = 0
+    assert r.reward == pytest.approx(-0.03) and r.perceptions == (0, 0)
+
+
+def test_a_block_is_seen_in_c_c_then_pushed_in_c_a() -> None:
+    cfg = ConveyorConfig()
+    task = ReferenceConveyor(cfg)
+    # block 0 centre reaches C_c = [1.5, 2.5) at 0.1875 s and C_a = [5.5, 6.5) at 0.6875 s
+    seen_at = pushed_at = None
+    for _ in range(20):
+        r = task.step(LC if seen_at is None else PA)
+        if r.perceptions[0] and seen_at is None:
+            seen_at = r.sense_time_ns
+        if r.perceptions[1]:
+            pushed_at = r.sense_time_ns
+            assert r.reward == pytest.approx(0.97)
+            break
+    assert seen_at is not None and pushed_at is not None and pushed_at > seen_at
+    pos = task.belt.block_position(0, pushed_at)
+    assert cfg.arm_zone[0] <= pos < cfg.arm_zone[1]
+
+
+def test_unpushed_blocks_fall_in_the_bin_and_count_as_missed() -> None:
+    task = ReferenceConveyor()
+    while task.sim_time_ns < 10_000_000_000:
+        task.step(DN)
+    # blocks 0..k whose centre passed position 8 within 10 s at 8 spaces/s, every 4 spaces
+    expected = int((8.0 * task.sim_time_ns * 1e-9 - 8.0) // 4.0) + 1
+    assert task.stats()["blocks_missed"] == expected
+
+
+def test_decision_time_moves_the_belt_before_the_action() -> None:
+    task = ReferenceConveyor()
+    r = task.step(DN, decision_time_s=0.25)
+    assert r.action_start_ns - r.start_ns == 250_000_000
+    assert task.belt.displacement(task.sim_time_ns) == pytest.approx(8.0 * r.end_ns * 1e-9)
+
+
+def test_speed_change_keeps_the_belt_continuous() -> None:
+    task = ReferenceConveyor()
+    for _ in range(7):
+        task.step(DN)
+    d0 = task.belt.displacement(task.sim_time_ns)
+    task.set_parameter("belt_speed", 13.2)
+    r = task.step(DN)
+    assert task.belt.displacement(r.end_ns) == pytest.approx(d0 + 13.2 * (r.end_ns - r.start_ns)
+                                                            * 1e-9)
+
+
+@pytest.mark.parametrize("changes, word", [
+    ({"belt_speed": 0.0}, "belt_speed"),
+    ({"belt_speed": -8.0}, "belt_speed"),
+    ({"inter_block_distance": 0.0}, "inter_block_distance"),
+    ({"camera_zone": (6.0, 7.0)}, "upstream"),
+    ({"arm_zone": (7.5, 9.0)}, "arm_zone"),
+])
+def test_impossible_worlds_are_refused_by_name(changes: dict, word: str) -> None:
+    with pytest.raises(ConfigError, match=word):
+        ConveyorConfig(**changes)
+
+
+def test_invalid_action_is_refused() -> None:
+    with pytest.raises(ValueError, match="invalid conveyor action"):
+        ReferenceConveyor().step(3)

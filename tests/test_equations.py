@@ -1,0 +1,154 @@
+"""Eqs. (1)-(10) of Renaudo et al. (2014) against values computed by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from decision import timing as T
+from decision.base import build_params
+from decision.experts.flexible import FlexibleExpert, FlexibleParams, focus_size, visit_entropy
+from decision.experts.habitual import HabitualExpert, HabitualParams
+from decision.softmax import sample_index, softmax
+from decision.timing import TimeModel
+
+
+def make_mf(**kw: float) -> HabitualExpert:
+    p = build_params(HabitualParams, kw, "mf")
+    return HabitualExpert(3, p, np.random.default_rng(0), TimeModel())
+
+
+def make_mb(n_actions: int = 3, **kw: object) -> FlexibleExpert:
+    p = build_params(FlexibleParams, kw, "mb")
+    return FlexibleExpert(n_actions, p, np.random.default_rng(0), TimeModel())
+
+
+def test_mf_one_q_learning_update_matches_hand_computation() -> None:
+    mf = make_mf(alpha=0.1, gamma=0.9)
+    mf.w.ensure(2)
+    mf.w.data[0] = [0.0, 0.3, 0.0]
+    mf.w.data[1] = [0.2, 0.5, 0.1]
+    mf.learn(0, 1, 0.97, 1)
+    # δ = 0.97 + 0.9·max(0.2, 0.5, 0.1) − 0.3 = 1.12 ; W(0,1) = 0.3 + 0.1·1.12
+    assert mf.w.data[0, 1] == pytest.approx(0.412, abs=1e-12)
+    assert mf.last_delta == pytest.approx(1.12, abs=1e-12)
+    # only the experienced state-action value moves
+    assert list(mf.w.data[0, [0, 2]]) == [0.0, 0.0]
+    assert list(mf.w.data[1]) == [0.2, 0.5, 0.1]
+
+
+def test_mf_terminal_transition_drops_the_future() -> None:
+    mf = make_mf(alpha=0.5, gamma=0.9)
+    mf.w.ensure(2)
+    mf.w.data[1] = [10.0, 10.0, 10.0]
+    mf.learn(0, 2, 1.0, 1, terminal=True)
+    assert mf.w.data[0, 2] == pytest.approx(0.5)
+
+
+def test_mf_values_are_one_hot_weights_plus_bias() -> None:
+    mf = make_mf(bias=0.25)
+    mf.w.ensure(5)
+    mf.w.data[4] = [1.0, 2.0, 3.0]
+    assert list(mf.action_values(4)) == [1.25, 2.25, 3.25]
+    assert list(mf.action_values(7)) == [0.25, 0.25, 0.25]  # new states grow the input
+
+
+def test_mb_transition_and_reward_updates_eq5() -> None:
+    mb = make_mb(alpha=0.5)
+    mb.learn(0, 2, -0.03, 1)
+    assert mb.transition(0, 2) == {1: 0.5}  # 0 + 0.5·(1 − 0)
+    assert mb.reward(0, 2) == pytest.approx(-0.03)
+    mb.learn(0, 2, 0.97, 2)
+    # the observed successor: 0 + 0.5 ; the other decays: 0.5·(1 − 0.5)
+    assert mb.transition(0, 2) == {1: 0.25, 2: 0.5}
+    assert mb.reward(0, 2) == pytest.approx(0.97)  # the last reward obtained
+    mb.learn(0, 2, 0.97, 2)
+    assert mb.transition(0, 2) == {1: 0.125, 2: 0.75}  # 0.5 + 0.5·(1 − 0.5)
+
+
+def _cycle_model(backup: str) -> FlexibleExpert:
+    """3 states; action 0 cycles 0→1→2→0 with reward 1 on leaving 2; action 1 stays put."""
+    mb = make_mb(n_actions=2, alpha=1.0, gamma=0.5, backup=backup, focus=False,
+                 budget_s=10.0, tolerance=1e-13, max_sweeps=10_000)
+    for s in range(3):
+        mb.learn(s, 0, 1.0 if s == 2 else 0.0, (s + 1) % 3)
+        mb.learn(s, 1, 0.0, s)
+    return mb
+
+
+def test_mb_converged_plan_standard_backup() -> None:
+    mb = _cycle_model("standard")
+    plan = mb.plan(0)
+    assert plan["converged"] == 1.0
+    # V2 = 1 + γ³V2 -> 8/7 ; V1 = γV2 ; V0 = γV1 ; Q(s,1) = γV(s)
+    v = np.array([2 / 7, 4 / 7, 8 / 7])
+    np.testing.assert_allclose(mb.q.data[:3, 0], v, atol=1e-9)
+    np.testing.assert_allclose(mb.q.data[:3, 1], 0.5 * v, atol=1e-9)
+
+
+def test_mb_converged_plan_printed_backup_eq6() -> None:
+    mb = _cycle_model("printed")
+    mb.plan(0)
+    # Q(2,0) = max(1, γV0) = 1 ; Q(1,0) = max(0, γ·1) ; Q(0,0) = max(0, γ·0.5)
+    np.testing.assert_allclose(mb.q.data[:3, 0], [0.25, 0.5, 1.0], atol=1e-9)
+    np.testing.assert_allclose(mb.q.data[:3, 1], [0.125, 0.25, 0.5], atol=1e-9)
+
+
+def test_mb_planning_stops_at_budget_and_keeps_approximate_values() -> None:
+    mb = _cycle_model("standard")
+    full = mb.plan(0)["sweeps"]
+    # room for exactly one sweep of the 6 state-actions and 6 edges, from the cost constants
+    one_sweep = T.MB_SWEEP_S + 6 * T.MB_BACKUP_S + 6 * T.MB_EDGE_S
+    budget = T.MB_DECISION_S + 3 * T.MB_FOCUS_PER_STATE_S + 1.5 * one_sweep
+    tight = make_mb(n_actions=2, alpha=1.0, gamma=0.5, backup="standard", focus=False,
+                    budget_s=budget, tolerance=1e-13)
+    for s in range(3):
+        tight.learn(s, 0, 1.0 if s == 2 else 0.0, (s + 1) % 3)
+        tight.learn(s, 1, 0.0, s)
+    plan = tight.plan(0)
+    assert plan["sweeps"] == 1 < full
+    assert plan["converged"] == 0.0
+    assert plan["modelled_s"] <= budget
+    assert tight.q.data[2, 0] == pytest.approx(1.0)  # one sweep: R of (2, 0)
+
+
+def test_visit_entropy_ratio_and_focus_size_eqs7_to_10() -> None:
+    visits = np.array([8, 4, 2, 1, 1, 0, 0, 0], dtype=float)
+    # P = 1/2, 1/4, 1/8, 1/16, 1/16: H = 0.5·1 + 0.25·2 + 0.125·3 + 2·(1/16)·4 = 1.875 bits
+    assert visit_entropy(visits) == pytest.approx(1.875)
+    # R_c = 1.875 / log2(8) = 0.625 ; ω = 1/(1+e^-2) ; R_n = (1−ω) + ω·0.625 ; N = 8·R_n
+    omega = 1 / (1 + math.exp(-0.25 * 8))
+    r_n = (1 - omega) + omega * 0.625
+    assert r_n == pytest.approx(0.669701, abs=1e-6)
+    assert focus_size(visits, sigma=0.25) == math.ceil(8 * r_n) == 6
+    # a uniform distribution keeps every state, a single state is its own focus
+    assert focus_size(np.ones(10), sigma=0.25) == 10
+    assert focus_size(np.array([3.0]), sigma=0.25) == 1
+
+
+def test_focus_takes_most_visited_states_plus_current() -> None:
+    mb = make_mb(sigma=0.25)
+    mb._know(8)
+    mb.visits.data[:8] = [8, 4, 2, 1, 1, 0, 0, 0]
+    np.testing.assert_array_equal(mb.focus_states(0), [0, 1, 2, 3, 4, 5])
+    np.testing.assert_array_equal(mb.focus_states(7), [0, 1, 2, 3, 4, 5, 7])
+
+
+def test_softmax_is_stable_at_tiny_temperature_and_huge_values() -> None:
+    values = np.array([1000.0, -1000.0, 999.99])
+    with np.errstate(over="raise", invalid="raise"):
+        p = softmax(values, 0.01)
+    assert np.all(np.isfinite(p))
+    assert p.sum() == pytest.approx(1.0)
+    e = math.exp(-1.0)  # (999.99 − 1000)/0.01
+    np.testing.assert_allclose(p, [1 / (1 + e), 0.0, e / (1 + e)], atol=1e-12)
+
+
+def test_softmax_eq4_and_sampling() -> None:
+    p = softmax(np.array([0.0, math.log(3.0)]), 1.0)
+    np.testing.assert_allclose(p, [0.25, 0.75])
+    assert sample_index(p, 0.2) == 0 and sample_index(p, 0.3) == 1
+    with pytest.raises(ValueError):
+        softmax(np.zeros(2), 0.0)
