@@ -1,17 +1,34 @@
 """Running many runs: local processes by default, a Ray cluster on request.
 
-A job is a ``(RunSpec, run directory)`` pair. A directory whose ``summary.json`` says
-``"status": "ok"`` is a finished run and is skipped, so an interrupted batch resumes.
-Results come back in job order whatever the executor, so identical seeds give identical
-tables.
+A job is a ``(RunSpec, run directory)`` pair. Each job goes to a worker that
+
+1. reuses the run if its directory holds a finished one (``summary.json`` with
+   ``"status": "ok"``, written last and atomically by the runner) *and* its bag reads back;
+   a bag that does not read (truncated, corrupt) is named in a warning and the run redone;
+2. otherwise clears the directory and runs the spec;
+3. reads the bag back (:func:`habitbench.analysis.read_record`): all analysis uses bags.
+
+A run that raises is recorded as failed, with its message, in ``failed.json`` in its
+directory, and the other runs go on. Results come back in job order whatever the executor
+and the order of completion, so identical seeds give identical tables.
+
+Interrupts: on SIGINT or SIGTERM the parent stops handing out jobs, stops its workers and
+raises :class:`Interrupted`. Every finished run (a directory with its summary) stays intact;
+unfinished ones have no summary and are redone on the next call.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import signal
+import sys
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,48 +36,212 @@ from habitbench.errors import HabitbenchError
 from habitbench.runner import SUMMARY_NAME, RunSpec, run
 
 Job = tuple[RunSpec, Path]
+FAILED_NAME = "failed.json"
+EXECUTORS = ("local", "ray")
+
+
+class Interrupted(HabitbenchError):
+    """SIGINT/SIGTERM stopped a batch; finished runs are kept and a rerun completes it."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
+@dataclass
+class Outcome:
+    """What became of one job."""
+
+    run_dir: str
+    status: str  # "ok" or "failed"
+    reused: bool = False  # finished before this call, not recomputed
+    error: str = ""
+    warnings: list[str] = field(default_factory=list)
+    result: Any = None  # habitbench.analysis.RunResult when ok
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
 
 
 def finished_summary(run_dir: Path) -> dict[str, Any] | None:
     """The summary of a finished, successful run in ``run_dir``, else ``None``."""
     try:
-        summary = json.loads((run_dir / SUMMARY_NAME).read_text())
+        summary = json.loads((Path(run_dir) / SUMMARY_NAME).read_text())
     except (OSError, ValueError):
         return None
-    return summary if summary.get("status") == "ok" else None
+    return summary if isinstance(summary, dict) and summary.get("status") == "ok" else None
 
 
-def run_one(spec: RunSpec, run_dir: Path) -> dict[str, Any]:
-    """Run ``spec`` in ``run_dir`` (cleared first if it holds an unfinished run)."""
+def _record_failure(run_dir: Path, spec: RunSpec, error: str) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir / (FAILED_NAME + ".tmp")
+    tmp.write_text(json.dumps({"status": "failed", "error": error, "spec": spec.as_dict()},
+                              indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, run_dir / FAILED_NAME)
+
+
+def complete_job(spec: RunSpec, run_dir: Path | str) -> Outcome:
+    """Make sure ``run_dir`` holds the finished run of ``spec`` and read its bag.
+
+    Never raises for a failing run: the failure comes back in the outcome (and in
+    ``run_dir/failed.json``).
+    """
+    from habitbench.analysis import read_record
+    from ros1_bridge.bag import BagError
+
+    run_dir = Path(run_dir)
+    warnings: list[str] = []
+    if finished_summary(run_dir) is not None:
+        try:
+            return Outcome(str(run_dir), "ok", reused=True, result=read_record(run_dir))
+        except BagError as exc:
+            warnings.append(f"{exc}; the run is redone")
     if run_dir.exists():
         shutil.rmtree(run_dir)
     try:
-        return run(spec, run_dir)
-    except HabitbenchError as exc:
-        return {"status": "failed", "error": str(exc), "spec": spec.as_dict()}
+        run(spec, run_dir)
+        result = read_record(run_dir)
+    except Interrupted:
+        raise
+    except Exception as exc:  # noqa: BLE001 - any failure of one run is recorded, not fatal
+        error = f"{type(exc).__name__}: {exc}"
+        if not isinstance(exc, HabitbenchError | BagError):
+            error += " | " + traceback.format_exc(limit=3).strip().splitlines()[-2].strip()
+        _record_failure(run_dir, spec, error)
+        return Outcome(str(run_dir), "failed", error=error, warnings=warnings)
+    return Outcome(str(run_dir), "ok", warnings=warnings, result=result)
 
 
-def run_many(jobs: Sequence[Job], n_jobs: int = 1, progress: bool = False) -> list[dict]:
-    """Run every unfinished job on ``n_jobs`` local processes; summaries in job order."""
-    results: list[dict | None] = [finished_summary(d) for _, d in jobs]
-    todo = [i for i, r in enumerate(results) if r is None]
-    bar = None
-    if progress:
-        from tqdm import tqdm
+@contextmanager
+def _signals_raise() -> Iterator[None]:
+    """Turn SIGINT and SIGTERM into :class:`Interrupted` in this (the parent) process."""
 
-        bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), unit="run")
-    if n_jobs <= 1:
-        for i in todo:
-            results[i] = run_one(*jobs[i])
-            if bar is not None:
-                bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=n_jobs) as pool:
-            futures = {pool.submit(run_one, *jobs[i]): i for i in todo}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                if bar is not None:
-                    bar.update(1)
-    if bar is not None:
-        bar.close()
-    return [r for r in results if r is not None]
+    def handler(signum: int, frame: Any) -> None:
+        raise Interrupted(f"interrupted by {signal.Signals(signum).name}", signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _ignore_sigint() -> None:
+    """Worker initializer: the parent decides what an interrupt means (it stops workers)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True)
+
+
+def run_many(jobs: Sequence[Job], n_jobs: int = 1, progress: bool = False,
+             executor: str = "local", address: str | None = None, desc: str = "runs",
+             on_outcome: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+    """Complete every job; outcomes in job order.
+
+    Args:
+        jobs: ``(spec, run_dir)`` pairs; run directories must be distinct.
+        n_jobs: parallel workers (local processes, or Ray tasks in flight).
+        progress: show a tqdm bar over runs on stderr.
+        executor: ``local`` (process pool; ``n_jobs == 1`` runs in this process) or ``ray``.
+        address: Ray cluster address (``None``: start a local Ray instance).
+        on_outcome: called in the parent with each outcome as it arrives (any order).
+
+    Raises:
+        Interrupted: on SIGINT/SIGTERM, after stopping the workers.
+    """
+    if executor not in EXECUTORS:
+        raise HabitbenchError(f"unknown executor {executor!r}; choose {', '.join(EXECUTORS)}")
+    dirs = [str(d) for _, d in jobs]
+    if len(set(dirs)) != len(dirs):
+        raise HabitbenchError("two jobs share a run directory")
+    outcomes: list[Outcome | None] = [None] * len(jobs)
+    bar = _progress_bar(len(jobs), progress, desc)
+
+    def done(i: int, outcome: Outcome) -> None:
+        outcomes[i] = outcome
+        if on_outcome is not None:
+            on_outcome(outcome)
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        with _signals_raise():
+            if executor == "ray":
+                _run_ray(jobs, n_jobs, address, done)
+            elif n_jobs <= 1:
+                for i, (spec, run_dir) in enumerate(jobs):
+                    done(i, complete_job(spec, run_dir))
+            else:
+                _run_pool(jobs, n_jobs, done)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [o for o in outcomes if o is not None]
+
+
+def _run_pool(jobs: Sequence[Job], n_jobs: int, done: Callable[[int, Outcome], None]) -> None:
+    pool = ProcessPoolExecutor(max_workers=n_jobs, initializer=_ignore_sigint)
+    pending: dict[Future, int] = {}
+    try:
+        pending = {pool.submit(complete_job, *job): i for i, job in enumerate(jobs)}
+        while pending:
+            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                done(pending.pop(fut), fut.result())
+    except BaseException:
+        for fut in pending:
+            fut.cancel()
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()  # a run cut short has no summary: it is redone next time
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _run_ray(jobs: Sequence[Job], n_jobs: int, address: str | None,
+             done: Callable[[int, Outcome], None]) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise HabitbenchError("--executor ray needs ray: pip install 'habitbench[ray]'") from None
+    started = False
+    if not ray.is_initialized():
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
+                                  "configure_logging": False}
+        if address:
+            ray.init(address=address, **kwargs)
+        else:
+            ray.init(num_cpus=max(1, n_jobs), **kwargs)
+        started = True
+    remote = ray.remote(num_cpus=1, max_retries=0)(complete_job)
+    index: dict[Any, int] = {}
+    queue = list(enumerate(jobs))
+    try:
+        while queue or index:
+            while queue and len(index) < max(1, n_jobs):
+                i, (spec, run_dir) = queue.pop(0)
+                index[remote.remote(spec, str(run_dir))] = i
+            ready, _ = ray.wait(list(index), num_returns=1)
+            for ref in ready:
+                i = index.pop(ref)
+                try:
+                    outcome = ray.get(ref)
+                except Exception as exc:  # noqa: BLE001 - a lost worker fails one run only
+                    outcome = Outcome(str(jobs[i][1]), "failed",
+                                      error=f"ray: {type(exc).__name__}: {exc}")
+                done(i, outcome)
+    except BaseException:
+        for ref in index:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()

@@ -1,0 +1,190 @@
+"""``report.md``: tables and tests of the paper's findings, made from bags only.
+
+The text depends only on the runs and the protocol (no dates, no wall-clock times, fixed
+float formats), so under the modelled time model the same command writes the same bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from decision.experts.flexible import FlexibleParams
+from habitbench.analysis import (
+    ALIKE_MARGIN,
+    Finding,
+    RunResult,
+    describe,
+    evaluate_findings,
+    group_by,
+    metric,
+)
+from habitbench.plots import LABELS
+
+#: columns of the per-group tables: (summary key, header)
+COLUMNS: tuple[tuple[str, str], ...] = (
+    ("slope_last15", "slope_last15"),
+    ("slope_before_shift", "slope_before_shift"),
+    ("loss_at_shift", "loss_at_shift"),
+    ("blocks_pushed", "blocks pushed"),
+    ("deciding_share", "deciding share"),
+)
+
+#: MB settings the paper does not give, with the reason for our value
+UNSTATED_MB = {
+    "budget_s": "planning budget per decision; the paper bounds planning time without a value",
+    "sigma": "σ of Eq. (9); not given in the paper",
+    "tolerance": "convergence threshold of value iteration; not given",
+    "max_sweeps": "hard cap on sweeps; not given",
+    "warm_start": "planning starts from the previous Q; not stated",
+    "backup": "Eq. (6) as printed (SPEC §3)",
+    "focus": "focused planning, Eqs. (7)-(10), as in the paper",
+}
+
+
+def _p(p: float) -> str:
+    if math.isnan(p):
+        return "–"
+    return f"{p:.2e}" if p < 1e-3 else f"{p:.4f}"
+
+
+def _num(x: float, digits: int = 3) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def share_cell(runs: Sequence[RunResult]) -> str:
+    """Mean expert share over runs, e.g. ``mb 0.50, mf 0.50``."""
+    totals: dict[str, float] = {}
+    for r in runs:
+        for k, v in r.summary.get("expert_share", {}).items():
+            totals[k] = totals.get(k, 0.0) + float(v)
+    return ", ".join(f"{k} {v / len(runs):.3f}" for k, v in sorted(totals.items())) or "–"
+
+
+def metrics_table(groups: Mapping[str, Sequence[RunResult]]) -> list[str]:
+    """One row per group: mean ± sd [95 % CI] of each column, and the expert share."""
+    head = "| run | n | " + " | ".join(h for _, h in COLUMNS) + " | expert share |"
+    lines = [head, "|" + "---|" * (len(COLUMNS) + 3)]
+    for label, runs in groups.items():
+        cells = []
+        for key, _ in COLUMNS:
+            d = describe(metric(runs, key))
+            digits = 1 if key == "blocks_pushed" else (5 if key == "deciding_share" else 3)
+            cells.append(d.cell(digits))
+        lines.append(f"| {label} | {len(runs)} | " + " | ".join(cells)
+                     + f" | {share_cell(runs)} |")
+    return lines
+
+
+def findings_section(findings: Sequence[Finding]) -> list[str]:
+    lines = []
+    for f in findings:
+        verdict = "**reproduced**" if f.reproduced else "**not reproduced**"
+        lines += [f"### Finding {f.number}: {verdict} (intersection-union p = {_p(f.p_value)})",
+                  "", f"> {f.text}", "",
+                  "| claim | test | statistic | p | observed | holds |",
+                  "|---|---|---|---|---|---|"]
+        for c in f.claims:
+            lines.append(f"| {c.text} | {c.test} | {_num(c.statistic)} | {_p(c.p_value)} | "
+                         f"{c.detail} | {'yes' if c.holds else 'no'} |")
+        lines.append("")
+    return lines
+
+
+def by_controller_case(runs: Sequence[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
+    return group_by(runs, lambda r: (r.controller, r.case))
+
+
+def labelled(groups: Mapping[tuple[str, str], Sequence[RunResult]]) -> dict[str, list]:
+    return {f"{LABELS.get(c, c)} {case}": list(v) for (c, case), v in groups.items()}
+
+
+def differing_parameters(protocol: object) -> list[str]:
+    """The report's list of every setting that is not the paper's, with its reason."""
+    lines = ["| parameter | value here | paper | reason |", "|---|---|---|---|"]
+    for key, value in sorted(getattr(protocol, "sets", {}).items()):
+        lines.append(f"| `{key}` | {value} | (paper default) | set for this protocol "
+                     "(`--set`): an investigation, not the paper's setting |")
+    defaults = {f.name: f.default for f in dataclasses.fields(FlexibleParams)}
+    for name, why in UNSTATED_MB.items():
+        lines.append(f"| `mb.{name}` | {defaults[name]} | not given | {why} |")
+    if getattr(protocol, "time_model", "modelled") != "none":
+        lines.append(f"| time model | {protocol.time_model} | real time (ROS) | decision time "
+                     "charged to sim time (`decision/timing.py`); the paper's machine is "
+                     "unknown |")
+    if getattr(protocol, "decisions", 2500) != 2500 or getattr(protocol, "quick", False):
+        lines.append(f"| decisions | {protocol.decisions} | 2500 | --quick smoke protocol |")
+    lines.append("| action durations, zones | DN/LC 98.48 ms, PA 106.06 ms; C_c [1.5, 2.5), "
+                 "C_a [5.5, 6.5) | not given | chosen so the paper's optimal cycles hold "
+                 "(habitbench/tasks/conveyor.py) |")
+    return lines
+
+
+def write_report(result: object, path: Path, command: str | None,
+                 figures: Sequence[Path] = ()) -> Path:
+    """Write ``report.md`` for a :class:`habitbench.protocol.ProtocolResult`."""
+    p = result.protocol
+    paper_runs = result.phases.get("paper", [])
+    groups = by_controller_case(paper_runs)
+    lines = ["# habitbench: reproduction of Renaudo et al. (2014)", ""]
+    if command:
+        lines += ["Made by:", "", "```", command, "```", ""]
+    lines += [f"Backend `{p.backend}`, time model `{p.time_model}`, {p.seeds} seeds per "
+              f"evaluation group, {p.decisions} decisions per run, speed shift at decision "
+              f"{p.shift_decision} to BS = {p.shift_speed}; search: {p.search_seeds} seeds per "
+              f"grid point." + (" **Quick smoke protocol.**" if p.quick else ""), "",
+              f"Runs: {result.computed + result.reused} finished ({result.computed} computed "
+              f"now, {result.reused} reused), {len(result.failures)} failed.", ""]
+    if result.warnings:
+        lines += ["## Warnings", ""] + [f"- {w}" for w in result.warnings] + [""]
+    if result.failures:
+        lines += ["## Failed runs", ""] + [f"- `{d}`: {e}" for d, e in result.failures] + [""]
+    lines += ["## The paper's findings", "",
+              "Tests on the `paper`-parameter runs (Welch t-tests one-sided in the claimed "
+              "direction; spread by the Brown-Forsythe test; \"alike\" by two one-sided tests "
+              f"with a margin of ±{ALIKE_MARGIN} reward per decision; level 0.05; a finding is "
+              "reproduced when all its claims hold). `loss_at_shift` = slope of CR over the "
+              "15 % window just before the shift minus the slope over the same length just "
+              "after it.", ""]
+    lines += findings_section(evaluate_findings(groups))
+    lines += ["## Runs with the paper's parameters", "",
+              "MF: α=0.1, γ=0.9999, τ=0.05; MB: α=0.5, γ=0.5, τ=0.1; MB+MF: both, random "
+              "meta-controller (p_MB = 0.5). Cells: mean ± sd [95 % CI of the mean].", ""]
+    lines += metrics_table(labelled(groups)) + [""]
+    best_runs = result.phases.get("best", [])
+    if best_runs:
+        lines += ["## Runs with the best parameters of the search", ""]
+        for e, point in sorted(result.best_params.items()):
+            lines.append(f"- {LABELS.get(e, e)}: " + ", ".join(
+                f"{k}={v}" for k, v in sorted(point.items())))
+        lines += [""] + metrics_table(labelled(by_controller_case(best_runs))) + [""]
+    if result.search:
+        lines += ["## Parameter search (Regular case)", "",
+                  "Ranked by mean cumulative reward, then by its sd (lower first); top 5 and "
+                  "the paper's point.", ""]
+        from habitbench.protocol import PAPER_PARAMS, point_name
+
+        for expert, rows in sorted(result.search.items()):
+            paper_name = point_name(PAPER_PARAMS[expert]) if expert in PAPER_PARAMS else ""
+            lines += [f"### {LABELS.get(expert, expert)} ({len(rows)} points)", "",
+                      "| rank | parameters | runs | CR mean | CR sd | slope_last15 |",
+                      "|---|---|---|---|---|---|"]
+            for rank, row in enumerate(rows, 1):
+                name = point_name(row.point)
+                if rank <= 5 or name == paper_name:
+                    mark = " (paper)" if name == paper_name else ""
+                    lines.append(f"| {rank} | {name}{mark} | {row.runs} | {_num(row.cr_mean, 2)} "
+                                 f"| {_num(row.cr_sd, 2)} | {_num(row.slope_mean, 4)} |")
+            lines.append("")
+    lines += ["## Settings that differ from the paper or that it does not give", ""]
+    lines += differing_parameters(p) + [""]
+    if figures:
+        lines += ["## Figures", ""]
+        for f in figures:
+            rel = f.relative_to(path.parent) if f.is_relative_to(path.parent) else f
+            lines.append(f"![{f.stem}]({rel})")
+        lines.append("")
+    path.write_text("\n".join(lines))
+    return path
