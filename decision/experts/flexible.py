@@ -58,6 +58,9 @@ class FlexibleParams:
     max_sweeps: int = param(200, 1, None, doc="hard cap on sweeps per decision")
     warm_start: bool = param(True, doc="start planning from the previous Q (else from 0)")
     initial_value: float = param(0.0, doc="initial Q of new states")
+    cost_scale: float = param(1.0, 0.0, None, lo_open=True,
+                              doc="multiplies the modelled cost of MB's work (a slower machine "
+                              "or implementation); the budget still bounds it")
 
 
 def visit_entropy(visits: np.ndarray) -> float:
@@ -206,8 +209,9 @@ class FlexibleExpert(Expert):
         r = self.r.data[:n].reshape(-1)[sa_focus]
         if not prm.warm_start:
             q[sa_focus] = prm.initial_value
-        sweep_cost = MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src)
-        spent = MB_DECISION_S + MB_FOCUS_PER_STATE_S * n
+        scale = prm.cost_scale  # sensitivity studies: how slow may MB be (docs/paper.md)
+        sweep_cost = scale * (MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src))
+        spent = scale * (MB_DECISION_S + MB_FOCUS_PER_STATE_S * n)
         measured = self.time_model.bounds_in_measured_time
         t0 = self.time_model.now_ns() if measured else 0
         budget_ns = self.time_model.real_budget_ns(prm.budget_s) if measured else 0
