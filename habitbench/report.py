@@ -135,8 +135,8 @@ def write_report(result: object, path: Path, command: str | None,
               f"evaluation group, {p.decisions} decisions per run, speed shift at decision "
               f"{p.shift_decision} to BS = {p.shift_speed}; search: {p.search_seeds} seeds per "
               f"grid point." + (" **Quick smoke protocol.**" if p.quick else ""), "",
-              f"Runs: {result.computed + result.reused} finished ({result.computed} computed "
-              f"now, {result.reused} reused), {len(result.failures)} failed.", ""]
+              f"Runs: {result.computed + result.reused} finished, {len(result.failures)} "
+              "failed.", ""]
     if result.warnings:
         lines += ["## Warnings", ""] + [f"- {w}" for w in result.warnings] + [""]
     if result.failures:
