@@ -1,0 +1,148 @@
+"""Analysis from bags: statistics against hand-computed values, claims, figures, bag reading."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from habitbench import plots
+from habitbench.analysis import (
+    RunResult,
+    alike,
+    describe,
+    evaluate_findings,
+    find_bags,
+    greater,
+    mean_curve,
+    more_spread,
+    read_record,
+    read_records,
+)
+from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
+from habitbench.runner import RunSpec, run
+
+
+def fake(controller: str, case: str, **summary: float) -> RunResult:
+    """A result with the given summary fields (no bag needed for the statistics)."""
+    rewards = np.full(140, summary.get("slope_last15", 0.1))
+    return RunResult("x.bag", {"controller": controller, "case": case}, dict(summary),
+                     np.cumsum(rewards), np.full(2, summary.get("slope_last15", 0.1)))
+
+
+def test_describe_matches_hand_computed_t_interval():
+    d = describe([1.0, 2.0, 3.0, 4.0])
+    sd = math.sqrt(5 / 3)  # sample sd of 1..4
+    half = 3.182446305284263 * sd / 2  # t(0.975, 3) * sd / sqrt(4)
+    assert d.n == 4 and d.mean == pytest.approx(2.5)
+    assert d.sd == pytest.approx(sd)
+    assert (d.ci_low, d.ci_high) == pytest.approx((2.5 - half, 2.5 + half))
+    assert describe([float("nan"), 1.0]).n == 1
+    assert describe([]).n == 0 and describe([]).cell() == "–"
+
+
+def test_claims_go_the_claimed_way():
+    rng = np.random.default_rng(0)
+    hi, lo = 0.18 + 0.002 * rng.standard_normal(20), 0.10 + 0.002 * rng.standard_normal(20)
+    assert greater(hi, lo, "").holds and greater(hi, lo, "").p_value < 1e-10
+    assert not greater(lo, hi, "").holds and greater(lo, hi, "").p_value > 0.99
+    # a > 2·b: 0.18 is not more than twice 0.10
+    assert not greater(hi, lo, "", b_factor=2.0).holds
+    wide, narrow = 0.15 + 0.03 * rng.standard_normal(20), 0.15 + 0.003 * rng.standard_normal(20)
+    assert more_spread(wide, narrow, "").holds
+    assert not more_spread(narrow, wide, "").holds
+    assert alike(hi, hi + 0.001, "", margin=0.01).holds
+    assert not alike(hi, lo, "", margin=0.01).holds
+
+
+def test_findings_reproduced_on_runs_that_behave_like_the_paper():
+    rng = np.random.default_rng(1)
+    runs = []
+    for _ in range(10):
+        e = rng.standard_normal(4)
+        runs += [
+            fake("mf", "regular", slope_last15=0.18 + 0.02 * e[0]),
+            fake("mb", "regular", slope_last15=0.12 + 0.004 * e[1]),
+            fake("random", "regular", slope_last15=0.15 + 0.004 * e[2]),
+            fake("mf", "speed-shift", slope_last15=0.15 + 0.002 * e[3],
+                 loss_at_shift=0.08 + 0.005 * e[0]),
+            fake("mb", "speed-shift", slope_last15=0.15 + 0.002 * e[2],
+                 loss_at_shift=0.01 + 0.005 * e[1]),
+            fake("random", "speed-shift", slope_last15=0.17, loss_at_shift=0.0 + 0.002 * e[3]),
+        ]
+    groups: dict = {}
+    for r in runs:
+        groups.setdefault((r.controller, r.case), []).append(r)
+    findings = evaluate_findings(groups)
+    assert [f.reproduced for f in findings] == [True, True, True]
+    assert all(f.p_value < 0.05 for f in findings)
+    # swap MF and MB in the Regular case: finding 1 fails, finding 3 fails too
+    groups[("mf", "regular")], groups[("mb", "regular")] = (groups[("mb", "regular")],
+                                                            groups[("mf", "regular")])
+    f1, _, f3 = evaluate_findings(groups)
+    assert not f1.reproduced and not f3.reproduced and f1.p_value > 0.5
+
+
+def test_search_ranking_by_mean_then_sd():
+    rows = [SearchRow("mf", {"a": 1}, 10.0, 2.0, 0.1, 5), SearchRow("mf", {"a": 2}, 12.0, 9.0,
+            0.1, 5), SearchRow("mf", {"a": 3}, 12.0, 1.0, 0.1, 5),
+            SearchRow("mf", {"a": 4}, math.nan, math.nan, math.nan, 0)]
+    assert [r.point["a"] for r in rank_search(rows)["mf"]] == [3, 2, 1, 4]
+    assert grid_points({"b": [1, 2], "a": [0.5]}) == [{"a": 0.5, "b": 1}, {"a": 0.5, "b": 2}]
+    assert point_name({"tau": 0.05, "alpha": 0.1}) == "alpha=0.1,tau=0.05"
+
+
+def test_mean_curve_band():
+    mean, low, high = mean_curve([np.array([0.0, 1.0, 2.0]), np.array([2.0, 3.0, 4.0, 9.0])])
+    assert mean.tolist() == [1.0, 2.0, 3.0]  # truncated to the shortest
+    half = 12.706204736174707 * math.sqrt(2.0) / math.sqrt(2)  # t(0.975,1)·sd/√n
+    assert (high - mean) == pytest.approx([half] * 3)
+    assert (mean - low) == pytest.approx([half] * 3)
+
+
+@pytest.fixture(scope="module")
+def shift_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("an") / "run"
+    spec = RunSpec(controller="random", case="speed-shift", decisions=160, seed=3,
+                   shift_decision=80)
+    run(spec, out)
+    return out
+
+
+def test_metrics_from_the_bag_equal_the_runners_summary(shift_run):
+    summary = json.loads((shift_run / "summary.json").read_text())
+    rec = read_record(shift_run)
+    for key in ("decisions", "cumulative_reward", "slope_last15", "blocks_pushed",
+                "blocks_missed", "slope_before_shift", "slope_after_shift", "loss_at_shift",
+                "deciding_time_s", "planning_time_s", "expert_share", "sim_time_s"):
+        assert rec.summary[key] == pytest.approx(summary[key]), key
+    assert rec.controller == "random" and rec.case == "speed-shift"
+    assert len(rec.cumulative) == 160 and len(rec.slopes) == 160 // 70
+
+
+def test_unreadable_bags_are_warnings_naming_the_file(shift_run, tmp_path):
+    bad = tmp_path / "bad" / "run.bag"
+    bad.parent.mkdir()
+    bad.write_bytes((shift_run / "run.bag").read_bytes()[:5000])  # truncated
+    junk = tmp_path / "junk.bag"
+    junk.write_bytes(b"not a bag at all")
+    assert find_bags([tmp_path]) == [bad, junk]
+    results, warnings = read_records([shift_run, tmp_path])
+    assert len(results) == 1
+    assert len(warnings) == 2 and any(str(bad) in w for w in warnings)
+    assert any(str(junk) in w for w in warnings)
+
+
+def test_figures_are_byte_identical_for_identical_runs(shift_run, tmp_path):
+    rec = read_record(shift_run)
+    groups = {("mf", "regular"): [rec, rec], ("mb", "regular"): [rec],
+              ("random", "speed-shift"): [rec, rec]}
+    a = plots.paper_figures(groups, tmp_path / "a", 80)
+    b = plots.paper_figures(groups, tmp_path / "b", 80)
+    assert [p.name for p in a] == ["fig4a_slope_histogram.png", "fig4b_slope_over_time.png",
+                                   "fig5a_cr_regular.png", "fig5b_cr_speed_shift.png"]
+    for pa, pb in zip(a, b, strict=True):
+        assert pa.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert pa.read_bytes() == pb.read_bytes()
