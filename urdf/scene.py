@@ -5,14 +5,18 @@ is *radial* to the robot: it runs along +x, so a shoulder-pan sweep moves the pu
 it (tangentially, along y). Belt position ``p`` (in spaces) is at
 ``x = BELT_START_X + p * SPACE_M``; the belt's top surface is at ``z = BELT_TOP_Z``.
 
-Why the pusher is ``PUSHER_WIDTH`` wide along the belt: a block is "in" C_a when its centre is
-in a one-space interval at the PushArm midpoint, when the pusher crosses the belt centreline.
-While the pusher crosses the cube's width (for ``(CUBE_SIZE + PUSHER_THICKNESS) / v_pusher``
-seconds) the cube moves on by ``v_belt`` times that time, so the contact window measured at
-the midpoint is ``CUBE_SIZE + PUSHER_WIDTH + (v_belt / v_pusher) * (CUBE_SIZE +
-PUSHER_THICKNESS)``. The push controller scales the sweep speed with the belt speed (full joint
-speed, pi rad/s, at ``SWEEP_REFERENCE_SPEED``), so ``v_belt / v_pusher`` is the constant
-``BELT_TO_PUSHER_SPEED`` and the window is exactly one space.
+Why the pusher is ``PUSHER_WIDTH`` wide along the belt, and where it crosses: a block is "in"
+C_a when its centre is in a one-space interval at the PushArm midpoint. The paddle's face
+(normal along the sweep) meets a cube's side when their footprints overlap along the belt,
+i.e. when ``|x_cube - x_paddle| < (CUBE_SIZE + PUSHER_WIDTH) / 2`` = half a space at that
+instant. The face meets the cube half a crossing time, ``(CUBE_SIZE + PUSHER_THICKNESS) / (2
+v_pusher)``, before the paddle's centre crosses the belt's centreline (the midpoint), when the
+cube is ``PUSH_LEAD_M`` upstream of its midpoint place; so the paddle crosses the belt that
+much upstream of C_a's centre. The push controller scales the sweep speed with the belt speed
+(pi rad/s at ``SWEEP_REFERENCE_SPEED``), which keeps ``v_belt / v_pusher`` and therefore
+``PUSH_LEAD_M`` constant. A cube just upstream of the window runs into the paddle's narrow
+side instead of being met by its face: it is bumped, not pushed, and the face-contact sensor
+does not report it (see ``bullet_sim.arm.PusherArm.face_contact``).
 """
 
 from __future__ import annotations
@@ -28,14 +32,19 @@ BELT_UPSTREAM_MARGIN = 0.03  # belt surface before position 0, so a new cube is 
 BELT_TOP_Z = 0.05
 BELT_START_X = 0.25
 ARM_ZONE_CENTRE = 6.0  # spaces (centre of the default C_a = [5.5, 6.5))
-PUSH_RADIUS = BELT_START_X + ARM_ZONE_CENTRE * SPACE_M  # pusher distance from the pan axis, m
 SWEEP_REFERENCE_SPEED = 13.2  # belt speed (spaces/s) at which the pan sweeps at pi rad/s
-BELT_TO_PUSHER_SPEED = SWEEP_REFERENCE_SPEED * SPACE_M / (math.pi * PUSH_RADIUS)
 PUSHER_THICKNESS = 0.004  # along the sweep (y)
+_NOMINAL_RADIUS = BELT_START_X + ARM_ZONE_CENTRE * SPACE_M
+BELT_TO_PUSHER_SPEED = SWEEP_REFERENCE_SPEED * SPACE_M / (math.pi * _NOMINAL_RADIUS)
+#: how far upstream of C_a's centre the paddle crosses the belt: the face meets a cube half a
+#: crossing time before the midpoint, when the cube is this much upstream of its midpoint place
+PUSH_LEAD_M = BELT_TO_PUSHER_SPEED * (CUBE_SIZE + PUSHER_THICKNESS) / 2
 PUSHER_LENGTH = 0.06  # along the tool axis (down in the push pose)
 PUSHER_CLEARANCE = 0.003  # gap between the pusher's lower edge and the belt surface
 PUSHER_MASS = 0.15
-PUSHER_WIDTH = SPACE_M - CUBE_SIZE - BELT_TO_PUSHER_SPEED * (CUBE_SIZE + PUSHER_THICKNESS)
+#: face contact iff |x_cube - x_paddle| < one space / 2, plus what discrete contact detection
+#: loses at the corners (measured: the window was 0.04-0.06 space short at 240 Hz)
+PUSHER_WIDTH = SPACE_M - CUBE_SIZE + 0.0027
 FLANGE_Z = BELT_TOP_Z + PUSHER_CLEARANCE + PUSHER_LENGTH  # flange height in the push pose
 BIN_LENGTH = 0.12  # the bin after the belt's end, along x
 BIN_DEPTH = 0.04

@@ -1,0 +1,141 @@
+"""The UR5 with its pusher paddle: push pose, sweeps across the belt, contact sensing.
+
+The belt runs radially (+x) from the robot, so a rotation of ``shoulder_pan_joint`` moves
+the paddle tangentially, across the belt. The arm rests on one side of the belt (paddle at
+``y = ±rest_offset``) and each PushArm sweeps it to the other side: one sweep per push, no
+return stroke. The sweep is a position-controlled move of the pan joint with its speed
+clamped to ``omega`` (<= the joint's pi rad/s limit) and its torque to the joint's 150 N·m.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from bullet_sim.client import PhysicsClient
+from bullet_sim.errors import WorldError
+from urdf import scene
+from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT, forward_kinematics
+
+TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)  # flange z down, flange x along the belt (+x)
+#: elbow-up seed for the push pose's inverse kinematics
+IK_SEED = (0.2, -2.3, -1.3, 2.1, -math.pi / 2, 1.77)
+PAN_GAIN = 1.0  # position gain of the pan motor: speed-clamped until ~omega*dt from target
+HOLD_GAIN = 0.3
+NONE, SIDE, FACE = 0, 1, 2  # kinds of pusher contact
+
+
+class PusherArm:
+    """Joint control and sensing of the arm; it never decides when to push."""
+
+    def __init__(self, client: PhysicsClient, urdf_file: str, push_x: float) -> None:
+        self.client = client
+        b = client.bullet
+        self.body = client.load_urdf(urdf_file, fixed=True)
+        names = [b.getJointInfo(self.body, j)[1].decode() for j in range(b.getNumJoints(self.body))]
+        links = [b.getJointInfo(self.body, j)[12].decode() for j in range(b.getNumJoints(self.body))]
+        try:
+            self.joints = [names.index(n) for n in JOINT_NAMES]
+            self.pusher_link = links.index("pusher")
+            self.flange_link = links.index("tool0")
+        except ValueError as exc:
+            raise WorldError(f"arm URDF {urdf_file} lacks a UR5 joint or link: {exc}") from None
+        for j in range(-1, b.getNumJoints(self.body)):
+            b.changeDynamics(self.body, j, linearDamping=0.0, angularDamping=0.0)
+        self.push_radius = push_x
+        self.centre_pose = self._solve_push_pose(push_x)
+        self.side = 1  # +1: paddle rests at +y; each sweep flips it
+        self.rest_offset = 0.05
+        self.omega = VELOCITY_LIMIT
+        self._pan_target = 0.0
+
+    # -- geometry -------------------------------------------------------------------
+    def _solve_push_pose(self, push_x: float) -> np.ndarray:
+        b = self.client.bullet
+        for j, q in zip(self.joints, IK_SEED, strict=True):
+            b.resetJointState(self.body, j, q)
+        target = (push_x, 0.0, scene.FLANGE_Z)
+        q = b.calculateInverseKinematics(self.body, self.flange_link, target, TOOL_DOWN,
+                                         restPoses=list(IK_SEED), maxNumIterations=1000,
+                                         residualThreshold=1e-10)
+        q = np.array([(v + math.pi) % (2 * math.pi) - math.pi for v in q[:6]])
+        err = np.abs(forward_kinematics(q)[:3, 3] - np.array(target)).max()
+        if err > 1e-4:
+            raise WorldError(f"the arm cannot reach the push point {target} (IK error {err:.2g} m)")
+        return q
+
+    def pan_for_offset(self, y: float) -> float:
+        """Pan angle that puts the paddle at lateral offset ``y`` (m) on the push circle."""
+        return float(self.centre_pose[0] + math.atan2(y, self.push_radius))
+
+    # -- commands -------------------------------------------------------------------
+    def place_at_rest(self, side: int, rest_offset: float) -> None:
+        """Teleport to the rest pose on ``side`` at zero velocity, motors holding it."""
+        b = self.client.bullet
+        self.side = side
+        self.rest_offset = rest_offset
+        q = self.centre_pose.copy()
+        q[0] = self.pan_for_offset(side * rest_offset)
+        for j, v in zip(self.joints, q, strict=True):
+            b.resetJointState(self.body, j, float(v), 0.0)
+        self._pan_target = float(q[0])
+        b.setJointMotorControlArray(self.body, self.joints, b.POSITION_CONTROL,
+                                    targetPositions=list(q), forces=list(EFFORT_LIMITS),
+                                    positionGains=[HOLD_GAIN] * 6)
+        self._command_pan(q[0], VELOCITY_LIMIT)
+
+    def _command_pan(self, target: float, max_velocity: float) -> None:
+        self._pan_target = target
+        self.client.bullet.setJointMotorControl2(
+            self.body, self.joints[0], self.client.bullet.POSITION_CONTROL,
+            targetPosition=target, force=EFFORT_LIMITS[0], maxVelocity=max_velocity,
+            positionGain=PAN_GAIN)
+
+    def start_sweep(self, omega: float, rest_offset: float) -> None:
+        """Sweep to the other side at up to ``omega`` rad/s; rest there ``rest_offset`` out."""
+        self.side = -self.side
+        self.omega = omega
+        self.rest_offset = rest_offset
+        self._command_pan(self.pan_for_offset(self.side * rest_offset), omega)
+
+    def move_rest(self, rest_offset: float) -> None:
+        """Move (really, at joint speed) to a new rest offset on the current side."""
+        self.rest_offset = rest_offset
+        self._command_pan(self.pan_for_offset(self.side * rest_offset), VELOCITY_LIMIT)
+
+    # -- sensing ----------------------------------------------------------------------
+    def pusher_position(self) -> tuple[float, float, float]:
+        return self.client.bullet.getLinkState(self.body, self.pusher_link)[0]
+
+    def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
+        states = self.client.bullet.getJointStates(self.body, self.joints)
+        return (JOINT_NAMES, [s[0] for s in states], [s[1] for s in states],
+                [s[3] for s in states])
+
+    def settled(self, tol_rad: float = 1e-3, tol_rad_s: float = 1e-2) -> bool:
+        """At rest on the pan target (every joint slower than ``tol_rad_s``)."""
+        states = self.client.bullet.getJointStates(self.body, self.joints)
+        if abs(states[0][0] - self._pan_target) > tol_rad:
+            return False
+        return all(abs(s[1]) < tol_rad_s for s in states)
+
+    def contact(self, body: int) -> int:
+        """How the pusher pressed on ``body`` in the last step: ``NONE``, ``SIDE`` or ``FACE``.
+
+        A contact presses when it penetrates or carries a normal force. It is a ``FACE``
+        contact (the one the paddle's force sensor measures) when its normal lies within 45
+        degrees of the sweep direction (the paddle's y axis); a cube that runs into the
+        paddle's narrow side along the belt is a ``SIDE`` contact.
+        """
+        points = self.client.bullet.getContactPoints(self.body, body, self.pusher_link)
+        if not points:
+            return NONE
+        kind = NONE
+        for c in points:
+            if c[8] <= 0.0 or c[9] > 0.0:
+                nx, ny = c[7][0], c[7][1]
+                if abs(ny) >= abs(nx):
+                    return FACE
+                kind = SIDE
+        return kind

@@ -1,0 +1,103 @@
+"""The synthetic camera over zone C_c: TinyRenderer images and block detection from them.
+
+A pinhole camera ``CAMERA_HEIGHT`` above the belt looks straight down at the centre of C_c;
+image columns run along the belt (+x). Blocks are found in the segmentation mask (which body
+each pixel shows). A cube seen off the optical axis shows one side face as well as its top
+face, so its centre is recovered from the *outer* edge of its silhouette (the edge farther
+from the axis, which always belongs to the top face, at a known depth), or from both edges
+when the cube straddles the axis. A cube cut by the image border is not detected (its centre
+is then more than half a space outside C_c anyway).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+
+from bullet_sim.client import PhysicsClient
+from urdf import scene
+
+RASTER_BIAS_PX = 1.0
+
+
+@dataclass(frozen=True)
+class Detection:
+    body: int
+    x: float  # world x of the cube centre, m
+
+
+class ZoneCamera:
+    """Renders the camera zone on demand (only when an action looks)."""
+
+    def __init__(self, client: PhysicsClient, centre_x: float, half_span_m: float,
+                 width_px: int = 64, height_px: int = 32) -> None:
+        self.client = client
+        self.width, self.height = width_px, height_px
+        self.centre_x = centre_x
+        b = client.bullet
+        eye_z = scene.BELT_TOP_Z + scene.CAMERA_HEIGHT
+        self.view = b.computeViewMatrix((centre_x, 0.0, eye_z), (centre_x, 0.0, scene.BELT_TOP_Z),
+                                        (0.0, 1.0, 0.0))
+        tan_h = half_span_m / scene.CAMERA_HEIGHT
+        tan_v = tan_h * height_px / width_px
+        self.projection = b.computeProjectionMatrixFOV(
+            math.degrees(2 * math.atan(tan_v)), width_px / height_px, 0.05, 2.0)
+        self.fx = (width_px / 2) / tan_h
+        self.fy = (height_px / 2) / tan_v
+        self.top_depth = scene.CAMERA_HEIGHT - scene.CUBE_SIZE  # camera to the cubes' top face
+        self.frames = 0
+
+    @property
+    def intrinsics(self) -> tuple[float, float, float, float]:
+        """(fx, fy, cx, cy) in pixels, ROS convention (pixel centres at integers)."""
+        return (self.fx, self.fy, (self.width - 1) / 2, (self.height - 1) / 2)
+
+    def capture(self) -> tuple[np.ndarray, np.ndarray]:
+        """(RGB uint8 (H, W, 3), segmentation mask (H, W) of body ids)."""
+        b = self.client.bullet
+        _, _, rgba, _, seg = b.getCameraImage(self.width, self.height, self.view,
+                                              self.projection, shadow=0,
+                                              renderer=b.ER_TINY_RENDERER)
+        self.frames += 1
+        rgb = np.ascontiguousarray(np.reshape(rgba, (self.height, self.width, 4))[:, :, :3],
+                                   dtype=np.uint8)
+        return rgb, np.reshape(seg, (self.height, self.width))
+
+    def _column_to_x(self, column_edge: float) -> float:
+        """World x on the cubes' top plane of a column boundary (0 = left image border)."""
+        return self.centre_x + (column_edge - self.width / 2) / self.fx * self.top_depth
+
+    def detect(self, seg: np.ndarray, bodies: Iterable[int], rng: np.random.Generator | None = None,
+               edge_noise_px: float = 0.0, miss_probability: float = 0.0) -> list[Detection]:
+        """Cubes (among ``bodies``) fully inside the image, with their centre's world x."""
+        half = scene.CUBE_SIZE / 2
+        out = []
+        present = np.unique(seg)
+        for body in bodies:
+            if body not in present:
+                continue
+            cols = np.flatnonzero((seg == body).any(axis=0))
+            lo, hi = int(cols[0]), int(cols[-1])
+            if lo == 0 or hi == self.width - 1:
+                continue  # cut by the image border
+            # silhouette edges in column units; TinyRenderer rasterizes a silhouette one
+            # pixel to the right of the ideal pinhole projection on average (measured:
+            # bias +1.0 px, spread +-1 px), so the edges are shifted back by one pixel
+            left, right = float(lo) - RASTER_BIAS_PX, float(hi + 1) - RASTER_BIAS_PX
+            if rng is not None and edge_noise_px > 0:
+                left += rng.normal(0.0, edge_noise_px)
+                right += rng.normal(0.0, edge_noise_px)
+            if rng is not None and miss_probability > 0 and rng.random() < miss_probability:
+                continue
+            x_left, x_right = self._column_to_x(left), self._column_to_x(right)
+            if x_left > self.centre_x:  # right of the axis: the right edge is the top face's
+                x = x_right - half
+            elif x_right < self.centre_x:
+                x = x_left + half
+            else:
+                x = (x_left + x_right) / 2
+            out.append(Detection(body, x))
+        return out

@@ -1,0 +1,85 @@
+"""The facade that owns one PyBullet physics client.
+
+Every world holds its own ``PhysicsClient`` in DIRECT mode (headless), so several worlds in
+one process never share state: bodies, time step and snapshots belong to one client. The
+arm, camera and belt receive the facade and use its ``bullet`` handle (a
+``pybullet_utils.bullet_client.BulletClient``, which binds every call to this client).
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from bullet_sim.errors import UrdfError
+
+GRAVITY = -9.81
+
+
+def check_urdf_file(path: str | Path) -> Path:
+    """Refuse a missing or malformed URDF with an error naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise UrdfError(f"URDF file {path} does not exist")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise UrdfError(f"URDF file {path} is malformed XML: {exc}") from None
+    if root.tag != "robot" or root.find("link") is None:
+        raise UrdfError(f"URDF file {path} has no <robot> with at least one <link>")
+    return path
+
+
+class PhysicsClient:
+    """One headless PyBullet client with the project's deterministic settings."""
+
+    def __init__(self, time_step_s: float, solver_iterations: int = 30) -> None:
+        self.bullet = BulletClient(connection_mode=pybullet.DIRECT)
+        self.time_step_s = time_step_s
+        self.bullet.setPhysicsEngineParameter(
+            fixedTimeStep=time_step_s, numSubSteps=0, numSolverIterations=solver_iterations,
+            deterministicOverlappingPairs=1)
+        self.bullet.setGravity(0.0, 0.0, GRAVITY)
+        self.steps = 0  # stepSimulation calls, for benchmarks
+
+    def load_urdf(self, path: str | Path, position: Sequence[float] = (0.0, 0.0, 0.0),
+                  orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0), *, fixed: bool = False,
+                  maximal: bool = False) -> int:
+        """Load a URDF (checked first) and return its body id."""
+        path = check_urdf_file(path)
+        flags = pybullet.URDF_USE_INERTIA_FROM_FILE
+        try:
+            return self.bullet.loadURDF(str(path), list(position), list(orientation),
+                                        useFixedBase=fixed, useMaximalCoordinates=maximal,
+                                        flags=flags)
+        except pybullet.error as exc:
+            raise UrdfError(f"PyBullet cannot load URDF file {path}: {exc}") from None
+
+    def step(self) -> None:
+        self.bullet.stepSimulation()
+        self.steps += 1
+
+    def step_for(self, seconds: float) -> None:
+        """One step of a different length (to land exactly on an instant), then back."""
+        self.bullet.setPhysicsEngineParameter(fixedTimeStep=seconds)
+        self.bullet.stepSimulation()
+        self.bullet.setPhysicsEngineParameter(fixedTimeStep=self.time_step_s)
+        self.steps += 1
+
+    def save_state(self) -> int:
+        return self.bullet.saveState()
+
+    def restore_state(self, state_id: int) -> None:
+        self.bullet.restoreState(stateId=state_id)
+
+    def close(self) -> None:
+        if self.bullet is not None:
+            try:
+                self.bullet.disconnect()
+            except pybullet.error:
+                pass
+            self.bullet = None  # type: ignore[assignment]

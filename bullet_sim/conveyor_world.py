@@ -1,0 +1,487 @@
+"""The conveyor task in PyBullet: a UR5 pushes cubes off a belt that a camera watches.
+
+It implements :class:`habitbench.tasks.base.Task` exactly like the reference
+(:class:`habitbench.tasks.conveyor.ReferenceConveyor`, the executable specification): same
+actions, modalities, durations, sensing instants and counters. The block *lattice* (where
+cube ``j`` is at time ``t``) comes from the reference's :class:`BeltKinematics`; what the robot
+perceives and earns is physical:
+
+* **LookCam**: at the action midpoint the camera renders C_c (TinyRenderer) and blocks are
+  detected from the segmentation mask (:mod:`bullet_sim.camera`); ``p_bs`` = a detected
+  cube centre lies in C_c.
+* **PushArm**: the pan joint sweeps the paddle across the belt so that it crosses the belt's
+  centreline at the action midpoint (:mod:`bullet_sim.arm`). A cube is *touched* when
+  ``getContactPoints`` reports the paddle pressing on it; ``p_bt`` = a cube was touched; the
+  reward is ``-cost + push_reward`` per touched cube that has physically left the belt by the
+  end of the action.
+
+Physics: cubes on the belt ride it kinematically (pose and velocity set from the lattice
+before every step, so they move at exactly BS x space length); a cube the paddle touches is
+released to full dynamics (the belt body's velocity is set, so friction still drags it along).
+A cube that reaches the belt's end drops into the bin: it is counted missed and collected.
+Pushed cubes are collected once they have left the belt. The simulation steps at a fixed
+rate whenever something moves (the arm, a released cube); while the world is quiescent (arm
+at rest, all cubes riding the belt) nothing needs integrating and the clock jumps ahead, the
+kinematic cubes being placed analytically. See ``docs/bullet.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bullet_sim.arm import FACE, PusherArm
+from bullet_sim.camera import ZoneCamera
+from bullet_sim.client import PhysicsClient
+from bullet_sim.errors import WorldError
+from bullet_sim.tracker import BeltTracker
+from habitbench.tasks.base import NS_PER_S, StepResult, Task, seconds_to_ns
+from habitbench.tasks.conveyor import (
+    ACTIONS,
+    BS_MODALITY,
+    BT_MODALITY,
+    DN,
+    LC,
+    MODALITIES,
+    PA,
+    BeltKinematics,
+    ConveyorConfig,
+)
+from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
+from urdf.ur5 import VELOCITY_LIMIT
+
+PHYSICS_HZ = 240
+MIN_SWEEP_FRACTION = 0.5  # slowest sweep, as a fraction of pi rad/s
+REST_CLEARANCE = 0.003  # paddle face to cube face at rest, m
+REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach it), m
+#: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
+#: centres the contact window on C_a (discrete contacts meet a cube slightly late)
+CROSSING_DELAY_NS = 3_500_000
+PARK_Z = -2.0
+#: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
+#: paddle)
+SETTLE_TOL_RAD = 4e-4  # where collected cubes wait, far below everything
+
+
+@dataclass
+class _Counters:
+    blocks_pushed: int = 0
+    blocks_missed: int = 0
+    looks: int = 0
+    pushes: int = 0
+    empty_pushes: int = 0
+
+
+@dataclass
+class _FreeCube:
+    block: int  # lattice index
+    touched_in: int = -1  # push number in which the paddle touched it
+
+
+@dataclass
+class _SweepPlan:
+    omega: float
+    rest_offset: float
+    lead_ns: dict[int, int] = field(default_factory=dict)  # side -> start-to-crossing time
+
+
+_LEAD_CACHE: dict[tuple[float, float, float, int, int], int] = {}
+
+
+def sweep_speed(belt_speed: float) -> float:
+    """Pan speed (rad/s) for a belt speed: proportional to it, so that the contact window
+    stays one space wide (see :mod:`urdf.scene`), within [MIN_SWEEP_FRACTION, 1] x pi."""
+    frac = min(1.0, max(MIN_SWEEP_FRACTION, belt_speed / scene.SWEEP_REFERENCE_SPEED))
+    return VELOCITY_LIMIT * frac
+
+
+def rest_offset(omega: float) -> float:
+    """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``."""
+    return (scene.CUBE_SIZE / 2 + scene.PUSHER_THICKNESS / 2 + REST_CLEARANCE
+            + REST_ACCEL_ALLOWANCE * (omega / VELOCITY_LIMIT) ** 2)
+
+
+class BulletConveyor(Task):
+    """The conveyor task in a PyBullet world (DIRECT mode, one client per instance).
+
+    Args:
+        cfg: the task parameters (the same object the reference takes).
+        seed: seeds the detection noise (the physics itself is deterministic).
+        physics_hz: simulation rate while something moves.
+        image_size: camera (width, height) in pixels.
+        edge_noise_px: standard deviation of the silhouette-edge detection noise, pixels.
+        miss_probability: probability that a visible cube is not detected.
+        urdf_dir: directory holding the scene's URDFs (default: the ``urdf`` package).
+    """
+
+    actions = ACTIONS
+    modalities = MODALITIES
+
+    def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
+                 physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 32),
+                 edge_noise_px: float = 0.0, miss_probability: float = 0.0,
+                 urdf_dir: str | None = None) -> None:
+        cfg = cfg or ConveyorConfig()
+        cfg.validate()  # refuse BS <= 0, IBD <= 0, a camera zone downstream of the arm zone
+        if not physics_hz > 0:
+            raise WorldError(f"physics_hz must be > 0, got {physics_hz}")
+        if edge_noise_px < 0 or not 0 <= miss_probability <= 1:
+            raise WorldError("edge_noise_px must be >= 0 and miss_probability in [0, 1]")
+        self.initial_config = cfg
+        self.config = cfg
+        self.seed = seed
+        self.edge_noise_px = edge_noise_px
+        self.miss_probability = miss_probability
+        self.dt_ns = round(NS_PER_S / physics_hz)
+        self.physics_hz = physics_hz
+        self.client = PhysicsClient(self.dt_ns / NS_PER_S)
+        self._urdf_dir = urdf_dir
+        self._image_size = image_size
+        try:
+            self._build()
+        except Exception:
+            self.client.close()
+            raise
+        self._snapshot = self.client.save_state()
+        self._snapshot_cubes = len(self._cubes)
+        self.reset(seed)
+
+    # -- construction -----------------------------------------------------------------
+    def _x(self, position: float) -> float:
+        """World x of belt position ``position`` (spaces)."""
+        return scene.BELT_START_X + position * self.config.space_length_m
+
+    def _build(self) -> None:
+        cfg, c = self.config, self.client
+        belt_origin = (scene.BELT_START_X, 0.0, scene.BELT_TOP_Z)
+        self.belt_body = c.load_urdf(urdf_path(BELT, self._urdf_dir), belt_origin, maximal=True)
+        self.stand_body = c.load_urdf(urdf_path(STAND, self._urdf_dir), belt_origin, fixed=True)
+        arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
+        push_x = self._x(arm_centre) - scene.PUSH_LEAD_M
+        self.arm = PusherArm(c, str(urdf_path(ARM, self._urdf_dir)), push_x)
+        cam_centre = (cfg.camera_zone[0] + cfg.camera_zone[1]) / 2
+        self.camera = ZoneCamera(c, self._x(cam_centre), cfg.space_length_m * 0.9,
+                                 *self._image_size)
+        self._cube_file = str(urdf_path(CUBE, self._urdf_dir))
+        self._cubes: list[int] = []
+        n = math.ceil(cfg.belt_length / cfg.inter_block_distance) + 6
+        for _ in range(n):
+            self._new_cube()
+        b = c.bullet
+        b.changeDynamics(self.belt_body, -1, lateralFriction=0.6)
+        self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed)))
+        self._plans: dict[float, _SweepPlan] = {}
+        self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
+
+    def _new_cube(self) -> int:
+        i = len(self._cubes)
+        body = self.client.load_urdf(self._cube_file, (-1.0 - 0.1 * i, 0.0, PARK_Z), maximal=True)
+        b = self.client.bullet
+        b.changeDynamics(body, -1, lateralFriction=0.6, mass=0.0)  # parked: static
+        self._cubes.append(body)
+        return body
+
+    # -- sweep timing -----------------------------------------------------------------
+    def _plan_for(self, belt_speed: float) -> _SweepPlan:
+        plan = self._plans.get(belt_speed)
+        if plan is None:
+            omega = sweep_speed(belt_speed)
+            plan = _SweepPlan(omega, rest_offset(omega))
+            for side in (1, -1):
+                plan.lead_ns[side] = self._calibrate_lead(plan.omega, plan.rest_offset, side)
+            half = self.config.action_durations_ns[PA] // 2
+            if max(plan.lead_ns.values()) > half:
+                raise WorldError(
+                    f"the arm needs {max(plan.lead_ns.values()) / 1e6:.1f} ms from rest to the "
+                    f"belt centre at {omega:.2f} rad/s, more than half the PushArm duration "
+                    f"({half / 1e6:.1f} ms)")
+            self._plans[belt_speed] = plan
+        return plan
+
+    def _calibrate_lead(self, omega: float, offset: float, side: int) -> int:
+        """Time from the start of a sweep (arm at rest on ``side``) to the paddle crossing
+        the belt centreline, measured in a private client holding only the arm (identical
+        dynamics, no cubes to disturb it); cached per process."""
+        key = (omega, offset, self.arm.push_radius, side, self.dt_ns)
+        if key in _LEAD_CACHE:
+            return _LEAD_CACHE[key]
+        probe = PhysicsClient(self.dt_ns / NS_PER_S)
+        try:
+            arm = PusherArm(probe, str(urdf_path(ARM, self._urdf_dir)), self.arm.push_radius)
+            arm.place_at_rest(side, offset)
+            arm.start_sweep(omega, offset)
+            y_prev = arm.pusher_position()[1]
+            for k in range(1, 200):
+                probe.step()
+                y = arm.pusher_position()[1]
+                if (y - 0.0) * side <= 0:  # crossed y = 0 during step k
+                    frac = y_prev / (y_prev - y)
+                    lead = round((k - 1 + frac) * self.dt_ns)
+                    break
+                y_prev = y
+            else:
+                raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
+        finally:
+            probe.close()
+        _LEAD_CACHE[key] = lead
+        return lead
+
+    # -- Task interface -------------------------------------------------------------
+    def reset(self, seed: int | None = None) -> None:
+        """Restore the t = 0 snapshot (and the initial config); reseed detection noise."""
+        if seed is not None:
+            self.seed = seed
+        self.config = self.initial_config
+        b = self.client.bullet
+        while len(self._cubes) > self._snapshot_cubes:  # cubes added after the snapshot
+            b.removeBody(self._cubes.pop())
+        self.client.restore_state(self._snapshot)
+        for body in self._cubes:
+            b.changeDynamics(body, -1, mass=0.0)
+        self.rng = np.random.default_rng(self.seed)
+        self.belt = BeltKinematics(self.config.belt_speed, self.config.inter_block_distance)
+        self._set_belt_velocity()
+        plan = self._plan_for(self.config.belt_speed)
+        self.arm.place_at_rest(1, plan.rest_offset)
+        self._t = 0
+        self._t_phys = 0
+        self._arm_moving = False
+        self._pool = list(reversed(self._cubes))  # pop() gives the first cube first
+        self._generation = {body: 0 for body in self._cubes}
+        self._carried: dict[int, int] = {}  # lattice index -> body
+        self._free: dict[int, _FreeCube] = {}  # body -> state
+        self._next_block = 0
+        self._resolved_upto = 0  # blocks < this have been counted (pushed or missed)
+        self._resolved: set[int] = set()
+        self._push_count = 0
+        self._touched: set[int] = set()
+        self.counters = _Counters()
+        self.tracker = BeltTracker()
+        self.last_detections: list[tuple[int, float]] = []
+
+    @property
+    def sim_time_ns(self) -> int:
+        return self._t
+
+    def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
+        if action not in (DN, LC, PA):
+            raise ValueError(f"invalid conveyor action {action!r}; expected 0 (DN), 1 (LC), 2 (PA)")
+        if not decision_time_s >= 0.0:
+            raise ValueError(f"decision time must be >= 0 s, got {decision_time_s!r}")
+        cfg = self.config
+        start = self._t
+        action_start = start + seconds_to_ns(decision_time_s)
+        duration = cfg.action_durations_ns[action]
+        end = action_start + duration
+        p_bs = p_bt = 0
+        perceived: int | None = None
+        sense: int | None = None
+        reward = 0.0
+        info: dict[str, Any] = {}
+        signals: dict[str, float] = {"belt_innovation": 0.0, "belt_updated": 0.0}
+        self._advance(action_start)
+        if action == LC:
+            sense = action_start + duration // 2
+            perceived = BS_MODALITY
+            self._advance(sense)
+            p_bs, image = self._look(sense, signals)
+            info["image"] = image
+            info["camera_intrinsics"] = self.camera.intrinsics
+            reward = -cfg.action_cost
+            self.counters.looks += 1
+        elif action == PA:
+            sense = action_start + duration // 2
+            perceived = BT_MODALITY
+            self._push_count += 1
+            self._touched = set()
+            plan = self._plan_for(self.belt.speed)
+            crossing = sense + CROSSING_DELAY_NS
+            sweep_start = max(action_start, crossing - plan.lead_ns[self.arm.side])
+            self._advance(sweep_start, exact=True)
+            self.arm.start_sweep(plan.omega, plan.rest_offset)
+            self._arm_moving = True
+            self._advance(end)
+            hits = self._collect_pushed()
+            p_bt = int(bool(self._touched))
+            reward = -cfg.action_cost + cfg.push_reward * hits
+            self.counters.pushes += 1
+            if hits == 0:
+                self.counters.empty_pushes += 1
+        else:
+            self._advance(end)
+        self._t = end
+        self._sync_lattice(end)
+        speed, variance = self.tracker.estimate
+        signals["belt_speed_estimate"] = speed
+        signals["belt_speed_std"] = math.sqrt(variance)
+        info.update({
+            "belt_speed": self.belt.speed,
+            "joint_state": self.arm.joint_state(),
+            "belt_estimate": (speed, variance),
+            "signals": signals,
+        })
+        return StepResult(perceptions=(p_bs, p_bt), perceived=perceived, sense_time_ns=sense,
+                          reward=reward, start_ns=start, action_start_ns=action_start,
+                          end_ns=end, info=info)
+
+    def stats(self) -> dict[str, Any]:
+        c = self.counters
+        return {"blocks_pushed": c.blocks_pushed, "blocks_missed": c.blocks_missed,
+                "looks": c.looks, "pushes": c.pushes, "empty_pushes": c.empty_pushes}
+
+    def set_parameter(self, name: str, value: float) -> None:
+        if name != "belt_speed":
+            raise KeyError(f"the conveyor can change only belt_speed mid-run, not {name!r}")
+        self.config = self.config.with_updates(belt_speed=float(value))
+        self._advance(self._t)
+        self.belt.set_speed(self._t, float(value))
+        self._set_belt_velocity()
+        plan = self._plan_for(float(value))
+        if abs(plan.rest_offset - self.arm.rest_offset) > 1e-9:
+            self.arm.move_rest(plan.rest_offset)  # a real move to the new rest pose
+            self._arm_moving = True
+
+    def close(self) -> None:
+        self.client.close()
+
+    # -- world evolution --------------------------------------------------------------
+    def _set_belt_velocity(self) -> None:
+        v = self.belt.speed * self.config.space_length_m
+        self.client.bullet.resetBaseVelocity(self.belt_body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    def _active(self) -> bool:
+        return self._arm_moving or bool(self._free)
+
+    def _advance(self, t_target: int, exact: bool = False) -> None:
+        """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
+        c = self.client
+        while self._active() and self._t_phys + self.dt_ns <= t_target:
+            self._physics_step(self.dt_ns)
+        if not self._active():
+            self._t_phys = t_target
+        elif exact and self._t_phys < t_target:
+            self._physics_step(t_target - self._t_phys)
+        del c
+
+    def _physics_step(self, dt_ns: int) -> None:
+        t = self._t_phys
+        self._sync_lattice(t)
+        self._pin_carried(t)
+        if dt_ns == self.dt_ns:
+            self.client.step()
+        else:
+            self.client.step_for(dt_ns / NS_PER_S)
+        self._t_phys = t + dt_ns
+        if self._arm_moving:
+            self._check_contacts()
+            if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
+                self.arm.place_at_rest(self.arm.side, self.arm.rest_offset)
+                self._arm_moving = False
+        if self._free:
+            self._check_free()
+
+    def _pin_carried(self, t_ns: int) -> None:
+        b = self.client.bullet
+        v = self.belt.speed * self.config.space_length_m
+        z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
+        for j, body in self._carried.items():
+            b.resetBasePositionAndOrientation(body, (self._x(self.belt.block_position(j, t_ns)),
+                                                     0.0, z), (0.0, 0.0, 0.0, 1.0))
+            b.resetBaseVelocity(body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    def _sync_lattice(self, t_ns: int) -> None:
+        """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
+        cfg, belt = self.config, self.belt
+        while belt.block_position(self._next_block, t_ns) >= 0.0:
+            j = self._next_block
+            self._next_block += 1
+            if belt.block_position(j, t_ns) >= cfg.belt_length:
+                self._resolve(j, pushed=False)  # entered and left while no step looked
+                continue
+            body = self._pool.pop() if self._pool else self._new_cube()
+            self._generation[body] = self._generation.get(body, 0) + 1
+            self.client.bullet.changeDynamics(body, -1, mass=scene.CUBE_MASS)
+            self._carried[j] = body
+        for j in [j for j in self._carried if belt.block_position(j, t_ns) >= cfg.belt_length]:
+            self._park(self._carried.pop(j))
+            self._resolve(j, pushed=False)  # into the bin
+
+    def _resolve(self, j: int, pushed: bool) -> None:
+        if j in self._resolved:
+            return
+        self._resolved.add(j)
+        if pushed:
+            self.counters.blocks_pushed += 1
+        else:
+            self.counters.blocks_missed += 1
+
+    def _park(self, body: int) -> None:
+        b = self.client.bullet
+        b.changeDynamics(body, -1, mass=0.0)
+        i = self._cubes.index(body)
+        b.resetBasePositionAndOrientation(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
+        b.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self._pool.append(body)
+
+    def _check_contacts(self) -> None:
+        """Release every cube the paddle pressed on in the last step to full dynamics."""
+        lo, hi = self.config.arm_zone
+        for j, body in list(self._carried.items()):
+            x = self.belt.block_position(j, self._t_phys)
+            if lo - 1.0 <= x < hi + 1.0:
+                contact = self.arm.contact(body)
+                if contact:
+                    del self._carried[j]
+                    self._free[body] = _FreeCube(j, self._push_count if contact == FACE else -1)
+                    if contact == FACE:
+                        self._touched.add(body)
+        for body, cube in self._free.items():
+            if body not in self._touched and self.arm.contact(body) == FACE:
+                cube.touched_in = self._push_count
+                self._touched.add(body)
+
+    def _off_belt(self, body: int) -> bool:
+        (x, y, z), _ = self.client.bullet.getBasePositionAndOrientation(body)
+        beyond_end = x >= self._x(self.config.belt_length)
+        beside = abs(y) > (scene.BELT_WIDTH + scene.CUBE_SIZE) / 2
+        return beyond_end or beside or z < scene.BELT_TOP_Z - scene.CUBE_SIZE / 2
+
+    def _collect_pushed(self) -> int:
+        """Cubes touched in this push that have left the belt: pushed, rewarded, collected."""
+        hits = 0
+        for body in [b for b, f in self._free.items() if f.touched_in == self._push_count]:
+            if self._off_belt(body):
+                self._resolve(self._free.pop(body).block, pushed=True)
+                self._park(body)
+                hits += 1
+        return hits
+
+    def _check_free(self) -> None:
+        """Free cubes that left the belt without earning a reward are collected as missed."""
+        for body in [b for b, f in self._free.items() if f.touched_in != self._push_count
+                     or not self._arm_moving]:
+            if self._off_belt(body):
+                self._resolve(self._free.pop(body).block, pushed=False)
+                self._park(body)
+
+    # -- perception ---------------------------------------------------------------------
+    def _look(self, sense_ns: int, signals: dict[str, float]) -> tuple[int, np.ndarray]:
+        self._sync_lattice(sense_ns)
+        self._pin_carried(sense_ns)
+        rgb, seg = self.camera.capture()
+        detections = self.camera.detect(seg, self._cubes, self.rng, self.edge_noise_px,
+                                        self.miss_probability)
+        space = self.config.space_length_m
+        positions = [((d.body, self._generation[d.body]), (d.x - scene.BELT_START_X) / space)
+                     for d in detections]
+        self.last_detections = [(body, x) for (body, _), x in positions]
+        lo, hi = self.config.camera_zone
+        seen = int(any(lo <= x < hi for _, x in positions))
+        innovation = self.tracker.observe(sense_ns / NS_PER_S, positions)
+        if innovation is not None:
+            signals["belt_innovation"] = innovation
+            signals["belt_updated"] = 1.0
+        return seen, rgb
