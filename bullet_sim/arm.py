@@ -33,8 +33,9 @@ class PusherArm:
         self.client = client
         b = client.bullet
         self.body = client.load_urdf(urdf_file, fixed=True)
-        names = [b.getJointInfo(self.body, j)[1].decode() for j in range(b.getNumJoints(self.body))]
-        links = [b.getJointInfo(self.body, j)[12].decode() for j in range(b.getNumJoints(self.body))]
+        infos = [b.getJointInfo(self.body, j) for j in range(b.getNumJoints(self.body))]
+        names = [i[1].decode() for i in infos]
+        links = [i[12].decode() for i in infos]
         try:
             self.joints = [names.index(n) for n in JOINT_NAMES]
             self.pusher_link = links.index("pusher")
