@@ -25,6 +25,13 @@ JOINT_STATES = "/joint_states"  # sensor_msgs/JointState
 IMAGE = f"{NAMESPACE}/camera/image_raw"  # sensor_msgs/Image (when the camera looks)
 CAMERA_INFO = f"{NAMESPACE}/camera/camera_info"  # sensor_msgs/CameraInfo
 ACTION_CMD = f"{NAMESPACE}/action_cmd"  # std_msgs/String: actions requested by a controller
+# live bridge only (see docs/ros.md)
+STEP = f"{NAMESPACE}/step"  # std_msgs/Float64MultiArray: (kind, episode, decision, terminal, ...)
+CONTROLLER_INFO = f"{NAMESPACE}/controller_info"  # std_msgs/String, JSON: the decide node
+
+# services of the live sim node (std_srvs)
+RESET_SERVICE = f"{NAMESPACE}/reset"  # std_srvs/Trigger: restart the episode (clock continues)
+PAUSE_SERVICE = f"{NAMESPACE}/pause"  # std_srvs/SetBool: true pauses, false resumes
 
 TYPES: dict[str, str] = {
     CLOCK: "rosgraph_msgs/msg/Clock",
@@ -43,6 +50,8 @@ TYPES: dict[str, str] = {
     IMAGE: "sensor_msgs/msg/Image",
     CAMERA_INFO: "sensor_msgs/msg/CameraInfo",
     ACTION_CMD: "std_msgs/msg/String",
+    STEP: "std_msgs/msg/Float64MultiArray",
+    CONTROLLER_INFO: "std_msgs/msg/String",
 }
 
 #: topics with exactly one message per decision

@@ -1,0 +1,275 @@
+"""``habitbench ros decide``: the decision layer as a ROS 1 node.
+
+It reads the state, the reward and the sim's step markers, and for each state publishes, in
+this order, the chosen expert, the decision latency, the experts' costs and then the action
+(``/habitbench/action_cmd``). In lockstep, the latency it publishes is the one the time model
+charged (the sim charges it to sim time before the action: same result as the headless run);
+in realtime it is the real wall-clock time the decision took.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import habitbench
+from decision.errors import DecisionError
+from decision.layer import DecisionLayer
+from decision.timing import TIME_MODELS, TimeModel
+from habitbench.config import resolve
+from habitbench.errors import ConfigError, RunFailed
+from ros1_bridge import topics as T
+from ros1_bridge.protocol import Transition, TransitionAssembler, quote
+
+
+@dataclass(frozen=True)
+class DecideOptions:
+    controller: str = "mf"
+    sets: Mapping[str, str] = field(default_factory=dict)
+    seed: int = 0
+    time_model: str = "modelled"
+    time_scale: float = 1.0
+    decision_timeout_s: float | None = 30.0
+    decisions: int = 0  # 0: until the sim finishes
+    record: str | None = None
+    master_timeout_s: float = 30.0
+    connect_timeout_s: float = 30.0
+
+    def validate(self) -> dict[str, dict[str, Any]]:
+        """Check everything that can be checked without ROS; returns the layer's params."""
+        if self.time_model not in TIME_MODELS:
+            raise ConfigError(f"unknown time model {self.time_model!r}; "
+                              f"choose {', '.join(TIME_MODELS)}")
+        if self.decisions < 0:
+            raise ConfigError(f"--decisions must be >= 0, got {self.decisions}")
+        params, task_params = resolve(self.controller, self.sets)
+        if task_params:
+            raise ConfigError(f"task.{sorted(task_params)[0]} is a setting of the sim node "
+                              "(`habitbench ros sim --set task....`), not of the controller")
+        if self.record:
+            path = Path(self.record)
+            if path.exists():
+                raise ConfigError(f"--record {path} exists; choose a new file "
+                                  "(nothing overwritten)")
+            if not path.parent.is_dir():
+                raise ConfigError(f"--record {path}: no directory {path.parent}")
+        return params
+
+
+class DecideNode:
+    """The decision layer between the sim's topics and the action topic."""
+
+    def __init__(self, opts: DecideOptions) -> None:
+        self.params = opts.validate()
+        self.opts = opts
+        self._cond = threading.Condition()
+        # exists from the start: latched messages arrive as soon as a subscription connects
+        self.assembler = TransitionAssembler()
+        self.run_info: dict[str, Any] | None = None
+        self.stop_reason = ""
+        self.finished = ""
+        self._stop = threading.Event()
+        self.decisions = 0
+        self.layer: DecisionLayer | None = None
+
+    def log(self, text: str) -> None:
+        print(f"[habitbench decide] {text}", file=sys.stderr, flush=True)
+
+    def request_stop(self, reason: str, ok: bool = False) -> None:
+        """Stop the loop; ``ok`` marks a normal end (the run is complete)."""
+        if not self.stop_reason and not self.finished:
+            if ok:
+                self.finished = reason
+            else:
+                self.stop_reason = reason
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+
+    # -- callbacks --------------------------------------------------------------------
+    def _on_info(self, msg: Any) -> None:
+        try:
+            info = json.loads(msg.data)
+        except ValueError:
+            self.log(f"ignored a run_info that is not JSON: {quote(msg.data)}")
+            return
+        if not isinstance(info, dict) or info.get("node") != "sim":
+            return
+        with self._cond:
+            self.run_info = info
+            self._cond.notify_all()
+
+    def _feed(self, kind: str) -> Any:
+        def cb(msg: Any) -> None:
+            with self._cond:
+                try:
+                    if kind == "step":
+                        self.assembler.add_marker(msg.data, msg.layout.dim[0].label
+                                                  if msg.layout.dim else "")
+                    elif kind == "state":
+                        self.assembler.add_state(bytes(msg.data))
+                    else:
+                        self.assembler.add_reward(float(msg.data))
+                except ValueError as exc:
+                    self.log(f"ignored a malformed {kind} message: {exc}")
+                    return
+                self._cond.notify_all()
+        return cb
+
+    # -- run --------------------------------------------------------------------------
+    def run(self) -> dict[str, Any]:
+        from ros1_bridge.master_watch import MasterWatch
+        from ros1_bridge.ros_env import loopback_by_default, master_uri, require_ros
+
+        rospy = require_ros()
+        address = loopback_by_default()
+        rospy.init_node("habitbench_decide", anonymous=True, disable_signals=True)
+        from std_msgs.msg import String
+
+        from ros1_bridge import live_msgs as L
+
+        self.L = L
+        me = rospy.get_name()
+        self.log(f"node {me} bound to {address or 'all interfaces'}, master {master_uri()}, "
+                 f"controller {self.opts.controller}")
+        watch = MasterWatch(rospy, lambda: [], self.log, self.opts.master_timeout_s,
+                            lambda: self.request_stop("ROS master gone"))
+        watch.start()
+        recorder = None
+        if self.opts.record:
+            from ros1_bridge.live_record import LiveRecorder
+
+            recorder = LiveRecorder(rospy, self.opts.record)
+            recorder.start()
+        pubs = {t: L.publisher(t) for t in (T.EXPERT, T.LATENCY, T.EXPERT_COST, T.ACTION_CMD)}
+        pubs[T.CONTROLLER_INFO] = L.publisher(T.CONTROLLER_INFO, latch=True)
+        rospy.Subscriber(T.RUN_INFO, String, self._on_info, tcp_nodelay=True)
+        self.sub_step = rospy.Subscriber(T.STEP, L.msg_class(T.STEP), self._feed("step"),
+                                         tcp_nodelay=True)
+        self.sub_state = rospy.Subscriber(T.STATE, L.msg_class(T.STATE), self._feed("state"),
+                                          tcp_nodelay=True)
+        rospy.Subscriber(T.REWARD, L.msg_class(T.REWARD), self._feed("reward"),
+                         tcp_nodelay=True)
+        self.pubs = pubs
+        try:
+            self._connect(rospy, me)
+            self._loop()
+        finally:
+            watch.stop()
+            if recorder is not None:
+                n = recorder.close()
+                self.log(f"bag closed: {self.opts.record} ({n} messages)")
+            rospy.signal_shutdown("habitbench decide done")
+        return {"decisions": self.decisions, "controller": self.opts.controller,
+                "status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
+                "end": self.finished or self.stop_reason}
+
+    def _wait(self, predicate: Any, timeout_s: float) -> bool:
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while not predicate():
+                left = deadline - time.monotonic()
+                if left <= 0 or self._stop.is_set():
+                    return predicate()
+                self._cond.wait(min(left, 0.2))
+        return True
+
+    def _connect(self, rospy: Any, me: str) -> None:
+        """Wait for a sim node, build the layer, and connect to everyone who listens."""
+        self.log(f"waiting for a sim node on {T.RUN_INFO}")
+        if not self._wait(lambda: self.run_info is not None, self.opts.connect_timeout_s):
+            raise RunFailed(f"no sim node answered on {T.RUN_INFO} within "
+                            f"{self.opts.connect_timeout_s:g} s (is `habitbench ros sim` "
+                            "running on this ROS_MASTER_URI?)")
+        info = self.run_info
+        self.mode = info.get("mode", "lockstep")
+        actions = info.get("actions") or ["DN", "LC", "PA"]
+        if not all(isinstance(a, str) for a in actions):
+            raise RunFailed(f"the sim announced invalid actions {quote(actions)}")
+        self.actions = tuple(actions)
+        try:
+            self.layer = DecisionLayer.build(
+                self.opts.controller, len(self.actions), self.opts.seed, self.params,
+                TimeModel(self.opts.time_model, self.opts.time_scale),
+                self.opts.decision_timeout_s)
+        except DecisionError as exc:
+            raise ConfigError(str(exc)) from None
+        self.roles = sorted(self.layer.experts)
+        self.pubs[T.CONTROLLER_INFO].publish(self.L.String(data=json.dumps({
+            "habitbench": habitbench.__version__, "node": "decide",
+            "controller": self.opts.controller, "seed": self.opts.seed,
+            "sets": dict(self.opts.sets), "time_model": self.opts.time_model,
+            "roles": self.roles, "mode": self.mode}, sort_keys=True)))
+        # every node that subscribes to our topics must be connected before we publish:
+        # ROS 1 drops messages sent before a subscriber's connection is up
+        deadline = time.monotonic() + self.opts.connect_timeout_s
+        for topic, pub in self.pubs.items():
+            while True:
+                want = len(self.L.subscribers_known_to_master(topic, me))
+                if topic == T.ACTION_CMD:
+                    want = max(want, 1)
+                if pub.get_num_connections() >= want:
+                    break
+                if time.monotonic() > deadline or self._stop.is_set():
+                    raise RunFailed(f"{topic}: {pub.get_num_connections()} of {want} "
+                                    "subscribers connected in time")
+                time.sleep(0.02)
+        self._wait(lambda: self.sub_state.get_num_connections() > 0, 5.0)
+        with self._cond:
+            self.assembler.use_markers = self.sub_step.get_num_connections() > 0
+        self.log(f"connected to the sim ({self.mode}); deciding")
+
+    def _next(self) -> Transition | None:
+        with self._cond:
+            while not self._stop.is_set():
+                tr = self.assembler.pop()
+                if tr is not None:
+                    return tr
+                info = self.run_info or {}
+                if info.get("status") in ("finished", "stopped"):
+                    self.request_stop(f"the sim {info['status']}",
+                                      ok=info["status"] == "finished")
+                    return None
+                self._cond.wait(0.2)
+        return None
+
+    def _loop(self) -> None:
+        layer, L, pubs = self.layer, self.L, self.pubs
+        pending: tuple[bytes, int, Any] | None = None
+        label = ",".join(self.roles)
+        while not self._stop.is_set():
+            tr = self._next()
+            if tr is None:
+                break
+            if tr.is_reset:
+                if pending is not None:  # the episode was reset under our action
+                    layer.end_trial()
+                pending = None
+            elif pending is not None:
+                state, action, decision = pending
+                layer.learn(state, action, tr.reward, tr.state, tr.terminal, decision)
+                pending = None
+                if tr.terminal:
+                    layer.end_trial()
+                    continue  # a fresh start follows
+            t0 = time.perf_counter()
+            decision = layer.decide(tr.state, tr.signals)
+            real_s = time.perf_counter() - t0
+            latency = decision.latency_s if self.mode == "lockstep" else real_s
+            consulted = decision.info.get("consulted", {})
+            pubs[T.EXPERT].publish(L.String(data=decision.expert))
+            pubs[T.LATENCY].publish(L.Float64(data=float(latency)))
+            pubs[T.EXPERT_COST].publish(L.float64_array(
+                [consulted.get(r, -1.0) for r in self.roles], label))
+            action = int(decision.action)
+            pubs[T.ACTION_CMD].publish(L.String(data=self.actions[action]))
+            pending = (tr.state, action, decision)
+            self.decisions += 1
+            if self.opts.decisions and self.decisions >= self.opts.decisions:
+                self.request_stop(f"{self.decisions} decisions done", ok=True)

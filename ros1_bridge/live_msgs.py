@@ -1,0 +1,130 @@
+"""rospy (genpy) message builders and the node plumbing both live nodes share.
+
+Import this module only after :func:`ros1_bridge.ros_env.require_ros` succeeded: it imports
+the ROS message packages at module level.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import rospy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo, Image, JointState, RegionOfInterest
+from std_msgs.msg import (
+    Float64,
+    Float64MultiArray,
+    Header,
+    MultiArrayDimension,
+    MultiArrayLayout,
+    String,
+    UInt8MultiArray,
+    UInt32MultiArray,
+)
+
+from ros1_bridge import topics as T
+
+# Publishers are synchronous on purpose (queue_size=None): a message is on the socket when
+# publish() returns, so per-topic order holds and nothing is lost when a node exits.
+warnings.filterwarnings("ignore", message="The publisher should be created",
+                        category=SyntaxWarning)
+
+CLASSES: dict[str, Any] = {
+    "rosgraph_msgs/msg/Clock": Clock,
+    "std_msgs/msg/String": String,
+    "std_msgs/msg/Float64": Float64,
+    "std_msgs/msg/UInt8MultiArray": UInt8MultiArray,
+    "std_msgs/msg/UInt32MultiArray": UInt32MultiArray,
+    "std_msgs/msg/Float64MultiArray": Float64MultiArray,
+    "sensor_msgs/msg/JointState": JointState,
+    "sensor_msgs/msg/Image": Image,
+    "sensor_msgs/msg/CameraInfo": CameraInfo,
+}
+
+
+def msg_class(topic: str) -> Any:
+    return CLASSES[T.TYPES[topic]]
+
+
+def publisher(topic: str, latch: bool = False) -> Any:
+    return rospy.Publisher(topic, msg_class(topic), queue_size=None, latch=latch,
+                           tcp_nodelay=True)
+
+
+def stamp(t_ns: int) -> Any:
+    return rospy.Time(int(t_ns) // 1_000_000_000, int(t_ns) % 1_000_000_000)
+
+
+def time_ns(t: Any) -> int:
+    return int(t.secs) * 1_000_000_000 + int(t.nsecs)
+
+
+def layout(dims: Sequence[tuple[str, int]]) -> Any:
+    out = []
+    stride = int(np.prod([s for _, s in dims])) if dims else 0
+    for label, size in dims:
+        out.append(MultiArrayDimension(label=label, size=size, stride=stride))
+        stride //= max(size, 1)
+    return MultiArrayLayout(dim=out, data_offset=0)
+
+
+def uint8_array(data: np.ndarray, dims: Sequence[tuple[str, int]]) -> Any:
+    return UInt8MultiArray(layout=layout(dims),
+                           data=np.ascontiguousarray(data, dtype=np.uint8).tobytes())
+
+
+def uint32_array(data: Sequence[int], label: str) -> Any:
+    return UInt32MultiArray(layout=layout([(label, len(data))]), data=[int(x) for x in data])
+
+
+def float64_array(data: Sequence[float], label: str) -> Any:
+    return Float64MultiArray(layout=layout([(label, len(data))]),
+                             data=[float(x) for x in data])
+
+
+def header(t_ns: int, frame_id: str) -> Any:
+    return Header(stamp=stamp(t_ns), frame_id=frame_id)
+
+
+def joint_state(t_ns: int, names: Sequence[str], position: Sequence[float],
+                velocity: Sequence[float], effort: Sequence[float]) -> Any:
+    return JointState(header=header(t_ns, "base_link"), name=list(names),
+                      position=[float(x) for x in position],
+                      velocity=[float(x) for x in velocity], effort=[float(x) for x in effort])
+
+
+def image(t_ns: int, rgb: np.ndarray, frame_id: str = "camera") -> Any:
+    h, w = rgb.shape[:2]
+    data = np.ascontiguousarray(rgb[..., :3], dtype=np.uint8).tobytes()
+    return Image(header=header(t_ns, frame_id), height=h, width=w, encoding="rgb8",
+                 is_bigendian=0, step=3 * w, data=data)
+
+
+def camera_info(t_ns: int, width: int, height: int, k: Sequence[float],
+                frame_id: str = "camera") -> Any:
+    fx, fy, cx, cy = (float(x) for x in k)
+    return CameraInfo(header=header(t_ns, frame_id), height=height, width=width,
+                      distortion_model="plumb_bob", D=[0.0] * 5,
+                      K=[fx, 0, cx, 0, fy, cy, 0, 0, 1], R=[1.0, 0, 0, 0, 1, 0, 0, 0, 1],
+                      P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0],
+                      roi=RegionOfInterest(do_rectify=False))
+
+
+def caller_of(msg: Any) -> str:
+    """The node that published ``msg`` (from the TCPROS connection header)."""
+    hdr = getattr(msg, "_connection_header", None) or {}
+    return str(hdr.get("callerid", "unknown"))
+
+
+def subscribers_known_to_master(topic: str, me: str) -> set[str]:
+    """Nodes other than ``me`` that the master lists as subscribers of ``topic``."""
+    import rosgraph
+
+    _, subs, _ = rosgraph.Master(me).getSystemState()
+    for name, nodes in subs:
+        if name == topic:
+            return {n for n in nodes if n != me}
+    return set()

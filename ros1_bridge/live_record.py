@@ -1,0 +1,65 @@
+"""Recording habitbench topics from the wire into a ROS 1 bag written with ``rosbags``.
+
+Used by ``habitbench ros decide --record``: every topic of :mod:`ros1_bridge.topics` is
+subscribed as raw bytes (``rospy.AnyMsg``) and written unchanged, stamped with the latest
+``/clock`` received, so the bag reads like a runner's bag (:func:`ros1_bridge.bag.read_run`).
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any
+
+from ros1_bridge import topics as T
+from ros1_bridge.bag import BagRecorder, deserialize
+
+
+def rosbags_type(ros1_type: str) -> str:
+    """``std_msgs/String`` (ROS 1 spelling) -> ``std_msgs/msg/String`` (rosbags spelling)."""
+    pkg, _, name = ros1_type.partition("/")
+    return f"{pkg}/msg/{name}" if "/msg/" not in ros1_type else ros1_type
+
+
+class LiveRecorder:
+    """Subscribes to every habitbench topic and writes what arrives; thread-safe."""
+
+    def __init__(self, rospy: Any, path: str) -> None:
+        self.bag = BagRecorder(path)
+        self._lock = threading.Lock()
+        self._clock_ns = 0
+        self._open = False
+        self._rospy = rospy
+        self._subs: list[Any] = []
+
+    def start(self) -> None:
+        self.bag.open()
+        self._open = True
+        for topic in T.TYPES:
+            self._subs.append(self._rospy.Subscriber(topic, self._rospy.AnyMsg,
+                                                     self._callback(topic), tcp_nodelay=True))
+
+    def _callback(self, topic: str) -> Any:
+        expected = T.TYPES[topic]
+
+        def cb(msg: Any) -> None:
+            hdr = getattr(msg, "_connection_header", None) or {}
+            msgtype = rosbags_type(str(hdr.get("type", "")))
+            if msgtype != expected:
+                return  # a foreign type on a habitbench name: not ours to record
+            raw = bytes(msg._buff)
+            with self._lock:
+                if not self._open:
+                    return
+                if topic == T.CLOCK:
+                    c = deserialize(raw, msgtype).clock
+                    self._clock_ns = max(self._clock_ns, c.sec * 1_000_000_000 + c.nanosec)
+                self.bag.write_raw(topic, msgtype, self._clock_ns, raw)
+        return cb
+
+    def close(self) -> int:
+        for sub in self._subs:
+            sub.unregister()
+        with self._lock:
+            self._open = False
+            self.bag.close()
+        return self.bag.count

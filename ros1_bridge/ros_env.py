@@ -1,0 +1,54 @@
+"""Finding ROS 1 at run time, and the network defaults of the live nodes.
+
+The bridge is optional: nothing in habitbench imports ``rospy`` at module level, and a user
+without ROS who asks for a live node gets one line saying what to install.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from habitbench.errors import HabitbenchError
+
+#: Debian (bookworm) packages the live bridge and its tests need
+DEBIAN_PACKAGES = ("ros-core", "python3-rospy", "python3-rosbag", "python3-rostopic",
+                   "python3-rosservice", "python3-std-msgs", "python3-sensor-msgs",
+                   "python3-rosgraph-msgs", "python3-std-srvs")
+INSTALL_HINT = "apt-get install " + " ".join(DEBIAN_PACKAGES)
+LOOPBACK = "127.0.0.1"
+
+
+class RosUnavailable(HabitbenchError):
+    """ROS 1 (rospy and the message packages) is not importable."""
+
+
+def require_ros() -> Any:
+    """Import and return ``rospy``; raise :class:`RosUnavailable` with the install line."""
+    try:
+        import rosgraph_msgs.msg  # noqa: F401
+        import rospy
+        import sensor_msgs.msg  # noqa: F401
+        import std_msgs.msg  # noqa: F401
+        import std_srvs.srv  # noqa: F401
+    except ImportError as exc:
+        raise RosUnavailable(
+            f"the ROS bridge needs ROS 1 ({exc.name or exc} is missing): {INSTALL_HINT}"
+        ) from None
+    return rospy
+
+
+def loopback_by_default(environ: dict[str, str] | None = None) -> str:
+    """Bind to loopback unless the user chose an address (ROS 1 has no authentication).
+
+    rospy binds its XML-RPC and TCPROS servers to 127.0.0.1 when ROS_IP or ROS_HOSTNAME is a
+    loopback address, and to every interface otherwise. Returns the address in effect.
+    """
+    env = os.environ if environ is None else environ
+    if not env.get("ROS_IP") and not env.get("ROS_HOSTNAME"):
+        env["ROS_IP"] = LOOPBACK
+    return env.get("ROS_IP") or env.get("ROS_HOSTNAME", "")
+
+
+def master_uri() -> str:
+    return os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
