@@ -1,0 +1,212 @@
+"""The PyBullet conveyor against its specification (the reference task) and physics."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from bullet_sim.conveyor_world import BulletConveyor
+from bullet_sim.errors import UrdfError
+from habitbench.errors import ConfigError
+from habitbench.tasks.conveyor import PUSH_ACTION_NS, ConveyorConfig, ReferenceConveyor
+from habitbench.tasks.registry import get_task
+from urdf import URDF_DIR, scene
+
+pytestmark = pytest.mark.bullet
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = BulletConveyor(ConveyorConfig())
+    yield w
+    w.close()
+
+
+def _pa_with_block_at(world, x, belt_speed=8.0):
+    """Reset and push once, with block 0's centre at ``x`` at the PushArm midpoint."""
+    world.reset(0)
+    latency = x / belt_speed - PUSH_ACTION_NS / 2 / 1e9
+    return world.step(2, latency)
+
+
+def agreement(world, actions, shift_at=None):
+    ref = ReferenceConveyor(world.initial_config)
+    world.reset(0)
+    same = 0
+    for i, a in enumerate(actions):
+        if i == shift_at:
+            world.set_parameter("belt_speed", 13.2)
+            ref.set_parameter("belt_speed", 13.2)
+        s, r = world.step(int(a)), ref.step(int(a))
+        same += s.perceptions == r.perceptions and abs(s.reward - r.reward) < 1e-9
+    return same / len(actions)
+
+
+def test_pushed_cube_leaves_the_belt(world):
+    result = _pa_with_block_at(world, 6.0)
+    assert result.perceptions == (0, 1)
+    assert result.reward == pytest.approx(0.97)
+    assert world.stats()["blocks_pushed"] == 1
+    # the cube was released by the contact and collected only once off the belt
+    assert not world._free and 0 not in world._carried
+
+
+def test_empty_push_earns_minus_003_and_senses_no_contact(world):
+    result = _pa_with_block_at(world, 4.0)  # block 0 well upstream of C_a
+    assert result.perceptions == (0, 0)
+    assert result.reward == pytest.approx(-0.03)
+    assert world.stats()["empty_pushes"] == 1 and not world._free
+
+
+@pytest.mark.parametrize("x, pushed", [(5.45, False), (5.53, True), (6.0, True), (6.44, True),
+                                       (6.55, False)])
+def test_contact_window_is_c_a(world, x, pushed):
+    result = _pa_with_block_at(world, x)
+    assert result.perceptions[1] == int(pushed)
+    assert result.reward == pytest.approx(0.97 if pushed else -0.03)
+
+
+def test_cube_moves_at_belt_speed_seen_by_the_camera(world):
+    """Two looks 98 ms apart see the same cube displaced by BS x dt (within 1 %)."""
+    world.reset(0)
+    world.step(1, 1.6 / 8 - 0.049)  # block 0 near 1.6 at the look
+    first = dict(world.last_detections)
+    t_first = world.sim_time_ns
+    world.step(1)
+    second = dict(world.last_detections)
+    (body,) = set(first) & set(second)
+    dt = (world.sim_time_ns - t_first) / 1e9
+    speed = (second[body] - first[body]) / dt
+    assert speed == pytest.approx(8.0, rel=0.01)
+    # and the kinematic cube body really is where the lattice puts it
+    x = world.client.bullet.getBasePositionAndOrientation(body)[0][0]
+    sense = world.sim_time_ns - 98_484_848 // 2 - 98_484_848 % 2
+    assert x == pytest.approx(world._x(world.belt.block_position(0, sense)), abs=1e-6)
+
+
+def test_released_cube_is_carried_by_belt_friction(world):
+    world.reset(0)
+    world.step(0, 0.2)
+    body = world._carried.pop(0)
+    world._pin_carried(world._t_phys)
+    from bullet_sim.conveyor_world import _FreeCube
+
+    world._free[body] = _FreeCube(0)
+    b = world.client.bullet
+    b.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))  # a cube at rest on the moving belt
+    for _ in range(60):
+        world._physics_step(world.dt_ns)
+    vx = b.getBaseVelocity(body)[0][0]
+    # friction drags it up to (nearly) belt speed: the belt body is static with a velocity
+    assert vx == pytest.approx(8.0 * 0.05, rel=0.05)
+
+
+@pytest.mark.parametrize("rotation", range(5))
+def test_cyclic_policy_agrees_with_reference(world, rotation):
+    cycle = [0, 0, 0, 0, 2]
+    cycle = cycle[rotation:] + cycle[:rotation]
+    assert agreement(world, [cycle[i % 5] for i in range(400)]) == 1.0
+
+
+def test_paper_optimal_policy_holds_in_physics(world):
+    world.reset(0)
+    total = sum(world.step(a).reward for a in [0, 0, 2, 0, 0] * 60)
+    assert total == pytest.approx(59 * 0.97 - 0.03)  # every block after the first
+    fast = BulletConveyor(ConveyorConfig(belt_speed=13.2))
+    try:
+        rewards = {}
+        for rot in range(3):
+            fast.reset(0)
+            cyc = [[0, 0, 2], [0, 2, 0], [2, 0, 0]][rot]
+            rewards[rot] = sum(fast.step(a).reward for a in cyc * 60)
+        assert max(rewards.values()) >= 58 * 0.97 - 2 * 0.03
+    finally:
+        fast.close()
+
+
+def test_random_policy_agreement(world):
+    """Random actions put blocks at every phase, edges included (see docs/bullet.md)."""
+    actions = np.random.default_rng(1).integers(0, 3, 600)
+    assert agreement(world, actions) >= 0.97
+    assert agreement(world, actions, shift_at=300) >= 0.97
+
+
+def test_same_seed_bitwise_identical_and_reset_restores(world):
+    actions = np.random.default_rng(5).integers(0, 3, 150)
+
+    def trace(w):
+        w.reset(7)
+        out = []
+        for a in actions:
+            s = w.step(int(a))
+            out.append((s.perceptions, s.reward, tuple(s.info["joint_state"][1]),
+                        tuple(s.info["joint_state"][2])))
+        return out, w.stats()
+
+    first = trace(world)
+    assert trace(world) == first  # reset restored the t = 0 snapshot
+    other = BulletConveyor(ConveyorConfig(), seed=7)
+    try:
+        assert trace(other) == first  # a fresh world in the same process
+    finally:
+        other.close()
+
+
+def test_step_info_for_the_bag(world):
+    world.reset(0)
+    result = world.step(1)
+    names, pos, vel, eff = result.info["joint_state"]
+    assert names[0] == "shoulder_pan_joint" and len(pos) == len(vel) == len(eff) == 6
+    image = result.info["image"]
+    assert image.dtype == np.uint8 and image.shape == (32, 128, 3)
+    fx, fy, cx, cy = result.info["camera_intrinsics"]
+    assert fx == pytest.approx(fy) and cx == pytest.approx(63.5)
+    assert "belt_innovation" in result.info["signals"]
+    assert world.step(0).info.get("image") is None
+
+
+@pytest.mark.parametrize("params, word", [({"belt_speed": "0"}, "belt_speed"),
+                                          ({"inter_block_distance": "-1"}, "inter_block_distance"),
+                                          ({"camera_zone": "5.5,6.5",
+                                            "arm_zone": "1.5,2.5"}, "upstream")])
+def test_bad_belt_parameters_refused_on_the_bullet_path(params, word):
+    with pytest.raises(ConfigError, match=word):
+        get_task("conveyor").make("bullet", params, 0)
+
+
+def test_missing_urdf_names_the_file(tmp_path):
+    with pytest.raises(UrdfError, match="conveyor_belt.urdf"):
+        BulletConveyor(ConveyorConfig(), urdf_dir=str(tmp_path))
+
+
+def test_malformed_urdf_names_the_file(tmp_path):
+    for f in URDF_DIR.glob("*.urdf"):
+        shutil.copy(f, tmp_path / f.name)
+    (tmp_path / "cube.urdf").write_text("<robot name='cube'><link name='cube'>")
+    with pytest.raises(UrdfError, match="cube.urdf"):
+        BulletConveyor(ConveyorConfig(), urdf_dir=str(tmp_path))
+
+
+def test_geometry_window_is_one_space():
+    assert scene.CUBE_SIZE + scene.PUSHER_WIDTH == pytest.approx(scene.SPACE_M + 0.0027)
+
+
+def test_cli_run_with_bullet_backend(tmp_path, capsys):
+    from habitbench.cli import main
+    from ros1_bridge import topics as T
+
+    out = tmp_path / "run"
+    code = main(["run", "--backend", "bullet", "--controller", "random", "--decisions", "60",
+                 "--seed", "3", "--out", str(out), "--no-progress"])
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["decisions"] == 60 and "blocks_pushed" in summary
+    from rosbags.rosbag1 import Reader
+
+    with Reader(out / "run.bag") as bag:
+        counts = {c.topic: c.msgcount for c in bag.connections}
+    assert counts[T.JOINT_STATES] == 60
+    assert counts[T.IMAGE] == summary["task_stats"]["looks"] > 0
