@@ -179,8 +179,8 @@ class RunRecord:
     belt_speed: np.ndarray
     expert_cost: np.ndarray  # (decisions, n_roles), −1 when not consulted
     cost_roles: list[str]
-    clock_ns: np.ndarray
-    decision_times_ns: np.ndarray
+    clock_ns: np.ndarray  # sim time of every /clock message (its content), in bag order
+    decision_times_ns: np.ndarray  # bag stamps of the rewards (receive time in live bags)
     extra_topics: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -243,7 +243,10 @@ def read_run(path: str | Path) -> RunRecord:
         belt_speed=np.array(col(T.BELT_SPEED, lambda m: m.data, np.nan), dtype=float),
         expert_cost=np.array(costs, dtype=float).reshape(n, len(cost_roles)),
         cost_roles=cost_roles,
-        clock_ns=np.array([t for t, _ in msgs[T.CLOCK]], dtype=np.int64),
+        # the clock's content, not the bag's receive stamps: a live `rosbag record` stamps
+        # messages with its own (wall) time, a runner's bag with sim time; both carry sim time
+        clock_ns=np.array([m.clock.sec * 1_000_000_000 + m.clock.nanosec
+                           for _, m in msgs[T.CLOCK]], dtype=np.int64),
         decision_times_ns=np.array([t for t, _ in msgs[T.REWARD]], dtype=np.int64),
         extra_topics={k: v for k, v in counts.items() if k not in wanted},
     )

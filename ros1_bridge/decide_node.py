@@ -81,6 +81,12 @@ class DecideNode:
     def log(self, text: str) -> None:
         print(f"[habitbench decide] {text}", file=sys.stderr, flush=True)
 
+    looping = False  # the node's loop runs (signals then stop it cleanly)
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
+
     def request_stop(self, reason: str, ok: bool = False) -> None:
         """Stop the loop; ``ok`` marks a normal end (the run is complete)."""
         if not self.stop_reason and not self.finished:
@@ -94,6 +100,7 @@ class DecideNode:
 
     # -- callbacks --------------------------------------------------------------------
     def _on_info(self, msg: Any) -> None:
+        msg = self.L.as_class(msg, self.L.String)
         try:
             info = json.loads(msg.data)
         except ValueError:
@@ -106,9 +113,12 @@ class DecideNode:
             self._cond.notify_all()
 
     def _feed(self, kind: str) -> Any:
+        cls = self.L.msg_class({"step": T.STEP, "state": T.STATE, "reward": T.REWARD}[kind])
+
         def cb(msg: Any) -> None:
             with self._cond:
                 try:
+                    msg = self.L.as_class(msg, cls)
                     if kind == "step":
                         self.assembler.add_marker(msg.data, msg.layout.dim[0].label
                                                   if msg.layout.dim else "")
@@ -116,7 +126,7 @@ class DecideNode:
                         self.assembler.add_state(bytes(msg.data))
                     else:
                         self.assembler.add_reward(float(msg.data))
-                except ValueError as exc:
+                except Exception as exc:  # noqa: BLE001 - whatever arrives, never crash
                     self.log(f"ignored a malformed {kind} message: {exc}")
                     return
                 self._cond.notify_all()
@@ -125,10 +135,16 @@ class DecideNode:
     # -- run --------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         from ros1_bridge.master_watch import MasterWatch
-        from ros1_bridge.ros_env import loopback_by_default, master_uri, require_ros
+        from ros1_bridge.ros_env import (
+            loopback_by_default,
+            master_uri,
+            require_ros,
+            wait_for_master,
+        )
 
         rospy = require_ros()
         address = loopback_by_default()
+        wait_for_master(self.opts.master_timeout_s, self.log)
         rospy.init_node("habitbench_decide", anonymous=True, disable_signals=True)
         from std_msgs.msg import String
 
@@ -141,12 +157,6 @@ class DecideNode:
         watch = MasterWatch(rospy, lambda: [], self.log, self.opts.master_timeout_s,
                             lambda: self.request_stop("ROS master gone"))
         watch.start()
-        recorder = None
-        if self.opts.record:
-            from ros1_bridge.live_record import LiveRecorder
-
-            recorder = LiveRecorder(rospy, self.opts.record)
-            recorder.start()
         pubs = {t: L.publisher(t) for t in (T.EXPERT, T.LATENCY, T.EXPERT_COST, T.ACTION_CMD)}
         pubs[T.CONTROLLER_INFO] = L.publisher(T.CONTROLLER_INFO, latch=True)
         rospy.Subscriber(T.RUN_INFO, String, self._on_info, tcp_nodelay=True)
@@ -157,8 +167,15 @@ class DecideNode:
         rospy.Subscriber(T.REWARD, L.msg_class(T.REWARD), self._feed("reward"),
                          tcp_nodelay=True)
         self.pubs = pubs
+        recorder = None
+        if self.opts.record:
+            from ros1_bridge.live_record import LiveRecorder
+
+            recorder = LiveRecorder(rospy, self.opts.record)
+            recorder.start()
         try:
             self._connect(rospy, me)
+            self.looping = True
             self._loop()
         finally:
             watch.stop()

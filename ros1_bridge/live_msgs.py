@@ -113,6 +113,31 @@ def camera_info(t_ns: int, width: int, height: int, k: Sequence[float],
                       roi=RegionOfInterest(do_rectify=False))
 
 
+def as_class(msg: Any, cls: Any) -> Any:
+    """``msg`` as an instance of ``cls``.
+
+    rospy keeps one subscription per topic and process, typed by the first subscriber: when
+    a raw recorder (``rospy.AnyMsg``) subscribed first, typed callbacks get raw messages.
+    """
+    if isinstance(msg, rospy.AnyMsg):
+        out = cls()
+        out.deserialize(msg._buff)
+        out._connection_header = getattr(msg, "_connection_header", None)
+        return out
+    return msg
+
+
+def raw_bytes(msg: Any) -> bytes:
+    """The serialized form of a message, raw (``AnyMsg``) or typed."""
+    if isinstance(msg, rospy.AnyMsg):
+        return bytes(msg._buff)
+    import io
+
+    buf = io.BytesIO()
+    msg.serialize(buf)
+    return buf.getvalue()
+
+
 def caller_of(msg: Any) -> str:
     """The node that published ``msg`` (from the TCPROS connection header)."""
     hdr = getattr(msg, "_connection_header", None) or {}

@@ -12,6 +12,7 @@ from typing import Any
 
 from ros1_bridge import topics as T
 from ros1_bridge.bag import BagRecorder, deserialize
+from ros1_bridge.live_msgs import raw_bytes
 
 
 def rosbags_type(ros1_type: str) -> str:
@@ -46,7 +47,7 @@ class LiveRecorder:
             msgtype = rosbags_type(str(hdr.get("type", "")))
             if msgtype != expected:
                 return  # a foreign type on a habitbench name: not ours to record
-            raw = bytes(msg._buff)
+            raw = raw_bytes(msg)
             with self._lock:
                 if not self._open:
                     return

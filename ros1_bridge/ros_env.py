@@ -52,3 +52,28 @@ def loopback_by_default(environ: dict[str, str] | None = None) -> str:
 
 def master_uri() -> str:
     return os.environ.get("ROS_MASTER_URI", "http://localhost:11311")
+
+
+def wait_for_master(timeout_s: float, log: Any) -> None:
+    """Wait (bounded) for the master at ROS_MASTER_URI; rospy alone would wait forever."""
+    import time
+    import xmlrpc.client
+
+    from habitbench.errors import RunFailed
+
+    uri = master_uri()
+    deadline = time.monotonic() + timeout_s
+    said = False
+    while True:
+        try:
+            xmlrpc.client.ServerProxy(uri).getPid("/habitbench")
+            return
+        except OSError:
+            pass
+        if time.monotonic() > deadline:
+            raise RunFailed(f"no ROS master at {uri} after {timeout_s:g} s (start one with "
+                            "`roscore`, or set ROS_MASTER_URI)")
+        if not said:
+            log(f"waiting up to {timeout_s:g} s for a ROS master at {uri}")
+            said = True
+        time.sleep(0.1)

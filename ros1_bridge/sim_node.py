@@ -234,10 +234,16 @@ class SimNode:
     # -- the run ----------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         from ros1_bridge.master_watch import MasterWatch
-        from ros1_bridge.ros_env import loopback_by_default, master_uri, require_ros
+        from ros1_bridge.ros_env import (
+            loopback_by_default,
+            master_uri,
+            require_ros,
+            wait_for_master,
+        )
 
         rospy = require_ros()
         address = loopback_by_default()
+        wait_for_master(self.opts.master_timeout_s, self.log)
         rospy.init_node("habitbench_sim", anonymous=False, disable_signals=True)
         self._setup_ros(rospy)
         self.log(f"node {rospy.get_name()} bound to {address or 'all interfaces'}, master "
@@ -254,6 +260,7 @@ class SimNode:
                                                                     sort_keys=True)))
                 bag.write(T.CLOCK, 0, Messages.clock(0))
             self.bag = bag
+            self.looping = True
             self._loop()
         finally:
             self.watch.stop()
@@ -267,6 +274,12 @@ class SimNode:
             pass
         rospy.signal_shutdown("habitbench sim done")
         return summary
+
+    looping = False  # the node's loop runs (signals then stop it cleanly)
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
 
     def request_stop(self, reason: str) -> None:
         if not self.stop_reason:

@@ -106,8 +106,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _stop_on_signals(node: Any) -> None:
+    """SIGINT/SIGTERM end the run cleanly (bag closed); before the run started, at once."""
     def handler(signum: int, _frame: Any) -> None:
+        already = node.stop_requested
         node.request_stop(f"interrupted by signal {signum}")
+        if already or not node.looping:
+            raise KeyboardInterrupt
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)

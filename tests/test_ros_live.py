@@ -1,0 +1,198 @@
+"""The ROS bridge against a real rosmaster (a private one per test, on a free port).
+
+Every wait is on a condition with a deadline (a log line, a file, a master registration).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosutil import DEBIAN_PYTHON, PYTHON, RosMaster, requires_ros, ros_master, wait_for
+
+from habitbench.metrics import summarize
+from ros1_bridge import topics as T
+from ros1_bridge.bag import RunRecord, read_run
+
+pytestmark = [pytest.mark.ros, requires_ros]
+_ = ros_master  # the fixture, imported for pytest
+
+SUMMARY_KEYS = ("decisions", "cumulative_reward", "slope_last15", "sim_time_s",
+                "deciding_time_s", "planning_time_s", "expert_share", "blocks_pushed",
+                "blocks_missed")
+
+
+def summary_of(rec: RunRecord) -> dict:
+    """habitbench.metrics.summarize on what a bag holds, whoever recorded it."""
+    planning = 0.0
+    if "mb" in rec.cost_roles:
+        col = rec.expert_cost[:, rec.cost_roles.index("mb")]
+        planning = float(col[col > 0].sum())
+    s = summarize(rec.rewards, rec.experts, rec.latencies, float(rec.clock_ns.max()) * 1e-9,
+                  tuple(rec.blocks[-1]), None, planning)
+    return {k: s[k] for k in SUMMARY_KEYS}
+
+
+def headless(tmp: Path, controller: str, decisions: int, seed: int) -> tuple[dict, Path]:
+    out = tmp / f"headless_{controller}"
+    r = subprocess.run([PYTHON, "-m", "habitbench.cli", "run", "--controller", controller,
+                        "--decisions", str(decisions), "--seed", str(seed), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return json.loads((out / "summary.json").read_text()), out / "run.bag"
+
+
+def start_lockstep_pair(m: RosMaster, tmp: Path, controller: str, decisions: int, seed: int,
+                        *sim_args: str, decide_args: tuple[str, ...] = ()):
+    sim = m.habitbench("ros", "sim", "--decisions", str(decisions), "--seed", str(seed),
+                       "--start-paused", *sim_args, name="sim")
+    sim.wait_log("lockstep mode")
+    decide = m.habitbench("ros", "decide", "--controller", controller, "--seed", str(seed),
+                          *decide_args, name="decide")
+    decide.wait_log("deciding")
+    return sim, decide
+
+
+def resume(m: RosMaster) -> None:
+    r = m.run(["rosservice", "call", T.PAUSE_SERVICE, "data: false"], timeout_s=30)
+    assert r.returncode == 0 and "resumed" in r.stdout, r.stdout + r.stderr
+
+
+def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(ros_master,
+                                                                                tmp_path):
+    """Sim + decide nodes complete an episode; the cumulative reward equals `habitbench run`
+    (same seed and controller), and the runner's bag, the sim's bag, the decide node's bag
+    and a `rosbag record -a` of the run all give the same summary."""
+    m, n, seed, controller = ros_master, 250, 3, "random"
+    sim, decide = start_lockstep_pair(m, tmp_path, controller, n, seed, "--record",
+                                      str(tmp_path / "sim.bag"),
+                                      decide_args=("--record", str(tmp_path / "decide.bag")))
+    live = tmp_path / "live.bag"
+    rec = m.spawn(["rosbag", "record", "-a", "-O", str(live)], name="rosbag_record")
+    # rosbag record subscribes to topics as it discovers them: wait until it has them all
+    topics = [T.STATE, T.STEP, T.REWARD, T.ACTION, T.BLOCKS, T.BELT_SPEED, T.CLOCK, T.EXPERT,
+              T.LATENCY, T.EXPERT_COST, T.PERCEPTION, T.RUN_INFO]
+    wait_for(lambda: all(any(s.startswith("/record") for s in m.connected_subscribers(t))
+                         for t in topics), 20.0, "rosbag record to connect to every topic")
+    resume(m)
+    assert sim.wait(120) == 0, sim.stderr
+    assert decide.wait(30) == 0, decide.stderr
+    live_summary = json.loads(sim.stdout.strip().splitlines()[-1])
+    rec.interrupt()
+    assert rec.wait(30) == 0, rec.stderr
+    wait_for(live.exists, 10.0, "rosbag record to close live.bag")
+
+    ref, runner_bag = headless(tmp_path, controller, n, seed)
+    assert live_summary["decisions"] == n
+    assert live_summary["cumulative_reward"] == ref["cumulative_reward"]
+    assert live_summary["blocks_pushed"] == ref["blocks_pushed"]
+    assert set(live_summary["expert_share"]) == {"mf", "mb"}  # both experts decided
+    expected = summary_of(read_run(runner_bag))
+    assert expected["cumulative_reward"] == ref["cumulative_reward"]
+    for bag in (tmp_path / "sim.bag", tmp_path / "decide.bag", live):
+        got = read_run(bag)
+        assert summary_of(got) == expected, bag.name
+        assert got.actions == read_run(runner_bag).actions
+    runner = read_run(runner_bag)
+    sim_rec = read_run(tmp_path / "sim.bag")
+    assert np.array_equal(sim_rec.clock_ns, runner.clock_ns)  # same sim instants, too
+    live_rec = read_run(live)
+    assert np.all(np.diff(live_rec.clock_ns) >= 0)
+    assert "/rosout" in live_rec.extra_topics  # really a rosbag record -a bag
+
+
+def test_rostopic_pub_pa_pushes_and_rostopic_echo_shows_reward(ros_master, tmp_path):
+    """A person drives the sim from a shell; bad input is refused with a log line."""
+    m = ros_master
+    # at BS=110 spaces/s block 0 is in the arm's zone (5.5-6.5) at the push's midpoint
+    sim = m.habitbench("ros", "sim", "--set", "task.belt_speed=110", name="sim")
+    sim.wait_log("lockstep mode")
+    echo_reward = m.spawn(["rostopic", "echo", "-n", "1", T.REWARD], name="echo_reward")
+    echo_blocks = m.spawn(["rostopic", "echo", "-n", "1", T.BLOCKS], name="echo_blocks")
+    wait_for(lambda: len([s for s in m.subscribers(T.REWARD) if "rostopic" in s]) == 1
+             and len([s for s in m.subscribers(T.BLOCKS) if "rostopic" in s]) == 1,
+             20.0, "rostopic echo to subscribe")
+    for bad, log in ((["std_msgs/String", "rm -rf /"], "refused action 'rm -rf /'"),
+                     (["std_msgs/String", "pa"], "refused action 'pa'"),
+                     (["std_msgs/Int32", "2"], "refused a 'std_msgs/Int32' message")):
+        r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, *bad], timeout_s=30)
+        assert r.returncode == 0, r.stderr
+        sim.wait_log(log)
+    r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, "std_msgs/String", "PA"], timeout_s=30)
+    assert r.returncode == 0, r.stderr
+    assert echo_reward.wait(20) == 0
+    assert echo_blocks.wait(20) == 0
+    assert "data: 0.97" in echo_reward.stdout  # the push earned 1 - 0.03
+    assert "data: [1, 0]" in echo_blocks.stdout  # one block pushed, none missed
+    assert sim.p.poll() is None  # nothing above crashed it
+    sim.interrupt()
+    assert sim.wait(20) == 0
+    summary = json.loads(sim.stdout.strip().splitlines()[-1])
+    assert summary["decisions"] == 1 and summary["blocks_pushed"] == 1
+
+
+def test_nodes_bind_to_loopback_only(ros_master, tmp_path):
+    """With no ROS_IP/ROS_HOSTNAME, the nodes listen on 127.0.0.1 only."""
+    m = ros_master
+    m.env.pop("ROS_IP")
+    sim = m.habitbench("ros", "sim", name="sim")
+    sim.wait_log("bound to 127.0.0.1")
+    wait_for(lambda: m.publishers(T.STATE), 20.0, "the sim to register")
+    addrs = listening_addresses(sim.p.pid)
+    assert addrs and all(a.startswith("127.") for a in addrs), addrs
+
+
+def listening_addresses(pid: int) -> list[str]:
+    """Local addresses of the TCP sockets ``pid`` listens on (from /proc)."""
+    import os
+
+    inodes = set()
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            target = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if target.startswith("socket:["):
+            inodes.add(target[8:-1])
+    out = []
+    for table, width in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+        for line in Path(table).read_text().splitlines()[1:]:
+            f = line.split()
+            if f[3] == "0A" and f[9] in inodes:  # LISTEN
+                hexaddr = f[1].split(":")[0]
+                if width == 8:
+                    out.append(".".join(str(int(hexaddr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+                else:
+                    out.append("::1" if hexaddr.endswith("01000000") and
+                               hexaddr.startswith("0" * 24) else hexaddr)
+    return out
+
+
+@pytest.mark.parametrize("tool", ["rosbag info", "debian rosbag api"])
+def test_official_rosbag_reads_runner_bags(tmp_path, tool):
+    """`rosbag info` and Debian's `rosbag` Python API read `habitbench run` bags."""
+    _, bag = headless(tmp_path, "mf", 40, 0)
+    if tool == "rosbag info":
+        r = subprocess.run(["rosbag", "info", str(bag)], capture_output=True, text=True,
+                           timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert "std_msgs/Float64" in r.stdout and T.REWARD in r.stdout
+        assert "40 msgs" in r.stdout
+        return
+    code = (
+        "import rosbag, sys, json\n"
+        "b = rosbag.Bag(sys.argv[1])\n"
+        "info = b.get_type_and_topic_info().topics\n"
+        "rewards = [m.data for _, m, _ in b.read_messages(topics=[sys.argv[2]])]\n"
+        "print(json.dumps({'file': rosbag.__file__, 'n': len(rewards), 'sum': sum(rewards),"
+        " 'type': info[sys.argv[2]].msg_type}))\n")
+    r = subprocess.run([DEBIAN_PYTHON, "-c", code, str(bag), T.REWARD], capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["file"].startswith("/usr/lib/python3/dist-packages/rosbag")
+    assert out["n"] == 40 and out["type"] == "std_msgs/Float64"
+    assert out["sum"] == pytest.approx(float(read_run(bag).rewards.sum()))
