@@ -131,6 +131,7 @@ class Run:
         self.spec = spec
         self.params, task_params = resolve(spec.controller, spec.sets)
         entry = get_task(spec.task)
+        task_params = {**entry.case_params.get(spec.case, {}), **task_params}
         self.task = entry.make(spec.backend, task_params, spec.seed)
         self.perception = entry.make_perception(self.task)
         try:
@@ -184,7 +185,8 @@ class Run:
                                 result.terminal, decision)
                     consulted = decision.info.get("consulted", {})
                     planning += consulted.get("mb", 0.0)
-                    signals = result.info.get("signals", {})
+                    signals = {**result.info.get("signals", {}),
+                               "step_s": (result.end_ns - result.start_ns) * 1e-9}
                     rewards[i] = result.reward
                     latencies[i] = decision.latency_s
                     experts.append(decision.expert)
@@ -197,6 +199,8 @@ class Run:
                     done = i + 1
                     if bar is not None:
                         bar.update(1)
+                    if task.finished:  # trial-based tasks end after their last trial
+                        break
             except PluginFault as exc:
                 status = {"status": "failed", "error": str(exc), "failed_at_decision": done}
             finally:

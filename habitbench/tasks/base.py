@@ -76,6 +76,12 @@ class Task(ABC):
     def sim_time_ns(self) -> int:
         """Current sim time in nanoseconds."""
 
+    @property
+    def finished(self) -> bool:
+        """True when the task has nothing left to do (e.g. after a trial-based task's last
+        trial); the runner then stops before ``--decisions``."""
+        return False
+
     def stats(self) -> dict[str, Any]:
         """Task counters for the run summary (e.g. blocks pushed and missed)."""
         return {}

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from habitbench.config import coerce_task_params
 from habitbench.errors import ConfigError
 from habitbench.tasks.base import Task
-from habitbench.tasks.perception import MemoryStates, Perception
+from habitbench.tasks.perception import DirectStates, MemoryStates, Perception
 
 
 @dataclass(frozen=True)
@@ -19,6 +19,8 @@ class TaskEntry:
     cases: tuple[str, ...]
     make: Callable[[str, Mapping[str, Any], int], Task]
     make_perception: Callable[[Task], Perception]
+    #: task parameters a case implies (``--set task.X`` still overrides them)
+    case_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
 
 def _make_conveyor(backend: str, params: Mapping[str, Any], seed: int) -> Task:
@@ -38,9 +40,24 @@ def _conveyor_perception(task: Task) -> Perception:
     return MemoryStates(task.modalities)
 
 
+def _make_lever_press(backend: str, params: Mapping[str, Any], seed: int) -> Task:
+    from habitbench.tasks.lever_press import LeverPress, LeverPressConfig
+
+    return LeverPress(LeverPressConfig(**coerce_task_params(LeverPressConfig(), params)))
+
+
+def _lever_press_cases() -> dict[str, dict[str, int]]:
+    from habitbench.tasks.lever_press import CASES
+
+    return CASES
+
+
 TASKS: dict[str, TaskEntry] = {
     "conveyor": TaskEntry("conveyor", ("reference", "bullet"), ("regular", "speed-shift"),
                           _make_conveyor, _conveyor_perception),
+    "lever-press": TaskEntry("lever-press", ("reference",), tuple(_lever_press_cases()),
+                             _make_lever_press, lambda task: DirectStates(),
+                             _lever_press_cases()),
 }
 
 
