@@ -1,0 +1,179 @@
+"""Kalman Q-learning (KTD, Geist & Pietquin), the habitual expert of Keramati et al. (2011).
+
+Every Q(s, a) has a Gaussian posterior: the mean vector ``Q`` over all (state, action)
+parameters and their full covariance ``P``. One transition (s, a, r, s') is one Kalman update
+whose observation is the reward, predicted by the unscented transform of
+``r̂(θ) = θ(s,a) − γ·max_b θ(s',b)`` (``θ(s,a)`` alone on a terminal transition)::
+
+    P   ← P + η·P                                   (prediction: values may drift)
+    θ_0 = Q,  θ_±j = Q ± j-th column of chol((n+κ)·P)   j = 1..n,  n = |S|·|A|
+    r̄   = Σ w_j r̂(θ_j)
+    P_θr = Σ w_j (θ_j − Q)(r̂(θ_j) − r̄)
+    P_r  = Σ w_j (r̂(θ_j) − r̄)² + P_n
+    K = P_θr / P_r;   Q ← Q + K·(r − r̄);   P ← P − K·P_r·Kᵀ
+
+Weights (``weights``): ``standard`` (the unscented transform's, they sum to 1):
+``w_0 = κ/(n+κ)``, ``w_j = 1/(2(n+κ))``; ``lab``: the lab code's ``w_j = 1/(2n+κ)``, which
+do not sum to 1 (kept to reproduce that code).
+
+New states enter with mean ``initial_value`` and an independent ``initial_cov`` variance,
+so ``n`` grows as the decision layer discovers states.
+
+Cost: r̂ reads only the k ≤ 1 + |A| *observed* components ``(s,a)`` and ``(s',·)``. The
+square root is the Cholesky factor of ``(n+κ)P`` with the parameters ordered observed-first
+(``(s,a)`` first, then ``(s',·)``, then the others in id order): its first k columns are
+``P[:, obs]·L₁₁⁻ᵀ`` with ``L₁₁ = chol((n+κ)P[obs, obs])``, and its other n − k columns are
+zero on the observed components, so their 2(n − k) sigma points predict r̂ = r̂(Q) exactly.
+An update is then O(n·k + k³) instead of O(n³), with the same 2n + 1 points and weights. The
+ordering is a relabelling of the parameters; for a linear r̂ every ordering gives the same
+update, and for the max it is the one this implementation specifies (the test builds the
+reference with filterpy's sigma points in this order).
+
+:meth:`uncertainty` returns the posterior variances ``diag(P)`` of the state's actions: what
+the VPI of :mod:`decision.meta.keramati` is computed from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from decision.base import Expert, Proposal, param
+from decision.softmax import sample_index, softmax
+from decision.timing import MF_DECISION_S, TimeModel
+
+WEIGHT_CONVENTIONS = ("standard", "lab")
+
+
+@dataclass(frozen=True)
+class KalmanParams:
+    gamma: float = param(0.95, 0.0, 1.0, hi_open=True, doc="discount γ (Keramati: 0.95)")
+    tau: float = param(1.0, 0.0, None, lo_open=True,
+                       doc="softmax temperature 1/β of its own proposals (Keramati: β = 1)")
+    eta: float = param(1e-4, 0.0, None, doc="prediction noise η: P ← P + η·P")
+    obs_noise: float = param(0.05, 0.0, None, lo_open=True, doc="observation noise P_n")
+    kappa: float = param(0.1, 0.0, None, lo_open=True, doc="sigma-point spread κ")
+    initial_cov: float = param(1.0, 0.0, None, lo_open=True, doc="prior variance of a new Q")
+    initial_value: float = param(0.0, doc="prior mean of a new Q")
+    weights: str = param("standard", choices=WEIGHT_CONVENTIONS,
+                         doc="sigma-point weights: standard (sum to 1) or lab (w_j = 1/(2n+κ))")
+
+
+def sigma_weights(n: int, kappa: float, convention: str = "standard") -> tuple[float, float]:
+    """``(w_0, w_j)`` of the 2n+1 sigma points under the given convention."""
+    if convention == "standard":
+        return kappa / (n + kappa), 1.0 / (2.0 * (n + kappa))
+    if convention == "lab":
+        return kappa / (n + kappa), 1.0 / (2.0 * n + kappa)
+    raise ValueError(f"unknown sigma-point weight convention {convention!r}")
+
+
+class KalmanQExpert(Expert):
+    """Habitual expert with Gaussian posteriors over Q (Kalman temporal differences)."""
+
+    name = "kalman"
+    Params = KalmanParams
+
+    def __init__(self, n_actions: int, params: KalmanParams, rng: np.random.Generator,
+                 time_model: TimeModel) -> None:
+        super().__init__(n_actions, params, rng, time_model)
+        self.q = np.zeros(0)
+        self.cov = np.zeros((0, 0))
+        self.last_gain: np.ndarray | None = None
+
+    @property
+    def n_states(self) -> int:
+        return len(self.q) // self.n_actions
+
+    def ensure(self, n_states: int) -> None:
+        """Give every state id below ``n_states`` its prior mean and variance."""
+        n_old = len(self.q)
+        n_new = n_states * self.n_actions
+        if n_new <= n_old:
+            return
+        q = np.full(n_new, self.params.initial_value)
+        q[:n_old] = self.q
+        cov = np.zeros((n_new, n_new))
+        cov[:n_old, :n_old] = self.cov
+        idx = np.arange(n_old, n_new)
+        cov[idx, idx] = self.params.initial_cov
+        self.q, self.cov = q, cov
+
+    def _row(self, state: int) -> slice:
+        return slice(state * self.n_actions, (state + 1) * self.n_actions)
+
+    def action_values(self, state: int) -> np.ndarray:
+        """Posterior means μ(state, ·)."""
+        self.ensure(state + 1)
+        return self.q[self._row(state)].copy()
+
+    def uncertainty(self, state: int) -> np.ndarray:
+        """Posterior variances σ²(state, ·) (diagonal of P)."""
+        self.ensure(state + 1)
+        idx = np.arange(state * self.n_actions, (state + 1) * self.n_actions)
+        return self.cov[idx, idx].copy()
+
+    def propose(self, state: int, n_states: int) -> Proposal:
+        values = self.action_values(state)
+        probs = softmax(values, self.params.tau)
+        action = sample_index(probs, self.rng.random())
+        return Proposal(action, values, probs, MF_DECISION_S,
+                        info={"variance": self.uncertainty(state)})
+
+    def learn(self, state: int, action: int, reward: float, next_state: int,
+              terminal: bool = False) -> None:
+        prm = self.params
+        self.ensure(max(state, next_state) + 1)
+        self.cov *= 1.0 + prm.eta  # prediction step
+        n = len(self.q)
+        w0, wj = sigma_weights(n, prm.kappa, prm.weights)
+        sa = state * self.n_actions + action
+        nxt = [] if terminal else list(range(next_state * self.n_actions,
+                                             (next_state + 1) * self.n_actions))
+        observed = [sa] + [i for i in nxt if i != sa]  # the components r̂ reads, sa first
+        k = len(observed)
+        scaled = (n + prm.kappa) * self.cov
+        l11 = _cholesky(scaled[np.ix_(observed, observed)])
+        # the first k columns of chol(scaled) with `observed` ordered first, in full:
+        # rows `observed` are l11, the other rows B·l11^-T; the remaining n−k columns are 0
+        # on `observed`, so their sigma points predict r̂ = r0 exactly.
+        columns = np.linalg.solve(l11, scaled[observed]).T  # (n, k) = scaled[:, obs]·l11^-T
+        q = self.q
+        q_obs = q[observed]
+        r0 = _predict(q_obs, observed, nxt, prm.gamma)
+        r_plus = np.array([_predict(q_obs + l11[:, j], observed, nxt, prm.gamma)
+                           for j in range(k)])
+        r_minus = np.array([_predict(q_obs - l11[:, j], observed, nxt, prm.gamma)
+                            for j in range(k)])
+        idle = 2 * (n - k)  # sigma points that leave the observed components at their mean
+        r_bar = w0 * r0 + wj * (r_plus.sum() + r_minus.sum() + idle * r0)
+        p_theta_r = wj * (columns @ (r_plus - r_minus))
+        p_r = (w0 * (r0 - r_bar) ** 2
+               + wj * (((r_plus - r_bar) ** 2).sum() + ((r_minus - r_bar) ** 2).sum()
+                       + idle * (r0 - r_bar) ** 2)
+               + prm.obs_noise)
+        gain = p_theta_r / p_r
+        self.q = q + gain * (reward - r_bar)
+        cov = self.cov - p_r * np.outer(gain, gain)
+        self.cov = 0.5 * (cov + cov.T)  # keep it symmetric against rounding
+        self.last_gain = gain
+
+
+def _predict(theta_obs: np.ndarray, observed: list[int], nxt: list[int], gamma: float) -> float:
+    """r̂ = θ(s,a) − γ·max_b θ(s',b) from the observed components (θ(s,a) first)."""
+    if not nxt:
+        return float(theta_obs[0])
+    where = {c: i for i, c in enumerate(observed)}
+    return float(theta_obs[0] - gamma * max(theta_obs[where[c]] for c in nxt))
+
+
+def _cholesky(matrix: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor; a covariance that rounding made slightly indefinite is first
+    projected back onto the positive-definite cone (eigenvalues clipped at 1e-12)."""
+    try:
+        return np.linalg.cholesky(matrix)
+    except np.linalg.LinAlgError:
+        vals, vecs = np.linalg.eigh(matrix)
+        fixed = (vecs * np.clip(vals, 1e-12, None)) @ vecs.T
+        return np.linalg.cholesky(0.5 * (fixed + fixed.T))

@@ -1,0 +1,101 @@
+"""Faulty plugins stop the run with one line naming the plugin and the fault; the bag holds
+every decision made before the fault and reads back."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from ros1_bridge.bag import read_run
+
+FAULTY = textwrap.dedent('''
+    import numpy as np
+    from decision.base import Decision, MetaController
+    from decision.experts.habitual import HabitualExpert
+
+    FAIL_AT = 40
+
+    class Counting(MetaController):
+        roles = {"mf": "mf"}
+        n = 0
+
+        def decide(self, state, consult):
+            self.n += 1
+            proposal = consult("mf")
+            if self.n > FAIL_AT:
+                return self.fault(proposal)
+            return self.follow("mf", proposal)
+
+    class Raising(Counting):
+        def fault(self, proposal):
+            raise ValueError("lost track of the belt")
+
+    class InvalidAction(Counting):
+        def fault(self, proposal):
+            return Decision(7, "mf", proposal.latency_s)
+
+    class Hanging(Counting):
+        def fault(self, proposal):
+            while True:
+                pass
+
+    class NaNExpert(HabitualExpert):
+        calls = 0
+
+        def propose(self, state, n_states):
+            self.calls += 1
+            p = super().propose(state, n_states)
+            if self.calls > FAIL_AT:
+                p.values = np.full(len(p.values), np.nan)
+            return p
+''')
+
+
+@pytest.fixture(scope="module")
+def plugin_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("faulty")
+    (d / "faulty_plugins.py").write_text(FAULTY)
+    return d
+
+
+def _run(plugin_dir: Path, out: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": f"{plugin_dir}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    return subprocess.run(
+        [sys.executable, "-m", "habitbench.cli", "run", "--decisions", "200", "--no-progress",
+         "--out", str(out), *args],
+        capture_output=True, text=True, env=env, timeout=120,
+    )
+
+
+@pytest.mark.parametrize(("args", "names", "fault"), [
+    (["--controller", "faulty_plugins:Raising"], "meta-controller 'faulty_plugins:Raising'",
+     "raised ValueError: lost track of the belt"),
+    (["--controller", "faulty_plugins:InvalidAction"],
+     "meta-controller 'faulty_plugins:InvalidAction'", "chose invalid action 7"),
+    (["--controller", "faulty_plugins:Hanging", "--decision-timeout", "0.5"],
+     "meta-controller 'faulty_plugins:Hanging'", "exceeded the decision timeout of 0.5 s"),
+    (["--controller", "mf", "--set", "roles.mf=faulty_plugins:NaNExpert"],
+     "expert 'mf' (faulty_plugins:NaNExpert)", "returned non-finite action values"),
+], ids=["raises", "invalid-action", "timeout", "nan-values"])
+def test_a_faulty_plugin_stops_the_run_with_one_clear_line(plugin_dir: Path, tmp_path: Path,
+                                                           args: list[str], names: str,
+                                                           fault: str) -> None:
+    out = tmp_path / "run"
+    proc = _run(plugin_dir, out, *args)
+    assert proc.returncode == 1
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("habitbench: run failed: run stopped at decision 40: ")
+    assert names in lines[0] and fault in lines[0]
+    assert "Traceback" not in proc.stderr
+    rec = read_run(out / "run.bag")  # closed and readable
+    assert rec.decisions == 40  # every decision before the fault, none after
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["failed_at_decision"] == 40
+    assert names in summary["error"]
