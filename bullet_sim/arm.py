@@ -24,6 +24,7 @@ IK_SEED = (0.2, -2.3, -1.3, 2.1, -math.pi / 2, 1.77)
 PAN_GAIN = 1.0  # position gain of the pan motor: speed-clamped until ~omega*dt from target
 HOLD_GAIN = 0.3
 NONE, SIDE, FACE = 0, 1, 2  # kinds of pusher contact
+FACE_RATIO = 2.0  # a face contact: normal within atan(1/2) = 27 degrees of the sweep direction
 
 
 class PusherArm:
@@ -107,16 +108,16 @@ class PusherArm:
 
     # -- sensing ----------------------------------------------------------------------
     def pusher_position(self) -> tuple[float, float, float]:
-        return self.client.bullet.getLinkState(self.body, self.pusher_link)[0]
+        return self.client.link_state(self.body, self.pusher_link)[0]
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
-        states = self.client.bullet.getJointStates(self.body, self.joints)
+        states = self.client.joint_states(self.body, self.joints)
         return (JOINT_NAMES, [s[0] for s in states], [s[1] for s in states],
                 [s[3] for s in states])
 
     def settled(self, tol_rad: float = 1e-3, tol_rad_s: float = 1e-2) -> bool:
         """At rest on the pan target (every joint slower than ``tol_rad_s``)."""
-        states = self.client.bullet.getJointStates(self.body, self.joints)
+        states = self.client.joint_states(self.body, self.joints)
         if abs(states[0][0] - self._pan_target) > tol_rad:
             return False
         return all(abs(s[1]) < tol_rad_s for s in states)
@@ -125,18 +126,18 @@ class PusherArm:
         """How the pusher pressed on ``body`` in the last step: ``NONE``, ``SIDE`` or ``FACE``.
 
         A contact presses when it penetrates or carries a normal force. It is a ``FACE``
-        contact (the one the paddle's force sensor measures) when its normal lies within 45
-        degrees of the sweep direction (the paddle's y axis); a cube that runs into the
-        paddle's narrow side along the belt is a ``SIDE`` contact.
+        contact (the one the paddle's force sensor measures) when its normal lies within 27
+        degrees (atan(1/FACE_RATIO)) of the sweep direction (the paddle's y axis); a cube
+        that runs into the paddle's narrow side along the belt is a ``SIDE`` contact.
         """
-        points = self.client.bullet.getContactPoints(self.body, body, self.pusher_link)
+        points = self.client.contact_points(self.body, body, self.pusher_link)
         if not points:
             return NONE
         kind = NONE
         for c in points:
             if c[8] <= 0.0 or c[9] > 0.0:
                 nx, ny = c[7][0], c[7][1]
-                if abs(ny) >= abs(nx):
+                if abs(ny) >= FACE_RATIO * abs(nx):
                     return FACE
                 kind = SIDE
         return kind

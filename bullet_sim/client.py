@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 
 import pybullet
@@ -37,7 +38,7 @@ def check_urdf_file(path: str | Path) -> Path:
 class PhysicsClient:
     """One headless PyBullet client with the project's deterministic settings."""
 
-    def __init__(self, time_step_s: float, solver_iterations: int = 30) -> None:
+    def __init__(self, time_step_s: float, solver_iterations: int = 10) -> None:
         self.bullet = BulletClient(connection_mode=pybullet.DIRECT)
         self.time_step_s = time_step_s
         self.bullet.setPhysicsEngineParameter(
@@ -45,6 +46,19 @@ class PhysicsClient:
             deterministicOverlappingPairs=1)
         self.bullet.setGravity(0.0, 0.0, GRAVITY)
         self.steps = 0  # stepSimulation calls, for benchmarks
+        # hot-path calls bound to this client once (BulletClient re-binds on every access)
+        cid = self.bullet._client
+        self.id = cid
+        self._step = partial(pybullet.stepSimulation, physicsClientId=cid)
+        self.set_pose = partial(pybullet.resetBasePositionAndOrientation, physicsClientId=cid)
+        self.set_velocity = partial(pybullet.resetBaseVelocity, physicsClientId=cid)
+        self.get_pose = partial(pybullet.getBasePositionAndOrientation, physicsClientId=cid)
+        self.reset_joint = partial(pybullet.resetJointState, physicsClientId=cid)
+        self.get_velocity = partial(pybullet.getBaseVelocity, physicsClientId=cid)
+        self.contact_points = partial(pybullet.getContactPoints, physicsClientId=cid)
+        self.joint_states = partial(pybullet.getJointStates, physicsClientId=cid)
+        self.link_state = partial(pybullet.getLinkState, physicsClientId=cid)
+        self.change_dynamics = partial(pybullet.changeDynamics, physicsClientId=cid)
 
     def load_urdf(self, path: str | Path, position: Sequence[float] = (0.0, 0.0, 0.0),
                   orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0), *, fixed: bool = False,
@@ -60,7 +74,7 @@ class PhysicsClient:
             raise UrdfError(f"PyBullet cannot load URDF file {path}: {exc}") from None
 
     def step(self) -> None:
-        self.bullet.stepSimulation()
+        self._step()
         self.steps += 1
 
     def step_for(self, seconds: float) -> None:

@@ -60,10 +60,13 @@ REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach 
 #: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
 #: centres the contact window on C_a (discrete contacts meet a cube slightly late)
 CROSSING_DELAY_NS = 3_500_000
-PARK_Z = -2.0
+PARK_Z = -2.0  # where collected cubes wait, far below everything
+BELT_LINK = 0  # the moving surface of the belt body
+GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8  # collision filter groups
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
-SETTLE_TOL_RAD = 4e-4  # where collected cubes wait, far below everything
+SETTLE_TOL_RAD = 4e-4
+RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
 
 
 @dataclass
@@ -78,7 +81,8 @@ class _Counters:
 @dataclass
 class _FreeCube:
     block: int  # lattice index
-    touched_in: int = -1  # push number in which the paddle touched it
+    touched_in: int = -1  # push number in which the paddle's face met it
+    bumped_in: int = -1  # push number in which it first met the paddle's side instead
 
 
 @dataclass
@@ -157,7 +161,7 @@ class BulletConveyor(Task):
     def _build(self) -> None:
         cfg, c = self.config, self.client
         belt_origin = (scene.BELT_START_X, 0.0, scene.BELT_TOP_Z)
-        self.belt_body = c.load_urdf(urdf_path(BELT, self._urdf_dir), belt_origin, maximal=True)
+        self.belt_body = c.load_urdf(urdf_path(BELT, self._urdf_dir), belt_origin, fixed=True)
         self.stand_body = c.load_urdf(urdf_path(STAND, self._urdf_dir), belt_origin, fixed=True)
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
         push_x = self._x(arm_centre) - scene.PUSH_LEAD_M
@@ -171,7 +175,19 @@ class BulletConveyor(Task):
         for _ in range(n):
             self._new_cube()
         b = c.bullet
-        b.changeDynamics(self.belt_body, -1, lateralFriction=0.6)
+        b.changeDynamics(self.belt_body, BELT_LINK, lateralFriction=0.6, linearDamping=0.0,
+                         angularDamping=0.0)
+        # Collision groups, set once before the t = 0 snapshot (PyBullet cannot restore a
+        # snapshot across a change of them): in this scene only the paddle can touch
+        # anything of the arm, and it must never touch the conveyor, which it clears by 3 mm.
+        for link in range(-1, b.getNumJoints(self.arm.body)):
+            b.setCollisionFilterGroupMask(self.arm.body, link, 0, 0)
+        b.setCollisionFilterGroupMask(self.arm.body, self.arm.pusher_link, GROUP_PUSHER,
+                                      GROUP_CUBES)
+        b.setCollisionFilterGroupMask(self.belt_body, -1, 0, 0)
+        b.setCollisionFilterGroupMask(self.belt_body, BELT_LINK, GROUP_BELT, GROUP_CUBES)
+        for link in range(-1, b.getNumJoints(self.stand_body)):
+            b.setCollisionFilterGroupMask(self.stand_body, link, GROUP_STAND, GROUP_CUBES)
         self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed)))
         self._plans: dict[float, _SweepPlan] = {}
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
@@ -180,7 +196,10 @@ class BulletConveyor(Task):
         i = len(self._cubes)
         body = self.client.load_urdf(self._cube_file, (-1.0 - 0.1 * i, 0.0, PARK_Z), maximal=True)
         b = self.client.bullet
-        b.changeDynamics(body, -1, lateralFriction=0.6, mass=0.0)  # parked: static
+        b.changeDynamics(body, -1, lateralFriction=0.6, mass=0.0, linearDamping=0.0,
+                         angularDamping=0.0)  # parked: static
+        b.setCollisionFilterGroupMask(body, -1, GROUP_CUBES,
+                                      GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER)
         self._cubes.append(body)
         return body
 
@@ -252,11 +271,16 @@ class BulletConveyor(Task):
         self._pool = list(reversed(self._cubes))  # pop() gives the first cube first
         self._generation = {body: 0 for body in self._cubes}
         self._carried: dict[int, int] = {}  # lattice index -> body
+        #: riding cubes that a bump displaced: lattice index -> (offset in spaces, orientation)
+        self._offsets: dict[int, tuple[float, tuple[float, ...]]] = {}
+        self._dynamic: set[int] = set()  # riding cubes simulated (near the arm, while it moves)
         self._free: dict[int, _FreeCube] = {}  # body -> state
         self._next_block = 0
         self._resolved_upto = 0  # blocks < this have been counted (pushed or missed)
         self._resolved: set[int] = set()
         self._push_count = 0
+        self._push_hits = 0
+        self._sweeping = False  # a push is under way and its outcome not yet decided
         self._touched: set[int] = set()
         self.counters = _Counters()
         self.tracker = BeltTracker()
@@ -296,15 +320,16 @@ class BulletConveyor(Task):
             sense = action_start + duration // 2
             perceived = BT_MODALITY
             self._push_count += 1
+            self._push_hits = 0
             self._touched = set()
             plan = self._plan_for(self.belt.speed)
             crossing = sense + CROSSING_DELAY_NS
             sweep_start = max(action_start, crossing - plan.lead_ns[self.arm.side])
             self._advance(sweep_start, exact=True)
             self.arm.start_sweep(plan.omega, plan.rest_offset)
-            self._arm_moving = True
+            self._arm_moving = self._sweeping = True
             self._advance(end)
-            hits = self._collect_pushed()
+            hits = self._push_hits + self._collect_pushed()
             p_bt = int(bool(self._touched))
             reward = -cfg.action_cost + cfg.push_reward * hits
             self.counters.pushes += 1
@@ -349,8 +374,15 @@ class BulletConveyor(Task):
 
     # -- world evolution --------------------------------------------------------------
     def _set_belt_velocity(self) -> None:
-        v = self.belt.speed * self.config.space_length_m
-        self.client.bullet.resetBaseVelocity(self.belt_body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
+        """Drive the belt surface's prismatic joint at belt speed (re-pinned every step)."""
+        self._belt_v = self.belt.speed * self.config.space_length_m
+        self.client.bullet.setJointMotorControl2(
+            self.belt_body, BELT_LINK, self.client.bullet.VELOCITY_CONTROL,
+            targetVelocity=self._belt_v, force=1000.0)
+        self._pin_belt()
+
+    def _pin_belt(self) -> None:
+        self.client.reset_joint(self.belt_body, BELT_LINK, 0.0, self._belt_v)
 
     def _active(self) -> bool:
         return self._arm_moving or bool(self._free)
@@ -369,28 +401,84 @@ class BulletConveyor(Task):
     def _physics_step(self, dt_ns: int) -> None:
         t = self._t_phys
         self._sync_lattice(t)
-        self._pin_carried(t)
+        self._update_dynamic(t)
+        self._pin_carried(t, self._dynamic)
+        self._pin_belt()
         if dt_ns == self.dt_ns:
             self.client.step()
         else:
             self.client.step_for(dt_ns / NS_PER_S)
         self._t_phys = t + dt_ns
-        if self._arm_moving:
-            self._check_contacts()
+        if self._sweeping:
+            if self._dynamic or self._free:
+                self._check_contacts()
+            if self._free:
+                self._push_hits += self._collect_pushed()
+            if self._push_decided():
+                # the paddle is past the belt and every cube it met has left: the outcome is
+                # known. The arm's braking to rest (deterministic, unobservable by the task,
+                # over before any next sweep can start) is not integrated.
+                self.arm.place_at_rest(self.arm.side, self.arm.rest_offset)
+                self._arm_moving = self._sweeping = False
+                self._dynamic_to_static()
+        elif self._arm_moving and self._steps_since_check():
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset)
                 self._arm_moving = False
         if self._free:
             self._check_free()
 
-    def _pin_carried(self, t_ns: int) -> None:
-        b = self.client.bullet
+    def _steps_since_check(self) -> bool:
+        return self.client.steps % 2 == 0
+
+    def _push_decided(self) -> bool:
+        y = self.arm.pusher_position()[1] * self.arm.side
+        if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + 0.002:
+            return False  # it may still meet a cube riding the centreline
+        return not any(f.touched_in == self._push_count for f in self._free.values())
+
+    def _dynamic_to_static(self) -> None:
+        for body in self._dynamic:
+            self.client.change_dynamics(body, -1, mass=0.0)
+        self._dynamic = set()
+
+    def _update_dynamic(self, t_ns: int) -> None:
+        """Riding cubes near C_a are simulated while the arm moves; the others are static
+        bodies (mass 0) placed by the lattice: nothing can touch them, so nothing to solve."""
+        lo, hi = self.config.arm_zone
+        want = set()
+        if self._sweeping:
+            for j, body in self._carried.items():
+                if lo - 1.5 <= self._riding_position(j, t_ns) < hi + 1.0:
+                    want.add(body)
+        if want != self._dynamic:
+            for body in want - self._dynamic:
+                self.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
+            for body in self._dynamic - want:
+                if body in self._carried.values():
+                    self.client.change_dynamics(body, -1, mass=0.0)
+            self._dynamic = want
+
+    def _pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
+        """Place riding cubes (all, or those in ``bodies``) where the lattice puts them."""
+        set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
+        position = self.belt.block_position
         v = self.belt.speed * self.config.space_length_m
         z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
+        x0, space = scene.BELT_START_X, self.config.space_length_m
+        offsets = self._offsets
         for j, body in self._carried.items():
-            b.resetBasePositionAndOrientation(body, (self._x(self.belt.block_position(j, t_ns)),
-                                                     0.0, z), (0.0, 0.0, 0.0, 1.0))
-            b.resetBaseVelocity(body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
+            if bodies is None or body in bodies:
+                if j in offsets:
+                    dx, orn = offsets[j]
+                    set_pose(body, (x0 + (position(j, t_ns) + dx) * space, 0.0, z), orn)
+                else:
+                    set_pose(body, (x0 + position(j, t_ns) * space, 0.0, z), (0.0, 0.0, 0.0, 1.0))
+                set_velocity(body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    def _riding_position(self, j: int, t_ns: int) -> float:
+        offset = self._offsets.get(j)
+        return self.belt.block_position(j, t_ns) + (offset[0] if offset else 0.0)
 
     def _sync_lattice(self, t_ns: int) -> None:
         """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
@@ -403,10 +491,12 @@ class BulletConveyor(Task):
                 continue
             body = self._pool.pop() if self._pool else self._new_cube()
             self._generation[body] = self._generation.get(body, 0) + 1
-            self.client.bullet.changeDynamics(body, -1, mass=scene.CUBE_MASS)
-            self._carried[j] = body
-        for j in [j for j in self._carried if belt.block_position(j, t_ns) >= cfg.belt_length]:
-            self._park(self._carried.pop(j))
+            self._carried[j] = body  # static until it comes near the moving arm
+        for j in [j for j in self._carried if self._riding_position(j, t_ns) >= cfg.belt_length]:
+            body = self._carried.pop(j)
+            self._offsets.pop(j, None)
+            self._dynamic.discard(body)
+            self._park(body)
             self._resolve(j, pushed=False)  # into the bin
 
     def _resolve(self, j: int, pushed: bool) -> None:
@@ -419,32 +509,36 @@ class BulletConveyor(Task):
             self.counters.blocks_missed += 1
 
     def _park(self, body: int) -> None:
-        b = self.client.bullet
-        b.changeDynamics(body, -1, mass=0.0)
+        c = self.client
+        c.change_dynamics(body, -1, mass=0.0)
         i = self._cubes.index(body)
-        b.resetBasePositionAndOrientation(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
-        b.resetBaseVelocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        c.set_pose(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
+        c.set_velocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self._pool.append(body)
 
     def _check_contacts(self) -> None:
         """Release every cube the paddle pressed on in the last step to full dynamics."""
-        lo, hi = self.config.arm_zone
         for j, body in list(self._carried.items()):
-            x = self.belt.block_position(j, self._t_phys)
-            if lo - 1.0 <= x < hi + 1.0:
+            if body in self._dynamic:
                 contact = self.arm.contact(body)
                 if contact:
                     del self._carried[j]
-                    self._free[body] = _FreeCube(j, self._push_count if contact == FACE else -1)
+                    self._offsets.pop(j, None)
+                    self._dynamic.discard(body)
+                    if contact == FACE:
+                        self._free[body] = _FreeCube(j, touched_in=self._push_count)
+                    else:  # it ran into the paddle's side: bumped, and not pushed this time
+                        self._free[body] = _FreeCube(j, bumped_in=self._push_count)
                     if contact == FACE:
                         self._touched.add(body)
         for body, cube in self._free.items():
-            if body not in self._touched and self.arm.contact(body) == FACE:
+            if (body not in self._touched and cube.bumped_in != self._push_count
+                    and self.arm.contact(body) == FACE):
                 cube.touched_in = self._push_count
                 self._touched.add(body)
 
     def _off_belt(self, body: int) -> bool:
-        (x, y, z), _ = self.client.bullet.getBasePositionAndOrientation(body)
+        (x, y, z), _ = self.client.get_pose(body)
         beyond_end = x >= self._x(self.config.belt_length)
         beside = abs(y) > (scene.BELT_WIDTH + scene.CUBE_SIZE) / 2
         return beyond_end or beside or z < scene.BELT_TOP_Z - scene.CUBE_SIZE / 2
@@ -462,10 +556,34 @@ class BulletConveyor(Task):
     def _check_free(self) -> None:
         """Free cubes that left the belt without earning a reward are collected as missed."""
         for body in [b for b, f in self._free.items() if f.touched_in != self._push_count
-                     or not self._arm_moving]:
+                     or not self._sweeping]:
             if self._off_belt(body):
                 self._resolve(self._free.pop(body).block, pushed=False)
                 self._park(body)
+            elif self._riding_again(body):
+                self._recapture(body)
+
+    def _riding_again(self, body: int) -> bool:
+        """A bumped cube that sits upright on the centre of the belt at belt speed rides it."""
+        c = self.client
+        (x, y, z), orn = c.get_pose(body)
+        (vx, vy, vz), w = c.get_velocity(body)
+        v = self.belt.speed * self.config.space_length_m
+        rest_z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
+        return (abs(vx - v) < RECAPTURE_SPEED_TOL and abs(vy) < RECAPTURE_SPEED_TOL
+                and abs(vz) < RECAPTURE_SPEED_TOL and max(map(abs, w)) < 0.05
+                and abs(z - rest_z) < 5e-4 and abs(y) < 1e-3)
+
+    def _recapture(self, body: int) -> None:
+        """Carry the cube kinematically again, from where it is (offset from its lattice
+        place) and as it is oriented."""
+        cube = self._free.pop(body)
+        (x, _, _), orn = self.client.get_pose(body)
+        lattice = self.belt.block_position(cube.block, self._t_phys)
+        self._offsets[cube.block] = ((x - scene.BELT_START_X) / self.config.space_length_m
+                                     - lattice, tuple(orn))
+        self._carried[cube.block] = body
+        self.client.change_dynamics(body, -1, mass=0.0)
 
     # -- perception ---------------------------------------------------------------------
     def _look(self, sense_ns: int, signals: dict[str, float]) -> tuple[int, np.ndarray]:

@@ -87,21 +87,26 @@ def test_cube_moves_at_belt_speed_seen_by_the_camera(world):
     assert x == pytest.approx(world._x(world.belt.block_position(0, sense)), abs=1e-6)
 
 
-def test_released_cube_is_carried_by_belt_friction(world):
-    world.reset(0)
-    world.step(0, 0.2)
-    body = world._carried.pop(0)
-    world._pin_carried(world._t_phys)
+def test_released_cube_is_dragged_by_belt_friction_and_rides_again(world):
     from bullet_sim.conveyor_world import _FreeCube
 
+    world.reset(0)
+    world.step(0, 0.2)
+    world._pin_carried(world._t_phys)
+    body = world._carried.pop(0)
+    world.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
     world._free[body] = _FreeCube(0)
     b = world.client.bullet
     b.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))  # a cube at rest on the moving belt
-    for _ in range(60):
+    speeds = []
+    for _ in range(120):
         world._physics_step(world.dt_ns)
-    vx = b.getBaseVelocity(body)[0][0]
-    # friction drags it up to (nearly) belt speed: the belt body is static with a velocity
-    assert vx == pytest.approx(8.0 * 0.05, rel=0.05)
+        if body not in world._free:
+            break
+        speeds.append(b.getBaseVelocity(body)[0][0])
+    assert speeds[0] < 0.1 and max(speeds) > 0.35  # friction accelerates it towards 0.4 m/s
+    assert world._carried.get(0) == body  # it rides the belt again, behind its lattice place
+    assert world._offsets[0][0] < 0
 
 
 @pytest.mark.parametrize("rotation", range(5))

@@ -1,0 +1,107 @@
+"""Speed of the PyBullet conveyor world, printed as JSON (one core, ratios in one run).
+
+1. Train the habitual expert (MF, the paper's parameters) on the reference backend.
+2. Run the trained layer (still learning) on the PyBullet backend, camera included, and time
+   it with the process clock: the real-time factor (sim seconds per CPU second) of the task
+   alone and of the whole loop (decision layer included).
+3. In the same process, time bare ``stepSimulation`` calls of the same scene (arm holding,
+   cubes on the belt) and the camera's frames.
+
+    .venv/bin/python benchmarks/sim_speed.py [--train 5000] [--decisions 2500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+from decision.layer import DecisionLayer
+from habitbench.tasks.conveyor import ConveyorConfig, ReferenceConveyor
+from habitbench.tasks.perception import MemoryStates
+
+
+def drive(layer, task, n):
+    """Run ``n`` decisions; return (task CPU seconds, loop CPU seconds, rewards)."""
+    perception = MemoryStates(task.modalities)
+    state = perception.reset(task.sim_time_ns)
+    task_s = 0.0
+    total = 0.0
+    t_loop = time.process_time()
+    for _ in range(n):
+        decision = layer.decide(state)
+        t0 = time.process_time()
+        result = task.step(int(decision.action), decision.latency_s)
+        task_s += time.process_time() - t0
+        nxt = perception.observe(result)
+        layer.learn(state, int(decision.action), result.reward, nxt, False, decision)
+        state = nxt
+        total += result.reward
+    return task_s, time.process_time() - t_loop, total
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--train", type=int, default=5000, help="MF training decisions (reference)")
+    ap.add_argument("--decisions", type=int, default=2500, help="timed decisions (bullet)")
+    ap.add_argument("--bare-steps", type=int, default=3000)
+    ap.add_argument("--frames", type=int, default=100)
+    args = ap.parse_args()
+
+    from bullet_sim.conveyor_world import BulletConveyor
+
+    layer = DecisionLayer.build("mf", 3, seed=0)
+    _, _, train_reward = drive(layer, ReferenceConveyor(ConveyorConfig()), args.train)
+    world = BulletConveyor(ConveyorConfig(), seed=0)
+    steps_before = world.client.steps
+    frames_before = world.camera.frames
+    task_s, loop_s, reward = drive(layer, world, args.decisions)
+    sim_s = world.sim_time_ns / 1e9
+    steps = world.client.steps - steps_before
+    looks = world.camera.frames - frames_before
+    stats = world.stats()
+
+    # bare stepping of the same scene: arm holding its pose, the cubes where they are
+    world.client.step()
+    t0 = time.process_time()
+    for _ in range(args.bare_steps):
+        world.client.step()
+    bare_s = time.process_time() - t0
+    step_s = bare_s / args.bare_steps
+    bare_rtf = world.client.time_step_s / step_s
+
+    t0 = time.process_time()
+    for _ in range(args.frames):
+        world.camera.capture()
+    frame_ms = (time.process_time() - t0) / args.frames * 1e3
+
+    task_rtf = sim_s / task_s
+    print(json.dumps({
+        "machine": f"{platform.processor() or platform.machine()}, {platform.python_version()}",
+        "physics_hz": world.physics_hz,
+        "image_px": [world.camera.width, world.camera.height],
+        "train_decisions_reference": args.train,
+        "train_reward_per_decision": round(train_reward / args.train, 4),
+        "decisions": args.decisions,
+        "reward_per_decision": round(reward / args.decisions, 4),
+        "sim_s": round(sim_s, 3),
+        "task_cpu_s": round(task_s, 3),
+        "loop_cpu_s": round(loop_s, 3),
+        "rtf_task": round(task_rtf, 1),
+        "rtf_loop": round(sim_s / loop_s, 1),
+        "physics_steps": steps,
+        "physics_steps_per_sim_s": round(steps / sim_s, 1),
+        "camera_frames": looks,
+        "pushes": stats["pushes"],
+        "bare_step_us": round(step_s * 1e6, 2),
+        "rtf_bare_stepping": round(bare_rtf, 1),
+        "task_overhead_vs_bare": round(bare_rtf / task_rtf, 3),
+        "camera_ms_per_frame": round(frame_ms, 3),
+        "task_cpu_per_physics_step_us": round(task_s / max(steps, 1) * 1e6, 2),
+    }, indent=2))
+    world.close()
+
+
+if __name__ == "__main__":
+    main()
