@@ -218,6 +218,13 @@ class TransitionAssembler:
         if not self._markers or not self._states:
             return None
         kind, episode, decision, terminal, signals = self._markers[0]
+        if not self._started:
+            # joining a running sim: the latched marker and state are where it stands now,
+            # whatever produced them; rewards from before that are not ours to learn from
+            self._started = True
+            self._markers.popleft()
+            self._rewards.clear()
+            return Transition(self._states.popleft(), None, False, episode, decision, {})
         if kind == STEP_KIND_RESET:
             self._markers.popleft()
             return Transition(self._states.popleft(), None, False, episode, decision, signals)

@@ -115,12 +115,14 @@ def test_rostopic_pub_pa_pushes_and_rostopic_echo_shows_reward(ros_master, tmp_p
     wait_for(lambda: len([s for s in m.subscribers(T.REWARD) if "rostopic" in s]) == 1
              and len([s for s in m.subscribers(T.BLOCKS) if "rostopic" in s]) == 1,
              20.0, "rostopic echo to subscribe")
-    for bad, log in ((["std_msgs/String", "rm -rf /"], "refused action 'rm -rf /'"),
-                     (["std_msgs/String", "pa"], "refused action 'pa'"),
-                     (["std_msgs/Int32", "2"], "refused a 'std_msgs/Int32' message")):
-        r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, *bad], timeout_s=30)
-        assert r.returncode == 0, r.stderr
+    bad = {"refused action 'rm -rf /'": ["std_msgs/String", "rm -rf /"],
+           "refused action 'pa'": ["std_msgs/String", "pa"],
+           "refused a 'std_msgs/Int32' message": ["std_msgs/Int32", "2"]}
+    pubs = [m.spawn(["rostopic", "pub", "-1", T.ACTION_CMD, *args], name=f"bad{i}")
+            for i, args in enumerate(bad.values())]  # in parallel: each takes ~3 s
+    for log in bad:
         sim.wait_log(log)
+    assert all(p.wait(30) == 0 for p in pubs)
     r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, "std_msgs/String", "PA"], timeout_s=30)
     assert r.returncode == 0, r.stderr
     assert echo_reward.wait(20) == 0
