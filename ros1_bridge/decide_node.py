@@ -77,6 +77,7 @@ class DecideNode:
         self._stop = threading.Event()
         self.decisions = 0
         self.layer: DecisionLayer | None = None
+        self.recorder: Any = None
 
     def log(self, text: str) -> None:
         print(f"[habitbench decide] {text}", file=sys.stderr, flush=True)
@@ -173,6 +174,7 @@ class DecideNode:
 
             recorder = LiveRecorder(rospy, self.opts.record)
             recorder.start()
+        self.recorder = recorder
         try:
             self._connect(rospy, me)
             self.looping = True
@@ -238,6 +240,9 @@ class DecideNode:
                                     "subscribers connected in time")
                 time.sleep(0.02)
         self._wait(lambda: self.sub_state.get_num_connections() > 0, 5.0)
+        if self.recorder is not None and not self.recorder.wait_connected(
+                self.opts.connect_timeout_s):
+            self.log("--record: not every publisher connected in time; recording anyway")
         with self._cond:
             self.assembler.use_markers = self.sub_step.get_num_connections() > 0
         self.log(f"connected to the sim ({self.mode}); deciding")

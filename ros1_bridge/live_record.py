@@ -57,6 +57,25 @@ class LiveRecorder:
                 self.bag.write_raw(topic, msgtype, self._clock_ns, raw)
         return cb
 
+    def wait_connected(self, timeout_s: float) -> bool:
+        """Wait until every publisher the master knows of is connected to us (bounded):
+        what is published before a connection is up is lost to the recording."""
+        import time
+
+        import rosgraph
+
+        me = self._rospy.get_name()
+        deadline = time.monotonic() + timeout_s
+        while True:
+            pubs, _, _ = rosgraph.Master(me).getSystemState()
+            known = {t: len([n for n in nodes if n != me]) for t, nodes in pubs}
+            if all(s.get_num_connections() >= known.get(s.resolved_name, 0)
+                   for s in self._subs):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
+
     def close(self) -> int:
         for sub in self._subs:
             sub.unregister()

@@ -198,3 +198,32 @@ def test_official_rosbag_reads_runner_bags(tmp_path, tool):
     assert out["file"].startswith("/usr/lib/python3/dist-packages/rosbag")
     assert out["n"] == 40 and out["type"] == "std_msgs/Float64"
     assert out["sum"] == pytest.approx(float(read_run(bag).rewards.sum()))
+
+
+@pytest.mark.bullet
+def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tmp_path):
+    """The PyBullet world over ROS: joint states, camera image + info when LC looks, belt
+    tracker, all seen on the wire; lockstep still equals the headless run."""
+    pytest.importorskip("pybullet")
+    m, n = ros_master, 40
+    sim = m.habitbench("ros", "sim", "--backend", "bullet", "--decisions", str(n), name="sim")
+    sim.wait_log("lockstep mode")
+    decide = m.habitbench("ros", "decide", "--controller", "mf", "--record",
+                          str(tmp_path / "wire.bag"), name="decide")
+    assert sim.wait(120) == 0, sim.stderr
+    assert decide.wait(30) == 0, decide.stderr
+    out = tmp_path / "headless"
+    r = subprocess.run([PYTHON, "-m", "habitbench.cli", "run", "--backend", "bullet",
+                        "--decisions", str(n), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    ref = read_run(out / "run.bag")
+    wire = read_run(tmp_path / "wire.bag")
+    assert wire.actions == ref.actions
+    assert float(wire.rewards.sum()) == float(ref.rewards.sum())
+    looks = ref.actions.count("LC")
+    assert looks > 0
+    for topic, count in ((T.JOINT_STATES, n), (T.BELT_ESTIMATE, n), (T.IMAGE, looks),
+                         (T.CAMERA_INFO, looks)):
+        assert ref.extra_topics[topic] == count
+        assert wire.extra_topics[topic] == count, topic
