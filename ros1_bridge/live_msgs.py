@@ -62,13 +62,26 @@ def time_ns(t: Any) -> int:
     return int(t.secs) * 1_000_000_000 + int(t.nsecs)
 
 
+_LAYOUTS: dict[tuple[tuple[str, int], ...], Any] = {}
+
+
 def layout(dims: Sequence[tuple[str, int]]) -> Any:
+    """A MultiArrayLayout (row-major strides); cached: the same few shapes recur every step,
+    and messages are only read after publish, never modified."""
+    key = tuple((str(label), int(size)) for label, size in dims)
+    cached = _LAYOUTS.get(key)
+    if cached is not None:
+        return cached
     out = []
-    stride = int(np.prod([s for _, s in dims])) if dims else 0
-    for label, size in dims:
+    stride = 1
+    for _, size in key:
+        stride *= size
+    stride = stride if key else 0
+    for label, size in key:
         out.append(MultiArrayDimension(label=label, size=size, stride=stride))
         stride //= max(size, 1)
-    return MultiArrayLayout(dim=out, data_offset=0)
+    cached = _LAYOUTS[key] = MultiArrayLayout(dim=out, data_offset=0)
+    return cached
 
 
 def uint8_array(data: np.ndarray, dims: Sequence[tuple[str, int]]) -> Any:

@@ -148,6 +148,8 @@ class SimNode:
         self.planning_s = 0.0
         self.round_trip_s: list[float] = []
         self._ready_wall = time.monotonic()
+        self._first_wall: float | None = None  # wall time of the first action taken
+        self._last_wall = 0.0  # ... and of the last one published
         self._cost_label = ""
         self._state = 0
         # realtime: sim time runs from an anchor (wall, task ns) at `rate`
@@ -439,6 +441,8 @@ class SimNode:
     def _execute(self, action: int, caller: str, arrived: float) -> None:
         opts, task, L, pub = self.opts, self.task, self.L, self.pub
         self.round_trip_s.append(arrived - self._ready_wall)
+        if self._first_wall is None:
+            self._first_wall = time.monotonic()
         latency, expert, cost = self._paired(caller)
         if opts.case == "speed-shift" and self.step_index == opts.shift_decision:
             task.set_parameter("belt_speed", opts.shift_speed)
@@ -491,7 +495,7 @@ class SimNode:
             self._state = self.perception.reset(task.sim_time_ns)
             self._publish_start()
         self._set_anchor(result.end_ns)
-        self._ready_wall = time.monotonic()
+        self._ready_wall = self._last_wall = time.monotonic()
 
     def _wait_until(self, end_task_ns: int) -> None:
         """Realtime: let the action take its duration in wall time, /clock ticking."""
@@ -562,9 +566,13 @@ class SimNode:
             if "blocks_pushed" in stats else None
         shift = self.opts.shift_decision if self.opts.case == "speed-shift" else None
         rt = np.asarray(self.round_trip_s[1:] or [0.0]) * 1e3  # first waits for start-up
+        wall = self._last_wall - self._first_wall if self._first_wall is not None else 0.0
         extra = {"status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
                  "mode": self.opts.mode, "episodes": self.episode + 1,
                  "task_stats": stats,
+                 "wall_s": wall,
+                 # the first action waits for the controller to start: not counted
+                 "decisions_per_s": (n - 1) / wall if n > 1 and wall > 0 else 0.0,
                  "round_trip_ms": {"median": float(np.median(rt)),
                                    "p99": float(np.percentile(rt, 99)),
                                    "max": float(rt.max())}}
