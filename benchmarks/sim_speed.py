@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 
@@ -54,6 +55,16 @@ def main() -> None:
     layer = DecisionLayer.build("mf", 3, seed=0)
     _, _, train_reward = drive(layer, ReferenceConveyor(ConveyorConfig()), args.train)
     world = BulletConveyor(ConveyorConfig(), seed=0)
+    camera_s = [0.0]
+    capture = world.camera.capture
+
+    def timed_capture():
+        t = time.process_time()
+        out = capture()
+        camera_s[0] += time.process_time() - t
+        return out
+
+    world.camera.capture = timed_capture  # type: ignore[method-assign]
     steps_before = world.client.steps
     frames_before = world.camera.frames
     task_s, loop_s, reward = drive(layer, world, args.decisions)
@@ -62,6 +73,7 @@ def main() -> None:
     looks = world.camera.frames - frames_before
     stats = world.stats()
 
+    world.camera.capture = capture  # type: ignore[method-assign]
     # bare stepping of the same scene: arm holding its pose, the cubes where they are
     world.client.step()
     t0 = time.process_time()
@@ -98,6 +110,10 @@ def main() -> None:
         "rtf_bare_stepping": round(bare_rtf, 1),
         "task_overhead_vs_bare": round(bare_rtf / task_rtf, 3),
         "camera_ms_per_frame": round(frame_ms, 3),
+        "camera_ms_per_frame_in_task": round(camera_s[0] / max(looks, 1) * 1e3, 3),
+        "camera_share_of_task": round(camera_s[0] / task_s, 3),
+        "load_average_1min": round(os.getloadavg()[0], 2),
+        "cpus": os.cpu_count(),
         "task_cpu_per_physics_step_us": round(task_s / max(steps, 1) * 1e6, 2),
     }, indent=2))
     world.close()

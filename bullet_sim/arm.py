@@ -101,6 +101,12 @@ class PusherArm:
         self.rest_offset = rest_offset
         self._command_pan(self.pan_for_offset(self.side * rest_offset), omega)
 
+    def set_joint_state(self, q: tuple[float, ...], qd: tuple[float, ...]) -> None:
+        """Set every joint's position and velocity (motor commands unchanged)."""
+        reset = self.client.reset_joint
+        for j, a, v in zip(self.joints, q, qd, strict=True):
+            reset(self.body, j, a, v)
+
     def move_rest(self, rest_offset: float) -> None:
         """Move (really, at joint speed) to a new rest offset on the current side."""
         self.rest_offset = rest_offset

@@ -8,8 +8,11 @@ arm, camera and belt receive the facade and use its ``bullet`` handle (a
 
 from __future__ import annotations
 
+import contextlib
+import os
+import sys
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from functools import partial
 from pathlib import Path
 
@@ -19,6 +22,26 @@ from pybullet_utils.bullet_client import BulletClient
 from bullet_sim.errors import UrdfError
 
 GRAVITY = -9.81
+
+
+@contextlib.contextmanager
+def _quiet_stdout() -> Iterator[None]:
+    """Silence what PyBullet's C code prints on stdout (``argv[0]=``, importer warnings), so
+    that programs printing JSON keep a clean stdout."""
+    sys.stdout.flush()
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stdout (e.g. captured)
+        yield
+        return
+    saved = os.dup(fd)
+    try:
+        with open(os.devnull, "w") as devnull:
+            os.dup2(devnull.fileno(), fd)
+            yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 def check_urdf_file(path: str | Path) -> Path:
@@ -39,7 +62,8 @@ class PhysicsClient:
     """One headless PyBullet client with the project's deterministic settings."""
 
     def __init__(self, time_step_s: float, solver_iterations: int = 10) -> None:
-        self.bullet = BulletClient(connection_mode=pybullet.DIRECT)
+        with _quiet_stdout():
+            self.bullet = BulletClient(connection_mode=pybullet.DIRECT)
         self.time_step_s = time_step_s
         self.bullet.setPhysicsEngineParameter(
             fixedTimeStep=time_step_s, numSubSteps=0, numSolverIterations=solver_iterations,
@@ -67,9 +91,10 @@ class PhysicsClient:
         path = check_urdf_file(path)
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE
         try:
-            return self.bullet.loadURDF(str(path), list(position), list(orientation),
-                                        useFixedBase=fixed, useMaximalCoordinates=maximal,
-                                        flags=flags)
+            with _quiet_stdout():
+                return self.bullet.loadURDF(str(path), list(position), list(orientation),
+                                            useFixedBase=fixed, useMaximalCoordinates=maximal,
+                                            flags=flags)
         except pybullet.error as exc:
             raise UrdfError(f"PyBullet cannot load URDF file {path}: {exc}") from None
 

@@ -66,6 +66,9 @@ GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8  # collision fil
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
 SETTLE_TOL_RAD = 4e-4
+#: a replayed approach stops this far (m) before the paddle's face could meet a riding cube
+#: (more than one step of paddle travel at full speed, 7.2 mm)
+REPLAY_CLEARANCE = 0.012
 RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
 
 
@@ -85,14 +88,24 @@ class _FreeCube:
     bumped_in: int = -1  # push number in which it first met the paddle's side instead
 
 
+@dataclass(frozen=True)
+class _Approach:
+    """A sweep from rest, integrated once in a private client holding only the arm."""
+
+    lead_ns: int  # sweep start to the paddle crossing the belt centreline
+    replay_steps: int  # steps before the paddle can come near any riding cube
+    q: tuple[float, ...]  # joint positions after ``replay_steps`` steps
+    qd: tuple[float, ...]  # joint velocities then
+
+
 @dataclass
 class _SweepPlan:
     omega: float
     rest_offset: float
-    lead_ns: dict[int, int] = field(default_factory=dict)  # side -> start-to-crossing time
+    approach: dict[int, _Approach] = field(default_factory=dict)  # by the side it starts on
 
 
-_LEAD_CACHE: dict[tuple[float, float, float, int, int], int] = {}
+_APPROACH_CACHE: dict[tuple[float, float, float, int, int], _Approach] = {}
 
 
 def sweep_speed(belt_speed: float) -> float:
@@ -118,6 +131,8 @@ class BulletConveyor(Task):
         image_size: camera (width, height) in pixels.
         edge_noise_px: standard deviation of the silhouette-edge detection noise, pixels.
         miss_probability: probability that a visible cube is not detected.
+        replay_approach: resume a sweep that starts in a quiescent world from its
+            pre-integrated approach (see :meth:`_calibrate`); False integrates every step.
         urdf_dir: directory holding the scene's URDFs (default: the ``urdf`` package).
     """
 
@@ -127,7 +142,7 @@ class BulletConveyor(Task):
     def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
                  physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 32),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
-                 urdf_dir: str | None = None) -> None:
+                 replay_approach: bool = True, urdf_dir: str | None = None) -> None:
         cfg = cfg or ConveyorConfig()
         cfg.validate()  # refuse BS <= 0, IBD <= 0, a camera zone downstream of the arm zone
         if not physics_hz > 0:
@@ -139,6 +154,7 @@ class BulletConveyor(Task):
         self.seed = seed
         self.edge_noise_px = edge_noise_px
         self.miss_probability = miss_probability
+        self.replay_approach = replay_approach
         self.dt_ns = round(NS_PER_S / physics_hz)
         self.physics_hz = physics_hz
         self.client = PhysicsClient(self.dt_ns / NS_PER_S)
@@ -210,33 +226,45 @@ class BulletConveyor(Task):
             omega = sweep_speed(belt_speed)
             plan = _SweepPlan(omega, rest_offset(omega))
             for side in (1, -1):
-                plan.lead_ns[side] = self._calibrate_lead(plan.omega, plan.rest_offset, side)
+                plan.approach[side] = self._calibrate(plan.omega, plan.rest_offset, side)
             half = self.config.action_durations_ns[PA] // 2
-            if max(plan.lead_ns.values()) > half:
+            lead = max(a.lead_ns for a in plan.approach.values())
+            if lead > half:
                 raise WorldError(
-                    f"the arm needs {max(plan.lead_ns.values()) / 1e6:.1f} ms from rest to the "
+                    f"the arm needs {lead / 1e6:.1f} ms from rest to the "
                     f"belt centre at {omega:.2f} rad/s, more than half the PushArm duration "
                     f"({half / 1e6:.1f} ms)")
             self._plans[belt_speed] = plan
         return plan
 
-    def _calibrate_lead(self, omega: float, offset: float, side: int) -> int:
-        """Time from the start of a sweep (arm at rest on ``side``) to the paddle crossing
-        the belt centreline, measured in a private client holding only the arm (identical
-        dynamics, no cubes to disturb it); cached per process."""
+    def _calibrate(self, omega: float, offset: float, side: int) -> _Approach:
+        """Integrate a sweep from rest on ``side`` in a private client holding only the arm
+        (identical dynamics, nothing to disturb it); cached per process.
+
+        It gives the time from the sweep's start to the paddle crossing the belt centreline,
+        and the arm's state at the last step before the paddle comes within
+        ``REPLAY_CLEARANCE`` of a riding cube's side: a sweep that starts from rest in a
+        quiescent world resumes from that state (the same integration, not repeated).
+        """
         key = (omega, offset, self.arm.push_radius, side, self.dt_ns)
-        if key in _LEAD_CACHE:
-            return _LEAD_CACHE[key]
+        if key in _APPROACH_CACHE:
+            return _APPROACH_CACHE[key]
         probe = PhysicsClient(self.dt_ns / NS_PER_S)
+        clear = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + REPLAY_CLEARANCE
         try:
             arm = PusherArm(probe, str(urdf_path(ARM, self._urdf_dir)), self.arm.push_radius)
             arm.place_at_rest(side, offset)
             arm.start_sweep(omega, offset)
             y_prev = arm.pusher_position()[1]
+            states = probe.joint_states(arm.body, arm.joints)
+            replay = (0, tuple(s[0] for s in states), tuple(s[1] for s in states))
             for k in range(1, 200):
                 probe.step()
                 y = arm.pusher_position()[1]
-                if (y - 0.0) * side <= 0:  # crossed y = 0 during step k
+                if y * side >= clear:
+                    states = probe.joint_states(arm.body, arm.joints)
+                    replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
+                if y * side <= 0:  # crossed y = 0 during step k
                     frac = y_prev / (y_prev - y)
                     lead = round((k - 1 + frac) * self.dt_ns)
                     break
@@ -245,8 +273,9 @@ class BulletConveyor(Task):
                 raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
         finally:
             probe.close()
-        _LEAD_CACHE[key] = lead
-        return lead
+        approach = _Approach(lead, *replay)
+        _APPROACH_CACHE[key] = approach
+        return approach
 
     # -- Task interface -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -324,10 +353,15 @@ class BulletConveyor(Task):
             self._touched = set()
             plan = self._plan_for(self.belt.speed)
             crossing = sense + CROSSING_DELAY_NS
-            sweep_start = max(action_start, crossing - plan.lead_ns[self.arm.side])
+            approach = plan.approach[self.arm.side]
+            sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
+            replay = self.replay_approach and not self._active() and self._at_rest(plan)
             self.arm.start_sweep(plan.omega, plan.rest_offset)
             self._arm_moving = self._sweeping = True
+            if replay:  # resume the pre-integrated approach (nothing near the paddle yet)
+                self.arm.set_joint_state(approach.q, approach.qd)
+                self._t_phys = sweep_start + approach.replay_steps * self.dt_ns
             self._advance(end)
             hits = self._push_hits + self._collect_pushed()
             p_bt = int(bool(self._touched))
@@ -427,6 +461,9 @@ class BulletConveyor(Task):
                 self._arm_moving = False
         if self._free:
             self._check_free()
+
+    def _at_rest(self, plan: _SweepPlan) -> bool:
+        return abs(self.arm.rest_offset - plan.rest_offset) < 1e-12
 
     def _steps_since_check(self) -> bool:
         return self.client.steps % 2 == 0

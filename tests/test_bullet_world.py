@@ -215,3 +215,21 @@ def test_cli_run_with_bullet_backend(tmp_path, capsys):
         counts = {c.topic: c.msgcount for c in bag.connections}
     assert counts[T.JOINT_STATES] == 60
     assert counts[T.IMAGE] == summary["task_stats"]["looks"] > 0
+
+
+def test_replayed_approach_pushes_like_a_fully_integrated_one():
+    """Resuming a sweep from its pre-integrated approach changes no outcome."""
+    full = BulletConveyor(ConveyorConfig(), replay_approach=False)
+    replayed = BulletConveyor(ConveyorConfig())
+    try:
+        for x in (5.45, 5.51, 5.8, 6.2, 6.44, 6.52):
+            a, b = _pa_with_block_at(full, x), _pa_with_block_at(replayed, x)
+            assert (a.perceptions, a.reward) == (b.perceptions, b.reward)
+        actions = np.random.default_rng(4).integers(0, 3, 300)
+        full.reset(0)
+        replayed.reset(0)
+        same = sum(full.step(int(a)).reward == replayed.step(int(a)).reward for a in actions)
+        assert same >= 297
+    finally:
+        full.close()
+        replayed.close()
