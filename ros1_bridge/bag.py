@@ -196,6 +196,19 @@ def _messages(reader: Reader, wanted: Iterable[str]) -> dict[str, list[tuple[int
     return by_topic
 
 
+def _merge_controller(info: dict[str, Any], controller: dict[str, Any]) -> dict[str, Any]:
+    """Fold a live decide node's description into the sim's run info, so that a live bag's
+    ``spec`` names the controller and its settings as a runner's bag does."""
+    info = {**info, "controller_info": controller}
+    spec = dict(info.get("spec", {}))
+    spec.setdefault("controller", controller.get("controller", "?"))
+    spec["sets"] = {**dict(spec.get("sets") or {}), **dict(controller.get("sets") or {})}
+    if "time_model" in controller:
+        spec.setdefault("time_model", controller["time_model"])
+    info["spec"] = spec
+    return info
+
+
 def read_run(path: str | Path) -> RunRecord:
     """Read a habitbench run from any ROS 1 bag holding its topics.
 
@@ -205,7 +218,7 @@ def read_run(path: str | Path) -> RunRecord:
     path = Path(path)
     if not path.is_file():
         raise BagError(f"{path}: no such bag")
-    wanted = [T.RUN_INFO, T.CLOCK, *T.PER_DECISION]
+    wanted = [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO, *T.PER_DECISION]
     try:
         with Reader(path) as reader:
             msgs = _messages(reader, wanted)
@@ -217,6 +230,8 @@ def read_run(path: str | Path) -> RunRecord:
     if not msgs[T.REWARD]:
         raise BagError(f"{path}: no {T.REWARD} messages, not a habitbench run")
     info = json.loads(msgs[T.RUN_INFO][0][1].data) if msgs[T.RUN_INFO] else {}
+    if msgs[T.CONTROLLER_INFO]:  # a live run: the controller ran in its own node
+        info = _merge_controller(info, json.loads(msgs[T.CONTROLLER_INFO][0][1].data))
     n = len(msgs[T.REWARD])
 
     def col(topic: str, conv: Any, default: Any) -> list[Any]:

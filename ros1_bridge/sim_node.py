@@ -151,6 +151,8 @@ class SimNode:
         self._first_wall: float | None = None  # wall time of the first action taken
         self._last_wall = 0.0  # ... and of the last one published
         self._cost_label = ""
+        self._controller_info: str | None = None  # latest from a decide node
+        self._controller_info_written: str | None = None
         self._state = 0
         # realtime: sim time runs from an anchor (wall, task ns) at `rate`
         self._anchor_wall = 0.0
@@ -184,6 +186,7 @@ class SimNode:
                          tcp_nodelay=True)
         rospy.Subscriber(T.EXPERT_COST, L.msg_class(T.EXPERT_COST), self._fifo_cb(self.costs),
                          tcp_nodelay=True)
+        rospy.Subscriber(T.CONTROLLER_INFO, L.String, self._on_controller_info)
 
         def reset(_req: Any) -> Any:
             r = self._ask("reset")
@@ -202,6 +205,10 @@ class SimNode:
         if not reply.done.wait(10.0):
             reply.message = f"{kind}: the sim did not answer within 10 s"
         return reply
+
+    def _on_controller_info(self, msg: Any) -> None:
+        """Kept for the bag (written by the main loop: the bag writer is not thread-safe)."""
+        self._controller_info = msg.data
 
     def _fifo_cb(self, fifo: PerCallerFifo) -> Any:
         def cb(msg: Any) -> None:
@@ -469,6 +476,10 @@ class SimNode:
             planned = cost_data[roles.split(",").index("mb")]
             self.planning_s += max(planned, 0.0)
         if self.bag is not None:
+            info_text = self._controller_info
+            if info_text is not None and info_text != self._controller_info_written:
+                self.bag.write(T.CONTROLLER_INFO, t0, Messages.string(info_text))
+                self._controller_info_written = info_text
             self._record(t0, ta, t1, state_before, expert, decision_s, cost_data, action,
                          result, blocks)
         # publish: outcome first, then clock, then marker and state (what a controller waits

@@ -102,6 +102,14 @@ def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(r
     live_rec = read_run(live)
     assert np.all(np.diff(live_rec.clock_ns) >= 0)
     assert "/rosout" in live_rec.extra_topics  # really a rosbag record -a bag
+    # `habitbench analyze` reads both kinds alike, controller and case included
+    analysis = pytest.importorskip("habitbench.analysis")
+    want = analysis.read_record(runner_bag)
+    for bag in (tmp_path / "sim.bag", live):
+        got = analysis.read_record(bag)
+        assert {k: got.summary[k] for k in SUMMARY_KEYS} == \
+            {k: want.summary[k] for k in SUMMARY_KEYS}
+        assert (got.spec["controller"], got.spec["case"]) == (controller, "regular")
 
 
 def test_rostopic_pub_pa_pushes_and_rostopic_echo_shows_reward(ros_master, tmp_path):
