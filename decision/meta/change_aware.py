@@ -22,7 +22,10 @@ Definitions (one decision = one step t):
   decisions MB hands back anyway and the baseline restarts (the world may have settled at a
   noisier level).
 
-The run starts under MB (no habit is reliable before it is learned) with ``b = floor``.
+The run starts under MB (no habit is reliable before it is learned). In that first phase
+there is no baseline yet: ``u_slow`` is updated under MB too, and MB hands over once it has
+held ``min_hold`` decisions and ``u_fast ≤ back_ratio · max(u_slow, floor)``, i.e. the
+habit's surprise has stopped growing.
 MF is consulted every decision (its values feed δ); MB only under MB control, so the
 decision's latency is MF's, plus MB's while MB controls.
 """
@@ -69,6 +72,7 @@ class ChangeAware(MetaController):
         self.baseline = params.floor
         self.held = 0
         self.changes = 0
+        self.first_phase = self.mode == "mb"  # learning the habit: no baseline yet
         self._last: tuple[float, float, bool] | None = None  # (Q(s,a), r, terminal)
         self._q_sa = 0.0
 
@@ -80,7 +84,7 @@ class ChangeAware(MetaController):
         delta = abs(reward + future - q_sa)
         p = self.params
         self.u_fast += p.fast_rate * (delta - self.u_fast)
-        if self.mode == "mf":
+        if self.mode == "mf" or self.first_phase:
             self.u_slow += p.slow_rate * (delta - self.u_slow)
 
     def _update_mode(self) -> None:
@@ -93,10 +97,13 @@ class ChangeAware(MetaController):
                 self.changes += 1
             return
         self.held += 1
+        reference = max(self.u_slow, p.floor) if self.first_phase else self.baseline
         if self.held >= p.max_hold:
             self.mode, self.u_slow = "mf", self.u_fast  # settle at the new noise level
-        elif self.held >= p.min_hold and self.u_fast <= p.back_ratio * self.baseline:
+        elif self.held >= p.min_hold and self.u_fast <= p.back_ratio * reference:
             self.mode = "mf"
+        if self.mode == "mf":
+            self.first_phase = False
 
     def decide(self, state: int, consult: Consult) -> Decision:
         habit = consult("mf")
