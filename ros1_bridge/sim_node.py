@@ -53,6 +53,8 @@ MODES = ("lockstep", "realtime")
 PAIR_TIMEOUT_S = 5.0
 #: first action of a node never seen: how long to wait for a latency it may have sent
 FIRST_PAIR_TIMEOUT_S = 0.5
+#: a reset waits at most this long for a driving controller's next action
+RESET_WAIT_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -158,6 +160,10 @@ class SimNode:
         self._anchor_wall = 0.0
         self._anchor_task_ns = 0
         self._controllers = 0
+        self._reset_request: _Reply | None = None
+        self._reset_deadline = 0.0
+        self._dropped_stale = 0
+        self.queued_max = 0  # most actions seen waiting behind the one taken
 
     # -- logging ----------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -324,11 +330,18 @@ class SimNode:
                 if kind == "stop":
                     break
                 if kind == "action":
-                    self._execute(*payload)
+                    self.queued_max = max(self.queued_max, len(self.queue))
+                    if self._reset_request is not None:
+                        self._drop_stale(*payload)
+                    else:
+                        self._execute(*payload)
                 elif kind == "reset":
-                    self._reset(payload)
+                    self._request_reset(payload)
                 elif kind == "pause":
                     self._pause(payload)
+            if self._reset_request is not None and (
+                    time.monotonic() > self._reset_deadline or not self._controller_driving()):
+                self._reset(self._reset_request)
             if realtime and not self.paused and time.monotonic() >= next_tick:
                 self._tick()
                 next_tick = time.monotonic() + tick_s
@@ -386,7 +399,28 @@ class SimNode:
         self.pub[T.STATE].publish(self.L.uint8_array(self.perception.state_array(),
                                                      self.perception.dims))
 
+    def _controller_driving(self) -> bool:
+        """A controller node (one that publishes latencies) is connected and acting."""
+        return (self.sub_action.get_num_connections() > 0 and any(self._callers.values())
+                and not self.paused and not self._marker_pending)
+
+    def _request_reset(self, reply: _Reply) -> None:
+        """Reset at once, or, while a controller drives, at its next action (dropped: it was
+        chosen for the old episode). A controller thus always has one action in flight."""
+        if self._reset_request is not None:  # one already waits: answer this one with it
+            reply.ok, reply.message = True, "a reset is already pending"
+            reply.done.set()
+            return
+        self._reset_request = reply
+        self._reset_deadline = time.monotonic() + RESET_WAIT_S
+
+    def _drop_stale(self, action: int, caller: str, arrived: float) -> None:
+        self._paired(caller)  # keep the per-controller pairing aligned
+        self._dropped_stale += 1
+        self._reset(self._reset_request)
+
     def _reset(self, reply: _Reply) -> None:
+        self._reset_request = None
         before = self.task.sim_time_ns
         if self.opts.mode == "realtime":
             before = max(before, self._virtual_task_ns())
@@ -402,8 +436,12 @@ class SimNode:
         self._publish_info("paused" if self.paused else "running")
         self._begin_episode(publish_state=not self.paused)
         reply.ok = True
+        stale = self._dropped_stale
+        self._dropped_stale = 0
         reply.message = (f"episode {self.episode} started at sim time {t * 1e-9:.6f} s"
-                         + (f"; {dropped} queued action(s) dropped" if dropped else ""))
+                         + (f"; {dropped} queued action(s) dropped" if dropped else "")
+                         + ("; the controller's action for the old episode was dropped"
+                            if stale else ""))
         self.log(reply.message)
         reply.done.set()
 
@@ -580,6 +618,7 @@ class SimNode:
         wall = self._last_wall - self._first_wall if self._first_wall is not None else 0.0
         extra = {"status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
                  "mode": self.opts.mode, "episodes": self.episode + 1,
+                 "queued_max": self.queued_max,
                  "task_stats": stats,
                  "wall_s": wall,
                  # the first action waits for the controller to start: not counted

@@ -41,10 +41,12 @@ def test_realtime_reset_keeps_clock_monotonic_and_charges_real_time(ros_master, 
     r = m.run(["rosservice", "call", T.RESET_SERVICE], timeout_s=30)
     assert r.returncode == 0 and "success: True" in r.stdout, r.stdout + r.stderr
     assert "episode 1 started" in r.stdout
+    sim.wait_log("the controller's action for the old episode was dropped")
     assert sim.wait(60) == 0, sim.stderr
     assert decide.wait(30) == 0, decide.stderr
     summary = last_json(sim.stdout)
     assert summary["decisions"] == 200 and summary["episodes"] == 2
+    assert summary["queued_max"] == 0  # the controller never got an action ahead
     wire = read_run(tmp_path / "decide.bag")  # /clock as it came over the wire
     assert len(wire.clock_ns) > 200 and np.all(np.diff(wire.clock_ns) >= 0)
     rec = read_run(tmp_path / "sim.bag")
