@@ -140,7 +140,7 @@ class BulletConveyor(Task):
     modalities = MODALITIES
 
     def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
-                 physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 32),
+                 physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 24),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
                  replay_approach: bool = True, urdf_dir: str | None = None) -> None:
         cfg = cfg or ConveyorConfig()
@@ -302,6 +302,7 @@ class BulletConveyor(Task):
         self._carried: dict[int, int] = {}  # lattice index -> body
         #: riding cubes that a bump displaced: lattice index -> (offset in spaces, orientation)
         self._offsets: dict[int, tuple[float, tuple[float, ...]]] = {}
+        self._sync_until = -math.inf  # belt displacement of the next spawn or arrival
         self._dynamic: set[int] = set()  # riding cubes simulated (near the arm, while it moves)
         self._free: dict[int, _FreeCube] = {}  # body -> state
         self._next_block = 0
@@ -482,6 +483,8 @@ class BulletConveyor(Task):
     def _update_dynamic(self, t_ns: int) -> None:
         """Riding cubes near C_a are simulated while the arm moves; the others are static
         bodies (mass 0) placed by the lattice: nothing can touch them, so nothing to solve."""
+        if not self._sweeping and not self._dynamic:
+            return
         lo, hi = self.config.arm_zone
         want = set()
         if self._sweeping:
@@ -520,6 +523,9 @@ class BulletConveyor(Task):
     def _sync_lattice(self, t_ns: int) -> None:
         """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
         cfg, belt = self.config, self.belt
+        d = belt.displacement(t_ns)
+        if d < self._sync_until:
+            return  # no cube enters or reaches the end before the belt has moved that far
         while belt.block_position(self._next_block, t_ns) >= 0.0:
             j = self._next_block
             self._next_block += 1
@@ -535,6 +541,10 @@ class BulletConveyor(Task):
             self._dynamic.discard(body)
             self._park(body)
             self._resolve(j, pushed=False)  # into the bin
+        ibd = cfg.inter_block_distance
+        ends = [j * ibd + cfg.belt_length - self._offsets.get(j, (0.0,))[0]
+                for j in self._carried]
+        self._sync_until = min([self._next_block * ibd, *ends])
 
     def _resolve(self, j: int, pushed: bool) -> None:
         if j in self._resolved:
@@ -561,6 +571,7 @@ class BulletConveyor(Task):
                 if contact:
                     del self._carried[j]
                     self._offsets.pop(j, None)
+                    self._sync_until = -math.inf
                     self._dynamic.discard(body)
                     if contact == FACE:
                         self._free[body] = _FreeCube(j, touched_in=self._push_count)
@@ -620,6 +631,7 @@ class BulletConveyor(Task):
         self._offsets[cube.block] = ((x - scene.BELT_START_X) / self.config.space_length_m
                                      - lattice, tuple(orn))
         self._carried[cube.block] = body
+        self._sync_until = -math.inf
         self.client.change_dynamics(body, -1, mass=0.0)
 
     # -- perception ---------------------------------------------------------------------

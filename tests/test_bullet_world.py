@@ -166,7 +166,7 @@ def test_step_info_for_the_bag(world):
     names, pos, vel, eff = result.info["joint_state"]
     assert names[0] == "shoulder_pan_joint" and len(pos) == len(vel) == len(eff) == 6
     image = result.info["image"]
-    assert image.dtype == np.uint8 and image.shape == (32, 128, 3)
+    assert image.dtype == np.uint8 and image.shape == (24, 128, 3)
     fx, fy, cx, cy = result.info["camera_intrinsics"]
     assert fx == pytest.approx(fy) and cx == pytest.approx(63.5)
     assert "belt_innovation" in result.info["signals"]
