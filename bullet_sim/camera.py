@@ -49,6 +49,31 @@ class ZoneCamera:
         self.fy = (height_px / 2) / tan_v
         self.top_depth = scene.CAMERA_HEIGHT - scene.CUBE_SIZE  # camera to the cubes' top face
         self.frames = 0
+        self._background: np.ndarray | None = None
+        self._hidden: list[tuple[int, int, tuple[float, ...]]] = []
+
+    def paint_static_background(self, parts: list[tuple[int, int]]) -> None:
+        """Render the view once now (nothing else in it), then stop rasterizing ``parts``
+        (body, link) and paint their pixels from that frame instead.
+
+        The belt fills the whole view and never changes its look; rasterizing it costs two
+        thirds of a frame in TinyRenderer. Pixels where nothing else is drawn are taken from
+        the reference frame, so images are the same (``tests/test_bullet_world.py``).
+        """
+        self._background, _ = self.capture()
+        b = self.client.bullet
+        for body, link in parts:
+            rgba = b.getVisualShapeData(body)[0][7] if link < 0 else next(
+                v[7] for v in b.getVisualShapeData(body) if v[1] == link)
+            self._hidden.append((body, link, tuple(rgba)))
+            b.changeVisualShape(body, link, rgbaColor=(*rgba[:3], 0.0))
+
+    def show_all(self) -> None:
+        """Rasterize everything again (undo :meth:`paint_static_background`)."""
+        for body, link, rgba in self._hidden:
+            self.client.bullet.changeVisualShape(body, link, rgbaColor=rgba)
+        self._hidden = []
+        self._background = None
 
     @property
     def intrinsics(self) -> tuple[float, float, float, float]:
@@ -64,7 +89,11 @@ class ZoneCamera:
         self.frames += 1
         rgb = np.ascontiguousarray(np.reshape(rgba, (self.height, self.width, 4))[:, :, :3],
                                    dtype=np.uint8)
-        return rgb, np.reshape(seg, (self.height, self.width))
+        seg = np.reshape(seg, (self.height, self.width))
+        if self._background is not None:
+            empty = seg < 0
+            rgb[empty] = self._background[empty]
+        return rgb, seg
 
     def _column_to_x(self, column_edge: float) -> float:
         """World x on the cubes' top plane of a column boundary (0 = left image border)."""

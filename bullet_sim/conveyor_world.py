@@ -133,6 +133,8 @@ class BulletConveyor(Task):
         miss_probability: probability that a visible cube is not detected.
         replay_approach: resume a sweep that starts in a quiescent world from its
             pre-integrated approach (see :meth:`_calibrate`); False integrates every step.
+        paint_belt: paint the (unchanging) belt into camera frames from a reference frame
+            instead of rasterizing it (see :meth:`ZoneCamera.paint_static_background`).
         urdf_dir: directory holding the scene's URDFs (default: the ``urdf`` package).
     """
 
@@ -142,7 +144,8 @@ class BulletConveyor(Task):
     def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
                  physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 24),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
-                 replay_approach: bool = True, urdf_dir: str | None = None) -> None:
+                 replay_approach: bool = True, paint_belt: bool = True,
+                 urdf_dir: str | None = None) -> None:
         cfg = cfg or ConveyorConfig()
         cfg.validate()  # refuse BS <= 0, IBD <= 0, a camera zone downstream of the arm zone
         if not physics_hz > 0:
@@ -155,6 +158,7 @@ class BulletConveyor(Task):
         self.edge_noise_px = edge_noise_px
         self.miss_probability = miss_probability
         self.replay_approach = replay_approach
+        self._paint_belt = paint_belt
         self.dt_ns = round(NS_PER_S / physics_hz)
         self.physics_hz = physics_hz
         self.client = PhysicsClient(self.dt_ns / NS_PER_S)
@@ -205,6 +209,8 @@ class BulletConveyor(Task):
         for link in range(-1, b.getNumJoints(self.stand_body)):
             b.setCollisionFilterGroupMask(self.stand_body, link, GROUP_STAND, GROUP_CUBES)
         self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed)))
+        if self._paint_belt:
+            self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
         self._plans: dict[float, _SweepPlan] = {}
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
 

@@ -233,3 +233,18 @@ def test_replayed_approach_pushes_like_a_fully_integrated_one():
     finally:
         full.close()
         replayed.close()
+
+
+def test_painted_belt_gives_the_same_images():
+    painted = BulletConveyor(ConveyorConfig())
+    drawn = BulletConveyor(ConveyorConfig(), paint_belt=False)
+    try:
+        seen = 0
+        for latency in (0.15, 0.2, 0.25, 0.3):
+            a, b = painted.step(1, latency), drawn.step(1, latency)
+            assert np.array_equal(a.info["image"], b.info["image"])
+            seen += a.perceptions[0]
+        assert seen > 0  # some frames show a cube
+    finally:
+        painted.close()
+        drawn.close()
