@@ -78,6 +78,7 @@ class DecideNode:
         self.decisions = 0
         self.layer: DecisionLayer | None = None
         self.recorder: Any = None
+        self._sim_connected = True
 
     def log(self, text: str) -> None:
         print(f"[habitbench decide] {text}", file=sys.stderr, flush=True)
@@ -258,6 +259,11 @@ class DecideNode:
                     self.request_stop(f"the sim {info['status']}",
                                       ok=info["status"] == "finished")
                     return None
+                connected = self.sub_state.get_num_connections() > 0
+                if connected != self._sim_connected:
+                    self._sim_connected = connected
+                    self.log(f"a sim publishes on {T.STATE} again" if connected else
+                             f"no sim publishes on {T.STATE} any more: waiting for one")
                 self._cond.wait(0.2)
         return None
 

@@ -116,9 +116,15 @@ class PerCallerFifo:
         self._by_caller: dict[str, deque[Any]] = {}
         self._cond = threading.Condition()
 
+    #: most items kept per node: a node that floods a topic cannot grow memory without bound
+    MAX_PER_CALLER = 1024
+
     def put(self, caller: str, item: Any) -> None:
         with self._cond:
-            self._by_caller.setdefault(caller, deque()).append(item)
+            q = self._by_caller.get(caller)
+            if q is None:
+                q = self._by_caller[caller] = deque(maxlen=self.MAX_PER_CALLER)
+            q.append(item)
             self._cond.notify_all()
 
     def take(self, caller: str, timeout_s: float) -> Any | None:

@@ -59,7 +59,7 @@ def test_realtime_reset_keeps_clock_monotonic_and_charges_real_time(ros_master, 
 
 def test_master_killed_and_restarted_mid_run(ros_master, tmp_path):
     m = ros_master
-    sim = m.habitbench("ros", "sim", "--mode", "realtime", "--rate", "2", "--decisions", "50",
+    sim = m.habitbench("ros", "sim", "--mode", "realtime", "--rate", "2", "--decisions", "100",
                        "--record", str(tmp_path / "sim.bag"), name="sim")
     sim.wait_log("realtime mode")
     decide = m.habitbench("ros", "decide", "--controller", "mf", name="decide")
@@ -75,8 +75,8 @@ def test_master_killed_and_restarted_mid_run(ros_master, tmp_path):
     assert echo.wait(30) == 0 and "data:" in echo.stdout
     assert sim.wait(60) == 0, sim.stderr
     assert decide.wait(30) == 0, decide.stderr
-    assert last_json(sim.stdout)["decisions"] == 50
-    assert read_run(tmp_path / "sim.bag").decisions == 50
+    assert last_json(sim.stdout)["decisions"] == 100
+    assert read_run(tmp_path / "sim.bag").decisions == 100
 
 
 def test_master_gone_for_good_stops_cleanly_with_bag_closed(ros_master, tmp_path):

@@ -152,3 +152,31 @@ def test_without_ros_the_bridge_imports_and_the_nodes_say_what_to_install(tmp_pa
         assert lines[0].startswith("habitbench: error: the ROS bridge needs ROS 1")
         assert "apt-get install" in lines[0] and "python3-rospy" in lines[0]
         assert "ros-core" in lines[0]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["sim", "--set", "mf.alpha=0.1"], "only task.* settings"),
+    (["sim", "--set", "task.belt_speed=-1"], "belt_speed"),
+    (["sim", "--record", "/nonexistent/dir/x.bag"], "no directory"),
+    (["sim", "--case", "nope"], "no case 'nope'"),
+    (["decide", "--controller", "nope"], "nope"),
+    (["decide", "--set", "task.belt_speed=9"], "setting of the sim node"),
+    (["decide", "--set", "alpha=2"], "alpha"),
+])
+def test_bad_node_options_are_one_line_errors_before_any_ros(args, words, tmp_path):
+    env = {"PATH": "/usr/bin:/bin", "ROS_MASTER_URI": "http://127.0.0.1:9"}  # no master
+    r = subprocess.run([sys.executable, "-m", "habitbench.cli", "ros", *args],
+                       capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("habitbench: error:"), r.stderr
+    assert words in lines[0]
+
+
+def test_existing_record_file_is_never_overwritten(tmp_path):
+    bag = tmp_path / "old.bag"
+    bag.write_bytes(b"precious")
+    r = subprocess.run([sys.executable, "-m", "habitbench.cli", "ros", "sim", "--record",
+                        str(bag)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "exists" in r.stderr
+    assert bag.read_bytes() == b"precious"
