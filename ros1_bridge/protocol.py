@@ -98,11 +98,12 @@ class ActionQueue:
                     return None
                 self._cond.wait(left)
 
-    def clear(self) -> int:
+    def clear(self) -> list[tuple[int, str, float]]:
+        """Drop every queued action; returns them (their senders' pairing must be kept)."""
         with self._cond:
-            n = len(self._items)
+            items = list(self._items)
             self._items.clear()
-            return n
+            return items
 
     def __len__(self) -> int:
         with self._cond:

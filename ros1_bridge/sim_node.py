@@ -424,7 +424,10 @@ class SimNode:
         before = self.task.sim_time_ns
         if self.opts.mode == "realtime":
             before = max(before, self._virtual_task_ns())
-        dropped = self.queue.clear()
+        cleared = self.queue.clear()
+        for _, caller, _ in cleared:
+            self._paired(caller)  # consume what its sender published with it
+        dropped = len(cleared)
         self.task.reset(self.opts.seed)
         if self._initial_speed is not None:
             self.task.set_parameter("belt_speed", self._initial_speed)

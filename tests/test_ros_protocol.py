@@ -47,6 +47,21 @@ def test_action_queue_is_fifo_bounded_and_events_come_first():
     assert q.take(0.01) is None
 
 
+def test_clearing_the_queue_returns_the_dropped_actions_with_their_senders():
+    q = ActionQueue(4)
+    q.offer(1, "/ctl")
+    q.offer(2, "/shell")
+    assert [(a, c) for a, c, _ in q.clear()] == [(1, "/ctl"), (2, "/shell")]
+    assert len(q) == 0 and q.take(0.0) is None
+
+
+def test_per_caller_fifo_keeps_a_bounded_backlog_per_node():
+    f = PerCallerFifo()
+    for i in range(PerCallerFifo.MAX_PER_CALLER + 10):
+        f.put("/flood", i)
+    assert f.take("/flood", 0.0) == 10  # the oldest were let go
+
+
 def test_per_caller_fifo_pairs_by_order_per_node_and_waits_with_a_deadline():
     f = PerCallerFifo()
     f.put("/ctl", 1.0)
