@@ -62,6 +62,10 @@ REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach 
 CROSSING_DELAY_NS = 3_500_000
 PARK_Z = -2.0  # where collected cubes wait, far below everything
 BELT_LINK = 0  # the moving surface of the belt body
+#: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
+#: mu = 1 x 0.6; the paddle (default 0.5) slides along a cube
+BELT_FRICTION = 1.0 / 0.6
+CUBE_FRICTION = 0.6
 GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8  # collision filter groups
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
@@ -195,8 +199,7 @@ class BulletConveyor(Task):
         for _ in range(n):
             self._new_cube()
         b = c.bullet
-        b.changeDynamics(self.belt_body, BELT_LINK, lateralFriction=0.6, linearDamping=0.0,
-                         angularDamping=0.0)
+        b.changeDynamics(self.belt_body, BELT_LINK, lateralFriction=BELT_FRICTION)
         # Collision groups, set once before the t = 0 snapshot (PyBullet cannot restore a
         # snapshot across a change of them): in this scene only the paddle can touch
         # anything of the arm, and it must never touch the conveyor, which it clears by 3 mm.
@@ -218,7 +221,7 @@ class BulletConveyor(Task):
         i = len(self._cubes)
         body = self.client.load_urdf(self._cube_file, (-1.0 - 0.1 * i, 0.0, PARK_Z), maximal=True)
         b = self.client.bullet
-        b.changeDynamics(body, -1, lateralFriction=0.6, mass=0.0, linearDamping=0.0,
+        b.changeDynamics(body, -1, lateralFriction=CUBE_FRICTION, mass=0.0, linearDamping=0.0,
                          angularDamping=0.0)  # parked: static
         b.setCollisionFilterGroupMask(body, -1, GROUP_CUBES,
                                       GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER)

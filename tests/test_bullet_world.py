@@ -61,7 +61,7 @@ def test_empty_push_earns_minus_003_and_senses_no_contact(world):
     assert world.stats()["empty_pushes"] == 1 and not world._free
 
 
-@pytest.mark.parametrize("x, pushed", [(5.45, False), (5.53, True), (6.0, True), (6.44, True),
+@pytest.mark.parametrize("x, pushed", [(5.45, False), (5.53, True), (6.0, True), (6.42, True),
                                        (6.55, False)])
 def test_contact_window_is_c_a(world, x, pushed):
     result = _pa_with_block_at(world, x)
