@@ -8,7 +8,8 @@ the sim's own account of the run:
 * ``decisions_per_s``: executed decisions per wall second, from the first action to the last
   (node start-up excluded); target >= 500/s on the reference backend;
 * ``round_trip_ms``: per decision, from the sim publishing a state to the sim receiving the
-  controller's action (median, p99, max);
+  controller's action (mean, median, p99, max);
+* ``sim_execute_ms``: per decision, the sim's own time to execute and publish (mean, median);
 * ``headless_decisions_per_s``: the same run without ROS (``habitbench.runner.Run``, bag
   included, start-up excluded), measured in the same invocation, and ``ros_over_headless``,
   the ratio of the two;
@@ -108,6 +109,7 @@ def main() -> None:
                     "decisions": live["decisions"],
                     "decisions_per_s": round(live["decisions_per_s"], 1),
                     "round_trip_ms": {k: round(v, 3) for k, v in live["round_trip_ms"].items()},
+                    "sim_execute_ms": {k: round(v, 3) for k, v in live["execute_ms"].items()},
                     "decisions_per_s_with_record": round(recorded["decisions_per_s"], 1),
                     "headless_decisions_per_s": round(args.decisions / wall, 1),
                     "headless_note": "Run.execute in-process (bag included), start-up excluded",
@@ -123,7 +125,8 @@ def main() -> None:
         "benchmark": "ros_bridge", "mode": "lockstep", "backend": "reference",
         "transport": "TCPROS over loopback (127.0.0.1)",
         "machine": {"cpu": platform.processor() or platform.machine(),
-                    "cores": os.cpu_count(), "python": platform.python_version()},
+                    "cores": os.cpu_count(), "python": platform.python_version(),
+                    "load_average_1min": round(os.getloadavg()[0], 2)},
         "target_decisions_per_s": 500,
         "results": results,
     }, indent=2))

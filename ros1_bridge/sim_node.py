@@ -149,6 +149,7 @@ class SimNode:
         self.charged_s: list[float] = []
         self.planning_s = 0.0
         self.round_trip_s: list[float] = []
+        self.execute_s: list[float] = []  # wall time the sim spent on each action
         self._ready_wall = time.monotonic()
         self._first_wall: float | None = None  # wall time of the first action taken
         self._last_wall = 0.0  # ... and of the last one published
@@ -487,6 +488,11 @@ class SimNode:
         return float(latency.data), (expert.data if expert else "unknown"), cost
 
     def _execute(self, action: int, caller: str, arrived: float) -> None:
+        t_start = time.monotonic()
+        self._step(action, caller, arrived)
+        self.execute_s.append(time.monotonic() - t_start)
+
+    def _step(self, action: int, caller: str, arrived: float) -> None:
         opts, task, L, pub = self.opts, self.task, self.L, self.pub
         self.round_trip_s.append(arrived - self._ready_wall)
         if self._first_wall is None:
@@ -626,7 +632,9 @@ class SimNode:
                  "wall_s": wall,
                  # the first action waits for the controller to start: not counted
                  "decisions_per_s": (n - 1) / wall if n > 1 and wall > 0 else 0.0,
-                 "round_trip_ms": {"median": float(np.median(rt)),
+                 "execute_ms": {"mean": float(np.mean(self.execute_s or [0.0])) * 1e3,
+                                "median": float(np.median(self.execute_s or [0.0])) * 1e3},
+                 "round_trip_ms": {"mean": float(np.mean(rt)), "median": float(np.median(rt)),
                                    "p99": float(np.percentile(rt, 99)),
                                    "max": float(rt.max())}}
         sim_s = self.clock.last_ns * 1e-9
