@@ -23,19 +23,23 @@ class RosUnavailable(HabitbenchError):
     """ROS 1 (rospy and the message packages) is not importable."""
 
 
+#: modules the live nodes need, rospy first so that a missing ROS is named as such
+REQUIRED_MODULES = ("rospy", "rosgraph", "std_msgs.msg", "sensor_msgs.msg",
+                    "rosgraph_msgs.msg", "std_srvs.srv")
+
+
 def require_ros() -> Any:
     """Import and return ``rospy``; raise :class:`RosUnavailable` with the install line."""
-    try:
-        import rosgraph_msgs.msg  # noqa: F401
-        import rospy
-        import sensor_msgs.msg  # noqa: F401
-        import std_msgs.msg  # noqa: F401
-        import std_srvs.srv  # noqa: F401
-    except ImportError as exc:
-        raise RosUnavailable(
-            f"the ROS bridge needs ROS 1 ({exc.name or exc} is missing): {INSTALL_HINT}"
-        ) from None
-    return rospy
+    import importlib
+
+    for name in REQUIRED_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            raise RosUnavailable(
+                f"the ROS bridge needs ROS 1 ({name.split('.')[0]} is missing): {INSTALL_HINT}"
+            ) from None
+    return importlib.import_module("rospy")
 
 
 def loopback_by_default(environ: dict[str, str] | None = None) -> str:
