@@ -135,8 +135,8 @@ def test_paper_optimal_policy_holds_in_physics(world):
 def test_random_policy_agreement(world):
     """Random actions put blocks at every phase, edges included (see docs/bullet.md)."""
     actions = np.random.default_rng(1).integers(0, 3, 600)
-    assert agreement(world, actions) >= 0.97
-    assert agreement(world, actions, shift_at=300) >= 0.97
+    assert agreement(world, actions) >= 0.985
+    assert agreement(world, actions, shift_at=300) >= 0.985
 
 
 def test_same_seed_bitwise_identical_and_reset_restores(world):
