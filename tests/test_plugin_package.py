@@ -1,0 +1,88 @@
+"""The plugin guide of docs/arbitration.md, as written: an external package that registers a
+meta-controller by entry point, pip-installed into this venv, chosen by name on the CLI."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from ros1_bridge.bag import read_run
+
+GUIDE = Path(__file__).resolve().parent.parent / "docs" / "arbitration.md"
+DIST = "habitbench-unsure"
+
+
+def guide_files() -> dict[str, str]:
+    """The files the guide shows, by the name in their ``plugin-file`` marker."""
+    text = GUIDE.read_text()
+    blocks = re.findall(r"<!-- plugin-file: (\S+) -->\n```\w*\n(.*?)```", text, re.S)
+    return {name: body for name, body in blocks}
+
+
+def _pip(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "pip", *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    pkg = tmp_path_factory.mktemp("habitbench-unsure")
+    for name, body in guide_files().items():
+        (pkg / name).write_text(body)
+    proc = _pip("install", "-q", "--no-deps", "--no-build-isolation", str(pkg))
+    assert proc.returncode == 0, proc.stderr
+    try:
+        yield pkg
+    finally:
+        _pip("uninstall", "-y", "-q", DIST)
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    # run from a directory without the package source, so only the installed copy is found
+    return subprocess.run([sys.executable, "-m", "habitbench.cli", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=600)
+
+
+def test_the_guide_plugin_is_under_30_lines() -> None:
+    files = guide_files()
+    assert set(files) == {"habitbench_unsure.py", "pyproject.toml"}
+    assert len(files["habitbench_unsure.py"].strip().splitlines()) < 30
+    assert 'mb-if-unsure = "habitbench_unsure:MBIfUnsure"' in files["pyproject.toml"]
+
+
+def test_installed_plugin_runs_by_name_and_appears_in_compare(installed: Path,
+                                                              tmp_path: Path) -> None:
+    proc = _cli("run", "--controller", "mb-if-unsure", "--set", "meta.confidence=0.95",
+                "--decisions", "300", "--seed", "2", "--no-progress",
+                "--out", str(tmp_path / "run"), cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    rec = read_run(tmp_path / "run" / "run.bag")
+    assert rec.decisions == 300 and set(rec.experts) == {"mf", "mb"}  # both really acted
+    assert rec.info["spec"]["controller"] == "mb-if-unsure"
+
+    out = tmp_path / "cmp"
+    proc = _cli("compare", "--controllers", "mf,mb-if-unsure", "--case", "regular",
+                "--seeds", "2", "--decisions", "300", "--no-progress", "--out", str(out),
+                cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    table = json.loads((out / "compare.json").read_text())["table"]["regular"]
+    assert table["mb-if-unsure"]["runs"] == 2
+    assert 0.0 < table["mb-if-unsure"]["mb_share"] < 1.0
+    assert table["mf"]["planning_s"] == 0.0 < table["mb-if-unsure"]["planning_s"]
+    assert "| mb-if-unsure | 2 |" in (out / "compare.md").read_text()
+    assert (out / "compare.png").stat().st_size > 0
+
+
+def test_unknown_controller_in_compare_is_one_line(tmp_path: Path) -> None:
+    proc = _cli("compare", "--controllers", "mf,no-such-criterion", "--seeds", "1",
+                "--out", str(tmp_path / "cmp"), cwd=tmp_path)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0
+    assert "unknown meta-controller 'no-such-criterion'" in proc.stderr
+    assert not (tmp_path / "cmp").exists()  # refused before any run
