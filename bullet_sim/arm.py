@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pybullet
 
 from bullet_sim.client import PhysicsClient
 from bullet_sim.errors import WorldError
@@ -72,27 +73,30 @@ class PusherArm:
         return float(self.centre_pose[0] + math.atan2(y, self.push_radius))
 
     # -- commands -------------------------------------------------------------------
-    def place_at_rest(self, side: int, rest_offset: float) -> None:
-        """Teleport to the rest pose on ``side`` at zero velocity, motors holding it."""
+    def place_at_rest(self, side: int, rest_offset: float, command_hold: bool = True) -> None:
+        """Put the arm in the rest pose on ``side`` at zero velocity, motors holding it.
+
+        ``command_hold=False`` skips re-commanding the five joints that only ever hold the
+        push pose (their commands persist; they must be issued after a snapshot restore).
+        """
         b = self.client.bullet
         self.side = side
         self.rest_offset = rest_offset
         q = self.centre_pose.copy()
         q[0] = self.pan_for_offset(side * rest_offset)
-        for j, v in zip(self.joints, q, strict=True):
-            b.resetJointState(self.body, j, float(v), 0.0)
+        self.set_joint_state(tuple(float(v) for v in q), (0.0,) * 6)
         self._pan_target = float(q[0])
-        b.setJointMotorControlArray(self.body, self.joints, b.POSITION_CONTROL,
-                                    targetPositions=list(q), forces=list(EFFORT_LIMITS),
-                                    positionGains=[HOLD_GAIN] * 6)
+        if command_hold:
+            b.setJointMotorControlArray(self.body, self.joints, b.POSITION_CONTROL,
+                                        targetPositions=list(q), forces=list(EFFORT_LIMITS),
+                                        positionGains=[HOLD_GAIN] * 6)
         self._command_pan(q[0], VELOCITY_LIMIT)
 
     def _command_pan(self, target: float, max_velocity: float) -> None:
         self._pan_target = target
-        self.client.bullet.setJointMotorControl2(
-            self.body, self.joints[0], self.client.bullet.POSITION_CONTROL,
-            targetPosition=target, force=EFFORT_LIMITS[0], maxVelocity=max_velocity,
-            positionGain=PAN_GAIN)
+        self.client.motor(self.body, self.joints[0], pybullet.POSITION_CONTROL,
+                          targetPosition=target, force=EFFORT_LIMITS[0],
+                          maxVelocity=max_velocity, positionGain=PAN_GAIN)
 
     def start_sweep(self, omega: float, rest_offset: float) -> None:
         """Sweep to the other side at up to ``omega`` rad/s; rest there ``rest_offset`` out."""
@@ -103,9 +107,7 @@ class PusherArm:
 
     def set_joint_state(self, q: tuple[float, ...], qd: tuple[float, ...]) -> None:
         """Set every joint's position and velocity (motor commands unchanged)."""
-        reset = self.client.reset_joint
-        for j, a, v in zip(self.joints, q, qd, strict=True):
-            reset(self.body, j, a, v)
+        self.client.reset_joints(self.body, self.joints, [[a] for a in q], [[v] for v in qd])
 
     def move_rest(self, rest_offset: float) -> None:
         """Move (really, at joint speed) to a new rest offset on the current side."""

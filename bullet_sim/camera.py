@@ -68,6 +68,28 @@ class ZoneCamera:
             self._hidden.append((body, link, tuple(rgba)))
             b.changeVisualShape(body, link, rgbaColor=(*rgba[:3], 0.0))
 
+    def cull_if_unseen(self, body: int) -> bool:
+        """Stop rasterizing ``body`` if it is outside the view (TinyRenderer has no frustum
+        culling and transforms every triangle): checked by rendering with and without it.
+        Returns whether it was culled."""
+        b = self.client.bullet
+        with_it, seg = self.capture()
+        if body in np.unique(seg):
+            return False
+        links = range(-1, b.getNumJoints(body))
+        colours = {v[1]: tuple(v[7]) for v in b.getVisualShapeData(body)}
+        for link in links:
+            if link in colours:
+                b.changeVisualShape(body, link, rgbaColor=(*colours[link][:3], 0.0))
+        without, _ = self.capture()
+        if not np.array_equal(with_it, without):
+            for link in links:
+                if link in colours:
+                    b.changeVisualShape(body, link, rgbaColor=colours[link])
+            return False
+        self._hidden.extend((body, link, colours[link]) for link in links if link in colours)
+        return True
+
     def show_all(self) -> None:
         """Rasterize everything again (undo :meth:`paint_static_background`)."""
         for body, link, rgba in self._hidden:

@@ -77,6 +77,8 @@ class PhysicsClient:
         self.set_pose = partial(pybullet.resetBasePositionAndOrientation, physicsClientId=cid)
         self.set_velocity = partial(pybullet.resetBaseVelocity, physicsClientId=cid)
         self.get_pose = partial(pybullet.getBasePositionAndOrientation, physicsClientId=cid)
+        self.reset_joints = partial(pybullet.resetJointStatesMultiDof, physicsClientId=cid)
+        self.motor = partial(pybullet.setJointMotorControl2, physicsClientId=cid)
         self.reset_joint = partial(pybullet.resetJointState, physicsClientId=cid)
         self.get_velocity = partial(pybullet.getBaseVelocity, physicsClientId=cid)
         self.contact_points = partial(pybullet.getContactPoints, physicsClientId=cid)

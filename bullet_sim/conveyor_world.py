@@ -214,6 +214,10 @@ class BulletConveyor(Task):
         self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed)))
         if self._paint_belt:
             self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
+            # the arm and the stand never enter the camera's view (the paddle works 3.5
+            # spaces downstream): not rasterizing them saves a third of a frame
+            self.camera.cull_if_unseen(self.arm.body)
+            self.camera.cull_if_unseen(self.stand_body)
         self._plans: dict[float, _SweepPlan] = {}
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
 
@@ -462,12 +466,12 @@ class BulletConveyor(Task):
                 # the paddle is past the belt and every cube it met has left: the outcome is
                 # known. The arm's braking to rest (deterministic, unobservable by the task,
                 # over before any next sweep can start) is not integrated.
-                self.arm.place_at_rest(self.arm.side, self.arm.rest_offset)
+                self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = self._sweeping = False
                 self._dynamic_to_static()
         elif self._arm_moving and self._steps_since_check():
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
-                self.arm.place_at_rest(self.arm.side, self.arm.rest_offset)
+                self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = False
         if self._free:
             self._check_free()
