@@ -70,9 +70,9 @@ GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8  # collision fil
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
 SETTLE_TOL_RAD = 4e-4
-#: a replayed approach stops this far (m) before the paddle's face could meet a riding cube
-#: (more than one step of paddle travel at full speed, 7.2 mm)
-REPLAY_CLEARANCE = 0.012
+#: a replayed approach stops one step of paddle travel plus this (m) before the paddle's face
+#: could meet a riding cube
+REPLAY_CLEARANCE = 0.002
 RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
 
 
@@ -255,15 +255,16 @@ class BulletConveyor(Task):
         (identical dynamics, nothing to disturb it); cached per process.
 
         It gives the time from the sweep's start to the paddle crossing the belt centreline,
-        and the arm's state at the last step before the paddle comes within
-        ``REPLAY_CLEARANCE`` of a riding cube's side: a sweep that starts from rest in a
+        and the arm's state at the last step before the paddle comes within one step's
+        travel plus ``REPLAY_CLEARANCE`` of a riding cube's side: a sweep that starts from rest in a
         quiescent world resumes from that state (the same integration, not repeated).
         """
         key = (omega, offset, self.arm.push_radius, side, self.dt_ns)
         if key in _APPROACH_CACHE:
             return _APPROACH_CACHE[key]
         probe = PhysicsClient(self.dt_ns / NS_PER_S)
-        clear = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + REPLAY_CLEARANCE
+        step_travel = omega * self.arm.push_radius * self.dt_ns / NS_PER_S
+        clear = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + step_travel + REPLAY_CLEARANCE
         try:
             arm = PusherArm(probe, str(urdf_path(ARM, self._urdf_dir)), self.arm.push_radius)
             arm.place_at_rest(side, offset)
