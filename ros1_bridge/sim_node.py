@@ -127,6 +127,9 @@ class SimNode:
             from habitbench.tasks.conveyor import ConveyorConfig
 
             coerce_task_params(ConveyorConfig(), task_params)
+        # a case may set task parameters (lever-press training lengths), as in the runner
+        case_params = getattr(entry, "case_params", {}) or {}
+        task_params = {**case_params.get(opts.case, {}), **task_params}
         self.task = entry.make(opts.backend, task_params, opts.seed)
         self.perception = entry.make_perception(self.task)
         self.actions = tuple(self.task.actions)

@@ -235,3 +235,24 @@ def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tm
                          (T.CAMERA_INFO, looks)):
         assert ref.extra_topics[topic] == count
         assert wire.extra_topics[topic] == count, topic
+
+
+def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path):
+    """Lever pressing ends trials (terminal steps): the sim marks them, the decide node learns
+    them as terminal and starts afresh, exactly as the headless runner does."""
+    m, n = ros_master, 400
+    sim = m.habitbench("ros", "sim", "--task", "lever-press", "--case", "extensive",
+                       "--decisions", str(n), name="sim")
+    sim.wait_log("lockstep mode")
+    decide = m.habitbench("ros", "decide", "--controller", "random", name="decide")
+    assert sim.wait(120) == 0, sim.stderr
+    assert decide.wait(30) == 0, decide.stderr
+    live = json.loads(sim.stdout.strip().splitlines()[-1])
+    out = tmp_path / "headless"
+    r = subprocess.run([PYTHON, "-m", "habitbench.cli", "run", "--task", "lever-press",
+                        "--case", "extensive", "--controller", "random", "--decisions", str(n),
+                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    ref = json.loads((out / "summary.json").read_text())
+    assert live["cumulative_reward"] == ref["cumulative_reward"] > 0
+    assert live["expert_share"] == ref["expert_share"]
