@@ -54,12 +54,13 @@ from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
 from urdf.ur5 import VELOCITY_LIMIT
 
 PHYSICS_HZ = 240
-MIN_SWEEP_FRACTION = 0.5  # slowest sweep, as a fraction of pi rad/s
+MIN_SWEEP_FRACTION = 0.5
+FULL_SPEED_SWEEP = True  # slowest sweep, as a fraction of pi rad/s
 REST_CLEARANCE = 0.003  # paddle face to cube face at rest, m
 REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach it), m
 #: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
 #: centres the contact window on C_a (discrete contacts meet a cube slightly late)
-CROSSING_DELAY_NS = 3_500_000
+CROSSING_DELAY_NS = 3_950_000
 PARK_Z = -2.0  # where collected cubes wait, far below everything
 BELT_LINK = 0  # the moving surface of the belt body
 #: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
@@ -115,6 +116,8 @@ _APPROACH_CACHE: dict[tuple[float, float, float, int, int], _Approach] = {}
 def sweep_speed(belt_speed: float) -> float:
     """Pan speed (rad/s) for a belt speed: proportional to it, so that the contact window
     stays one space wide (see :mod:`urdf.scene`), within [MIN_SWEEP_FRACTION, 1] x pi."""
+    if FULL_SPEED_SWEEP:
+        return VELOCITY_LIMIT
     frac = min(1.0, max(MIN_SWEEP_FRACTION, belt_speed / scene.SWEEP_REFERENCE_SPEED))
     return VELOCITY_LIMIT * frac
 
@@ -367,7 +370,7 @@ class BulletConveyor(Task):
             self._push_hits = 0
             self._touched = set()
             plan = self._plan_for(self.belt.speed)
-            crossing = sense + CROSSING_DELAY_NS
+            crossing = sense + CROSSING_DELAY_NS + self._lead_correction_ns(plan.omega)
             approach = plan.approach[self.arm.side]
             sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
@@ -476,6 +479,15 @@ class BulletConveyor(Task):
                 self._arm_moving = False
         if self._free:
             self._check_free()
+
+    def _lead_correction_ns(self, omega: float) -> int:
+        """Shift of the crossing when the sweep is faster than the belt-scaled one: the face
+        then meets a cube less than ``PUSH_LEAD_M`` upstream of its midpoint place, so the
+        paddle must cross earlier (a negative shift)."""
+        v_belt = self.belt.speed * self.config.space_length_m
+        half_crossing = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / (
+            2 * omega * self.arm.push_radius)
+        return round((half_crossing - scene.PUSH_LEAD_M / v_belt) * NS_PER_S)
 
     def _at_rest(self, plan: _SweepPlan) -> bool:
         return abs(self.arm.rest_offset - plan.rest_offset) < 1e-12

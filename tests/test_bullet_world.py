@@ -135,8 +135,8 @@ def test_paper_optimal_policy_holds_in_physics(world):
 def test_random_policy_agreement(world):
     """Random actions put blocks at every phase, edges included (see docs/bullet.md)."""
     actions = np.random.default_rng(1).integers(0, 3, 600)
-    assert agreement(world, actions) >= 0.985
-    assert agreement(world, actions, shift_at=300) >= 0.985
+    assert agreement(world, actions) >= 0.99
+    assert agreement(world, actions, shift_at=300) >= 0.99
 
 
 def test_same_seed_bitwise_identical_and_reset_restores(world):
@@ -196,7 +196,7 @@ def test_malformed_urdf_names_the_file(tmp_path):
 
 
 def test_geometry_window_is_one_space():
-    assert scene.CUBE_SIZE + scene.PUSHER_WIDTH == pytest.approx(scene.SPACE_M + 0.0027)
+    assert scene.CUBE_SIZE + scene.PUSHER_WIDTH == pytest.approx(scene.SPACE_M + 0.0022)
 
 
 def test_cli_run_with_bullet_backend(tmp_path, capsys):

@@ -12,9 +12,11 @@ i.e. when ``|x_cube - x_paddle| < (CUBE_SIZE + PUSHER_WIDTH) / 2`` = half a spac
 instant. The face meets the cube half a crossing time, ``(CUBE_SIZE + PUSHER_THICKNESS) / (2
 v_pusher)``, before the paddle's centre crosses the belt's centreline (the midpoint), when the
 cube is ``PUSH_LEAD_M`` upstream of its midpoint place; so the paddle crosses the belt that
-much upstream of C_a's centre. The push controller scales the sweep speed with the belt speed
-(pi rad/s at ``SWEEP_REFERENCE_SPEED``), which keeps ``v_belt / v_pusher`` and therefore
-``PUSH_LEAD_M`` constant. A cube just upstream of the window runs into the paddle's narrow
+much upstream of C_a's centre. ``PUSH_LEAD_M`` is computed for a sweep speed proportional to the
+belt speed (pi rad/s at ``SWEEP_REFERENCE_SPEED``), which would keep it constant; the push
+controller sweeps at full speed instead (a harder push, a shorter crossing) and shifts the
+crossing instant by ``T/2 - PUSH_LEAD_M / v_belt`` to compensate
+(``bullet_sim.conveyor_world``). A cube just upstream of the window runs into the paddle's narrow
 side instead of being met by its face: it is bumped, not pushed, and the face-contact sensor
 does not report it (see ``bullet_sim.arm.PusherArm.face_contact``).
 """
@@ -43,8 +45,8 @@ PUSHER_LENGTH = 0.06  # along the tool axis (down in the push pose)
 PUSHER_CLEARANCE = 0.003  # gap between the pusher's lower edge and the belt surface
 PUSHER_MASS = 0.15
 #: face contact iff |x_cube - x_paddle| < one space / 2, plus what discrete contact detection
-#: loses at the corners (measured: the window was 0.04-0.06 space short at 240 Hz)
-PUSHER_WIDTH = SPACE_M - CUBE_SIZE + 0.0027
+#: loses at the corners (measured at 240 Hz: 2.2 mm makes the window one space wide)
+PUSHER_WIDTH = SPACE_M - CUBE_SIZE + 0.0022
 FLANGE_Z = BELT_TOP_Z + PUSHER_CLEARANCE + PUSHER_LENGTH  # flange height in the push pose
 BIN_LENGTH = 0.12  # the bin after the belt's end, along x
 BIN_DEPTH = 0.04
