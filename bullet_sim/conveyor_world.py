@@ -9,8 +9,9 @@ perceives and earns is physical:
 * **LookCam**: at the action midpoint the camera renders C_c (TinyRenderer) and blocks are
   detected from the segmentation mask (:mod:`bullet_sim.camera`); ``p_bs`` = a detected
   cube centre lies in C_c.
-* **PushArm**: the pan joint sweeps the paddle across the belt so that it crosses the belt's
-  centreline at the action midpoint (:mod:`bullet_sim.arm`). A cube is *touched* when
+* **PushArm**: the pan joint sweeps the paddle across the belt at full speed, timed so that
+  its face meets a cube that is at C_a's centre at the action midpoint
+  (:mod:`bullet_sim.arm`, :mod:`urdf.scene`). A cube is *touched* when
   ``getContactPoints`` reports the paddle pressing on it; ``p_bt`` = a cube was touched; the
   reward is ``-cost + push_reward`` per touched cube that has physically left the belt by the
   end of the action.
