@@ -159,7 +159,12 @@ def write_report(result: object, path: Path, command: str | None,
         for e, point in sorted(result.best_params.items()):
             lines.append(f"- {LABELS.get(e, e)}: " + ", ".join(
                 f"{k}={v}" for k, v in sorted(point.items())))
-        lines += [""] + metrics_table(labelled(by_controller_case(best_runs))) + [""]
+        best_groups = by_controller_case(best_runs)
+        lines += [""] + metrics_table(labelled(best_groups)) + [""]
+        lines += ["Findings 1 and 2 on these runs (finding 3 needs MB+MF, which the paper "
+                  "ran with its own parameters only):", ""]
+        lines += [line.replace("### Finding", "#### Best parameters: finding")
+                  for line in findings_section(evaluate_findings(best_groups)[:2])]
     if result.search:
         lines += ["## Parameter search (Regular case)", "",
                   "Ranked by mean cumulative reward, then by its sd (lower first); top 5 and "
