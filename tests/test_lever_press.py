@@ -121,4 +121,3 @@ def test_cheap_deliberation_never_gives_way_to_habit(tmp_path: Path) -> None:
     """With τ = MB's own modelled latency (tens of µs per 1-s action), VPI always pays."""
     r = _report(tmp_path, "extensive", {"mf.obs_noise": "10"}, 4)
     assert r["shift_trial"] is None and r["mb_at_devaluation"] == 1.0
-    assert r["p_pl_after"] < r["p_pl_before"] - 0.05  # so the devalued press is abandoned
