@@ -39,17 +39,17 @@ from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
 from bullet_sim.errors import WorldError
 from bullet_sim.tracker import BeltTracker
-from habitbench.tasks.base import NS_PER_S, StepResult, Task, seconds_to_ns
+from habitbench.tasks.base import NS_PER_S, StepResult, Task
 from habitbench.tasks.conveyor import (
     ACTIONS,
     BS_MODALITY,
     BT_MODALITY,
-    DN,
     LC,
     MODALITIES,
     PA,
     BeltKinematics,
     ConveyorConfig,
+    action_timing,
 )
 from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
 from urdf.ur5 import VELOCITY_LIMIT
@@ -339,15 +339,9 @@ class BulletConveyor(Task):
         return self._t
 
     def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
-        if action not in (DN, LC, PA):
-            raise ValueError(f"invalid conveyor action {action!r}; expected 0 (DN), 1 (LC), 2 (PA)")
-        if not decision_time_s >= 0.0:
-            raise ValueError(f"decision time must be >= 0 s, got {decision_time_s!r}")
         cfg = self.config
-        start = self._t
-        action_start = start + seconds_to_ns(decision_time_s)
-        duration = cfg.action_durations_ns[action]
-        end = action_start + duration
+        timing = action_timing(cfg, self._t, action, decision_time_s)
+        start, action_start, end = timing.start, timing.action_start, timing.end
         p_bs = p_bt = 0
         perceived: int | None = None
         sense: int | None = None
@@ -356,7 +350,7 @@ class BulletConveyor(Task):
         signals: dict[str, float] = {"belt_innovation": 0.0, "belt_updated": 0.0}
         self._advance(action_start)
         if action == LC:
-            sense = action_start + duration // 2
+            sense = timing.sense
             perceived = BS_MODALITY
             self._advance(sense)
             p_bs, image = self._look(sense, signals)
@@ -365,7 +359,7 @@ class BulletConveyor(Task):
             reward = -cfg.action_cost
             self.counters.looks += 1
         elif action == PA:
-            sense = action_start + duration // 2
+            sense = timing.sense
             perceived = BT_MODALITY
             self._push_count += 1
             self._push_hits = 0

@@ -138,6 +138,29 @@ class ConveyorConfig:
         return self.inter_block_distance / self.belt_speed
 
 
+@dataclass(frozen=True, slots=True)
+class ActionTiming:
+    """When one conveyor step's parts happen (integer ns): shared by every backend."""
+
+    start: int  # the decision begins
+    action_start: int  # after the decision latency
+    sense: int  # the action's midpoint, where LC and PA perceive
+    end: int
+
+
+def action_timing(cfg: ConveyorConfig, start_ns: int, action: int,
+                  decision_time_s: float) -> ActionTiming:
+    """Validate a step's inputs and place its instants: latency first, then the action."""
+    if action not in (DN, LC, PA):
+        raise ValueError(f"invalid conveyor action {action!r}; expected 0 (DN), 1 (LC), 2 (PA)")
+    if not decision_time_s >= 0.0:
+        raise ValueError(f"decision time must be >= 0 s, got {decision_time_s!r}")
+    action_start = start_ns + seconds_to_ns(decision_time_s)
+    duration = cfg.action_durations_ns[action]
+    return ActionTiming(start_ns, action_start, action_start + duration // 2,
+                        action_start + duration)
+
+
 @dataclass
 class BeltKinematics:
     """Exact belt displacement under piecewise-constant speed; blocks form a moving lattice.
@@ -218,27 +241,21 @@ class ReferenceConveyor(Task):
         return self._t
 
     def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
-        if action not in (DN, LC, PA):
-            raise ValueError(f"invalid conveyor action {action!r}; expected 0 (DN), 1 (LC), 2 (PA)")
-        if not decision_time_s >= 0.0:
-            raise ValueError(f"decision time must be >= 0 s, got {decision_time_s!r}")
         cfg = self.config
-        start = self._t
-        action_start = start + seconds_to_ns(decision_time_s)
-        duration = cfg.action_durations_ns[action]
-        end = action_start + duration
+        timing = action_timing(cfg, self._t, action, decision_time_s)
+        start, action_start, end = timing.start, timing.action_start, timing.end
         p_bs = p_bt = 0
         perceived: int | None = None
         sense: int | None = None
         reward = 0.0
         if action == LC:
-            sense = action_start + duration // 2
+            sense = timing.sense
             perceived = BS_MODALITY
             p_bs = int(self.block_in_zone(cfg.camera_zone, sense))
             reward = -cfg.action_cost
             self.counters.looks += 1
         elif action == PA:
-            sense = action_start + duration // 2
+            sense = timing.sense
             perceived = BT_MODALITY
             hits = self._push(sense)
             p_bt = int(hits > 0)
