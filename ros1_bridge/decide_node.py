@@ -137,17 +137,9 @@ class DecideNode:
     # -- run --------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         from ros1_bridge.master_watch import MasterWatch
-        from ros1_bridge.ros_env import (
-            loopback_by_default,
-            master_uri,
-            require_ros,
-            wait_for_master,
-        )
+        from ros1_bridge.ros_env import master_uri, start_node
 
-        rospy = require_ros()
-        address = loopback_by_default()
-        wait_for_master(self.opts.master_timeout_s, self.log)
-        rospy.init_node("habitbench_decide", anonymous=True, disable_signals=True)
+        rospy, address = start_node("habitbench_decide", True, self.opts.master_timeout_s, self.log)
         from std_msgs.msg import String
 
         from ros1_bridge import live_msgs as L

@@ -81,3 +81,16 @@ def wait_for_master(timeout_s: float, log: Any) -> None:
             log(f"waiting up to {timeout_s:g} s for a ROS master at {uri}")
             said = True
         time.sleep(0.1)
+
+
+def start_node(name: str, anonymous: bool, master_timeout_s: float, log: Any) -> tuple[Any, str]:
+    """Every habitbench node's start-up: ROS present, loopback by default, a master, a name.
+
+    Returns:
+        ``(rospy, address)``: the rospy module and the address the node binds to ('' = all).
+    """
+    rospy = require_ros()
+    address = loopback_by_default()
+    wait_for_master(master_timeout_s, log)
+    rospy.init_node(name, anonymous=anonymous, disable_signals=True)
+    return rospy, address

@@ -253,17 +253,9 @@ class SimNode:
     # -- the run ----------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         from ros1_bridge.master_watch import MasterWatch
-        from ros1_bridge.ros_env import (
-            loopback_by_default,
-            master_uri,
-            require_ros,
-            wait_for_master,
-        )
+        from ros1_bridge.ros_env import master_uri, start_node
 
-        rospy = require_ros()
-        address = loopback_by_default()
-        wait_for_master(self.opts.master_timeout_s, self.log)
-        rospy.init_node("habitbench_sim", anonymous=False, disable_signals=True)
+        rospy, address = start_node("habitbench_sim", False, self.opts.master_timeout_s, self.log)
         self._setup_ros(rospy)
         self.log(f"node {rospy.get_name()} bound to {address or 'all interfaces'}, master "
                  f"{master_uri()}, {self.opts.mode} mode")
