@@ -12,6 +12,7 @@ import signal
 import sys
 from typing import Any
 
+from decision.timing import TIME_MODELS
 from habitbench.commands.common import nonneg_int, positive_float, positive_int
 from habitbench.config import parse_assignments
 from habitbench.errors import RunFailed
@@ -84,7 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="override a controller parameter (mf.alpha=0.1); repeatable")
     d.add_argument("--seed", type=nonneg_int, default=0,
                    help="controller seed (default: %(default)s)")
-    d.add_argument("--time-model", default="modelled", choices=("modelled", "measured", "none"),
+    d.add_argument("--time-model", default="modelled", choices=TIME_MODELS,
                    help="lockstep: how a decision's latency is computed and charged "
                    "(default: %(default)s); realtime always reports the real latency")
     d.add_argument("--time-scale", type=positive_float, default=1.0,
