@@ -256,3 +256,26 @@ def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path):
     ref = json.loads((out / "summary.json").read_text())
     assert live["cumulative_reward"] == ref["cumulative_reward"] > 0
     assert live["expert_share"] == ref["expert_share"]
+
+
+@pytest.mark.bullet
+def test_rostopic_pub_pa_makes_the_pybullet_arm_push(ros_master, tmp_path):
+    """A shell drives the PyBullet sim: 7 DN bring block 0 to C_a, then PA pushes it."""
+    m = ros_master
+    sim = m.habitbench("ros", "sim", "--backend", "bullet", name="sim")
+    sim.wait_log("lockstep mode")
+    echo_reward = m.spawn(["rostopic", "echo", "-n", "8", T.REWARD], name="echo_reward")
+    wait_for(lambda: any("rostopic" in s for s in m.subscribers(T.REWARD)), 20.0,
+             "rostopic echo to subscribe")
+    # 7 × 98.48 ms of DN: block 0 is at 5.94 spaces (inside C_a) at the next PA's midpoint
+    for action in ["DN"] * 7 + ["PA"]:
+        r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, "std_msgs/String", action],
+                  timeout_s=30)
+        assert r.returncode == 0, r.stderr
+    assert echo_reward.wait(30) == 0
+    assert echo_reward.stdout.count("data: 0.0") == 7
+    assert "data: 0.97" in echo_reward.stdout  # the arm pushed the cube off the belt
+    sim.interrupt()
+    assert sim.wait(30) == 0
+    summary = json.loads(sim.stdout.strip().splitlines()[-1])
+    assert summary["decisions"] == 8 and summary["blocks_pushed"] == 1
