@@ -29,6 +29,7 @@ import numpy as np
 from scipy import stats
 
 from habitbench.metrics import slope_over_time, summarize
+from ros1_bridge import topics as T
 from ros1_bridge.bag import BagError, read_run
 
 BAG_SUFFIX = ".bag"
@@ -65,6 +66,10 @@ class RunResult:
         return str(self.spec.get("case", "?"))
 
 
+#: what the analysis reads of a bag (actions and belt speed it does not need)
+ANALYSED_TOPICS = (T.REWARD, T.EXPERT, T.LATENCY, T.BLOCKS, T.EXPERT_COST)
+
+
 def find_bags(paths: Iterable[str | Path]) -> list[Path]:
     """Every ``.bag`` file given or found (recursively) under the given directories, sorted."""
     found: list[Path] = []
@@ -84,7 +89,7 @@ def read_record(path: str | Path) -> RunResult:
     """
     path = Path(path)
     bag = path / "run.bag" if path.is_dir() else path
-    rec = read_run(bag)
+    rec = read_run(bag, topics=ANALYSED_TOPICS)
     spec = dict(rec.info.get("spec", {}))
     n = rec.decisions
     shift = spec.get("shift_decision") if spec.get("case") == "speed-shift" else None

@@ -33,7 +33,7 @@ from habitbench.errors import ConfigError, OutputExistsError, RunFailed
 from habitbench.metrics import summarize
 from habitbench.tasks.registry import get_task
 from ros1_bridge import topics as T
-from ros1_bridge.bag import BagRecorder, Messages
+from ros1_bridge.bag import BagRecorder, DecisionRecord, Messages
 
 CASES = ("regular", "speed-shift")
 BAG_NAME = "run.bag"
@@ -220,37 +220,17 @@ class Run:
 
     def _record(self, bag: BagRecorder, t0: int, result: Any, decision: Any,
                 actions: tuple[str, ...], consulted: Mapping[str, float], label: str) -> None:
-        bag.write(T.STATE, t0, Messages.uint8_array(self.perception.state_array(),
-                                                    self.perception.dims))
-        bag.write(T.EXPERT, t0, Messages.string(decision.expert))
-        bag.write(T.LATENCY, t0, Messages.float64(decision.latency_s))
-        bag.write(T.EXPERT_COST, t0, Messages.float64_array(
-            [consulted.get(r, -1.0) for r in self.roles], label))
-        bag.write(T.ACTION, result.action_start_ns, Messages.string(actions[decision.action]))
-        t1 = result.end_ns
-        bag.write(T.PERCEPTION, t1, Messages.uint8_array(
-            np.asarray(result.perceptions, dtype=np.uint8), [("perception", 2)]))
-        bag.write(T.REWARD, t1, Messages.float64(result.reward))
         stats = self.task.stats()
-        bag.write(T.BLOCKS, t1, Messages.uint32_array(
-            [stats.get("blocks_pushed", 0), stats.get("blocks_missed", 0)], "pushed,missed"))
-        bag.write(T.BELT_SPEED, t1, Messages.float64(result.info.get("belt_speed", 0.0)))
-        info = result.info
-        joints = info.get("joint_state")  # (names, position, velocity, effort)
-        if joints is not None:
-            bag.write(T.JOINT_STATES, t1, Messages.joint_state(t1, *joints))
-        image = info.get("image")  # RGB uint8 (H, W, 3), when the camera looked
-        if image is not None and self.spec.camera_images:
-            ts = result.sense_time_ns or t1
-            bag.write(T.IMAGE, ts, Messages.image(ts, image))
-            intrinsics = info.get("camera_intrinsics")  # (fx, fy, cx, cy)
-            if intrinsics is not None:
-                h, w = image.shape[:2]
-                bag.write(T.CAMERA_INFO, ts, Messages.camera_info(ts, w, h, intrinsics))
-        estimate = info.get("belt_estimate")  # (speed, variance) of the belt tracker
-        if estimate is not None:
-            bag.write(T.BELT_ESTIMATE, t1, Messages.float64_array(estimate, "speed,variance"))
-        bag.write(T.CLOCK, t1, Messages.clock(t1))
+        bag.write_decision(DecisionRecord(
+            decided_ns=t0, action_ns=result.action_start_ns, done_ns=result.end_ns,
+            sensed_ns=result.sense_time_ns or 0,
+            state=self.perception.state_array(), state_dims=self.perception.dims,
+            expert=decision.expert, latency_s=decision.latency_s,
+            expert_cost=[consulted.get(r, -1.0) for r in self.roles], cost_label=label,
+            action=actions[decision.action], perceptions=result.perceptions,
+            reward=result.reward,
+            blocks=(stats.get("blocks_pushed", 0), stats.get("blocks_missed", 0)),
+            info=result.info, camera_images=self.spec.camera_images))
 
 
 def _blocks(task: Any) -> tuple[int, int] | None:

@@ -8,7 +8,7 @@ per-decision arrays for offline analysis.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -125,6 +125,7 @@ class BagRecorder:
         self.path = Path(path)
         self._writer = Writer(self.path)
         self._conns: dict[str, Any] = {}
+        self._memo: dict[str, dict[Hashable, bytes]] = {}
         self._open = False
         self.count = 0
 
@@ -144,15 +145,34 @@ class BagRecorder:
             self._writer.close()
             self._open = False
 
-    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+    def _connection(self, topic: str, msgtype: str) -> Any:
         conn = self._conns.get(topic)
-        msgtype = T.TYPES[topic]
         if conn is None:
             conn = self._writer.add_connection(topic, msgtype, typestore=_STORE,
                                                callerid="/habitbench",
                                                latching=1 if topic == T.RUN_INFO else None)
             self._conns[topic] = conn
-        self._writer.write(conn, int(t_ns), serialize(msg, msgtype))
+        return conn
+
+    def write(self, topic: str, t_ns: int, msg: Any) -> None:
+        self._writer.write(self._connection(topic, T.TYPES[topic]), int(t_ns),
+                           serialize(msg, T.TYPES[topic]))
+        self.count += 1
+
+    def write_memo(self, topic: str, t_ns: int, key: Hashable, build: Callable[[], Any]) -> None:
+        """Write the message ``build()``, whose content ``key`` determines, serializing each
+        distinct content once per topic.
+
+        Why: most per-decision messages repeat (an expert's name, an action, a reward, the
+        belt speed, a state), and building and serializing them dominated a run's time.
+        """
+        memo = self._memo.setdefault(topic, {})
+        raw = memo.get(key)
+        if raw is None:
+            if len(memo) >= _MEMO_LIMIT:
+                memo.clear()
+            raw = memo[key] = serialize(build(), T.TYPES[topic])
+        self._writer.write(self._connection(topic, T.TYPES[topic]), int(t_ns), raw)
         self.count += 1
 
     def write_raw(self, topic: str, msgtype: str, t_ns: int, raw: bytes) -> None:
@@ -163,6 +183,76 @@ class BagRecorder:
             self._conns[topic] = conn
         self._writer.write(conn, int(t_ns), raw)
         self.count += 1
+
+    def write_decision(self, d: DecisionRecord) -> None:
+        """Write one decision's per-decision topics (the same for a headless run and a live
+        sim node, so their bags are analysed alike)."""
+        state = np.ascontiguousarray(d.state, dtype=np.uint8)
+        dims = tuple(d.state_dims)
+        self.write_memo(T.STATE, d.decided_ns, (state.tobytes(), dims),
+                        lambda: Messages.uint8_array(state, dims))
+        self.write_memo(T.EXPERT, d.decided_ns, d.expert, lambda: Messages.string(d.expert))
+        latency = float(d.latency_s)
+        self.write_memo(T.LATENCY, d.decided_ns, latency, lambda: Messages.float64(latency))
+        cost = tuple(float(c) for c in d.expert_cost)
+        self.write_memo(T.EXPERT_COST, d.decided_ns, cost,
+                        lambda: Messages.float64_array(cost, d.cost_label))
+        self.write_memo(T.ACTION, d.action_ns, d.action, lambda: Messages.string(d.action))
+        perceptions = tuple(int(x) for x in d.perceptions)
+        self.write_memo(T.PERCEPTION, d.done_ns, perceptions, lambda: Messages.uint8_array(
+            np.asarray(perceptions, dtype=np.uint8), [("perception", len(perceptions))]))
+        reward = float(d.reward)
+        self.write_memo(T.REWARD, d.done_ns, reward, lambda: Messages.float64(reward))
+        blocks = (int(d.blocks[0]), int(d.blocks[1]))
+        self.write_memo(T.BLOCKS, d.done_ns, blocks,
+                        lambda: Messages.uint32_array(blocks, "pushed,missed"))
+        info = d.info
+        speed = float(info.get("belt_speed", 0.0))
+        self.write_memo(T.BELT_SPEED, d.done_ns, speed, lambda: Messages.float64(speed))
+        joints = info.get("joint_state")  # (names, position, velocity, effort)
+        if joints is not None:
+            self.write(T.JOINT_STATES, d.done_ns, Messages.joint_state(d.done_ns, *joints))
+        image = info.get("image")  # RGB uint8 (H, W, 3), when the camera looked
+        if image is not None and d.camera_images:
+            ts = d.sensed_ns or d.done_ns
+            self.write(T.IMAGE, ts, Messages.image(ts, image))
+            intrinsics = info.get("camera_intrinsics")  # (fx, fy, cx, cy)
+            if intrinsics is not None:
+                h, w = image.shape[:2]
+                self.write(T.CAMERA_INFO, ts, Messages.camera_info(ts, w, h, intrinsics))
+        estimate = info.get("belt_estimate")  # (speed, variance) of the belt tracker
+        if estimate is not None:
+            self.write(T.BELT_ESTIMATE, d.done_ns,
+                       Messages.float64_array(list(estimate), "speed,variance"))
+        self.write(T.CLOCK, d.done_ns, Messages.clock(d.done_ns))
+
+
+#: distinct contents remembered per topic before the memo starts afresh
+_MEMO_LIMIT = 4096
+
+
+@dataclass(frozen=True)
+class DecisionRecord:
+    """What one decision puts in a bag: stamps (sim ns) and contents of the per-decision
+    topics. ``info`` is the task step's info (belt speed, joint state, camera image and
+    intrinsics, belt estimate, each optional)."""
+
+    decided_ns: int  # state, expert, latency and cost: when the decision began
+    action_ns: int  # when the action began (after the decision's latency)
+    done_ns: int  # perception, reward, blocks, belt speed, clock: when the action ended
+    sensed_ns: int  # camera image (0: at done_ns)
+    state: np.ndarray
+    state_dims: Sequence[tuple[str, int]]
+    expert: str
+    latency_s: float
+    expert_cost: Sequence[float]  # per role, -1 when not consulted
+    cost_label: str  # the roles, comma-separated
+    action: str
+    perceptions: Sequence[int]
+    reward: float
+    blocks: Sequence[int]  # cumulative (pushed, missed)
+    info: Mapping[str, Any] = field(default_factory=dict)
+    camera_images: bool = True
 
 
 @dataclass
@@ -189,10 +279,17 @@ class RunRecord:
 
 
 def _messages(reader: Reader, wanted: Iterable[str]) -> dict[str, list[tuple[int, Any]]]:
+    """Deserialized messages by topic. Identical payloads are deserialized once (most
+    per-decision messages repeat); the messages are read, never modified."""
     by_topic: dict[str, list[tuple[int, Any]]] = {t: [] for t in wanted}
     conns = [c for c in reader.connections if c.topic in by_topic]
+    memo: dict[tuple[int, bytes], Any] = {}
     for conn, t_ns, raw in reader.messages(connections=conns):
-        by_topic[conn.topic].append((t_ns, deserialize(raw, conn.msgtype)))
+        key = (conn.id, bytes(raw))
+        msg = memo.get(key)
+        if msg is None:
+            msg = memo[key] = deserialize(raw, conn.msgtype)
+        by_topic[conn.topic].append((t_ns, msg))
     return by_topic
 
 
@@ -209,8 +306,17 @@ def _merge_controller(info: dict[str, Any], controller: dict[str, Any]) -> dict[
     return info
 
 
-def read_run(path: str | Path) -> RunRecord:
+#: the per-decision topics a :class:`RunRecord` holds (state and perception it does not)
+RECORD_TOPICS = (T.REWARD, T.ACTION, T.EXPERT, T.LATENCY, T.BLOCKS, T.BELT_SPEED,
+                 T.EXPERT_COST)
+
+
+def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
     """Read a habitbench run from any ROS 1 bag holding its topics.
+
+    ``topics``: the per-decision topics to read (of :data:`RECORD_TOPICS`; rewards are always
+    read). The columns of the others are left empty: analysis that needs only some of them
+    reads a bag faster.
 
     Raises:
         BagError: the file is missing, unreadable (truncated, corrupt), or not a run.
@@ -218,7 +324,11 @@ def read_run(path: str | Path) -> RunRecord:
     path = Path(path)
     if not path.is_file():
         raise BagError(f"{path}: no such bag")
-    wanted = [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO, *T.PER_DECISION]
+    chosen = {T.REWARD, *topics}
+    unknown = chosen - set(RECORD_TOPICS)
+    if unknown:
+        raise ValueError(f"not per-decision topics of a run record: {sorted(unknown)}")
+    wanted = [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO, *sorted(chosen)]
     try:
         with Reader(path) as reader:
             msgs = _messages(reader, wanted)
@@ -235,17 +345,20 @@ def read_run(path: str | Path) -> RunRecord:
     n = len(msgs[T.REWARD])
 
     def col(topic: str, conv: Any, default: Any) -> list[Any]:
+        if topic not in chosen:
+            return []
         vals = [conv(m) for _, m in msgs[topic]]
         if len(vals) < n:
             vals += [default] * (n - len(vals))
         return vals[:n]
 
     cost_roles: list[str] = []
-    if msgs[T.EXPERT_COST]:
+    if msgs.get(T.EXPERT_COST):
         dims = msgs[T.EXPERT_COST][0][1].layout.dim
         cost_roles = dims[0].label.split(",") if dims and dims[0].label else []
     costs = col(T.EXPERT_COST, lambda m: np.asarray(m.data, dtype=float),
                 np.full(len(cost_roles), -1.0))
+    blocks = col(T.BLOCKS, lambda m: list(m.data[:2]), [0, 0])
     return RunRecord(
         path=path,
         info=info,
@@ -253,15 +366,15 @@ def read_run(path: str | Path) -> RunRecord:
         actions=col(T.ACTION, lambda m: m.data, ""),
         experts=col(T.EXPERT, lambda m: m.data, ""),
         latencies=np.array(col(T.LATENCY, lambda m: m.data, 0.0), dtype=float),
-        blocks=np.array(col(T.BLOCKS, lambda m: list(m.data[:2]), [0, 0]), dtype=np.int64)
-        .reshape(n, 2),
+        blocks=np.array(blocks, dtype=np.int64).reshape(len(blocks), 2),
         belt_speed=np.array(col(T.BELT_SPEED, lambda m: m.data, np.nan), dtype=float),
-        expert_cost=np.array(costs, dtype=float).reshape(n, len(cost_roles)),
+        expert_cost=np.array(costs, dtype=float).reshape(len(costs), len(cost_roles)),
         cost_roles=cost_roles,
         # the clock's content, not the bag's receive stamps: a live `rosbag record` stamps
         # messages with its own (wall) time, a runner's bag with sim time; both carry sim time
         clock_ns=np.array([m.clock.sec * 1_000_000_000 + m.clock.nanosec
                            for _, m in msgs[T.CLOCK]], dtype=np.int64),
         decision_times_ns=np.array([t for t, _ in msgs[T.REWARD]], dtype=np.int64),
-        extra_topics={k: v for k, v in counts.items() if k not in wanted},
+        extra_topics={k: v for k, v in counts.items()
+                      if k not in wanted and k not in T.PER_DECISION},
     )

@@ -36,7 +36,7 @@ from habitbench.errors import ConfigError
 from habitbench.metrics import summarize
 from habitbench.tasks.registry import get_task
 from ros1_bridge import topics as T
-from ros1_bridge.bag import BagRecorder, Messages
+from ros1_bridge.bag import BagRecorder, DecisionRecord, Messages
 from ros1_bridge.protocol import (
     STEP_KIND_RESET,
     STEP_KIND_STEP,
@@ -583,33 +583,13 @@ class SimNode:
                 decision_s: float, cost: list[float], action: int, result: Any,
                 blocks: list[int]) -> None:
         """The runner's per-decision record (habitbench.runner), stamped in published time."""
-        bag = self.bag
-        bag.write(T.STATE, t0, Messages.uint8_array(state, self.perception.dims))
-        bag.write(T.EXPERT, t0, Messages.string(expert))
-        bag.write(T.LATENCY, t0, Messages.float64(decision_s))
-        bag.write(T.EXPERT_COST, t0, Messages.float64_array(cost, self._cost_label))
-        bag.write(T.ACTION, ta, Messages.string(self.actions[action]))
-        bag.write(T.PERCEPTION, t1, Messages.uint8_array(
-            np.asarray(result.perceptions, dtype=np.uint8), [("perception", 2)]))
-        bag.write(T.REWARD, t1, Messages.float64(result.reward))
-        bag.write(T.BLOCKS, t1, Messages.uint32_array(blocks, "pushed,missed"))
-        info = result.info
-        bag.write(T.BELT_SPEED, t1, Messages.float64(info.get("belt_speed", 0.0)))
-        joints = info.get("joint_state")
-        if joints is not None:
-            bag.write(T.JOINT_STATES, t1, Messages.joint_state(t1, *joints))
-        img = info.get("image")
-        if img is not None and self.opts.camera_images:
-            ts = self.clock.peek(result.sense_time_ns) if result.sense_time_ns else t1
-            bag.write(T.IMAGE, ts, Messages.image(ts, img))
-            k = info.get("camera_intrinsics")
-            if k is not None:
-                h, w = img.shape[:2]
-                bag.write(T.CAMERA_INFO, ts, Messages.camera_info(ts, w, h, k))
-        est = info.get("belt_estimate")
-        if est is not None:
-            bag.write(T.BELT_ESTIMATE, t1, Messages.float64_array(est, "speed,variance"))
-        bag.write(T.CLOCK, t1, Messages.clock(t1))
+        sensed = self.clock.peek(result.sense_time_ns) if result.sense_time_ns else 0
+        self.bag.write_decision(DecisionRecord(
+            decided_ns=t0, action_ns=ta, done_ns=t1, sensed_ns=sensed, state=state,
+            state_dims=self.perception.dims, expert=expert, latency_s=decision_s,
+            expert_cost=cost, cost_label=self._cost_label, action=self.actions[action],
+            perceptions=result.perceptions, reward=result.reward, blocks=blocks,
+            info=result.info, camera_images=self.opts.camera_images))
 
     # -- result -----------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:

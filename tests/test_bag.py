@@ -1,0 +1,74 @@
+"""ROS 1 bags: what the recorder writes is what a fresh serialization gives, and partial
+reads equal full ones."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag1 import Reader
+
+import ros1_bridge.bag as bag_module
+from ros1_bridge import topics as T
+from ros1_bridge.bag import BagRecorder, DecisionRecord, Messages, read_run, serialize
+
+
+def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionRecord:
+    return DecisionRecord(
+        decided_ns=10 * i, action_ns=10 * i + 3, done_ns=10 * i + 9, sensed_ns=0,
+        state=np.array(state, dtype=np.uint8), state_dims=[("state", len(state))],
+        expert=expert, latency_s=1e-4 * (i % 2), expert_cost=[1e-4 * (i % 2), -1.0],
+        cost_label="mf,mb", action=("DN", "LC", "PA")[i % 3], perceptions=(i % 2, 0),
+        reward=reward, blocks=(i // 2, i // 3), info={"belt_speed": 8.0 + (i > 3)})
+
+
+def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
+    """The decision's messages, each built and serialized afresh."""
+    msgs = [
+        (T.STATE, d.decided_ns, Messages.uint8_array(d.state, d.state_dims)),
+        (T.EXPERT, d.decided_ns, Messages.string(d.expert)),
+        (T.LATENCY, d.decided_ns, Messages.float64(d.latency_s)),
+        (T.EXPERT_COST, d.decided_ns, Messages.float64_array(d.expert_cost, d.cost_label)),
+        (T.ACTION, d.action_ns, Messages.string(d.action)),
+        (T.PERCEPTION, d.done_ns, Messages.uint8_array(np.array(d.perceptions, np.uint8),
+                                                       [("perception", 2)])),
+        (T.REWARD, d.done_ns, Messages.float64(d.reward)),
+        (T.BLOCKS, d.done_ns, Messages.uint32_array(d.blocks, "pushed,missed")),
+        (T.BELT_SPEED, d.done_ns, Messages.float64(d.info["belt_speed"])),
+        (T.CLOCK, d.done_ns, Messages.clock(d.done_ns)),
+    ]
+    return [(topic, t, serialize(m, T.TYPES[topic])) for topic, t, m in msgs]
+
+
+@pytest.mark.parametrize("memo_limit", [4096, 2])
+def test_memoized_decisions_are_the_messages_serialized_afresh(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, memo_limit: int) -> None:
+    monkeypatch.setattr(bag_module, "_MEMO_LIMIT", memo_limit)  # 2: the memo keeps restarting
+    decisions = [_decision(i, ("mf", "mb")[i % 2], (0.0, 0.97, -0.03)[i % 3],
+                           [i % 2, (i // 2) % 3]) for i in range(12)]
+    with BagRecorder(tmp_path / "a.bag") as bag:
+        for d in decisions:
+            bag.write_decision(d)
+    with Reader(tmp_path / "a.bag") as reader:
+        got = sorted((c.topic, t, bytes(raw)) for c, t, raw in reader.messages())
+    want = sorted(m for d in decisions for m in _expected(d))
+    assert got == want
+
+
+def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) -> None:
+    with BagRecorder(tmp_path / "a.bag") as bag:
+        bag.write(T.RUN_INFO, 0, Messages.string("{}"))
+        for i in range(9):
+            bag.write_decision(_decision(i, "mf", 0.97 * (i % 2), [i % 4]))
+    full = read_run(tmp_path / "a.bag")
+    part = read_run(tmp_path / "a.bag", topics=(T.EXPERT, T.BLOCKS))
+    assert full.actions == ["DN", "LC", "PA"] * 3 and full.belt_speed.tolist()[3:5] == [8, 9]
+    np.testing.assert_array_equal(part.rewards, full.rewards)
+    np.testing.assert_array_equal(part.blocks, full.blocks)
+    np.testing.assert_array_equal(part.clock_ns, full.clock_ns)
+    assert part.experts == full.experts == ["mf"] * 9
+    assert part.actions == [] and part.belt_speed.size == 0 and part.expert_cost.size == 0
+    assert part.extra_topics == full.extra_topics == {}  # state, perception: not "extra"
+    with pytest.raises(ValueError, match="/habitbench/state"):
+        read_run(tmp_path / "a.bag", topics=(T.STATE,))
