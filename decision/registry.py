@@ -18,9 +18,22 @@ META_GROUP = "habitbench.meta_controllers"
 _KIND = {EXPERT_GROUP: ("expert", Expert), META_GROUP: ("meta-controller", MetaController)}
 
 
-def available(group: str) -> dict[str, str]:
-    """Registered names of a group, mapped to their ``module:attribute``."""
-    return {ep.name: ep.value for ep in entry_points(group=group)}
+_FOUND: dict[str, dict[str, str]] = {}
+
+
+def available(group: str, refresh: bool = False) -> dict[str, str]:
+    """Registered names of a group, mapped to their ``module:attribute``.
+
+    Scanning the installed distributions costs tens of milliseconds, once per run of a
+    protocol of hundreds: the scan is kept per process, and redone (``refresh``) before a
+    name is declared unknown, so a plugin installed meanwhile is still found.
+    """
+    if refresh or group not in _FOUND:
+        found: dict[str, str] = {}
+        for ep in entry_points(group=group):
+            found.setdefault(ep.name, ep.value)  # the first registration wins
+        _FOUND[group] = found
+    return dict(_FOUND[group])
 
 
 def _import(target: str, kind: str) -> type:
@@ -40,12 +53,12 @@ def load(group: str, name: str) -> type:
     if ":" in name:
         cls = _import(name, kind)
     else:
-        found = [ep for ep in entry_points(group=group) if ep.name == name]
-        if not found:
+        target = available(group).get(name) or available(group, refresh=True).get(name)
+        if target is None:
             names = sorted(available(group))
             hint = ", ".join(names) if names else "none (is habitbench installed? pip install -e .)"
             raise PluginNotFound(f"unknown {kind} {name!r}; registered: {hint}")
-        cls = _import(found[0].value, kind)
+        cls = _import(target, kind)
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise PluginNotFound(
             f"{kind} {name!r} is not a subclass of {base.__module__}.{base.__name__}"
