@@ -152,3 +152,23 @@ def test_softmax_eq4_and_sampling() -> None:
     assert sample_index(p, 0.2) == 0 and sample_index(p, 0.3) == 1
     with pytest.raises(ValueError):
         softmax(np.zeros(2), 0.0)
+
+
+def test_mb_kept_sub_model_plans_exactly_as_one_rebuilt_every_decision() -> None:
+    """The focused sub-model's structure is kept between decisions; with new edges, new
+    states and a moving focus along the way, the values stay bit-identical to rebuilding."""
+    kept, rebuilt = make_mb(sigma=0.25, gamma=0.98), make_mb(sigma=0.25, gamma=0.98)
+    rng = np.random.default_rng(5)
+    s = 0
+    for step in range(400):
+        a, s2 = int(rng.integers(3)), int(rng.integers(min(2 + step // 12, 30)))
+        r = float(rng.random() < 0.2)
+        for mb in (kept, rebuilt):
+            mb.learn(s, a, r, s2)
+        rebuilt._sub_key = None  # forget the structure: rebuilt from scratch
+        plans = kept.plan(s2), rebuilt.plan(s2)
+        assert plans[0] == plans[1]
+        np.testing.assert_array_equal(kept.q.data[: kept.n_states],
+                                      rebuilt.q.data[: rebuilt.n_states])
+        s = s2
+    assert kept.n_states == 30 and kept.edge_sa.n > 200  # the model really grew

@@ -128,6 +128,8 @@ class FlexibleExpert(Expert):
         self._edges_by_sa: dict[int, list[int]] = {}
         self.n_states = 0
         self.last_plan: dict[str, float] = {}
+        self._sub_key: tuple[bytes, int, int] | None = None
+        self._sub: tuple[np.ndarray, ...] = ()
 
     # -- model learning ---------------------------------------------------------------
     def _know(self, n_states: int) -> None:
@@ -191,20 +193,11 @@ class FlexibleExpert(Expert):
     def plan(self, current: int) -> dict[str, float]:
         """Value iteration on the focused sub-model, bounded by the planning budget."""
         prm = self.params
-        n_a = self.n_actions
         self._know(current + 1)
         n = self.n_states
         focus = self.focus_states(current)
-        sa_focus = (focus[:, None] * n_a + np.arange(n_a)).ravel()
-        in_focus = np.zeros(n, dtype=bool)
-        in_focus[focus] = True
-        e_sa = self.edge_sa.view
-        e_mask = in_focus[e_sa // n_a]
-        local = np.full(n * n_a, -1, dtype=np.int64)
-        local[sa_focus] = np.arange(len(sa_focus))
-        src = local[e_sa[e_mask]]
-        dst = self.edge_next.view[e_mask]
-        prob = self.edge_p.view[e_mask]
+        sa_focus, src, dst, edges = self._sub_model(focus)
+        prob = self.edge_p.data[edges]
         q = self.q.data[:n].reshape(-1)  # view: (state, action) flattened
         r = self.r.data[:n].reshape(-1)[sa_focus]
         if not prm.warm_start:
@@ -244,6 +237,29 @@ class FlexibleExpert(Expert):
             "modelled_s": spent,
         }
         return self.last_plan
+
+    def _sub_model(self, focus: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The focused sub-model's structure: its (state, action) rows, and for the edges out
+        of them their local row, successor and index in the edge arrays.
+
+        The structure changes only when the focus or the set of edges does, far less often
+        than T's probabilities: it is kept between decisions (probabilities are gathered
+        afresh each time).
+        """
+        key = (focus.tobytes(), self.edge_sa.n, self.n_states)
+        if self._sub_key == key:
+            return self._sub
+        n_a, n = self.n_actions, self.n_states
+        sa_focus = (focus[:, None] * n_a + np.arange(n_a)).ravel()
+        in_focus = np.zeros(n, dtype=bool)
+        in_focus[focus] = True
+        e_sa = self.edge_sa.view
+        edges = np.flatnonzero(in_focus[e_sa // n_a])
+        local = np.full(n * n_a, -1, dtype=np.int64)
+        local[sa_focus] = np.arange(len(sa_focus))
+        self._sub_key = key
+        self._sub = (sa_focus, local[e_sa[edges]], self.edge_next.data[edges], edges)
+        return self._sub
 
     def action_values(self, state: int) -> np.ndarray:
         self._know(state + 1)
