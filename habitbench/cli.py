@@ -13,7 +13,7 @@ from collections.abc import Sequence
 
 import habitbench
 from decision.errors import DecisionError
-from habitbench.errors import HabitbenchError, RunFailed
+from habitbench.errors import HabitbenchError, Interrupted, RunFailed
 
 #: subcommand modules, in the order ``--help`` lists them
 COMMANDS = ("run", "paper", "sweep", "compare", "analyze", "ros")
@@ -61,6 +61,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (HabitbenchError, DecisionError) as exc:
         print(f"habitbench: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except Interrupted as exc:
+        print(f"habitbench: {exc}: finished runs are kept; rerun the same command to "
+              "complete the missing ones", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("habitbench: interrupted", file=sys.stderr)
         return 130

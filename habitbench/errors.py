@@ -15,3 +15,16 @@ class OutputExistsError(HabitbenchError):
 
 class RunFailed(HabitbenchError):
     """A run stopped on a fault (e.g. a plugin that raised); its bag was closed."""
+
+
+class Interrupted(BaseException):
+    """SIGINT/SIGTERM stopped a batch; finished runs are kept and a rerun completes it.
+
+    A ``BaseException``, like ``KeyboardInterrupt``: raised wherever the signal lands (in a
+    plugin's code, too), it must not be taken for that code's error and recorded as a
+    failed run.
+    """
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum

@@ -32,20 +32,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from habitbench.errors import HabitbenchError
+from habitbench.errors import HabitbenchError, Interrupted
 from habitbench.runner import SUMMARY_NAME, RunSpec, run
 
 Job = tuple[RunSpec, Path]
 FAILED_NAME = "failed.json"
 EXECUTORS = ("local", "ray")
-
-
-class Interrupted(HabitbenchError):
-    """SIGINT/SIGTERM stopped a batch; finished runs are kept and a rerun completes it."""
-
-    def __init__(self, message: str, signum: int) -> None:
-        super().__init__(message)
-        self.signum = signum
 
 
 @dataclass
@@ -128,9 +120,12 @@ def _signals_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def _ignore_sigint() -> None:
-    """Worker initializer: the parent decides what an interrupt means (it stops workers)."""
+def _worker_signals() -> None:
+    """Worker initializer: the parent decides what an interrupt means. A worker ignores
+    SIGINT (sent to the whole process group by Ctrl-C) and dies at once on the SIGTERM the
+    parent stops it with: the run it leaves has no summary and is redone next time."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
@@ -188,7 +183,7 @@ def run_many(jobs: Sequence[Job], n_jobs: int = 1, progress: bool = False,
 
 
 def _run_pool(jobs: Sequence[Job], n_jobs: int, done: Callable[[int, Outcome], None]) -> None:
-    pool = ProcessPoolExecutor(max_workers=n_jobs, initializer=_ignore_sigint)
+    pool = ProcessPoolExecutor(max_workers=n_jobs, initializer=_worker_signals)
     pending: dict[Future, int] = {}
     try:
         pending = {pool.submit(complete_job, *job): i for i, job in enumerate(jobs)}

@@ -175,6 +175,24 @@ def test_signal_mid_protocol_keeps_finished_runs_and_rerun_completes_bit_for_bit
         assert (out / "figures" / fig.name).read_bytes() == fig.read_bytes(), fig.name
 
 
+def test_sigterm_in_a_single_process_protocol_is_an_interrupt_not_a_failed_run(tmp_path):
+    """With --jobs 1 the runs go in the signalled process itself: wherever the signal lands
+    (in a plugin's decide, too) it stops the protocol; no run is recorded as failed."""
+    cmd = [*HABITBENCH, "paper", "--quick", "--jobs", "1", "--no-progress", "--out", "run"]
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    out = tmp_path / "run"
+    _wait_for(lambda: len(list(out.rglob("summary.json"))) >= 3, 120, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "rerun the same command" in err
+    finished = list(out.rglob("summary.json"))
+    assert 3 <= len(finished) < 46
+    assert all(json.loads(s.read_text())["status"] == "ok" for s in finished)
+    assert not list(out.rglob(FAILED_NAME)) and not (out / "failures.json").exists()
+
+
 def test_quick_report_content(fresh_quick):
     text = (fresh_quick / "report.md").read_text()
     assert "habitbench paper --backend reference --quick --jobs 2 --out run" in text
