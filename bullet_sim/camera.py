@@ -126,11 +126,10 @@ class ZoneCamera:
         """Cubes (among ``bodies``) fully inside the image, with their centre's world x."""
         half = scene.CUBE_SIZE / 2
         out = []
-        present = np.unique(seg)
         for body in bodies:
-            if body not in present:
-                continue
             cols = np.flatnonzero((seg == body).any(axis=0))
+            if not len(cols):
+                continue  # not in view
             lo, hi = int(cols[0]), int(cols[-1])
             if lo == 0 or hi == self.width - 1:
                 continue  # cut by the image border

@@ -221,9 +221,10 @@ class BagRecorder:
                 h, w = image.shape[:2]
                 self.write(T.CAMERA_INFO, ts, Messages.camera_info(ts, w, h, intrinsics))
         estimate = info.get("belt_estimate")  # (speed, variance) of the belt tracker
-        if estimate is not None:
-            self.write(T.BELT_ESTIMATE, d.done_ns,
-                       Messages.float64_array(list(estimate), "speed,variance"))
+        if estimate is not None:  # changes only when the camera looked
+            est = (float(estimate[0]), float(estimate[1]))
+            self.write_memo(T.BELT_ESTIMATE, d.done_ns, est,
+                            lambda: Messages.float64_array(est, "speed,variance"))
         self.write(T.CLOCK, d.done_ns, Messages.clock(d.done_ns))
 
 

@@ -20,7 +20,8 @@ def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionR
         state=np.array(state, dtype=np.uint8), state_dims=[("state", len(state))],
         expert=expert, latency_s=1e-4 * (i % 2), expert_cost=[1e-4 * (i % 2), -1.0],
         cost_label="mf,mb", action=("DN", "LC", "PA")[i % 3], perceptions=(i % 2, 0),
-        reward=reward, blocks=(i // 2, i // 3), info={"belt_speed": 8.0 + (i > 3)})
+        reward=reward, blocks=(i // 2, i // 3),
+        info={"belt_speed": 8.0 + (i > 3), "belt_estimate": (8.0, 0.5 ** (i // 4))})
 
 
 def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
@@ -36,6 +37,8 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
         (T.REWARD, d.done_ns, Messages.float64(d.reward)),
         (T.BLOCKS, d.done_ns, Messages.uint32_array(d.blocks, "pushed,missed")),
         (T.BELT_SPEED, d.done_ns, Messages.float64(d.info["belt_speed"])),
+        (T.BELT_ESTIMATE, d.done_ns, Messages.float64_array(d.info["belt_estimate"],
+                                                           "speed,variance")),
         (T.CLOCK, d.done_ns, Messages.clock(d.done_ns)),
     ]
     return [(topic, t, serialize(m, T.TYPES[topic])) for topic, t, m in msgs]
@@ -69,6 +72,7 @@ def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) ->
     np.testing.assert_array_equal(part.clock_ns, full.clock_ns)
     assert part.experts == full.experts == ["mf"] * 9
     assert part.actions == [] and part.belt_speed.size == 0 and part.expert_cost.size == 0
-    assert part.extra_topics == full.extra_topics == {}  # state, perception: not "extra"
+    # state and perception are per-decision topics, not "extra"; the belt estimate is
+    assert part.extra_topics == full.extra_topics == {T.BELT_ESTIMATE: 9}
     with pytest.raises(ValueError, match="/habitbench/state"):
         read_run(tmp_path / "a.bag", topics=(T.STATE,))
