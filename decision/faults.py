@@ -13,23 +13,58 @@ class _Timeout(BaseException):
     by a plugin's own ``except Exception``)."""
 
 
+def _expire(signum: int, frame: object) -> None:
+    raise _Timeout()
+
+
+_watching = False  # the SIGALRM handler is installed by watch()
+
+
+def _restore(previous: object) -> None:
+    # None: the previous handler was not installed from Python; the default is the best guess
+    signal.signal(signal.SIGALRM, signal.SIG_DFL if previous is None else previous)
+
+
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
+def watch() -> Iterator[None]:
+    """Keep the handler :func:`deadline` needs installed for a series of guarded calls.
+
+    Installing a signal handler costs about as much as a whole habitual decision; a driver
+    that makes thousands of guarded calls in a row (the runner) installs it once here, and
+    each :func:`deadline` then only arms and disarms the timer.
+    """
+    global _watching
+    if _watching or not _main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGALRM, _expire)
+    _watching = True
+    try:
+        yield
+    finally:
+        _watching = False
+        _restore(previous)
+
+
 @contextlib.contextmanager
 def deadline(seconds: float | None) -> Iterator[None]:
     """Interrupt the body after ``seconds`` of wall time (main thread only; else no limit)."""
-    if not seconds or threading.current_thread() is not threading.main_thread():
+    if not seconds or not _main_thread():
         yield
         return
-
-    def _expire(signum: int, frame: object) -> None:
-        raise _Timeout()
-
-    previous = signal.signal(signal.SIGALRM, _expire)
+    install = not _watching
+    previous = signal.signal(signal.SIGALRM, _expire) if install else None
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
         yield
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
+        if install:
+            _restore(previous)
 
 
 Timeout = _Timeout

@@ -26,6 +26,7 @@ import numpy as np
 
 import habitbench
 from decision.errors import DecisionError, PluginFault
+from decision.faults import watch
 from decision.layer import DecisionLayer
 from decision.timing import TIME_MODELS, TimeModel
 from habitbench.config import resolve
@@ -170,7 +171,7 @@ class Run:
         task.reset(spec.seed)
         state = perception.reset(task.sim_time_ns)
         signals: dict[str, float] = {}
-        with BagRecorder(bag_path) as bag:
+        with BagRecorder(bag_path) as bag, watch():
             bag.write(T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True)))
             bag.write(T.CLOCK, 0, Messages.clock(0))
             try:

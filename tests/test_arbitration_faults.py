@@ -3,6 +3,7 @@ every decision made before the fault and reads back."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -100,3 +101,23 @@ def test_a_faulty_plugin_stops_the_run_with_one_clear_line(plugin_dir: Path, tmp
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "failed" and summary["failed_at_decision"] == 40
     assert names in summary["error"]
+
+
+@pytest.mark.parametrize("watched", [False, True])
+def test_deadline_interrupts_a_hung_call_and_leaves_the_handler_as_it_was(watched: bool) -> None:
+    import signal
+
+    from decision.faults import Timeout, deadline, watch
+
+    before = signal.getsignal(signal.SIGALRM)
+    with contextlib.ExitStack() as stack:
+        if watched:
+            stack.enter_context(watch())
+        with pytest.raises(Timeout), deadline(0.05):
+            while True:  # a plugin that never returns
+                pass
+        with deadline(5.0):
+            done = sum(range(1000))  # a call that returns in time is left alone
+        assert done == 499500
+    assert signal.getsignal(signal.SIGALRM) is before
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)  # nothing left armed
