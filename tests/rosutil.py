@@ -51,6 +51,13 @@ def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str,
         time.sleep(poll_s)
 
 
+def _interruptible() -> None:
+    """In the child: SIGINT back to its default. A test suite started in the background of a
+    non-interactive shell inherits SIGINT *ignored*; a child inheriting that would not stop on
+    :meth:`Proc.interrupt` (and ``rosbag record``'s own handler then fails calling it)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Proc:
     """A child process whose stdout and stderr go to files the test can search."""
 
@@ -61,7 +68,8 @@ class Proc:
         self._out = open(self.out_path, "w")
         self._err = open(self.err_path, "w")
         self.p = subprocess.Popen(list(args), env=env, stdout=self._out, stderr=self._err,
-                                  cwd=REPO, start_new_session=True)
+                                  cwd=REPO, start_new_session=True,
+                                  preexec_fn=_interruptible)
 
     @property
     def stdout(self) -> str:
