@@ -194,8 +194,13 @@ def _run_pool(jobs: Sequence[Job], n_jobs: int, done: Callable[[int, Outcome], N
     except BaseException:
         for fut in pending:
             fut.cancel()
-        for proc in list(getattr(pool, "_processes", {}).values()):
+        procs = list(getattr(pool, "_processes", {}).values())
+        for proc in procs:
             proc.terminate()  # a run cut short has no summary: it is redone next time
+        for proc in procs:  # a worker that outlives SIGTERM (a plugin's own handler) is killed
+            proc.join(5.0)
+            if proc.is_alive():
+                proc.kill()
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)

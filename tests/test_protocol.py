@@ -97,6 +97,41 @@ def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path):
     assert json.loads((tmp_path / "p" / "failures.json").read_text())[0]["error"]
 
 
+STUBBORN = """
+import signal
+from decision.base import MetaController
+
+class IgnoresSigterm(MetaController):
+    roles = {"mf": "mf"}
+
+    def decide(self, state, consult):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a plugin that will not be stopped
+        return self.follow("mf", consult("mf"))
+"""
+
+
+def test_an_interrupted_pool_stops_even_a_worker_that_ignores_sigterm(tmp_path, monkeypatch):
+    import multiprocessing
+
+    from habitbench.errors import Interrupted
+
+    (tmp_path / "stubborn.py").write_text(STUBBORN)
+    monkeypatch.syspath_prepend(str(tmp_path))  # the forked workers import it too
+    jobs = [(RunSpec(decisions=2000), tmp_path / "quick"),  # the long run is deciding by then
+            (RunSpec(controller="stubborn:IgnoresSigterm", decisions=10**7), tmp_path / "long")]
+
+    def interrupt(outcome):  # as the parent's SIGTERM handler does, once the quick run is in
+        raise Interrupted("interrupted by SIGTERM", signal.SIGTERM)
+
+    t0 = time.monotonic()
+    with pytest.raises(Interrupted):
+        run_many(jobs, n_jobs=2, on_outcome=interrupt)
+    assert time.monotonic() - t0 < 60  # the long run alone would take about an hour
+    assert multiprocessing.active_children() == []  # no worker left behind
+    assert finished_summary(tmp_path / "quick") is not None
+    assert not (tmp_path / "long" / "summary.json").exists()  # cut short: redone next time
+
+
 def test_complete_job_reuses_a_finished_run(tmp_path):
     spec = RunSpec(decisions=30, seed=2)
     first = complete_job(spec, tmp_path / "r")
