@@ -145,18 +145,22 @@ class BagRecorder:
             self._writer.close()
             self._open = False
 
-    def _connection(self, topic: str, msgtype: str) -> Any:
+    def _connection(self, topic: str, msgtype: str, ours: bool = True) -> Any:
+        """The topic's connection, added on first use; ``ours``: published by habitbench
+        (caller id, latched run info), else recorded from the wire as it came."""
         conn = self._conns.get(topic)
         if conn is None:
-            conn = self._writer.add_connection(topic, msgtype, typestore=_STORE,
-                                               callerid="/habitbench",
-                                               latching=1 if topic == T.RUN_INFO else None)
+            header: dict[str, Any] = {}
+            if ours:
+                header = {"callerid": "/habitbench",
+                          "latching": 1 if topic == T.RUN_INFO else None}
+            conn = self._writer.add_connection(topic, msgtype, typestore=_STORE, **header)
             self._conns[topic] = conn
         return conn
 
     def write(self, topic: str, t_ns: int, msg: Any) -> None:
-        self._writer.write(self._connection(topic, T.TYPES[topic]), int(t_ns),
-                           serialize(msg, T.TYPES[topic]))
+        msgtype = T.TYPES[topic]
+        self._writer.write(self._connection(topic, msgtype), int(t_ns), serialize(msg, msgtype))
         self.count += 1
 
     def write_memo(self, topic: str, t_ns: int, key: Hashable, build: Callable[[], Any]) -> None:
@@ -166,22 +170,19 @@ class BagRecorder:
         Why: most per-decision messages repeat (an expert's name, an action, a reward, the
         belt speed, a state), and building and serializing them dominated a run's time.
         """
+        msgtype = T.TYPES[topic]
         memo = self._memo.setdefault(topic, {})
         raw = memo.get(key)
         if raw is None:
             if len(memo) >= _MEMO_LIMIT:
                 memo.clear()
-            raw = memo[key] = serialize(build(), T.TYPES[topic])
-        self._writer.write(self._connection(topic, T.TYPES[topic]), int(t_ns), raw)
+            raw = memo[key] = serialize(build(), msgtype)
+        self._writer.write(self._connection(topic, msgtype), int(t_ns), raw)
         self.count += 1
 
     def write_raw(self, topic: str, msgtype: str, t_ns: int, raw: bytes) -> None:
         """Write already-serialized data (used by the live bridge's recorder)."""
-        conn = self._conns.get(topic)
-        if conn is None:
-            conn = self._writer.add_connection(topic, msgtype, typestore=_STORE)
-            self._conns[topic] = conn
-        self._writer.write(conn, int(t_ns), raw)
+        self._writer.write(self._connection(topic, msgtype, ours=False), int(t_ns), raw)
         self.count += 1
 
     def write_decision(self, d: DecisionRecord) -> None:
