@@ -2,7 +2,7 @@
 full vs analysis read.
 
 A run's per-decision messages repeat (an expert's name, an action, a reward, the belt speed),
-so :meth:`ros1_bridge.bag.BagRecorder.write_decision` serializes each distinct content once.
+so :meth:`recording.bag.BagRecorder.write_decision` serializes each distinct content once.
 This script records the decisions of a real run, then writes them both ways into two bags
 (checked byte-identical) and reads the bag back with every topic and with the analysis's
 topics only. Prints JSON::
@@ -24,8 +24,8 @@ from rosbags.rosbag1 import Reader
 
 from habitbench.analysis import ANALYSED_TOPICS
 from habitbench.runner import Run, RunSpec
-from ros1_bridge import topics as T
-from ros1_bridge.bag import BagRecorder, DecisionRecord, Messages, read_run
+from recording import topics as T
+from recording.bag import BagRecorder, DecisionRecord, Messages, read_run
 
 
 def record_decisions(spec: RunSpec) -> list[DecisionRecord]:

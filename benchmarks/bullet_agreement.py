@@ -17,7 +17,7 @@ from collections import Counter
 
 import numpy as np
 
-from habitbench.tasks.conveyor import ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import ConveyorConfig, ReferenceConveyor
 
 NAMES = ("DN", "LC", "PA")
 

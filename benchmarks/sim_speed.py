@@ -19,8 +19,8 @@ import platform
 import time
 
 from decision.layer import DecisionLayer
-from habitbench.tasks.conveyor import ConveyorConfig, ReferenceConveyor
-from habitbench.tasks.perception import MemoryStates
+from tasks.conveyor import ConveyorConfig, ReferenceConveyor
+from tasks.perception import MemoryStates
 
 
 def drive(layer, task, n):

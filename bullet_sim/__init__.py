@@ -1,6 +1,6 @@
 """The PyBullet world of the conveyor task (headless, DIRECT mode).
 
 Public face: :class:`bullet_sim.conveyor_world.BulletConveyor`, a
-:class:`habitbench.tasks.base.Task`. The pieces (client facade, arm, camera, belt tracker)
+:class:`tasks.base.Task`. The pieces (client facade, arm, camera, belt tracker)
 are in their own modules. This package never imports ``decision`` or ``rospy``.
 """

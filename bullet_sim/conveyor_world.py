@@ -1,7 +1,7 @@
 """The conveyor task in PyBullet: a UR5 pushes cubes off a belt that a camera watches.
 
-It implements :class:`habitbench.tasks.base.Task` exactly like the reference
-(:class:`habitbench.tasks.conveyor.ReferenceConveyor`, the executable specification): same
+It implements :class:`tasks.base.Task` exactly like the reference
+(:class:`tasks.conveyor.ReferenceConveyor`, the executable specification): same
 actions, modalities, durations, sensing instants and counters. The block *lattice* (where
 cube ``j`` is at time ``t``) comes from the reference's :class:`BeltKinematics`; what the robot
 perceives and earns is physical:
@@ -39,8 +39,8 @@ from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
 from bullet_sim.errors import WorldError
 from bullet_sim.tracker import BeltTracker
-from habitbench.tasks.base import NS_PER_S, StepResult, Task
-from habitbench.tasks.conveyor import (
+from tasks.base import NS_PER_S, StepResult, Task
+from tasks.conveyor import (
     ACTIONS,
     BS_MODALITY,
     BT_MODALITY,

@@ -1,6 +1,6 @@
 """Errors of the PyBullet world that a user can fix (they print as one line in the CLI)."""
 
-from habitbench.errors import ConfigError
+from tasks.errors import ConfigError
 
 
 class UrdfError(ConfigError):

@@ -29,8 +29,8 @@ import numpy as np
 from scipy import stats
 
 from habitbench.metrics import slope_over_time, summarize
-from ros1_bridge import topics as T
-from ros1_bridge.bag import BagError, read_run
+from recording import topics as T
+from recording.bag import BagError, read_run
 
 BAG_SUFFIX = ".bag"
 SLOPE_EVERY = 70  # decisions per window of Fig. 4b, as in the paper

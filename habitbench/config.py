@@ -20,6 +20,9 @@ from decision.base import build_params
 from decision.errors import ParameterError
 from decision.registry import load_expert, load_meta_controller
 from habitbench.errors import ConfigError
+from tasks.params import coerce_task_params
+
+__all__ = ["coerce_task_params", "parse_assignments", "resolve"]
 
 
 def parse_assignments(items: Iterable[str], option: str = "--set") -> dict[str, str]:
@@ -93,26 +96,3 @@ def resolve(controller: str, assignments: Mapping[str, Any]
         except ParameterError as exc:
             raise ConfigError(str(exc)) from None
     return params, task_params
-
-
-def coerce_task_params(defaults: Any, values: Mapping[str, Any]) -> dict[str, Any]:
-    """Convert string task parameters to the types of ``defaults`` (a dataclass instance)."""
-    fields = {f.name: f for f in dataclasses.fields(defaults)}
-    out: dict[str, Any] = {}
-    for key, value in values.items():
-        if key not in fields:
-            raise ConfigError(f"unknown task parameter {key!r}; known: {', '.join(fields)}")
-        default = getattr(defaults, key)
-        try:
-            if isinstance(value, str):
-                if isinstance(default, tuple):
-                    parts = [p for p in value.replace(":", ",").split(",") if p]
-                    value = tuple(type(default[0])(p) for p in parts)
-                elif isinstance(default, bool):
-                    value = value.lower() in ("1", "true", "yes", "on")
-                else:
-                    value = type(default)(value)
-        except ValueError:
-            raise ConfigError(f"task.{key} must be like {default!r}, got {value!r}") from None
-        out[key] = value
-    return out

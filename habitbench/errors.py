@@ -1,12 +1,9 @@
 """Errors a user can fix. The CLI prints them as one line, without a traceback."""
 
 
-class HabitbenchError(Exception):
-    """Base class of every error meant for the user rather than the developer."""
+from tasks.errors import ConfigError, HabitbenchError
 
-
-class ConfigError(HabitbenchError, ValueError):
-    """An option, config value or parameter is invalid; the message says which and why."""
+__all__ = ["ConfigError", "HabitbenchError", "Interrupted", "OutputExistsError", "RunFailed"]
 
 
 class OutputExistsError(HabitbenchError):

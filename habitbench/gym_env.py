@@ -17,8 +17,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from habitbench.tasks.conveyor import ConveyorConfig, ReferenceConveyor
-from habitbench.tasks.perception import MemoryStates
+from tasks.conveyor import ConveyorConfig, ReferenceConveyor
+from tasks.perception import MemoryStates
 
 ENV_ID = "habitbench/ConveyorPush-v0"
 

@@ -32,9 +32,9 @@ from decision.timing import TIME_MODELS, TimeModel
 from habitbench.config import resolve
 from habitbench.errors import ConfigError, OutputExistsError, RunFailed
 from habitbench.metrics import summarize
-from habitbench.tasks.registry import get_task
-from ros1_bridge import topics as T
-from ros1_bridge.bag import BagRecorder, DecisionRecord, Messages
+from recording import topics as T
+from recording.bag import BagRecorder, DecisionRecord, Messages
+from tasks.registry import get_task
 
 CASES = ("regular", "speed-shift")
 BAG_NAME = "run.bag"

@@ -24,7 +24,7 @@ from decision.layer import DecisionLayer
 from decision.timing import TIME_MODELS, TimeModel
 from habitbench.config import resolve
 from habitbench.errors import ConfigError, RunFailed
-from ros1_bridge import topics as T
+from recording import topics as T
 from ros1_bridge.protocol import Transition, TransitionAssembler, quote
 
 

@@ -25,7 +25,7 @@ from std_msgs.msg import (
     UInt32MultiArray,
 )
 
-from ros1_bridge import topics as T
+from recording import topics as T
 
 # Publishers are synchronous on purpose (queue_size=None): a message is on the socket when
 # publish() returns, so per-topic order holds and nothing is lost when a node exits.

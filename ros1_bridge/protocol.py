@@ -6,7 +6,7 @@ below is by per-topic FIFO order, not by arrival time:
 
 * the sim node pairs the k-th action of a controller with the k-th latency (and expert and
   cost) the same controller published: :class:`PerCallerFifo`;
-* the decide node reads the sim's per-step marker (:data:`ros1_bridge.topics.STEP`), then
+* the decide node reads the sim's per-step marker (:data:`recording.topics.STEP`), then
   takes exactly the messages that marker announces (a reward and a state after a step, a
   state alone after a reset): :class:`TransitionAssembler`.
 """

@@ -3,7 +3,7 @@
 Per executed action it publishes, in this order, the executed action, the perception, the
 reward, the block counters, the belt speed, the backend's extras (joint states, camera image
 and info, belt tracker), ``/clock`` at the action's end, a step marker and the new state
-(topics in :mod:`ros1_bridge.topics`, table in ``docs/ros.md``). It takes actions from
+(topics in :mod:`recording.topics`, table in ``docs/ros.md``). It takes actions from
 ``/habitbench/action_cmd`` (std_msgs/String: exactly DN, LC or PA).
 
 Modes:
@@ -31,12 +31,10 @@ from typing import Any
 import numpy as np
 
 import habitbench
-from habitbench.config import coerce_task_params
 from habitbench.errors import ConfigError
 from habitbench.metrics import summarize
-from habitbench.tasks.registry import get_task
-from ros1_bridge import topics as T
-from ros1_bridge.bag import BagRecorder, DecisionRecord, Messages
+from recording import topics as T
+from recording.bag import BagRecorder, DecisionRecord, Messages
 from ros1_bridge.protocol import (
     STEP_KIND_RESET,
     STEP_KIND_STEP,
@@ -47,6 +45,8 @@ from ros1_bridge.protocol import (
     parse_action,
     quote,
 )
+from tasks.params import coerce_task_params
+from tasks.registry import get_task
 
 MODES = ("lockstep", "realtime")
 #: seconds the sim waits for the latency a controller published with its action
@@ -124,7 +124,7 @@ class SimNode:
         entry = get_task(opts.task)
         task_params = {k.split(".", 1)[1]: v for k, v in opts.sets.items()}
         if opts.task == "conveyor":  # validate before anything starts
-            from habitbench.tasks.conveyor import ConveyorConfig
+            from tasks.conveyor import ConveyorConfig
 
             coerce_task_params(ConveyorConfig(), task_params)
         # a case may set task parameters (lever-press training lengths), as in the runner

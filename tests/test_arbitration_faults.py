@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from ros1_bridge.bag import read_run
+from recording.bag import read_run
 
 FAULTY = textwrap.dedent('''
     import numpy as np

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from rosbags.rosbag1 import Reader
 
-import ros1_bridge.bag as bag_module
-from ros1_bridge import topics as T
-from ros1_bridge.bag import BagRecorder, DecisionRecord, Messages, read_run, serialize
+import recording.bag as bag_module
+from recording import topics as T
+from recording.bag import BagRecorder, DecisionRecord, Messages, read_run, serialize
 
 
 def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionRecord:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from behaviour.digests import DIGESTS, compare, compute
 
 pytestmark = [pytest.mark.slow, pytest.mark.bullet]

@@ -48,7 +48,7 @@ def test_speed_shift_gives_a_large_normalized_innovation():
 @pytest.mark.bullet
 def test_world_tracker_from_camera_looks():
     from bullet_sim.conveyor_world import BulletConveyor
-    from habitbench.tasks.conveyor import ConveyorConfig
+    from tasks.conveyor import ConveyorConfig
 
     world = BulletConveyor(ConveyorConfig())
     try:

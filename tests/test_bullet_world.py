@@ -11,8 +11,8 @@ import pytest
 from bullet_sim.conveyor_world import BulletConveyor
 from bullet_sim.errors import UrdfError
 from habitbench.errors import ConfigError
-from habitbench.tasks.conveyor import PUSH_ACTION_NS, ConveyorConfig, ReferenceConveyor
-from habitbench.tasks.registry import get_task
+from tasks.conveyor import PUSH_ACTION_NS, ConveyorConfig, ReferenceConveyor
+from tasks.registry import get_task
 from urdf import URDF_DIR, scene
 
 pytestmark = pytest.mark.bullet
@@ -201,7 +201,7 @@ def test_geometry_window_is_one_space():
 
 def test_cli_run_with_bullet_backend(tmp_path, capsys):
     from habitbench.cli import main
-    from ros1_bridge import topics as T
+    from recording import topics as T
 
     out = tmp_path / "run"
     code = main(["run", "--backend", "bullet", "--controller", "random", "--decisions", "60",

@@ -7,7 +7,7 @@ import itertools
 import pytest
 
 from habitbench.errors import ConfigError
-from habitbench.tasks.conveyor import DN, LC, PA, ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import DN, LC, PA, ConveyorConfig, ReferenceConveyor
 
 OPTIMAL_RATE = 0.97 / 5  # one pushed block (1 − 0.03) every 5 decisions
 

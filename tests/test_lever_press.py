@@ -10,7 +10,8 @@ import pytest
 from habitbench.cli import main
 from habitbench.errors import ConfigError
 from habitbench.runner import RunSpec, run
-from habitbench.tasks.lever_press import (
+from recording.bag import read_run
+from tasks.lever_press import (
     CASES,
     EM,
     PL,
@@ -19,8 +20,7 @@ from habitbench.tasks.lever_press import (
     devaluation_report,
     trial_table,
 )
-from habitbench.tasks.registry import get_task
-from ros1_bridge.bag import read_run
+from tasks.registry import get_task
 
 
 def test_transitions_rewards_and_trials_follow_the_spec() -> None:

@@ -14,8 +14,8 @@ from rosbags.rosbag1 import Reader
 from habitbench.cli import main
 from habitbench.metrics import summarize
 from habitbench.runner import RunSpec, run
-from ros1_bridge import topics as T
-from ros1_bridge.bag import read_run
+from recording import topics as T
+from recording.bag import read_run
 
 OPTIMAL_SLOPE = 0.97 / 5
 

@@ -2,7 +2,7 @@
 
 Runs go through :func:`habitbench.parallel.run_many` (finished runs are skipped, so an
 interrupted comparison resumes) into ``OUT/runs/<case>/<controller>/seed<k>/``. The table is
-computed from the bags alone (:func:`ros1_bridge.bag.read_run` + :mod:`habitbench.metrics`),
+computed from the bags alone (:func:`recording.bag.read_run` + :mod:`habitbench.metrics`),
 so bags recorded live with ``rosbag record`` compare the same way.
 
 Columns, mean ± sd over seeds:
@@ -101,7 +101,7 @@ def run_dir(out: Path, case: str, controller: str, seed: int) -> Path:
 def bag_metrics(bag: Path) -> dict[str, float]:
     """The comparison's per-run metrics, from the bag alone."""
     from habitbench.metrics import summarize
-    from ros1_bridge.bag import read_run
+    from recording.bag import read_run
 
     rec = read_run(bag)
     spec = rec.info.get("spec", {})
@@ -238,7 +238,7 @@ def figure(table: dict[str, Any], path: Path, title: str) -> None:
 def main(args: argparse.Namespace) -> int:
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
-    from habitbench.tasks.registry import get_task
+    from tasks.registry import get_task
 
     controllers = _split(args.controllers, "controllers")
     cases = _split(args.case, "case")

@@ -39,8 +39,8 @@ from collections import deque
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from habitbench.errors import ConfigError
-from habitbench.tasks.base import NS_PER_S, StepResult, Task, seconds_to_ns
+from tasks.base import NS_PER_S, StepResult, Task, seconds_to_ns
+from tasks.errors import ConfigError
 
 ACTIONS: tuple[str, ...] = ("DN", "LC", "PA")
 DN, LC, PA = 0, 1, 2

@@ -6,10 +6,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from habitbench.config import coerce_task_params
-from habitbench.errors import ConfigError
-from habitbench.tasks.base import Task
-from habitbench.tasks.perception import DirectStates, MemoryStates, Perception
+from tasks.base import Task
+from tasks.errors import ConfigError
+from tasks.params import coerce_task_params
+from tasks.perception import DirectStates, MemoryStates, Perception
 
 
 @dataclass(frozen=True)
@@ -24,7 +24,7 @@ class TaskEntry:
 
 
 def _make_conveyor(backend: str, params: Mapping[str, Any], seed: int) -> Task:
-    from habitbench.tasks.conveyor import ConveyorConfig, ReferenceConveyor
+    from tasks.conveyor import ConveyorConfig, ReferenceConveyor
 
     cfg = ConveyorConfig(**coerce_task_params(ConveyorConfig(), params))
     if backend == "reference":
@@ -41,13 +41,13 @@ def _conveyor_perception(task: Task) -> Perception:
 
 
 def _make_lever_press(backend: str, params: Mapping[str, Any], seed: int) -> Task:
-    from habitbench.tasks.lever_press import LeverPress, LeverPressConfig
+    from tasks.lever_press import LeverPress, LeverPressConfig
 
     return LeverPress(LeverPressConfig(**coerce_task_params(LeverPressConfig(), params)))
 
 
 def _lever_press_cases() -> dict[str, dict[str, int]]:
-    from habitbench.tasks.lever_press import CASES
+    from tasks.lever_press import CASES
 
     return CASES
 

@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from habitbench.errors import ConfigError
-from habitbench.tasks.base import StepResult, Task, seconds_to_ns
+from tasks.base import StepResult, Task, seconds_to_ns
+from tasks.errors import ConfigError
 
 ACTIONS: tuple[str, ...] = ("pl", "em")
 PL, EM = 0, 1
@@ -212,83 +212,3 @@ def devaluation_report(tables: list[TrialTable], devaluation_trial: int,
         "mb_at_devaluation": float(goal[:, max(0, d - 5):d + 5].mean()),
         "shift_trial": control_shift_trial(tables),
     }
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m habitbench.tasks.lever_press``: keramati on both cases, from the bags."""
-    import argparse
-    import json
-    from pathlib import Path
-
-    from habitbench.config import parse_assignments
-    from habitbench.parallel import run_many
-    from habitbench.runner import RunSpec
-    from ros1_bridge.bag import read_run
-
-    p = argparse.ArgumentParser(prog="python -m habitbench.tasks.lever_press",
-                                description="Run a controller on both lever-press cases and "
-                                "report p(press), the control shift and devaluation.")
-    p.add_argument("--controller", default="keramati")
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--out", required=True)
-    args = p.parse_args(argv)
-    out = Path(args.out)
-    sets = parse_assignments(args.sets)
-    ends = str(sets.get("task.empty_magazine_ends_trial", "true")).lower() in ("1", "true")
-    jobs = [(RunSpec(controller=args.controller, task="lever-press", case=case, seed=s,
-                     sets=sets), out / case / f"seed{s}")
-            for case in CASES for s in range(args.seeds)]
-    outcomes = run_many(jobs, args.jobs)
-    failed = [o.error for o in outcomes if not o.ok]
-    if failed:
-        print(f"lever-press: {len(failed)} runs failed: {failed[0]}")
-        return 1
-    report: dict[str, dict] = {}
-    curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    for case, case_params in CASES.items():
-        tables = []
-        for s in range(args.seeds):
-            rec = read_run(out / case / f"seed{s}" / "run.bag")
-            tables.append(trial_table(rec.actions, rec.experts, ends))
-        report[case] = devaluation_report(tables, case_params["devaluation_trial"])
-        n = min(t.trials for t in tables)
-        curves[case] = (np.array([t.first_action[:n] == PL for t in tables]).mean(0),
-                        np.array([[e == "mb" for e in t.first_expert[:n]]
-                                  for t in tables]).mean(0))
-    (out / "lever_press.json").write_text(json.dumps({"sets": sets, "report": report},
-                                                     indent=2) + "\n")
-    _figure(curves, out / "lever_press.png", f"{args.controller} {sets}")
-    print(json.dumps(report, indent=2))
-    return 0
-
-
-def _figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Any, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(curves), figsize=(5.5 * len(curves), 3.6), squeeze=False)
-    for ax, (case, (pl, mb)) in zip(axes[0], curves.items(), strict=True):
-        k = 10
-        x = np.arange(len(pl) - k + 1) + k / 2
-        smooth = np.ones(k) / k
-        ax.plot(x, np.convolve(pl, smooth, "valid"), label="p(press) at trial start")
-        ax.plot(x, np.convolve(mb, smooth, "valid"), label="goal-directed share")
-        ax.axvline(CASES[case]["devaluation_trial"], color="k", ls="--", lw=1,
-                   label="devaluation")
-        ax.set_ylim(0, 1.05)
-        ax.set_xlabel("trial")
-        ax.set_title(case)
-        ax.grid(alpha=0.3)
-    axes[0][0].legend(fontsize=7)
-    fig.suptitle(title, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -7,7 +7,7 @@ from typing import Protocol
 import numpy as np
 
 from decision.perception import MemoryPerception
-from habitbench.tasks.base import StepResult
+from tasks.base import StepResult
 
 
 class Perception(Protocol):

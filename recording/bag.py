@@ -1,6 +1,6 @@
 """ROS 1 bags written and read with ``rosbags`` (no ROS installation needed).
 
-:class:`BagRecorder` writes the topics of :mod:`ros1_bridge.topics`; :func:`read_run` reads
+:class:`BagRecorder` writes the topics of :mod:`recording.topics`; :func:`read_run` reads
 any bag with those topics, whether the runner wrote it or ``rosbag record`` did, into
 per-decision arrays for offline analysis.
 """
@@ -17,7 +17,7 @@ import numpy as np
 from rosbags.rosbag1 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from ros1_bridge import topics as T
+from recording import topics as T
 
 _STORE = get_typestore(Stores.ROS1_NOETIC)
 _M = _STORE.types
