@@ -2,7 +2,7 @@
 full vs analysis read.
 
 A run's per-decision messages repeat (an expert's name, an action, a reward, the belt speed),
-so :meth:`recording.bag.BagRecorder.write_decision` serializes each distinct content once.
+so :meth:`recording.BagRecorder.write_decision` serializes each distinct content once.
 This script records the decisions of a real run, then writes them both ways into two bags
 (checked byte-identical) and reads the bag back with every topic and with the analysis's
 topics only. Prints JSON::
@@ -24,8 +24,9 @@ from rosbags.rosbag1 import Reader
 
 from habitbench.analysis import ANALYSED_TOPICS
 from habitbench.runner import Run, RunSpec
+from recording import BagRecorder, DecisionRecord, Messages, read_run
 from recording import topics as T
-from recording.bag import BagRecorder, DecisionRecord, Messages, read_run
+from recording.messages import build
 
 
 def record_decisions(spec: RunSpec) -> list[DecisionRecord]:
@@ -63,8 +64,9 @@ def write_fresh(bag: BagRecorder, d: DecisionRecord) -> None:
     bag.write(T.PERCEPTION, d.done_ns, Messages.uint8_array(
         np.asarray(d.perceptions, dtype=np.uint8), [("perception", len(d.perceptions))]))
     bag.write(T.REWARD, d.done_ns, Messages.float64(d.reward))
-    bag.write(T.BLOCKS, d.done_ns, Messages.uint32_array(list(d.blocks), "pushed,missed"))
-    bag.write(T.BELT_SPEED, d.done_ns, Messages.float64(d.info.get("belt_speed", 0.0)))
+    for datum in d.task_data:
+        bag.write(datum.topic, d.stamp_of(datum), build(datum.msgtype, datum.value,
+                                                        d.stamp_of(datum)), datum.msgtype)
     bag.write(T.CLOCK, d.done_ns, Messages.clock(d.done_ns))
 
 

@@ -36,7 +36,9 @@ class NoParams:
     """For plugins without parameters."""
 
 
-def _coerce(name: str, value: Any, typ: type) -> Any:
+def coerce_value(name: str, value: Any, typ: type) -> Any:
+    """``value`` (text from the command line, or a number) as ``typ``; booleans only from
+    true/false/yes/no/on/off/1/0, so a typo is refused rather than read as False."""
     if isinstance(value, str):
         text = value.strip()
         if typ is bool:
@@ -69,7 +71,7 @@ def build_params(params_cls: type, values: Mapping[str, Any], owner: str) -> Any
     kwargs = {}
     hints = {f.name: type(f.default) for f in known.values()}
     for name, value in values.items():
-        kwargs[name] = _coerce(f"{owner}.{name}", value, hints[name])
+        kwargs[name] = coerce_value(f"{owner}.{name}", value, hints[name])
     obj = params_cls(**kwargs)
     for f in known.values():
         v = getattr(obj, f.name)

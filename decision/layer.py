@@ -21,6 +21,14 @@ from decision.perception import StateIndex
 from decision.registry import load_expert, load_meta_controller
 from decision.timing import TimeModel
 
+#: the role whose deliberation is "planning" (the flexible, model-based expert)
+PLANNING_ROLE = "mb"
+
+
+def planning_time(decision: Decision) -> float:
+    """Sim seconds the planning role spent on a decision (0 when it was not consulted)."""
+    return float(decision.info.get("consulted", {}).get(PLANNING_ROLE, 0.0))
+
 
 class DecisionLayer:
     """Holds the experts and the meta-controller, and charges decision time."""

@@ -15,7 +15,10 @@ from decision.errors import PluginNotFound
 
 EXPERT_GROUP = "habitbench.experts"
 META_GROUP = "habitbench.meta_controllers"
-_KIND = {EXPERT_GROUP: ("expert", Expert), META_GROUP: ("meta-controller", MetaController)}
+_KIND: dict[str, tuple[str, type]] = {
+    EXPERT_GROUP: ("expert", Expert),
+    META_GROUP: ("meta-controller", MetaController),
+}
 
 
 _FOUND: dict[str, dict[str, str]] = {}
@@ -34,6 +37,12 @@ def available(group: str, refresh: bool = False) -> dict[str, str]:
             found.setdefault(ep.name, ep.value)  # the first registration wins
         _FOUND[group] = found
     return dict(_FOUND[group])
+
+
+def register_kind(group: str, kind: str, base: type) -> None:
+    """Declare another plugin group (e.g. the tasks'), loaded like experts: by entry point
+    or ``module:attribute``, checked to subclass ``base``."""
+    _KIND[group] = (kind, base)
 
 
 def _import(target: str, kind: str) -> type:

@@ -28,9 +28,10 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from habitbench.episode import shift_of
 from habitbench.metrics import slope_over_time, summarize
+from recording import BagError, read_run
 from recording import topics as T
-from recording.bag import BagError, read_run
 
 BAG_SUFFIX = ".bag"
 SLOPE_EVERY = 70  # decisions per window of Fig. 4b, as in the paper
@@ -92,7 +93,7 @@ def read_record(path: str | Path) -> RunResult:
     rec = read_run(bag, topics=ANALYSED_TOPICS)
     spec = dict(rec.info.get("spec", {}))
     n = rec.decisions
-    shift = spec.get("shift_decision") if spec.get("case") == "speed-shift" else None
+    shift = shift_of(spec)
     if rec.clock_ns.size:
         sim_time_s = float(rec.clock_ns.max()) * 1e-9
     else:

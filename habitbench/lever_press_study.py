@@ -22,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     from habitbench.config import parse_assignments
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
-    from recording.bag import read_run
+    from recording import read_run
 
     p = argparse.ArgumentParser(prog="python -m habitbench.lever_press_study",
                                 description="Run a controller on both lever-press cases and "

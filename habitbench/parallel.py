@@ -80,7 +80,7 @@ def complete_job(spec: RunSpec, run_dir: Path | str) -> Outcome:
     ``run_dir/failed.json``).
     """
     from habitbench.analysis import read_record
-    from recording.bag import BagError
+    from recording import BagError
 
     run_dir = Path(run_dir)
     warnings: list[str] = []

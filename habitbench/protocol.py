@@ -35,7 +35,7 @@ from typing import Any
 from habitbench.analysis import RunResult, describe, metric
 from habitbench.errors import ConfigError
 from habitbench.parallel import Job, Outcome, run_many
-from habitbench.runner import CASES, RunSpec
+from habitbench.runner import RunSpec
 
 #: the paper's chosen parameters (§4.3)
 PAPER_PARAMS: dict[str, dict[str, float]] = {
@@ -78,6 +78,10 @@ def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     keys = sorted(grid)
     return [dict(zip(keys, combo, strict=True))
             for combo in itertools.product(*(grid[k] for k in keys))]
+
+
+#: the paper's two cases of the conveyor task
+CASES = ("regular", "speed-shift")
 
 
 @dataclass(frozen=True)
@@ -138,10 +142,12 @@ class Protocol:
             if role in ("mf", "mb") and role not in roles:
                 continue  # an MB setting does not apply to an MF-only run
             sets[key] = value
+        if case == "speed-shift":  # the protocol places the conveyor's shift
+            sets = {"task.shift_decision": str(self.shift_decision),
+                    "task.shift_speed": fmt_value(self.shift_speed), **sets}
         return RunSpec(controller=controller, backend=self.backend, case=case,
                        decisions=self.decisions, seed=seed, sets=sets,
-                       time_model=self.time_model, shift_decision=self.shift_decision,
-                       shift_speed=self.shift_speed, camera_images=self.camera_images)
+                       time_model=self.time_model, camera_images=self.camera_images)
 
     def search_jobs(self, root: Path) -> list[tuple[str, dict[str, Any], Job]]:
         out = []

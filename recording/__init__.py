@@ -1,0 +1,13 @@
+"""Recording: ROS 1 bags and the topic table, written and read with ``rosbags`` (no rospy).
+
+A run's bag holds the topics and types the live bridge publishes (:mod:`recording.topics`);
+:class:`BagRecorder` writes it, :func:`read_run` reads it back for analysis.
+"""
+
+from recording.errors import BagError
+from recording.messages import Messages, deserialize, serialize
+from recording.reader import RECORD_TOPICS, RunRecord, read_run
+from recording.writer import BagRecorder, DecisionRecord
+
+__all__ = ["RECORD_TOPICS", "BagError", "BagRecorder", "DecisionRecord", "Messages",
+           "RunRecord", "deserialize", "read_run", "serialize"]

@@ -7,6 +7,15 @@ exactly one message, in decision order; offline analysis aligns them by index.
 
 from __future__ import annotations
 
+# the paper task's own topics, declared by its plugin (tasks.conveyor), named here too
+# because the live bridge's table and the analysis of the paper's runs use them
+from tasks.conveyor import BELT_ESTIMATE_TOPIC as BELT_ESTIMATE
+from tasks.conveyor import BELT_SPEED_TOPIC as BELT_SPEED
+from tasks.conveyor import BLOCKS_TOPIC as BLOCKS
+from tasks.conveyor import CAMERA_INFO_TOPIC as CAMERA_INFO
+from tasks.conveyor import IMAGE_TOPIC as IMAGE
+from tasks.conveyor import JOINT_STATES_TOPIC as JOINT_STATES
+
 NAMESPACE = "/habitbench"
 
 CLOCK = "/clock"
@@ -18,12 +27,6 @@ LATENCY = f"{NAMESPACE}/decision_latency"  # std_msgs/Float64: sim seconds charg
 EXPERT_COST = f"{NAMESPACE}/expert_cost"  # std_msgs/Float64MultiArray: per role, −1 = idle
 PERCEPTION = f"{NAMESPACE}/perception"  # std_msgs/UInt8MultiArray: (p_bs, p_bt)
 REWARD = f"{NAMESPACE}/reward"  # std_msgs/Float64
-BLOCKS = f"{NAMESPACE}/blocks"  # std_msgs/UInt32MultiArray: cumulative (pushed, missed)
-BELT_SPEED = f"{NAMESPACE}/belt_speed"  # std_msgs/Float64: true belt speed, spaces/s
-BELT_ESTIMATE = f"{NAMESPACE}/belt_tracker"  # std_msgs/Float64MultiArray: (speed, variance)
-JOINT_STATES = "/joint_states"  # sensor_msgs/JointState
-IMAGE = f"{NAMESPACE}/camera/image_raw"  # sensor_msgs/Image (when the camera looks)
-CAMERA_INFO = f"{NAMESPACE}/camera/camera_info"  # sensor_msgs/CameraInfo
 ACTION_CMD = f"{NAMESPACE}/action_cmd"  # std_msgs/String: actions requested by a controller
 # live bridge only (see docs/ros.md)
 STEP = f"{NAMESPACE}/step"  # std_msgs/Float64MultiArray: (kind, episode, decision, terminal, ...)

@@ -19,10 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import habitbench
-from decision.errors import DecisionError
-from decision.layer import DecisionLayer
-from decision.timing import TIME_MODELS, TimeModel
+from decision.timing import TIME_MODELS
 from habitbench.config import resolve
+from habitbench.episode import Agent
 from habitbench.errors import ConfigError, RunFailed
 from recording import topics as T
 from ros1_bridge.protocol import Transition, TransitionAssembler, quote
@@ -76,7 +75,7 @@ class DecideNode:
         self.finished = ""
         self._stop = threading.Event()
         self.decisions = 0
-        self.layer: DecisionLayer | None = None
+        self.layer: Any = None
         self.recorder: Any = None
         self._sim_connected = True
 
@@ -205,14 +204,12 @@ class DecideNode:
         if not all(isinstance(a, str) for a in actions):
             raise RunFailed(f"the sim announced invalid actions {quote(actions)}")
         self.actions = tuple(actions)
-        try:
-            self.layer = DecisionLayer.build(
-                self.opts.controller, len(self.actions), self.opts.seed, self.params,
-                TimeModel(self.opts.time_model, self.opts.time_scale),
-                self.opts.decision_timeout_s)
-        except DecisionError as exc:
-            raise ConfigError(str(exc)) from None
-        self.roles = sorted(self.layer.experts)
+        #: the decide half of the one loop (habitbench.episode)
+        self.agent = Agent.build(self.opts.controller, len(self.actions), self.opts.seed,
+                                 self.params, self.opts.time_model, self.opts.time_scale,
+                                 self.opts.decision_timeout_s)
+        self.layer = self.agent.layer
+        self.roles = self.agent.roles
         self.pubs[T.CONTROLLER_INFO].publish(self.L.String(data=json.dumps({
             "habitbench": habitbench.__version__, "node": "decide",
             "controller": self.opts.controller, "seed": self.opts.seed,
@@ -260,36 +257,33 @@ class DecideNode:
         return None
 
     def _loop(self) -> None:
-        layer, L, pubs = self.layer, self.L, self.pubs
-        pending: tuple[bytes, int, Any] | None = None
-        label = ",".join(self.roles)
+        agent, L, pubs = self.agent, self.L, self.pubs
+        pending: tuple[bytes, Any] | None = None
         while not self._stop.is_set():
             tr = self._next()
             if tr is None:
                 break
             if tr.is_reset:
                 if pending is not None:  # the episode was reset under our action
-                    layer.end_trial()
+                    agent.layer.end_trial()
                 pending = None
             elif pending is not None:
-                state, action, decision = pending
-                layer.learn(state, action, tr.reward, tr.state, tr.terminal, decision)
+                state, decision = pending
+                agent.learn(state, decision, tr.reward, tr.state, tr.terminal, tr.signals)
                 pending = None
                 if tr.terminal:
-                    layer.end_trial()
                     continue  # a fresh start follows
             t0 = time.perf_counter()
-            decision = layer.decide(tr.state, tr.signals)
+            decision = agent.decide(tr.state, tr.signals)
             real_s = time.perf_counter() - t0
             latency = decision.latency_s if self.mode == "lockstep" else real_s
-            consulted = decision.info.get("consulted", {})
             pubs[T.EXPERT].publish(L.String(data=decision.expert))
             pubs[T.LATENCY].publish(L.Float64(data=float(latency)))
-            pubs[T.EXPERT_COST].publish(L.float64_array(
-                [consulted.get(r, -1.0) for r in self.roles], label))
+            pubs[T.EXPERT_COST].publish(L.float64_array(agent.costs(decision),
+                                                        agent.cost_label))
             action = int(decision.action)
             pubs[T.ACTION_CMD].publish(L.String(data=self.actions[action]))
-            pending = (tr.state, action, decision)
+            pending = (tr.state, decision)
             self.decisions += 1
             if self.opts.decisions and self.decisions >= self.opts.decisions:
                 self.request_stop(f"{self.decisions} decisions done", ok=True)

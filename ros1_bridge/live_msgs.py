@@ -49,9 +49,30 @@ def msg_class(topic: str) -> Any:
     return CLASSES[T.TYPES[topic]]
 
 
-def publisher(topic: str, latch: bool = False) -> Any:
-    return rospy.Publisher(topic, msg_class(topic), queue_size=None, latch=latch,
-                           tcp_nodelay=True)
+def publisher(topic: str, latch: bool = False, msgtype: str | None = None) -> Any:
+    """A synchronous publisher; the type from the topic table unless given (a task's own
+    topics carry their type in the task's declaration)."""
+    cls = CLASSES[msgtype] if msgtype else msg_class(topic)
+    return rospy.Publisher(topic, cls, queue_size=None, latch=latch, tcp_nodelay=True)
+
+
+def build(msgtype: str, value: Any, t_ns: int) -> Any:
+    """A task's per-decision datum as a rospy message (values as in ``recording.messages``)."""
+    if msgtype == "std_msgs/msg/Float64":
+        return Float64(data=float(value))
+    if msgtype == "std_msgs/msg/String":
+        return String(data=str(value))
+    if msgtype == "std_msgs/msg/UInt32MultiArray":
+        return uint32_array(*value)
+    if msgtype == "std_msgs/msg/Float64MultiArray":
+        return float64_array(*value)
+    if msgtype == "sensor_msgs/msg/JointState":
+        return joint_state(t_ns, *value)
+    if msgtype == "sensor_msgs/msg/Image":
+        return image(t_ns, value)
+    if msgtype == "sensor_msgs/msg/CameraInfo":
+        return camera_info(t_ns, *value)
+    raise ValueError(f"no builder for message type {msgtype!r}")
 
 
 def stamp(t_ns: int) -> Any:

@@ -2,7 +2,7 @@
 
 Used by ``habitbench ros decide --record``: every topic of :mod:`recording.topics` is
 subscribed as raw bytes (``rospy.AnyMsg``) and written unchanged, stamped with the latest
-``/clock`` received, so the bag reads like a runner's bag (:func:`recording.bag.read_run`).
+``/clock`` received, so the bag reads like a runner's bag (:func:`recording.read_run`).
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 import threading
 from typing import Any
 
+from recording import BagRecorder, deserialize
 from recording import topics as T
-from recording.bag import BagRecorder, deserialize
 from ros1_bridge.live_msgs import raw_bytes
 
 

@@ -31,10 +31,12 @@ from typing import Any
 import numpy as np
 
 import habitbench
+from decision.layer import PLANNING_ROLE
+from habitbench.episode import Episode, Step
 from habitbench.errors import ConfigError
-from habitbench.metrics import summarize
+from recording import BagRecorder, Messages
 from recording import topics as T
-from recording.bag import BagRecorder, DecisionRecord, Messages
+from recording.writer import IMAGE_TYPES
 from ros1_bridge.protocol import (
     STEP_KIND_RESET,
     STEP_KIND_STEP,
@@ -45,8 +47,7 @@ from ros1_bridge.protocol import (
     parse_action,
     quote,
 )
-from tasks.params import coerce_task_params
-from tasks.registry import get_task
+from tasks.registry import check_backend, get_case, get_task
 
 MODES = ("lockstep", "realtime")
 #: seconds the sim waits for the latency a controller published with its action
@@ -67,8 +68,6 @@ class SimOptions:
     mode: str = "lockstep"
     rate: float = 1.0
     decisions: int = 0  # 0: until stopped
-    shift_decision: int = 1250
-    shift_speed: float = 13.2
     record: str | None = None
     queue: int = 16
     start_paused: bool = False
@@ -77,13 +76,8 @@ class SimOptions:
     camera_images: bool = True
 
     def validate(self) -> None:
-        entry = get_task(self.task)
-        if self.backend not in entry.backends:
-            raise ConfigError(f"task {self.task!r} has no backend {self.backend!r}; "
-                              f"choose {', '.join(entry.backends)}")
-        if self.case not in entry.cases:
-            raise ConfigError(f"task {self.task!r} has no case {self.case!r}; "
-                              f"choose {', '.join(entry.cases)}")
+        check_backend(self.task, self.backend)
+        get_case(get_task(self.task), self.case)
         if self.mode not in MODES:
             raise ConfigError(f"unknown mode {self.mode!r}; choose {', '.join(MODES)}")
         if not self.rate > 0:
@@ -121,19 +115,13 @@ class SimNode:
     def __init__(self, opts: SimOptions, log: Any = None) -> None:
         opts.validate()
         self.opts = opts
-        entry = get_task(opts.task)
-        task_params = {k.split(".", 1)[1]: v for k, v in opts.sets.items()}
-        if opts.task == "conveyor":  # validate before anything starts
-            from tasks.conveyor import ConveyorConfig
-
-            coerce_task_params(ConveyorConfig(), task_params)
-        # a case may set task parameters (lever-press training lengths), as in the runner
-        case_params = getattr(entry, "case_params", {}) or {}
-        task_params = {**case_params.get(opts.case, {}), **task_params}
-        self.task = entry.make(opts.backend, task_params, opts.seed)
-        self.perception = entry.make_perception(self.task)
-        self.actions = tuple(self.task.actions)
-        self._initial_speed = getattr(getattr(self.task, "config", None), "belt_speed", None)
+        settings = {k.split(".", 1)[1]: v for k, v in opts.sets.items()}
+        #: the world half of the one loop (habitbench.episode)
+        self.world = Episode(opts.task, opts.backend, opts.case, settings, opts.seed,
+                             opts.decisions or None, opts.camera_images)
+        self.task = self.world.task
+        self.perception = self.world.perception
+        self.actions = self.world.actions
         self._log_fn = log
         self.clock = MonotonicClock()
         self.queue = ActionQueue(opts.queue)
@@ -142,7 +130,6 @@ class SimNode:
         self.costs = PerCallerFifo()
         self._callers: dict[str, bool] = {}  # caller -> publishes latencies
         self.episode = 0
-        self.step_index = 0  # decisions in this episode (speed shift counts from here)
         self.total = 0  # decisions in the whole run (--decisions counts these)
         self.paused = opts.start_paused
         self.stop_reason = ""
@@ -183,9 +170,9 @@ class SimNode:
 
         self.L = L
         self.rospy = rospy
-        names = [T.CLOCK, T.ACTION, T.PERCEPTION, T.REWARD, T.BLOCKS, T.BELT_SPEED,
-                 T.JOINT_STATES, T.IMAGE, T.CAMERA_INFO, T.BELT_ESTIMATE]
-        self.pub = {t: L.publisher(t) for t in names}
+        self.pub = {t: L.publisher(t) for t in (T.CLOCK, T.ACTION, T.PERCEPTION, T.REWARD)}
+        for topic, msgtype in self.world.plugin.topics.items():  # the task's own
+            self.pub[topic] = L.publisher(topic, msgtype=msgtype)
         for t in (T.STATE, T.STEP, T.RUN_INFO):
             self.pub[t] = L.publisher(t, latch=True)
         self.sub_action = rospy.Subscriber(T.ACTION_CMD, rospy.AnyMsg, self._on_action,
@@ -385,7 +372,7 @@ class SimNode:
             self._publish_start()
 
     def _publish_start(self) -> None:
-        data, label = encode_step(STEP_KIND_RESET, self.episode, self.step_index, False, {})
+        data, label = encode_step(STEP_KIND_RESET, self.episode, self.world.index, False, {})
         self.pub[T.STEP].publish(self.L.float64_array(data, label))
         self._publish_state()
         self._marker_pending = False
@@ -424,12 +411,9 @@ class SimNode:
         for _, caller, _ in cleared:
             self._paired(caller)  # consume what its sender published with it
         dropped = len(cleared)
-        self.task.reset(self.opts.seed)
-        if self._initial_speed is not None:
-            self.task.set_parameter("belt_speed", self._initial_speed)
+        self.world.begin()  # the world as configured: a case's changes are undone
         self.clock.on_reset(before, self.task.sim_time_ns)
         self.episode += 1
-        self.step_index = 0
         t = self.clock.at(self.task.sim_time_ns)
         self.pub[T.CLOCK].publish(self.L.Clock(clock=self.L.stamp(t)))
         self._publish_info("paused" if self.paused else "running")
@@ -493,59 +477,52 @@ class SimNode:
         if self._first_wall is None:
             self._first_wall = time.monotonic()
         latency, expert, cost = self._paired(caller)
-        if opts.case == "speed-shift" and self.step_index == opts.shift_decision:
-            task.set_parameter("belt_speed", opts.shift_speed)
         t0_task = task.sim_time_ns
         if opts.mode == "lockstep":
             decision_s = latency or 0.0
         else:
             decision_s = max(0, self._virtual_task_ns() - t0_task) * 1e-9
-        state_before = self.perception.state_array()
-        result = task.step(action, decision_s)
+        step = self.world.step(action, decision_s)  # the case's change, if due, first
+        result = step.result
         if opts.mode == "realtime":
             self._wait_until(result.end_ns)
-        next_state = self.perception.observe(result)
-        t0, ta, t1 = (self.clock.peek(t0_task), self.clock.peek(result.action_start_ns),
-                      self.clock.peek(result.end_ns))
-        stats = task.stats()
-        blocks = [stats.get("blocks_pushed", 0), stats.get("blocks_missed", 0)]
-        info = result.info
+        t0, t1 = self.clock.peek(t0_task), self.clock.peek(result.end_ns)
         roles = cost.layout.dim[0].label if cost is not None and cost.layout.dim else ""
         self._cost_label = roles or self._cost_label
         cost_data = list(cost.data) if cost is not None else \
             [-1.0] * (len(self._cost_label.split(",")) if self._cost_label else 0)
-        if cost is not None and "mb" in roles.split(","):
-            planned = cost_data[roles.split(",").index("mb")]
+        if cost is not None and PLANNING_ROLE in roles.split(","):
+            planned = cost_data[roles.split(",").index(PLANNING_ROLE)]
             self.planning_s += max(planned, 0.0)
+        task_data = self.world.task_data(step)
         if self.bag is not None:
             info_text = self._controller_info
             if info_text is not None and info_text != self._controller_info_written:
                 self.bag.write(T.CONTROLLER_INFO, t0, Messages.string(info_text))
                 self._controller_info_written = info_text
-            self._record(t0, ta, t1, state_before, expert, decision_s, cost_data, action,
-                         result, blocks)
+            # the runner's per-decision record, stamped in published time
+            self.bag.write_decision(self.world.record(step, expert, decision_s, cost_data,
+                                                      self._cost_label, self.clock.peek,
+                                                      task_data))
         # publish: outcome first, then clock, then marker and state (what a controller waits
         # for)
         pub[T.ACTION].publish(L.String(data=self.actions[action]))
         pub[T.PERCEPTION].publish(L.uint8_array(np.asarray(result.perceptions, np.uint8),
                                                 [("perception", len(result.perceptions))]))
         pub[T.REWARD].publish(L.Float64(data=float(result.reward)))
-        pub[T.BLOCKS].publish(L.uint32_array(blocks, "pushed,missed"))
-        pub[T.BELT_SPEED].publish(L.Float64(data=float(info.get("belt_speed", 0.0))))
-        self._publish_extras(info, result, t1)
+        self._publish_task_data(step, task_data, t1)
         pub[T.CLOCK].publish(L.Clock(clock=L.stamp(self.clock.at(result.end_ns))))
         self.rewards.append(float(result.reward))
         self.expert_names.append(expert)
         self.charged_s.append(decision_s)
         self.total += 1
-        self.step_index += 1
-        self._state = next_state
-        data, label = encode_step(STEP_KIND_STEP, self.episode, self.step_index,
-                                  result.terminal, dict(info.get("signals", {})))
+        self._state = step.next_state
+        data, label = encode_step(STEP_KIND_STEP, self.episode, self.world.index,
+                                  result.terminal, dict(result.info.get("signals", {})))
         pub[T.STEP].publish(L.float64_array(data, label))
         self._publish_state()
         if result.terminal:  # a trial ended: the controller learns it, then a fresh start
-            self._state = self.perception.reset(task.sim_time_ns)
+            self._state = self.world.next_trial()
             self._publish_start()
         self._set_anchor(result.end_ns)
         self._ready_wall = self._last_wall = time.monotonic()
@@ -562,42 +539,20 @@ class SimNode:
             if self._virtual_task_ns() < end_task_ns:
                 self._tick()
 
-    def _publish_extras(self, info: Mapping[str, Any], result: Any, t1: int) -> None:
-        L, pub = self.L, self.pub
-        joints = info.get("joint_state")
-        if joints is not None:
-            pub[T.JOINT_STATES].publish(L.joint_state(t1, *joints))
-        img = info.get("image")
-        if img is not None and self.opts.camera_images:
-            ts = self.clock.peek(result.sense_time_ns) if result.sense_time_ns else t1
-            pub[T.IMAGE].publish(L.image(ts, img))
-            k = info.get("camera_intrinsics")
-            if k is not None:
-                h, w = img.shape[:2]
-                pub[T.CAMERA_INFO].publish(L.camera_info(ts, w, h, k))
-        est = info.get("belt_estimate")
-        if est is not None:
-            pub[T.BELT_ESTIMATE].publish(L.float64_array(list(est), "speed,variance"))
-
-    def _record(self, t0: int, ta: int, t1: int, state: np.ndarray, expert: str,
-                decision_s: float, cost: list[float], action: int, result: Any,
-                blocks: list[int]) -> None:
-        """The runner's per-decision record (habitbench.runner), stamped in published time."""
-        sensed = self.clock.peek(result.sense_time_ns) if result.sense_time_ns else 0
-        self.bag.write_decision(DecisionRecord(
-            decided_ns=t0, action_ns=ta, done_ns=t1, sensed_ns=sensed, state=state,
-            state_dims=self.perception.dims, expert=expert, latency_s=decision_s,
-            expert_cost=cost, cost_label=self._cost_label, action=self.actions[action],
-            perceptions=result.perceptions, reward=result.reward, blocks=blocks,
-            info=result.info, camera_images=self.opts.camera_images))
+    def _publish_task_data(self, step: Step, task_data: Any, t1: int) -> None:
+        """The task's own topics, stamped as in the bag (camera data when it looked)."""
+        sensed = step.result.sense_time_ns
+        t_sensed = self.clock.peek(sensed) if sensed else t1
+        for datum in task_data:
+            if datum.msgtype in IMAGE_TYPES and not self.opts.camera_images:
+                continue
+            t = t_sensed if datum.stamp == "sensed" else t1
+            self.pub[datum.topic].publish(self.L.build(datum.msgtype, datum.value, t))
 
     # -- result -----------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
         n = len(self.rewards)
         stats = self.task.stats()
-        blocks = (stats["blocks_pushed"], stats["blocks_missed"]) \
-            if "blocks_pushed" in stats else None
-        shift = self.opts.shift_decision if self.opts.case == "speed-shift" else None
         rt = np.asarray(self.round_trip_s[1:] or [0.0]) * 1e3  # first waits for start-up
         wall = self._last_wall - self._first_wall if self._first_wall is not None else 0.0
         extra = {"status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
@@ -615,9 +570,8 @@ class SimNode:
         sim_s = self.clock.last_ns * 1e-9
         if not n:
             return {"decisions": 0, **extra}
-        return summarize(np.asarray(self.rewards), self.expert_names,
-                         np.asarray(self.charged_s), sim_s, blocks, shift, self.planning_s,
-                         extra=extra)
+        return self.world.summary(self.rewards, self.expert_names, self.charged_s,
+                                  self.planning_s, sim_s, extra)
 
     def close(self) -> None:
-        self.task.close()
+        self.world.close()

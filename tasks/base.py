@@ -11,8 +11,11 @@ actions always lands on exactly the same instants, whatever the platform.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar, Protocol
+
+from tasks.errors import ConfigError
 
 NS_PER_S = 1_000_000_000
 
@@ -92,3 +95,129 @@ class Task(ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources (physics clients, files)."""
+
+
+# -- the task plugin contract --------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Change:
+    """One scheduled change of a case: just before decision ``decision`` (0-based, counted
+    from the episode's start), the task's parameter ``parameter`` takes ``value``
+    (through :meth:`Task.set_parameter`)."""
+
+    decision: int
+    parameter: str
+    value: Any
+
+
+def no_changes(config: Any) -> tuple[Change, ...]:
+    """The schedule of a case in which nothing changes during the run."""
+    return ()
+
+
+@dataclass(frozen=True)
+class Case:
+    """A named experimental condition of a task.
+
+    Attributes:
+        name: what ``--case`` takes.
+        description: one line for ``--help`` and the docs.
+        params: task settings the case implies (``--set task.X`` still overrides them), e.g.
+            the lever press's training length.
+        schedule: the changes during the run, computed from the task's config (so a user moves
+            them with ``--set task.…``); the first one is "the shift" of a run's summary.
+    """
+
+    name: str
+    description: str
+    params: Mapping[str, Any] = field(default_factory=dict)
+    schedule: Callable[[Any], tuple[Change, ...]] = no_changes
+
+
+@dataclass(frozen=True, slots=True)
+class TopicDatum:
+    """One per-decision datum a task adds to the run's record, beyond the generic ones.
+
+    The recording layer turns it into a standard ROS message of type ``msgtype`` (``value``
+    as that type's builder takes it, see ``recording.messages``); ``stamp`` says which instant
+    of the step it belongs to: ``"done"`` (the action's end) or ``"sensed"`` (its perception).
+    """
+
+    topic: str
+    msgtype: str
+    value: Any
+    stamp: str = "done"
+
+
+@dataclass(frozen=True, slots=True)
+class ObservationSpec:
+    """The shape of a task's observation (the Perception Module's state array), which the
+    Gymnasium env turns into a space: every element an integer in ``[0, high]``."""
+
+    shape: tuple[int, ...]
+    high: int = 1
+
+
+class TaskPlugin(ABC):
+    """What a task declares so that every driver (runner, ROS nodes, Gymnasium) can run it.
+
+    Register a subclass under the entry-point group ``habitbench.tasks``; more backends of
+    the same task register under ``habitbench.task_backends`` as ``TASK.BACKEND`` (the
+    PyBullet world registers ``conveyor.bullet`` that way). Generic code never names a
+    task's parameters: it asks the plugin.
+    """
+
+    #: the ``--task`` name
+    name: ClassVar[str]
+    #: one line for ``--help``
+    description: ClassVar[str] = ""
+    #: the frozen dataclass of the task's settings (``--set task.FIELD=VALUE``)
+    Config: ClassVar[type]
+    #: the task's cases, by name; the first is the default
+    cases: ClassVar[Mapping[str, Case]]
+    #: per-decision topics the task adds to the record: name -> ROS message type
+    topics: ClassVar[Mapping[str, str]] = {}
+
+    @abstractmethod
+    def make_reference(self, config: Any, seed: int) -> Task:
+        """The task's own backend (``reference``)."""
+
+    @abstractmethod
+    def make_perception(self, task: Task) -> Perception:
+        """The Perception Module that turns this task's step results into states."""
+
+    @abstractmethod
+    def observation(self, config: Any) -> ObservationSpec:
+        """The shape of :meth:`Perception.state_array` for a config."""
+
+    def summary_extras(self, task: Task) -> dict[str, Any]:
+        """Fields the task adds to ``summary.json`` (e.g. blocks pushed and missed)."""
+        return {}
+
+    def record(self, result: StepResult, task: Task) -> tuple[TopicDatum, ...]:
+        """The task's per-decision topics for one step, in publication order."""
+        return ()
+
+    def check_case(self, case: Case, config: Any, decisions: int | None) -> None:
+        """Refuse a case whose changes fall outside a run of ``decisions`` decisions."""
+        if decisions is None:
+            return
+        for change in case.schedule(config):
+            if not 0 < change.decision < decisions:
+                raise ConfigError(
+                    f"case {case.name!r} changes {change.parameter} at decision "
+                    f"{change.decision}, outside the run's {decisions} decisions "
+                    "(set the decision with --set task.… or run more decisions)")
+
+
+class Perception(Protocol):
+    """Turns step results into hashable states (the Perception Module)."""
+
+    dims: list[tuple[str, int]]
+
+    def reset(self, t_ns: int = 0) -> int: ...
+
+    def observe(self, result: StepResult) -> int: ...
+
+    def state_array(self) -> Any: ...

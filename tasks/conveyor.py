@@ -39,7 +39,18 @@ from collections import deque
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-from tasks.base import NS_PER_S, StepResult, Task, seconds_to_ns
+from tasks.base import (
+    NS_PER_S,
+    Case,
+    Change,
+    ObservationSpec,
+    Perception,
+    StepResult,
+    Task,
+    TaskPlugin,
+    TopicDatum,
+    seconds_to_ns,
+)
 from tasks.errors import ConfigError
 
 ACTIONS: tuple[str, ...] = ("DN", "LC", "PA")
@@ -67,6 +78,8 @@ class ConveyorConfig:
         action_cost: cost of LC and PA (the paper's 0.03).
         push_reward: reward per pushed block (the paper's 1, net 0.97 with the cost).
         space_length_m: metres per space in the physical world.
+        shift_decision: the ``speed-shift`` case's decision at which the belt speed changes.
+        shift_speed: the belt speed from that decision on (the paper's 13.2).
     """
 
     belt_speed: float = 8.0
@@ -82,6 +95,8 @@ class ConveyorConfig:
     action_cost: float = 0.03
     push_reward: float = 1.0
     space_length_m: float = 0.05
+    shift_decision: int = 1250
+    shift_speed: float = 13.2
 
     def __post_init__(self) -> None:
         self.validate()
@@ -118,6 +133,8 @@ class ConveyorConfig:
             )
         if self.space_length_m <= 0:
             raise ConfigError(f"space_length_m must be > 0, got {self.space_length_m}")
+        if not (math.isfinite(self.shift_speed) and self.shift_speed > 0):
+            raise ConfigError(f"shift_speed must be > 0 spaces/s, got {self.shift_speed}")
 
     def with_updates(self, **changes: Any) -> ConveyorConfig:
         """A copy with some fields changed (validated)."""
@@ -224,12 +241,13 @@ class ReferenceConveyor(Task):
     modalities = MODALITIES
 
     def __init__(self, config: ConveyorConfig | None = None) -> None:
-        self.config = config or ConveyorConfig()
+        self.initial_config = self.config = config or ConveyorConfig()
         self.reset()
 
     # -- Task interface ---------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
-        cfg = self.config
+        """Back to t = 0 with the world as configured (a speed shift is undone)."""
+        cfg = self.config = self.initial_config
         self._t = 0
         self.belt = BeltKinematics(cfg.belt_speed, cfg.inter_block_distance)
         self.counters = ConveyorCounters()
@@ -331,3 +349,85 @@ class ReferenceConveyor(Task):
             else:
                 self.counters.blocks_missed += 1
             self._passed += 1
+
+
+# -- the task plugin -----------------------------------------------------------------------
+
+#: the conveyor's per-decision topics (beyond the generic ones every task records)
+BLOCKS_TOPIC = "/habitbench/blocks"  # std_msgs/UInt32MultiArray: cumulative (pushed, missed)
+BELT_SPEED_TOPIC = "/habitbench/belt_speed"  # std_msgs/Float64: true belt speed, spaces/s
+JOINT_STATES_TOPIC = "/joint_states"  # sensor_msgs/JointState (PyBullet backend)
+IMAGE_TOPIC = "/habitbench/camera/image_raw"  # sensor_msgs/Image, when the camera looks
+CAMERA_INFO_TOPIC = "/habitbench/camera/camera_info"  # sensor_msgs/CameraInfo, with it
+BELT_ESTIMATE_TOPIC = "/habitbench/belt_tracker"  # std_msgs/Float64MultiArray: (speed, var)
+
+_UINT32S = "std_msgs/msg/UInt32MultiArray"
+_FLOAT64 = "std_msgs/msg/Float64"
+_FLOAT64S = "std_msgs/msg/Float64MultiArray"
+_JOINTS = "sensor_msgs/msg/JointState"
+_IMAGE = "sensor_msgs/msg/Image"
+_CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+
+
+def _speed_shift(cfg: ConveyorConfig) -> tuple[Change, ...]:
+    return (Change(cfg.shift_decision, "belt_speed", cfg.shift_speed),)
+
+
+class ConveyorTask(TaskPlugin):
+    """The paper's task: push the cubes a belt carries past the arm (SPEC §5)."""
+
+    name = "conveyor"
+    description = "the paper's conveyor belt: look at, and push off, the cubes it carries"
+    Config = ConveyorConfig
+    cases = {
+        "regular": Case("regular", "the belt keeps its speed"),
+        "speed-shift": Case("speed-shift", "the belt speed changes to task.shift_speed "
+                            "(13.2) at decision task.shift_decision (1250)",
+                            schedule=_speed_shift),
+    }
+    topics = {BLOCKS_TOPIC: _UINT32S, BELT_SPEED_TOPIC: _FLOAT64, JOINT_STATES_TOPIC: _JOINTS,
+              IMAGE_TOPIC: _IMAGE, CAMERA_INFO_TOPIC: _CAMERA_INFO,
+              BELT_ESTIMATE_TOPIC: _FLOAT64S}
+
+    def make_reference(self, config: ConveyorConfig, seed: int) -> Task:
+        return ReferenceConveyor(config)
+
+    def make_perception(self, task: Task) -> Perception:
+        from tasks.perception import MemoryStates
+
+        return MemoryStates(task.modalities)
+
+    def observation(self, config: ConveyorConfig) -> ObservationSpec:
+        from tasks.perception import MEMORY_LENGTH
+
+        return ObservationSpec((len(MODALITIES) * MEMORY_LENGTH,), 1)
+
+    def summary_extras(self, task: Task) -> dict[str, Any]:
+        stats = task.stats()
+        return {"blocks_pushed": int(stats["blocks_pushed"]),
+                "blocks_missed": int(stats["blocks_missed"])}
+
+    def record(self, result: StepResult, task: Task) -> tuple[TopicDatum, ...]:
+        stats = task.stats()
+        info = result.info
+        out = [TopicDatum(BLOCKS_TOPIC, _UINT32S,
+                          ((int(stats["blocks_pushed"]), int(stats["blocks_missed"])),
+                           "pushed,missed")),
+               TopicDatum(BELT_SPEED_TOPIC, _FLOAT64, float(info.get("belt_speed", 0.0)))]
+        joints = info.get("joint_state")  # (names, position, velocity, effort)
+        if joints is not None:
+            out.append(TopicDatum(JOINT_STATES_TOPIC, _JOINTS, joints))
+        image = info.get("image")  # RGB uint8 (H, W, 3), when the camera looked
+        if image is not None:
+            out.append(TopicDatum(IMAGE_TOPIC, _IMAGE, image, "sensed"))
+            intrinsics = info.get("camera_intrinsics")  # (fx, fy, cx, cy)
+            if intrinsics is not None:
+                h, w = image.shape[:2]
+                out.append(TopicDatum(CAMERA_INFO_TOPIC, _CAMERA_INFO,
+                                      (w, h, tuple(intrinsics)), "sensed"))
+        estimate = info.get("belt_estimate")  # (speed, variance) of the belt tracker
+        if estimate is not None:
+            out.append(TopicDatum(BELT_ESTIMATE_TOPIC, _FLOAT64S,
+                                  ((float(estimate[0]), float(estimate[1])),
+                                   "speed,variance")))
+        return tuple(out)

@@ -39,7 +39,16 @@ from typing import Any
 
 import numpy as np
 
-from tasks.base import StepResult, Task, seconds_to_ns
+from tasks.base import (
+    Case,
+    ObservationSpec,
+    Perception,
+    StepResult,
+    Task,
+    TaskPlugin,
+    TopicDatum,
+    seconds_to_ns,
+)
 from tasks.errors import ConfigError
 
 ACTIONS: tuple[str, ...] = ("pl", "em")
@@ -212,3 +221,34 @@ def devaluation_report(tables: list[TrialTable], devaluation_trial: int,
         "mb_at_devaluation": float(goal[:, max(0, d - 5):d + 5].mean()),
         "shift_trial": control_shift_trial(tables),
     }
+
+
+
+class LeverPressTask(TaskPlugin):
+    """Keramati et al. (2011)'s instrumental lever press, with outcome devaluation."""
+
+    name = "lever-press"
+    description = "press a lever, then collect food at the magazine; the food is devalued"
+    Config = LeverPressConfig
+    cases = {name: Case(name, f"{p['trials']} trials, devaluation from trial "
+                        f"{p['devaluation_trial']}", params=p) for name, p in CASES.items()}
+    # recorded as before the task plugins existed (counters and a belt speed of 0), so that
+    # the restructuring provably changed no bag; they carry nothing for this task
+    topics = {"/habitbench/blocks": "std_msgs/msg/UInt32MultiArray",
+              "/habitbench/belt_speed": "std_msgs/msg/Float64"}
+
+    def make_reference(self, config: LeverPressConfig, seed: int) -> Task:
+        return LeverPress(config)
+
+    def make_perception(self, task: Task) -> Perception:
+        from tasks.perception import DirectStates
+
+        return DirectStates()
+
+    def observation(self, config: LeverPressConfig) -> ObservationSpec:
+        return ObservationSpec((1,), S1)
+
+    def record(self, result: StepResult, task: Task) -> tuple[TopicDatum, ...]:
+        return (TopicDatum("/habitbench/blocks", "std_msgs/msg/UInt32MultiArray",
+                           ((0, 0), "pushed,missed")),
+                TopicDatum("/habitbench/belt_speed", "std_msgs/msg/Float64", 0.0))

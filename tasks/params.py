@@ -6,6 +6,8 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+from decision.base import coerce_value
+from decision.errors import ParameterError
 from tasks.errors import ConfigError
 
 
@@ -18,15 +20,12 @@ def coerce_task_params(defaults: Any, values: Mapping[str, Any]) -> dict[str, An
             raise ConfigError(f"unknown task parameter {key!r}; known: {', '.join(fields)}")
         default = getattr(defaults, key)
         try:
-            if isinstance(value, str):
-                if isinstance(default, tuple):
-                    parts = [p for p in value.replace(":", ",").split(",") if p]
-                    value = tuple(type(default[0])(p) for p in parts)
-                elif isinstance(default, bool):
-                    value = value.lower() in ("1", "true", "yes", "on")
-                else:
-                    value = type(default)(value)
-        except ValueError:
+            if isinstance(value, str) and isinstance(default, tuple):
+                parts = [p for p in value.replace(":", ",").split(",") if p]
+                value = tuple(coerce_value(f"task.{key}", p, type(default[0])) for p in parts)
+            elif isinstance(value, str):
+                value = coerce_value(f"task.{key}", value, type(default))
+        except ParameterError:
             raise ConfigError(f"task.{key} must be like {default!r}, got {value!r}") from None
         out[key] = value
     return out

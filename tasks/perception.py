@@ -2,30 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
 
 from decision.perception import MemoryPerception
-from tasks.base import StepResult
+from tasks.base import Perception, StepResult
 
+__all__ = ["MEMORY_LENGTH", "DirectStates", "MemoryStates", "Perception"]
 
-class Perception(Protocol):
-    """Turns step results into hashable states (the Perception Module)."""
-
-    dims: list[tuple[str, int]]
-
-    def reset(self, t_ns: int = 0) -> int: ...
-
-    def observe(self, result: StepResult) -> int: ...
-
-    def state_array(self) -> np.ndarray: ...
+#: elements of each modality's memory (SPEC §5)
+MEMORY_LENGTH = 8
 
 
 class MemoryStates:
     """The conveyor's Perception Module: one 8-element memory per modality (SPEC §5)."""
 
-    def __init__(self, modalities: tuple[str, ...], length: int = 8,
+    def __init__(self, modalities: tuple[str, ...], length: int = MEMORY_LENGTH,
                  max_duration_ns: int = 100_000_000) -> None:
         self.memory = MemoryPerception(len(modalities), length, max_duration_ns)
         self.dims = [("modality:" + ",".join(modalities), len(modalities)), ("memory", length)]

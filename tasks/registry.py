@@ -1,68 +1,86 @@
-"""The tasks habitbench can run, and the backends that implement each."""
+"""The tasks habitbench can run, found by entry point like experts and meta-controllers.
+
+Groups (``setup.cfg`` ``[options.entry_points]``, or any installed package's):
+
+* ``habitbench.tasks``: ``NAME = module:Plugin`` (a :class:`tasks.base.TaskPlugin` subclass);
+* ``habitbench.task_backends``: ``TASK.BACKEND = module:TaskClass`` (a :class:`tasks.base.Task`
+  subclass taking ``(config, seed=...)``), e.g. the PyBullet world as ``conveyor.bullet``.
+
+Every task has its own ``reference`` backend; the registry knows no task by name.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from typing import Any
 
-from tasks.base import Task
+from decision.errors import PluginNotFound
+from decision.registry import available, load, register_kind
+from tasks.base import Case, Task, TaskPlugin
 from tasks.errors import ConfigError
 from tasks.params import coerce_task_params
-from tasks.perception import DirectStates, MemoryStates, Perception
+
+TASK_GROUP = "habitbench.tasks"
+BACKEND_GROUP = "habitbench.task_backends"
+REFERENCE = "reference"
+
+register_kind(TASK_GROUP, "task", TaskPlugin)
+register_kind(BACKEND_GROUP, "task backend", Task)
+
+_PLUGINS: dict[str, TaskPlugin] = {}
 
 
-@dataclass(frozen=True)
-class TaskEntry:
-    name: str
-    backends: tuple[str, ...]
-    cases: tuple[str, ...]
-    make: Callable[[str, Mapping[str, Any], int], Task]
-    make_perception: Callable[[Task], Perception]
-    #: task parameters a case implies (``--set task.X`` still overrides them)
-    case_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+def task_names() -> list[str]:
+    """Registered task names."""
+    return sorted(available(TASK_GROUP))
 
 
-def _make_conveyor(backend: str, params: Mapping[str, Any], seed: int) -> Task:
-    from tasks.conveyor import ConveyorConfig, ReferenceConveyor
-
-    cfg = ConveyorConfig(**coerce_task_params(ConveyorConfig(), params))
-    if backend == "reference":
-        return ReferenceConveyor(cfg)
-    if backend == "bullet":
-        from bullet_sim.conveyor_world import BulletConveyor
-
-        return BulletConveyor(cfg, seed=seed)
-    raise ConfigError(f"conveyor has no backend {backend!r}; choose reference or bullet")
+def get_task(name: str) -> TaskPlugin:
+    """The plugin of task ``name`` (one instance per process)."""
+    plugin = _PLUGINS.get(name)
+    if plugin is None:
+        try:
+            plugin = _PLUGINS[name] = load(TASK_GROUP, name)()
+        except PluginNotFound as exc:
+            raise ConfigError(str(exc)) from None
+    return plugin
 
 
-def _conveyor_perception(task: Task) -> Perception:
-    return MemoryStates(task.modalities)
+def backends(name: str) -> tuple[str, ...]:
+    """The backends of a task: its reference, then those registered for it."""
+    prefix = name + "."
+    extra = sorted(k[len(prefix):] for k in available(BACKEND_GROUP) if k.startswith(prefix))
+    return (REFERENCE, *extra)
 
 
-def _make_lever_press(backend: str, params: Mapping[str, Any], seed: int) -> Task:
-    from tasks.lever_press import LeverPress, LeverPressConfig
-
-    return LeverPress(LeverPressConfig(**coerce_task_params(LeverPressConfig(), params)))
-
-
-def _lever_press_cases() -> dict[str, dict[str, int]]:
-    from tasks.lever_press import CASES
-
-    return CASES
-
-
-TASKS: dict[str, TaskEntry] = {
-    "conveyor": TaskEntry("conveyor", ("reference", "bullet"), ("regular", "speed-shift"),
-                          _make_conveyor, _conveyor_perception),
-    "lever-press": TaskEntry("lever-press", ("reference",), tuple(_lever_press_cases()),
-                             _make_lever_press, lambda task: DirectStates(),
-                             _lever_press_cases()),
-}
-
-
-def get_task(name: str) -> TaskEntry:
+def get_case(plugin: TaskPlugin, case: str) -> Case:
     try:
-        return TASKS[name]
+        return plugin.cases[case]
     except KeyError:
-        raise ConfigError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}") from None
+        raise ConfigError(f"task {plugin.name!r} has no case {case!r}; "
+                          f"choose {', '.join(plugin.cases)}") from None
+
+
+def build_config(plugin: TaskPlugin, case: str, settings: Mapping[str, Any]) -> Any:
+    """The task's config for a case: the case's own settings, then the user's (which win),
+    each converted and checked."""
+    values = {**get_case(plugin, case).params, **settings}
+    return plugin.Config(**coerce_task_params(plugin.Config(), values))
+
+
+def check_backend(name: str, backend: str) -> None:
+    names = backends(name)
+    if backend not in names:
+        raise ConfigError(f"task {name!r} has no backend {backend!r}; choose {', '.join(names)}")
+
+
+def make_task(plugin: TaskPlugin, backend: str, config: Any, seed: int) -> Task:
+    """Build the task on a backend."""
+    check_backend(plugin.name, backend)
+    if backend == REFERENCE:
+        return plugin.make_reference(config, seed)
+    try:
+        cls = load(BACKEND_GROUP, f"{plugin.name}.{backend}")
+    except PluginNotFound as exc:
+        raise ConfigError(str(exc)) from None
+    return cls(config, seed=seed)

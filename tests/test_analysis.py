@@ -106,7 +106,7 @@ def test_mean_curve_band():
 def shift_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("an") / "run"
     spec = RunSpec(controller="random", case="speed-shift", decisions=160, seed=3,
-                   shift_decision=80)
+                   sets={"task.shift_decision": "80"})
     run(spec, out)
     return out
 

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from recording.bag import read_run
+from recording import read_run
 
 FAULTY = textwrap.dedent('''
     import numpy as np

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from rosbags.rosbag1 import Reader
 
-import recording.bag as bag_module
+import recording.writer as bag_module
+from recording import BagRecorder, DecisionRecord, Messages, read_run, serialize
 from recording import topics as T
-from recording.bag import BagRecorder, DecisionRecord, Messages, read_run, serialize
+from tasks.base import TopicDatum
 
 
 def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionRecord:
@@ -20,8 +21,12 @@ def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionR
         state=np.array(state, dtype=np.uint8), state_dims=[("state", len(state))],
         expert=expert, latency_s=1e-4 * (i % 2), expert_cost=[1e-4 * (i % 2), -1.0],
         cost_label="mf,mb", action=("DN", "LC", "PA")[i % 3], perceptions=(i % 2, 0),
-        reward=reward, blocks=(i // 2, i // 3),
-        info={"belt_speed": 8.0 + (i > 3), "belt_estimate": (8.0, 0.5 ** (i // 4))})
+        reward=reward, task_data=(
+            TopicDatum(T.BLOCKS, "std_msgs/msg/UInt32MultiArray",
+                       ((i // 2, i // 3), "pushed,missed")),
+            TopicDatum(T.BELT_SPEED, "std_msgs/msg/Float64", 8.0 + (i > 3)),
+            TopicDatum(T.BELT_ESTIMATE, "std_msgs/msg/Float64MultiArray",
+                       ((8.0, 0.5 ** (i // 4)), "speed,variance"))))
 
 
 def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
@@ -35,10 +40,9 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
         (T.PERCEPTION, d.done_ns, Messages.uint8_array(np.array(d.perceptions, np.uint8),
                                                        [("perception", 2)])),
         (T.REWARD, d.done_ns, Messages.float64(d.reward)),
-        (T.BLOCKS, d.done_ns, Messages.uint32_array(d.blocks, "pushed,missed")),
-        (T.BELT_SPEED, d.done_ns, Messages.float64(d.info["belt_speed"])),
-        (T.BELT_ESTIMATE, d.done_ns, Messages.float64_array(d.info["belt_estimate"],
-                                                           "speed,variance")),
+        (T.BLOCKS, d.done_ns, Messages.uint32_array(*d.task_data[0].value)),
+        (T.BELT_SPEED, d.done_ns, Messages.float64(d.task_data[1].value)),
+        (T.BELT_ESTIMATE, d.done_ns, Messages.float64_array(*d.task_data[2].value)),
         (T.CLOCK, d.done_ns, Messages.clock(d.done_ns)),
     ]
     return [(topic, t, serialize(m, T.TYPES[topic])) for topic, t, m in msgs]

@@ -12,7 +12,7 @@ from bullet_sim.conveyor_world import BulletConveyor
 from bullet_sim.errors import UrdfError
 from habitbench.errors import ConfigError
 from tasks.conveyor import PUSH_ACTION_NS, ConveyorConfig, ReferenceConveyor
-from tasks.registry import get_task
+from tasks.registry import build_config, get_task, make_task
 from urdf import URDF_DIR, scene
 
 pytestmark = pytest.mark.bullet
@@ -179,7 +179,8 @@ def test_step_info_for_the_bag(world):
                                             "arm_zone": "1.5,2.5"}, "upstream")])
 def test_bad_belt_parameters_refused_on_the_bullet_path(params, word):
     with pytest.raises(ConfigError, match=word):
-        get_task("conveyor").make("bullet", params, 0)
+        plugin = get_task("conveyor")
+        make_task(plugin, "bullet", build_config(plugin, "regular", params), 0)
 
 
 def test_missing_urdf_names_the_file(tmp_path):

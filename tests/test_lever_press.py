@@ -10,7 +10,7 @@ import pytest
 from habitbench.cli import main
 from habitbench.errors import ConfigError
 from habitbench.runner import RunSpec, run
-from recording.bag import read_run
+from recording import read_run
 from tasks.lever_press import (
     CASES,
     EM,
@@ -51,7 +51,7 @@ def test_replication_variant_keeps_an_empty_magazine_in_the_trial() -> None:
 
 def test_cases_and_bad_parameters() -> None:
     entry = get_task("lever-press")
-    assert entry.cases == ("moderate", "extensive")
+    assert tuple(entry.cases) == ("moderate", "extensive")
     assert CASES["moderate"] == {"trials": 100, "devaluation_trial": 40}
     assert CASES["extensive"] == {"trials": 300, "devaluation_trial": 240}
     with pytest.raises(ConfigError, match="devaluation_trial"):

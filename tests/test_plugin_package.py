@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from recording.bag import read_run
+from recording import read_run
 
 GUIDE = Path(__file__).resolve().parent.parent / "docs" / "arbitration.md"
 DIST = "habitbench-unsure"

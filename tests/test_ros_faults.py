@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from rosutil import requires_ros, ros_master, wait_for
 
+from recording import read_run
 from recording import topics as T
-from recording.bag import read_run
 
 pytestmark = [pytest.mark.ros, requires_ros]
 _ = ros_master

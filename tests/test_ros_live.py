@@ -14,8 +14,8 @@ import pytest
 from rosutil import DEBIAN_PYTHON, PYTHON, RosMaster, requires_ros, ros_master, wait_for
 
 from habitbench.metrics import summarize
+from recording import RunRecord, read_run
 from recording import topics as T
-from recording.bag import RunRecord, read_run
 
 pytestmark = [pytest.mark.ros, requires_ros]
 _ = ros_master  # the fixture, imported for pytest

@@ -14,8 +14,8 @@ from rosbags.rosbag1 import Reader
 from habitbench.cli import main
 from habitbench.metrics import summarize
 from habitbench.runner import RunSpec, run
+from recording import read_run
 from recording import topics as T
-from recording.bag import read_run
 
 OPTIMAL_SLOPE = 0.97 / 5
 
@@ -52,19 +52,19 @@ def test_bag_has_the_documented_topics_one_message_per_decision(tmp_path: Path) 
 @pytest.mark.parametrize("controller", ["mf", "mb", "random"])
 def test_same_seed_same_bits_other_seed_other_run(tmp_path: Path, controller: str) -> None:
     spec = RunSpec(controller=controller, decisions=400, seed=11, case="speed-shift",
-                   shift_decision=200)
+                   sets={"task.shift_decision": "200"})
     run(spec, tmp_path / "a")
     run(spec, tmp_path / "b")
     assert (tmp_path / "a/summary.json").read_bytes() == (tmp_path / "b/summary.json").read_bytes()
     assert raw_messages(tmp_path / "a/run.bag") == raw_messages(tmp_path / "b/run.bag")
     run(RunSpec(controller=controller, decisions=400, seed=12, case="speed-shift",
-                shift_decision=200), tmp_path / "c")
+                sets={"task.shift_decision": "200"}), tmp_path / "c")
     assert raw_messages(tmp_path / "a/run.bag") != raw_messages(tmp_path / "c/run.bag")
 
 
 def test_speed_shift_summary_fields(tmp_path: Path) -> None:
     s = run(RunSpec(controller="mf", decisions=1000, seed=0, case="speed-shift",
-                    shift_decision=500), tmp_path / "r")
+                    sets={"task.shift_decision": "500"}), tmp_path / "r")
     assert s["shift_decision"] == 500
     assert s["loss_at_shift"] == pytest.approx(s["slope_before_shift"] - s["slope_after_shift"])
     rec = read_run(tmp_path / "r/run.bag")
@@ -124,13 +124,13 @@ def test_console_script_help_describes_every_option() -> None:
     out = subprocess.run([sys.executable, "-m", "habitbench.cli", "run", "--help"],
                          capture_output=True, text=True, check=True).stdout
     for option in ("--controller", "--backend", "--case", "--decisions", "--seed", "--out",
-                   "--set", "--time-model", "--shift-decision", "--shift-speed"):
+                   "--set", "--time-model", "task.shift_decision", "task.shift_speed"):
         assert option in out
 
 
 def test_cli_run_writes_bag_and_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["run", "--controller", "random", "--case", "speed-shift", "--decisions", "300",
-                 "--shift-decision", "150", "--out", str(tmp_path / "r"), "--no-progress"])
+                 "--set", "task.shift_decision=150", "--out", str(tmp_path / "r"), "--no-progress"])
     assert code == 0
     shown = json.loads(capsys.readouterr().out)
     summary = json.loads((tmp_path / "r/summary.json").read_text())

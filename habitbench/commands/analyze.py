@@ -53,8 +53,8 @@ def main(args: argparse.Namespace) -> int:
         if regular:
             figures.append(fig4a(regular, out / "slope_histogram.png",
                                  "CR slope over the last 15 % (Regular)"))
-        shifts = sorted({int(r.spec["shift_decision"]) for r in results
-                         if r.case == "speed-shift" and "shift_decision" in r.spec})
+        shifts = sorted({r.summary["shift_decision"] for r in results
+                         if "shift_decision" in r.summary})
         figures.append(fig4b(groups, out / "slope_over_time.png",
                              shifts[0] if len(shifts) == 1 else None, "Mean CR slope over time"))
         for case in sorted({r.case for r in results}):

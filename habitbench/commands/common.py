@@ -35,23 +35,25 @@ def positive_float(text: str) -> float:
     return value
 
 
+def _task_names() -> list[str]:
+    from tasks.registry import task_names
+
+    return task_names()
+
+
 def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "reference") -> None:
     p.add_argument("--task", default="conveyor",
-                   help="task to run: conveyor (the paper's) or lever-press (default: %(default)s)")
-    p.add_argument("--backend", default=backend_default, choices=("reference", "bullet"),
-                   help="reference: the exact numpy belt; bullet: the PyBullet world "
-                   "(default: %(default)s)")
+                   help="a registered task (entry points habitbench.tasks): "
+                   f"{', '.join(_task_names())} (default: %(default)s)")
+    p.add_argument("--backend", default=backend_default,
+                   help="reference: the task's own exact model; bullet: the PyBullet world "
+                   "(conveyor); any backend a package registers (default: %(default)s)")
     p.add_argument("--case", default="regular",
-                   help="regular (constant belt speed) or speed-shift (BS changes at "
-                   "--shift-decision); lever-press: moderate or extensive (default: %(default)s)")
+                   help="a case of the task: conveyor regular or speed-shift (the belt speed "
+                   "changes to task.shift_speed at decision task.shift_decision); lever-press "
+                   "moderate or extensive (default: %(default)s)")
     p.add_argument("--decisions", type=positive_int, default=2500,
                    help="number of decisions per run (default: %(default)s)")
-    p.add_argument("--shift-decision", type=positive_int, default=1250,
-                   help="speed-shift case: decision at which the belt speed changes "
-                   "(default: %(default)s)")
-    p.add_argument("--shift-speed", type=positive_float, default=13.2,
-                   help="speed-shift case: belt speed after the shift, spaces/s "
-                   "(default: %(default)s)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a parameter: ROLE.PARAM (mf.alpha, mb.budget_s), "
                    "meta.PARAM, roles.ROLE=EXPERT, task.FIELD (task.belt_speed), or a bare "

@@ -2,7 +2,7 @@
 
 Runs go through :func:`habitbench.parallel.run_many` (finished runs are skipped, so an
 interrupted comparison resumes) into ``OUT/runs/<case>/<controller>/seed<k>/``. The table is
-computed from the bags alone (:func:`recording.bag.read_run` + :mod:`habitbench.metrics`),
+computed from the bags alone (:func:`recording.read_run` + :mod:`habitbench.metrics`),
 so bags recorded live with ``rosbag record`` compare the same way.
 
 Columns, mean ± sd over seeds:
@@ -100,13 +100,14 @@ def run_dir(out: Path, case: str, controller: str, seed: int) -> Path:
 
 def bag_metrics(bag: Path) -> dict[str, float]:
     """The comparison's per-run metrics, from the bag alone."""
+    from habitbench.episode import shift_of
     from habitbench.metrics import summarize
-    from recording.bag import read_run
+    from recording import read_run
 
     rec = read_run(bag)
     spec = rec.info.get("spec", {})
     n = rec.decisions
-    shift = spec.get("shift_decision") if spec.get("case") == "speed-shift" else None
+    shift = shift_of(spec)
     planning = 0.0
     if "mb" in rec.cost_roles:
         col = rec.expert_cost[:, rec.cost_roles.index("mb")]
@@ -238,15 +239,12 @@ def figure(table: dict[str, Any], path: Path, title: str) -> None:
 def main(args: argparse.Namespace) -> int:
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
-    from tasks.registry import get_task
+    from tasks.registry import get_case, get_task
 
     controllers = _split(args.controllers, "controllers")
     cases = _split(args.case, "case")
-    entry = get_task(args.task)
     for case in cases:
-        if case not in entry.cases:
-            raise ConfigError(f"task {args.task!r} has no case {case!r}; "
-                              f"choose {', '.join(entry.cases)}")
+        get_case(get_task(args.task), case)
     common = parse_assignments(args.sets)
     per_ctrl = _controller_sets(args.controller_sets, controllers)
     out = Path(args.out)
@@ -258,7 +256,6 @@ def main(args: argparse.Namespace) -> int:
                     controller=c, task=args.task, backend=args.backend, case=case,
                     decisions=args.decisions, seed=seed, sets={**common, **per_ctrl[c]},
                     time_model=args.time_model, time_scale=args.time_scale,
-                    shift_decision=args.shift_decision, shift_speed=args.shift_speed,
                     decision_timeout_s=args.decision_timeout, camera_images=False,
                 )
                 spec.validate()

@@ -36,11 +36,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         "/habitbench/action_cmd; services /habitbench/reset (std_srvs/Trigger) and "
         "/habitbench/pause (std_srvs/SetBool). " + _LOOPBACK_NOTE)
     s.add_argument("--task", default="conveyor", help="task (default: %(default)s)")
-    s.add_argument("--backend", default="reference", choices=("reference", "bullet"),
-                   help="reference: the exact numpy belt; bullet: the PyBullet world "
+    s.add_argument("--backend", default="reference",
+                   help="reference: the task's exact model; bullet: the PyBullet world "
                    "(default: %(default)s)")
     s.add_argument("--case", default="regular",
-                   help="regular or speed-shift (default: %(default)s)")
+                   help="a case of the task, e.g. regular or speed-shift (the belt speed "
+                   "changes to task.shift_speed at decision task.shift_decision) "
+                   "(default: %(default)s)")
     s.add_argument("--mode", default="lockstep", choices=("lockstep", "realtime"),
                    help="lockstep: the sim waits for each action and charges the latency "
                    "the controller reports (deterministic); realtime: sim time runs on its "
@@ -51,11 +53,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="stop after this many executed actions; 0 runs until stopped "
                    "(default: %(default)s)")
     s.add_argument("--seed", type=nonneg_int, default=0, help="task seed (default: %(default)s)")
-    s.add_argument("--shift-decision", type=positive_int, default=1250,
-                   help="speed-shift: decision at which the belt speed changes "
-                   "(default: %(default)s)")
-    s.add_argument("--shift-speed", type=positive_float, default=13.2,
-                   help="speed-shift: belt speed after the shift (default: %(default)s)")
     s.add_argument("--set", dest="sets", action="append", default=[], metavar="task.KEY=VALUE",
                    help="override a task parameter (task.belt_speed=10); repeatable")
     s.add_argument("--record", metavar="FILE.bag",
@@ -132,8 +129,7 @@ def main_sim(args: argparse.Namespace) -> int:
     opts = SimOptions(
         task=args.task, backend=args.backend, case=args.case, seed=args.seed,
         sets=parse_assignments(args.sets), mode=args.mode, rate=args.rate,
-        decisions=args.decisions, shift_decision=args.shift_decision,
-        shift_speed=args.shift_speed, record=args.record, queue=args.queue,
+        decisions=args.decisions, record=args.record, queue=args.queue,
         start_paused=args.start_paused, master_timeout_s=args.master_timeout,
         clock_hz=args.clock_hz)
     opts.validate()

@@ -36,7 +36,6 @@ def main(args: argparse.Namespace) -> int:
         controller=args.controller, task=args.task, backend=args.backend, case=args.case,
         decisions=args.decisions, seed=args.seed, sets=parse_assignments(args.sets),
         time_model=args.time_model, time_scale=args.time_scale,
-        shift_decision=args.shift_decision, shift_speed=args.shift_speed,
         decision_timeout_s=args.decision_timeout,
     )
     progress = sys.stderr.isatty() if args.progress is None else args.progress

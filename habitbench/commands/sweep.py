@@ -69,8 +69,7 @@ def main(args: argparse.Namespace) -> int:
                 controller=args.controller, task=args.task, backend=args.backend,
                 case=args.case, decisions=args.decisions, seed=seed,
                 sets={**base, **point}, time_model=args.time_model,
-                time_scale=args.time_scale, shift_decision=args.shift_decision,
-                shift_speed=args.shift_speed, decision_timeout_s=args.decision_timeout,
+                time_scale=args.time_scale, decision_timeout_s=args.decision_timeout,
                 camera_images=False)
             spec.validate()
             jobs.append((spec, out / point_name(point) / f"seed-{seed}"))

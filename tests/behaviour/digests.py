@@ -51,7 +51,7 @@ def cases() -> dict[str, list[str]]:
 
 def shift_args(decision: int) -> list[str]:
     """How the command line places the speed shift (spelled once, here)."""
-    return ["--shift-decision", str(decision)]
+    return ["--set", f"task.shift_decision={decision}"]
 
 
 def _bag_digests(bag: Path) -> tuple[str, dict, dict[str, str]]:
