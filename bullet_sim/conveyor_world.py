@@ -324,7 +324,6 @@ class BulletConveyor(Task):
         self._dynamic: set[int] = set()  # riding cubes simulated (near the arm, while it moves)
         self._free: dict[int, _FreeCube] = {}  # body -> state
         self._next_block = 0
-        self._resolved_upto = 0  # blocks < this have been counted (pushed or missed)
         self._resolved: set[int] = set()
         self._push_count = 0
         self._push_hits = 0
@@ -436,14 +435,12 @@ class BulletConveyor(Task):
 
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
-        c = self.client
         while self._active() and self._t_phys + self.dt_ns <= t_target:
             self._physics_step(self.dt_ns)
         if not self._active():
             self._t_phys = t_target
         elif exact and self._t_phys < t_target:
             self._physics_step(t_target - self._t_phys)
-        del c
 
     def _physics_step(self, dt_ns: int) -> None:
         t = self._t_phys
@@ -596,10 +593,9 @@ class BulletConveyor(Task):
                     self._dynamic.discard(body)
                     if contact == FACE:
                         self._free[body] = _FreeCube(j, touched_in=self._push_count)
+                        self._touched.add(body)
                     else:  # it ran into the paddle's side: bumped, and not pushed this time
                         self._free[body] = _FreeCube(j, bumped_in=self._push_count)
-                    if contact == FACE:
-                        self._touched.add(body)
         for body, cube in self._free.items():
             if (body not in self._touched and cube.bumped_in != self._push_count
                     and self.arm.contact(body) == FACE):
