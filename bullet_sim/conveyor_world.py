@@ -29,7 +29,7 @@ kinematic cubes being placed analytically. See ``docs/bullet.md``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,14 @@ from bullet_sim.arm import FACE, PusherArm
 from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
 from bullet_sim.errors import WorldError
+from bullet_sim.sweep import (
+    CROSSING_DELAY_NS,
+    SweepPlan,
+    SweepPlanner,
+    lead_correction_ns,
+    rest_offset,
+    sweep_speed,
+)
 from bullet_sim.tracker import BeltTracker
 from tasks.base import NS_PER_S, StepResult, Task
 from tasks.conveyor import (
@@ -52,16 +60,8 @@ from tasks.conveyor import (
     action_timing,
 )
 from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
-from urdf.ur5 import VELOCITY_LIMIT
 
 PHYSICS_HZ = 240
-MIN_SWEEP_FRACTION = 0.5
-FULL_SPEED_SWEEP = True  # slowest sweep, as a fraction of pi rad/s
-REST_CLEARANCE = 0.003  # paddle face to cube face at rest, m
-REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach it), m
-#: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
-#: centres the contact window on C_a (discrete contacts meet a cube slightly late)
-CROSSING_DELAY_NS = 3_950_000
 PARK_Z = -2.0  # where collected cubes wait, far below everything
 BELT_LINK = 0  # the moving surface of the belt body
 #: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
@@ -72,9 +72,6 @@ GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8  # collision fil
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
 SETTLE_TOL_RAD = 4e-4
-#: a replayed approach stops one step of paddle travel plus this (m) before the paddle's face
-#: could meet a riding cube
-REPLAY_CLEARANCE = 0.002
 RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
 
 
@@ -94,41 +91,6 @@ class _FreeCube:
     bumped_in: int = -1  # push number in which it first met the paddle's side instead
 
 
-@dataclass(frozen=True)
-class _Approach:
-    """A sweep from rest, integrated once in a private client holding only the arm."""
-
-    lead_ns: int  # sweep start to the paddle crossing the belt centreline
-    replay_steps: int  # steps before the paddle can come near any riding cube
-    q: tuple[float, ...]  # joint positions after ``replay_steps`` steps
-    qd: tuple[float, ...]  # joint velocities then
-
-
-@dataclass
-class _SweepPlan:
-    omega: float
-    rest_offset: float
-    approach: dict[int, _Approach] = field(default_factory=dict)  # by the side it starts on
-
-
-_APPROACH_CACHE: dict[tuple[float, float, float, int, int], _Approach] = {}
-
-
-def sweep_speed(belt_speed: float) -> float:
-    """Pan speed (rad/s) for a belt speed: proportional to it, so that the contact window
-    stays one space wide (see :mod:`urdf.scene`), within [MIN_SWEEP_FRACTION, 1] x pi."""
-    if FULL_SPEED_SWEEP:
-        return VELOCITY_LIMIT
-    frac = min(1.0, max(MIN_SWEEP_FRACTION, belt_speed / scene.SWEEP_REFERENCE_SPEED))
-    return VELOCITY_LIMIT * frac
-
-
-def rest_offset(omega: float) -> float:
-    """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``."""
-    return (scene.CUBE_SIZE / 2 + scene.PUSHER_THICKNESS / 2 + REST_CLEARANCE
-            + REST_ACCEL_ALLOWANCE * (omega / VELOCITY_LIMIT) ** 2)
-
-
 class BulletConveyor(Task):
     """The conveyor task in a PyBullet world (DIRECT mode, one client per instance).
 
@@ -140,7 +102,8 @@ class BulletConveyor(Task):
         edge_noise_px: standard deviation of the silhouette-edge detection noise, pixels.
         miss_probability: probability that a visible cube is not detected.
         replay_approach: resume a sweep that starts in a quiescent world from its
-            pre-integrated approach (see :meth:`_calibrate`); False integrates every step.
+            pre-integrated approach (see :func:`bullet_sim.sweep.calibrate`); False
+            integrates every step.
         paint_belt: paint the (unchanging) belt into camera frames from a reference frame
             instead of rasterizing it (see :meth:`ZoneCamera.paint_static_background`).
         urdf_dir: directory holding the scene's URDFs (default: the ``urdf`` package).
@@ -193,7 +156,8 @@ class BulletConveyor(Task):
         self.stand_body = c.load_urdf(urdf_path(STAND, self._urdf_dir), belt_origin, fixed=True)
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
         push_x = self._x(arm_centre) - scene.PUSH_LEAD_M
-        self.arm = PusherArm(c, str(urdf_path(ARM, self._urdf_dir)), push_x)
+        arm_file = str(urdf_path(ARM, self._urdf_dir))
+        self.arm = PusherArm(c, arm_file, push_x)
         cam_centre = (cfg.camera_zone[0] + cfg.camera_zone[1]) / 2
         self.camera = ZoneCamera(c, self._x(cam_centre), cfg.space_length_m * 0.9,
                                  *self._image_size)
@@ -222,7 +186,7 @@ class BulletConveyor(Task):
             # spaces downstream): not rasterizing them saves a third of a frame
             self.camera.cull_if_unseen(self.arm.body)
             self.camera.cull_if_unseen(self.stand_body)
-        self._plans: dict[float, _SweepPlan] = {}
+        self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns)
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
 
     def _new_cube(self) -> int:
@@ -235,65 +199,6 @@ class BulletConveyor(Task):
                                       GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER)
         self._cubes.append(body)
         return body
-
-    # -- sweep timing -----------------------------------------------------------------
-    def _plan_for(self, belt_speed: float) -> _SweepPlan:
-        plan = self._plans.get(belt_speed)
-        if plan is None:
-            omega = sweep_speed(belt_speed)
-            plan = _SweepPlan(omega, rest_offset(omega))
-            for side in (1, -1):
-                plan.approach[side] = self._calibrate(plan.omega, plan.rest_offset, side)
-            half = self.config.action_durations_ns[PA] // 2
-            lead = max(a.lead_ns for a in plan.approach.values())
-            if lead > half:
-                raise WorldError(
-                    f"the arm needs {lead / 1e6:.1f} ms from rest to the "
-                    f"belt centre at {omega:.2f} rad/s, more than half the PushArm duration "
-                    f"({half / 1e6:.1f} ms)")
-            self._plans[belt_speed] = plan
-        return plan
-
-    def _calibrate(self, omega: float, offset: float, side: int) -> _Approach:
-        """Integrate a sweep from rest on ``side`` in a private client holding only the arm
-        (identical dynamics, nothing to disturb it); cached per process.
-
-        It gives the time from the sweep's start to the paddle crossing the belt centreline,
-        and the arm's state at the last step before the paddle comes within one step's
-        travel plus ``REPLAY_CLEARANCE`` of a riding cube's side: a sweep that starts from rest in a
-        quiescent world resumes from that state (the same integration, not repeated).
-        """
-        key = (omega, offset, self.arm.push_radius, side, self.dt_ns)
-        if key in _APPROACH_CACHE:
-            return _APPROACH_CACHE[key]
-        probe = PhysicsClient(self.dt_ns / NS_PER_S)
-        step_travel = omega * self.arm.push_radius * self.dt_ns / NS_PER_S
-        clear = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + step_travel + REPLAY_CLEARANCE
-        try:
-            arm = PusherArm(probe, str(urdf_path(ARM, self._urdf_dir)), self.arm.push_radius)
-            arm.place_at_rest(side, offset)
-            arm.start_sweep(omega, offset)
-            y_prev = arm.pusher_position()[1]
-            states = probe.joint_states(arm.body, arm.joints)
-            replay = (0, tuple(s[0] for s in states), tuple(s[1] for s in states))
-            for k in range(1, 200):
-                probe.step()
-                y = arm.pusher_position()[1]
-                if y * side >= clear:
-                    states = probe.joint_states(arm.body, arm.joints)
-                    replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
-                if y * side <= 0:  # crossed y = 0 during step k
-                    frac = y_prev / (y_prev - y)
-                    lead = round((k - 1 + frac) * self.dt_ns)
-                    break
-                y_prev = y
-            else:
-                raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
-        finally:
-            probe.close()
-        approach = _Approach(lead, *replay)
-        _APPROACH_CACHE[key] = approach
-        return approach
 
     # -- Task interface -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -364,7 +269,9 @@ class BulletConveyor(Task):
             self._push_hits = 0
             self._touched = set()
             plan = self._plan_for(self.belt.speed)
-            crossing = sense + CROSSING_DELAY_NS + self._lead_correction_ns(plan.omega)
+            belt_v = self.belt.speed * cfg.space_length_m
+            crossing = sense + CROSSING_DELAY_NS + lead_correction_ns(
+                plan.omega, self.arm.push_radius, belt_v)
             approach = plan.approach[self.arm.side]
             sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
@@ -472,16 +379,11 @@ class BulletConveyor(Task):
         if self._free:
             self._check_free()
 
-    def _lead_correction_ns(self, omega: float) -> int:
-        """Shift of the crossing when the sweep is faster than the belt-scaled one: the face
-        then meets a cube less than ``PUSH_LEAD_M`` upstream of its midpoint place, so the
-        paddle must cross earlier (a negative shift)."""
-        v_belt = self.belt.speed * self.config.space_length_m
-        half_crossing = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / (
-            2 * omega * self.arm.push_radius)
-        return round((half_crossing - scene.PUSH_LEAD_M / v_belt) * NS_PER_S)
+    def _plan_for(self, belt_speed: float) -> SweepPlan:
+        """The sweep plan at ``belt_speed`` (see :class:`bullet_sim.sweep.SweepPlanner`)."""
+        return self._planner.plan(belt_speed, self.config.action_durations_ns[PA])
 
-    def _at_rest(self, plan: _SweepPlan) -> bool:
+    def _at_rest(self, plan: SweepPlan) -> bool:
         return abs(self.arm.rest_offset - plan.rest_offset) < 1e-12
 
     def _steps_since_check(self) -> bool:

@@ -1,0 +1,155 @@
+"""Sweep planning and calibration: how fast the paddle sweeps, where it rests, when it starts.
+
+Apart from the task because none of it depends on the cubes or on a run: a plan depends only
+on the belt speed, the arm's push radius and the time step, so it is computed once per belt
+speed, and its approach (integrated in a private client holding only the arm) once per
+process. ``BulletConveyor`` asks a :class:`SweepPlanner` for the plan of the current belt
+speed and times each PushArm from it. See ``docs/bullet.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from bullet_sim.arm import PusherArm
+from bullet_sim.client import PhysicsClient
+from bullet_sim.errors import WorldError
+from tasks.base import NS_PER_S
+from urdf import scene
+from urdf.ur5 import VELOCITY_LIMIT
+
+MIN_SWEEP_FRACTION = 0.5
+FULL_SPEED_SWEEP = True  # slowest sweep, as a fraction of pi rad/s
+REST_CLEARANCE = 0.003  # paddle face to cube face at rest, m
+REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach it), m
+#: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
+#: centres the contact window on C_a (discrete contacts meet a cube slightly late)
+CROSSING_DELAY_NS = 3_950_000
+#: a replayed approach stops one step of paddle travel plus this (m) before the paddle's face
+#: could meet a riding cube
+REPLAY_CLEARANCE = 0.002
+
+
+@dataclass(frozen=True)
+class Approach:
+    """A sweep from rest, integrated once in a private client holding only the arm."""
+
+    lead_ns: int  # sweep start to the paddle crossing the belt centreline
+    replay_steps: int  # steps before the paddle can come near any riding cube
+    q: tuple[float, ...]  # joint positions after ``replay_steps`` steps
+    qd: tuple[float, ...]  # joint velocities then
+
+
+@dataclass
+class SweepPlan:
+    """How the arm pushes at one belt speed: pan speed, rest offset, approach by side."""
+
+    omega: float
+    rest_offset: float
+    approach: dict[int, Approach] = field(default_factory=dict)  # by the side it starts on
+
+
+_APPROACH_CACHE: dict[tuple[float, float, float, int, int], Approach] = {}
+
+
+def sweep_speed(belt_speed: float) -> float:
+    """Pan speed (rad/s) for a belt speed: proportional to it, so that the contact window
+    stays one space wide (see :mod:`urdf.scene`), within [MIN_SWEEP_FRACTION, 1] x pi."""
+    if FULL_SPEED_SWEEP:
+        return VELOCITY_LIMIT
+    frac = min(1.0, max(MIN_SWEEP_FRACTION, belt_speed / scene.SWEEP_REFERENCE_SPEED))
+    return VELOCITY_LIMIT * frac
+
+
+def rest_offset(omega: float) -> float:
+    """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``."""
+    return (scene.CUBE_SIZE / 2 + scene.PUSHER_THICKNESS / 2 + REST_CLEARANCE
+            + REST_ACCEL_ALLOWANCE * (omega / VELOCITY_LIMIT) ** 2)
+
+
+def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, side: int,
+              dt_ns: int) -> Approach:
+    """Integrate a sweep from rest on ``side`` in a private client holding only the arm
+    (identical dynamics, nothing to disturb it); cached per process.
+
+    It gives the time from the sweep's start to the paddle crossing the belt centreline,
+    and the arm's state at the last step before the paddle comes within one step's
+    travel plus ``REPLAY_CLEARANCE`` of a riding cube's side: a sweep that starts from rest in a
+    quiescent world resumes from that state (the same integration, not repeated).
+    """
+    key = (omega, offset, push_radius, side, dt_ns)
+    if key in _APPROACH_CACHE:
+        return _APPROACH_CACHE[key]
+    probe = PhysicsClient(dt_ns / NS_PER_S)
+    step_travel = omega * push_radius * dt_ns / NS_PER_S
+    clear = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + step_travel + REPLAY_CLEARANCE
+    try:
+        arm = PusherArm(probe, arm_urdf, push_radius)
+        arm.place_at_rest(side, offset)
+        arm.start_sweep(omega, offset)
+        y_prev = arm.pusher_position()[1]
+        states = probe.joint_states(arm.body, arm.joints)
+        replay = (0, tuple(s[0] for s in states), tuple(s[1] for s in states))
+        for k in range(1, 200):
+            probe.step()
+            y = arm.pusher_position()[1]
+            if y * side >= clear:
+                states = probe.joint_states(arm.body, arm.joints)
+                replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
+            if y * side <= 0:  # crossed y = 0 during step k
+                frac = y_prev / (y_prev - y)
+                lead = round((k - 1 + frac) * dt_ns)
+                break
+            y_prev = y
+        else:
+            raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
+    finally:
+        probe.close()
+    approach = Approach(lead, *replay)
+    _APPROACH_CACHE[key] = approach
+    return approach
+
+
+def lead_correction_ns(omega: float, push_radius: float, belt_v: float) -> int:
+    """Shift of the crossing when the sweep is faster than the belt-scaled one: the face
+    then meets a cube less than ``PUSH_LEAD_M`` upstream of its midpoint place, so the
+    paddle must cross earlier (a negative shift). ``belt_v`` is the belt speed in m/s."""
+    half_crossing = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / (2 * omega * push_radius)
+    return round((half_crossing - scene.PUSH_LEAD_M / belt_v) * NS_PER_S)
+
+
+class SweepPlanner:
+    """The sweep plans of one arm at one time step, by belt speed (kept for the world's
+    life: a plan does not change between runs).
+
+    Args:
+        arm_urdf: the arm's URDF file (loaded into the private calibration client).
+        push_radius: the arm's push radius, m (:attr:`PusherArm.push_radius`).
+        dt_ns: the physics time step.
+    """
+
+    def __init__(self, arm_urdf: str, push_radius: float, dt_ns: int) -> None:
+        self.arm_urdf = arm_urdf
+        self.push_radius = push_radius
+        self.dt_ns = dt_ns
+        self._plans: dict[float, SweepPlan] = {}
+
+    def plan(self, belt_speed: float, push_duration_ns: int) -> SweepPlan:
+        """The plan for ``belt_speed``; refuses one whose approach takes more than half of a
+        PushArm of ``push_duration_ns`` (the paddle could not reach the belt in time)."""
+        plan = self._plans.get(belt_speed)
+        if plan is None:
+            omega = sweep_speed(belt_speed)
+            plan = SweepPlan(omega, rest_offset(omega))
+            for side in (1, -1):
+                plan.approach[side] = calibrate(self.arm_urdf, self.push_radius, plan.omega,
+                                                plan.rest_offset, side, self.dt_ns)
+            half = push_duration_ns // 2
+            lead = max(a.lead_ns for a in plan.approach.values())
+            if lead > half:
+                raise WorldError(
+                    f"the arm needs {lead / 1e6:.1f} ms from rest to the "
+                    f"belt centre at {omega:.2f} rad/s, more than half the PushArm duration "
+                    f"({half / 1e6:.1f} ms)")
+            self._plans[belt_speed] = plan
+        return plan
