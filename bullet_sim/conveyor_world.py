@@ -24,6 +24,10 @@ Pushed cubes are collected once they have left the belt. The simulation steps at
 rate whenever something moves (the arm, a released cube); while the world is quiescent (arm
 at rest, all cubes riding the belt) nothing needs integrating and the clock jumps ahead, the
 kinematic cubes being placed analytically. See ``docs/bullet.md``.
+
+This module is the :class:`tasks.base.Task` wrapper only: it builds the world, keeps the
+clock and runs the actions. When a sweep starts and how fast is :mod:`bullet_sim.sweep`;
+which body is which block and what became of it is :mod:`bullet_sim.cubes`.
 """
 
 from __future__ import annotations
@@ -34,9 +38,17 @@ from typing import Any
 
 import numpy as np
 
-from bullet_sim.arm import FACE, PusherArm
+from bullet_sim.arm import PusherArm
 from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
+from bullet_sim.cubes import (
+    GROUP_BELT,
+    GROUP_CUBES,
+    GROUP_PUSHER,
+    GROUP_STAND,
+    CubeLedger,
+    FreeCube,
+)
 from bullet_sim.errors import WorldError
 from bullet_sim.sweep import (
     CROSSING_DELAY_NS,
@@ -62,33 +74,26 @@ from tasks.conveyor import (
 from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
 
 PHYSICS_HZ = 240
-PARK_Z = -2.0  # where collected cubes wait, far below everything
 BELT_LINK = 0  # the moving surface of the belt body
 #: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
 #: mu = 1 x 0.6; the paddle (default 0.5) slides along a cube
-BELT_FRICTION = 1.0 / 0.6
-CUBE_FRICTION = 0.6
-GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8  # collision filter groups
+BELT_FRICTION = 1.0 / 0.6  # with CUBE_FRICTION (bullet_sim.cubes)
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
 SETTLE_TOL_RAD = 4e-4
-RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
+
+
+#: the name tests/test_bullet_world.py imports the free-cube state by
+_FreeCube = FreeCube
 
 
 @dataclass
 class _Counters:
-    blocks_pushed: int = 0
-    blocks_missed: int = 0
+    """The action counts of a run (the block counts are the ledger's)."""
+
     looks: int = 0
     pushes: int = 0
     empty_pushes: int = 0
-
-
-@dataclass
-class _FreeCube:
-    block: int  # lattice index
-    touched_in: int = -1  # push number in which the paddle's face met it
-    bumped_in: int = -1  # push number in which it first met the paddle's side instead
 
 
 class BulletConveyor(Task):
@@ -141,7 +146,7 @@ class BulletConveyor(Task):
             self.client.close()
             raise
         self._snapshot = self.client.save_state()
-        self._snapshot_cubes = len(self._cubes)
+        self._snapshot_cubes = len(self.cubes.bodies)
         self.reset(seed)
 
     # -- construction -----------------------------------------------------------------
@@ -161,11 +166,10 @@ class BulletConveyor(Task):
         cam_centre = (cfg.camera_zone[0] + cfg.camera_zone[1]) / 2
         self.camera = ZoneCamera(c, self._x(cam_centre), cfg.space_length_m * 0.9,
                                  *self._image_size)
-        self._cube_file = str(urdf_path(CUBE, self._urdf_dir))
-        self._cubes: list[int] = []
+        self.cubes = CubeLedger(c, str(urdf_path(CUBE, self._urdf_dir)))
         n = math.ceil(cfg.belt_length / cfg.inter_block_distance) + 6
         for _ in range(n):
-            self._new_cube()
+            self.cubes.new_body()
         b = c.bullet
         b.changeDynamics(self.belt_body, BELT_LINK, lateralFriction=BELT_FRICTION)
         # Collision groups, set once before the t = 0 snapshot (PyBullet cannot restore a
@@ -189,29 +193,15 @@ class BulletConveyor(Task):
         self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns)
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
 
-    def _new_cube(self) -> int:
-        i = len(self._cubes)
-        body = self.client.load_urdf(self._cube_file, (-1.0 - 0.1 * i, 0.0, PARK_Z), maximal=True)
-        b = self.client.bullet
-        b.changeDynamics(body, -1, lateralFriction=CUBE_FRICTION, mass=0.0, linearDamping=0.0,
-                         angularDamping=0.0)  # parked: static
-        b.setCollisionFilterGroupMask(body, -1, GROUP_CUBES,
-                                      GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER)
-        self._cubes.append(body)
-        return body
-
     # -- Task interface -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Restore the t = 0 snapshot (and the initial config); reseed detection noise."""
         if seed is not None:
             self.seed = seed
         self.config = self.initial_config
-        b = self.client.bullet
-        while len(self._cubes) > self._snapshot_cubes:  # cubes added after the snapshot
-            b.removeBody(self._cubes.pop())
+        self.cubes.remove_after(self._snapshot_cubes)  # cubes added after the snapshot
         self.client.restore_state(self._snapshot)
-        for body in self._cubes:
-            b.changeDynamics(body, -1, mass=0.0)
+        self.cubes.make_static()
         self.rng = np.random.default_rng(self.seed)
         self.belt = BeltKinematics(self.config.belt_speed, self.config.inter_block_distance)
         self._set_belt_velocity()
@@ -220,20 +210,9 @@ class BulletConveyor(Task):
         self._t = 0
         self._t_phys = 0
         self._arm_moving = False
-        self._pool = list(reversed(self._cubes))  # pop() gives the first cube first
-        self._generation = {body: 0 for body in self._cubes}
-        self._carried: dict[int, int] = {}  # lattice index -> body
-        #: riding cubes that a bump displaced: lattice index -> (offset in spaces, orientation)
-        self._offsets: dict[int, tuple[float, tuple[float, ...]]] = {}
-        self._sync_until = -math.inf  # belt displacement of the next spawn or arrival
-        self._dynamic: set[int] = set()  # riding cubes simulated (near the arm, while it moves)
-        self._free: dict[int, _FreeCube] = {}  # body -> state
-        self._next_block = 0
-        self._resolved: set[int] = set()
-        self._push_count = 0
+        self.cubes.reset(self.config, self.belt)
         self._push_hits = 0
         self._sweeping = False  # a push is under way and its outcome not yet decided
-        self._touched: set[int] = set()
         self.counters = _Counters()
         self.tracker = BeltTracker()
         self.last_detections: list[tuple[int, float]] = []
@@ -265,9 +244,8 @@ class BulletConveyor(Task):
         elif action == PA:
             sense = timing.sense
             perceived = BT_MODALITY
-            self._push_count += 1
+            self.cubes.start_push()
             self._push_hits = 0
-            self._touched = set()
             plan = self._plan_for(self.belt.speed)
             belt_v = self.belt.speed * cfg.space_length_m
             crossing = sense + CROSSING_DELAY_NS + lead_correction_ns(
@@ -282,8 +260,8 @@ class BulletConveyor(Task):
                 self.arm.set_joint_state(approach.q, approach.qd)
                 self._t_phys = sweep_start + approach.replay_steps * self.dt_ns
             self._advance(end)
-            hits = self._push_hits + self._collect_pushed()
-            p_bt = int(bool(self._touched))
+            hits = self._push_hits + self.cubes.collect_pushed()
+            p_bt = int(bool(self.cubes.touched))
             reward = -cfg.action_cost + cfg.push_reward * hits
             self.counters.pushes += 1
             if hits == 0:
@@ -291,7 +269,7 @@ class BulletConveyor(Task):
         else:
             self._advance(end)
         self._t = end
-        self._sync_lattice(end)
+        self.cubes.sync(end)
         speed, variance = self.tracker.estimate
         signals["belt_speed_estimate"] = speed
         signals["belt_speed_std"] = math.sqrt(variance)
@@ -306,8 +284,8 @@ class BulletConveyor(Task):
                           end_ns=end, info=info)
 
     def stats(self) -> dict[str, Any]:
-        c = self.counters
-        return {"blocks_pushed": c.blocks_pushed, "blocks_missed": c.blocks_missed,
+        c, cubes = self.counters, self.cubes
+        return {"blocks_pushed": cubes.blocks_pushed, "blocks_missed": cubes.blocks_missed,
                 "looks": c.looks, "pushes": c.pushes, "empty_pushes": c.empty_pushes}
 
     def set_parameter(self, name: str, value: float) -> None:
@@ -338,7 +316,7 @@ class BulletConveyor(Task):
         self.client.reset_joint(self.belt_body, BELT_LINK, 0.0, self._belt_v)
 
     def _active(self) -> bool:
-        return self._arm_moving or bool(self._free)
+        return self._arm_moving or bool(self.cubes.free)
 
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
@@ -350,10 +328,10 @@ class BulletConveyor(Task):
             self._physics_step(t_target - self._t_phys)
 
     def _physics_step(self, dt_ns: int) -> None:
-        t = self._t_phys
-        self._sync_lattice(t)
-        self._update_dynamic(t)
-        self._pin_carried(t, self._dynamic)
+        t, cubes = self._t_phys, self.cubes
+        cubes.sync(t)
+        cubes.update_dynamic(t, self._sweeping)
+        cubes.pin_carried(t, cubes.dynamic)
         self._pin_belt()
         if dt_ns == self.dt_ns:
             self.client.step()
@@ -361,23 +339,23 @@ class BulletConveyor(Task):
             self.client.step_for(dt_ns / NS_PER_S)
         self._t_phys = t + dt_ns
         if self._sweeping:
-            if self._dynamic or self._free:
-                self._check_contacts()
-            if self._free:
-                self._push_hits += self._collect_pushed()
+            if cubes.dynamic or cubes.free:
+                cubes.check_contacts(self.arm.contact)
+            if cubes.free:
+                self._push_hits += cubes.collect_pushed()
             if self._push_decided():
                 # the paddle is past the belt and every cube it met has left: the outcome is
                 # known. The arm's braking to rest (deterministic, unobservable by the task,
                 # over before any next sweep can start) is not integrated.
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = self._sweeping = False
-                self._dynamic_to_static()
+                cubes.dynamic_to_static()
         elif self._arm_moving and self._steps_since_check():
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = False
-        if self._free:
-            self._check_free()
+        if cubes.free:
+            cubes.check_free(self._t_phys, self._sweeping)
 
     def _plan_for(self, belt_speed: float) -> SweepPlan:
         """The sweep plan at ``belt_speed`` (see :class:`bullet_sim.sweep.SweepPlanner`)."""
@@ -393,175 +371,18 @@ class BulletConveyor(Task):
         y = self.arm.pusher_position()[1] * self.arm.side
         if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + 0.002:
             return False  # it may still meet a cube riding the centreline
-        return not any(f.touched_in == self._push_count for f in self._free.values())
-
-    def _dynamic_to_static(self) -> None:
-        for body in self._dynamic:
-            self.client.change_dynamics(body, -1, mass=0.0)
-        self._dynamic = set()
-
-    def _update_dynamic(self, t_ns: int) -> None:
-        """Riding cubes near C_a are simulated while the arm moves; the others are static
-        bodies (mass 0) placed by the lattice: nothing can touch them, so nothing to solve."""
-        if not self._sweeping and not self._dynamic:
-            return
-        lo, hi = self.config.arm_zone
-        want = set()
-        if self._sweeping:
-            for j, body in self._carried.items():
-                if lo - 1.5 <= self._riding_position(j, t_ns) < hi + 1.0:
-                    want.add(body)
-        if want != self._dynamic:
-            for body in want - self._dynamic:
-                self.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
-            for body in self._dynamic - want:
-                if body in self._carried.values():
-                    self.client.change_dynamics(body, -1, mass=0.0)
-            self._dynamic = want
-
-    def _pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
-        """Place riding cubes (all, or those in ``bodies``) where the lattice puts them."""
-        set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
-        position = self.belt.block_position
-        v = self.belt.speed * self.config.space_length_m
-        z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
-        x0, space = scene.BELT_START_X, self.config.space_length_m
-        offsets = self._offsets
-        for j, body in self._carried.items():
-            if bodies is None or body in bodies:
-                if j in offsets:
-                    dx, orn = offsets[j]
-                    set_pose(body, (x0 + (position(j, t_ns) + dx) * space, 0.0, z), orn)
-                else:
-                    set_pose(body, (x0 + position(j, t_ns) * space, 0.0, z), (0.0, 0.0, 0.0, 1.0))
-                set_velocity(body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
-
-    def _riding_position(self, j: int, t_ns: int) -> float:
-        offset = self._offsets.get(j)
-        return self.belt.block_position(j, t_ns) + (offset[0] if offset else 0.0)
-
-    def _sync_lattice(self, t_ns: int) -> None:
-        """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
-        cfg, belt = self.config, self.belt
-        d = belt.displacement(t_ns)
-        if d < self._sync_until:
-            return  # no cube enters or reaches the end before the belt has moved that far
-        while belt.block_position(self._next_block, t_ns) >= 0.0:
-            j = self._next_block
-            self._next_block += 1
-            if belt.block_position(j, t_ns) >= cfg.belt_length:
-                self._resolve(j, pushed=False)  # entered and left while no step looked
-                continue
-            body = self._pool.pop() if self._pool else self._new_cube()
-            self._generation[body] = self._generation.get(body, 0) + 1
-            self._carried[j] = body  # static until it comes near the moving arm
-        for j in [j for j in self._carried if self._riding_position(j, t_ns) >= cfg.belt_length]:
-            body = self._carried.pop(j)
-            self._offsets.pop(j, None)
-            self._dynamic.discard(body)
-            self._park(body)
-            self._resolve(j, pushed=False)  # into the bin
-        ibd = cfg.inter_block_distance
-        ends = [j * ibd + cfg.belt_length - self._offsets.get(j, (0.0,))[0]
-                for j in self._carried]
-        self._sync_until = min([self._next_block * ibd, *ends])
-
-    def _resolve(self, j: int, pushed: bool) -> None:
-        if j in self._resolved:
-            return
-        self._resolved.add(j)
-        if pushed:
-            self.counters.blocks_pushed += 1
-        else:
-            self.counters.blocks_missed += 1
-
-    def _park(self, body: int) -> None:
-        c = self.client
-        c.change_dynamics(body, -1, mass=0.0)
-        i = self._cubes.index(body)
-        c.set_pose(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
-        c.set_velocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        self._pool.append(body)
-
-    def _check_contacts(self) -> None:
-        """Release every cube the paddle pressed on in the last step to full dynamics."""
-        for j, body in list(self._carried.items()):
-            if body in self._dynamic:
-                contact = self.arm.contact(body)
-                if contact:
-                    del self._carried[j]
-                    self._offsets.pop(j, None)
-                    self._sync_until = -math.inf
-                    self._dynamic.discard(body)
-                    if contact == FACE:
-                        self._free[body] = _FreeCube(j, touched_in=self._push_count)
-                        self._touched.add(body)
-                    else:  # it ran into the paddle's side: bumped, and not pushed this time
-                        self._free[body] = _FreeCube(j, bumped_in=self._push_count)
-        for body, cube in self._free.items():
-            if (body not in self._touched and cube.bumped_in != self._push_count
-                    and self.arm.contact(body) == FACE):
-                cube.touched_in = self._push_count
-                self._touched.add(body)
-
-    def _off_belt(self, body: int) -> bool:
-        (x, y, z), _ = self.client.get_pose(body)
-        beyond_end = x >= self._x(self.config.belt_length)
-        beside = abs(y) > (scene.BELT_WIDTH + scene.CUBE_SIZE) / 2
-        return beyond_end or beside or z < scene.BELT_TOP_Z - scene.CUBE_SIZE / 2
-
-    def _collect_pushed(self) -> int:
-        """Cubes touched in this push that have left the belt: pushed, rewarded, collected."""
-        hits = 0
-        for body in [b for b, f in self._free.items() if f.touched_in == self._push_count]:
-            if self._off_belt(body):
-                self._resolve(self._free.pop(body).block, pushed=True)
-                self._park(body)
-                hits += 1
-        return hits
-
-    def _check_free(self) -> None:
-        """Free cubes that left the belt without earning a reward are collected as missed."""
-        for body in [b for b, f in self._free.items() if f.touched_in != self._push_count
-                     or not self._sweeping]:
-            if self._off_belt(body):
-                self._resolve(self._free.pop(body).block, pushed=False)
-                self._park(body)
-            elif self._riding_again(body):
-                self._recapture(body)
-
-    def _riding_again(self, body: int) -> bool:
-        """A bumped cube that sits upright on the centre of the belt at belt speed rides it."""
-        c = self.client
-        (x, y, z), orn = c.get_pose(body)
-        (vx, vy, vz), w = c.get_velocity(body)
-        v = self.belt.speed * self.config.space_length_m
-        rest_z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
-        return (abs(vx - v) < RECAPTURE_SPEED_TOL and abs(vy) < RECAPTURE_SPEED_TOL
-                and abs(vz) < RECAPTURE_SPEED_TOL and max(map(abs, w)) < 0.05
-                and abs(z - rest_z) < 5e-4 and abs(y) < 1e-3)
-
-    def _recapture(self, body: int) -> None:
-        """Carry the cube kinematically again, from where it is (offset from its lattice
-        place) and as it is oriented."""
-        cube = self._free.pop(body)
-        (x, _, _), orn = self.client.get_pose(body)
-        lattice = self.belt.block_position(cube.block, self._t_phys)
-        self._offsets[cube.block] = ((x - scene.BELT_START_X) / self.config.space_length_m
-                                     - lattice, tuple(orn))
-        self._carried[cube.block] = body
-        self._sync_until = -math.inf
-        self.client.change_dynamics(body, -1, mass=0.0)
+        return not self.cubes.push_pending()
 
     # -- perception ---------------------------------------------------------------------
     def _look(self, sense_ns: int, signals: dict[str, float]) -> tuple[int, np.ndarray]:
-        self._sync_lattice(sense_ns)
-        self._pin_carried(sense_ns)
+        self.cubes.sync(sense_ns)
+        self.cubes.pin_carried(sense_ns)
         rgb, seg = self.camera.capture()
-        detections = self.camera.detect(seg, self._cubes, self.rng, self.edge_noise_px,
+        detections = self.camera.detect(seg, self.cubes.bodies, self.rng, self.edge_noise_px,
                                         self.miss_probability)
         space = self.config.space_length_m
-        positions = [((d.body, self._generation[d.body]), (d.x - scene.BELT_START_X) / space)
+        generation = self.cubes.generation
+        positions = [((d.body, generation[d.body]), (d.x - scene.BELT_START_X) / space)
                      for d in detections]
         self.last_detections = [(body, x) for (body, _), x in positions]
         lo, hi = self.config.camera_zone
@@ -571,3 +392,19 @@ class BulletConveyor(Task):
             signals["belt_innovation"] = innovation
             signals["belt_updated"] = 1.0
         return seen, rgb
+
+    # -- the ledger under the names tests/test_bullet_world.py reaches for -----------
+    @property
+    def _carried(self) -> dict[int, int]:
+        return self.cubes.carried
+
+    @property
+    def _free(self) -> dict[int, FreeCube]:
+        return self.cubes.free
+
+    @property
+    def _offsets(self) -> dict[int, tuple[float, tuple[float, ...]]]:
+        return self.cubes.offsets
+
+    def _pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
+        self.cubes.pin_carried(t_ns, bodies)

@@ -1,0 +1,286 @@
+"""Cube bookkeeping: which body is which lattice block, and where each one is in its life.
+
+Apart from the task because it is the one place that maps the reference's block lattice
+(:class:`tasks.conveyor.BeltKinematics`) onto PyBullet bodies, and it decides every block's
+fate (pushed or missed) once. A cube is in one of four states:
+
+* **parked**: in the pool, static, far below the scene;
+* **riding**: carried kinematically by the belt at its lattice place (plus an offset if a bump
+  displaced it), static unless it is near the arm while the arm moves (*dynamic*);
+* **free**: released to full dynamics after the paddle pressed on it (touched with its face,
+  or bumped by its side);
+* **resolved**: off the belt (pushed if touched in the push that is under way, else missed),
+  then parked again for reuse.
+
+``BulletConveyor`` drives the ledger each physics step and reads the counts for ``stats()``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from bullet_sim.arm import FACE
+from bullet_sim.client import PhysicsClient
+from tasks.conveyor import BeltKinematics, ConveyorConfig
+from urdf import scene
+
+PARK_Z = -2.0  # where collected cubes wait, far below everything
+#: a cube's friction coefficient (PyBullet multiplies it with the other body's: see
+#: ``BELT_FRICTION`` in :mod:`bullet_sim.conveyor_world`)
+CUBE_FRICTION = 0.6
+#: collision filter groups: in this scene everything collides only with cubes
+GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8
+RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
+
+
+@dataclass
+class FreeCube:
+    """A cube under full dynamics after the paddle met it."""
+
+    block: int  # lattice index
+    touched_in: int = -1  # push number in which the paddle's face met it
+    bumped_in: int = -1  # push number in which it first met the paddle's side instead
+
+
+class CubeLedger:
+    """The cube bodies of one world and the state of every block on the belt.
+
+    Args:
+        client: the world's physics client.
+        cube_file: the cube's URDF file.
+    """
+
+    def __init__(self, client: PhysicsClient, cube_file: str) -> None:
+        self.client = client
+        self.cube_file = cube_file
+        self.bodies: list[int] = []  # every cube body, in creation order
+
+    # -- bodies -----------------------------------------------------------------------
+    def new_body(self) -> int:
+        """Load one more cube, parked and static."""
+        i = len(self.bodies)
+        body = self.client.load_urdf(self.cube_file, (-1.0 - 0.1 * i, 0.0, PARK_Z), maximal=True)
+        b = self.client.bullet
+        b.changeDynamics(body, -1, lateralFriction=CUBE_FRICTION, mass=0.0, linearDamping=0.0,
+                         angularDamping=0.0)  # parked: static
+        b.setCollisionFilterGroupMask(body, -1, GROUP_CUBES,
+                                      GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER)
+        self.bodies.append(body)
+        return body
+
+    def remove_after(self, n: int) -> None:
+        """Remove the bodies beyond the first ``n`` (a snapshot cannot restore them)."""
+        b = self.client.bullet
+        while len(self.bodies) > n:
+            b.removeBody(self.bodies.pop())
+
+    def make_static(self) -> None:
+        """Make every cube static (mass 0), as restoring a snapshot does not."""
+        b = self.client.bullet
+        for body in self.bodies:
+            b.changeDynamics(body, -1, mass=0.0)
+
+    def reset(self, cfg: ConveyorConfig, belt: BeltKinematics) -> None:
+        """Start a run: every cube parked, no block entered yet.
+
+        Only the geometry of ``cfg`` is kept (it does not change mid-run); the belt speed is
+        read from ``belt`` whenever it is needed.
+        """
+        self.belt = belt
+        self.belt_length = cfg.belt_length
+        self.inter_block_distance = cfg.inter_block_distance
+        self.space_length_m = cfg.space_length_m
+        self.arm_zone = cfg.arm_zone
+        self.pool = list(reversed(self.bodies))  # pop() gives the first cube first
+        self.generation = {body: 0 for body in self.bodies}
+        self.carried: dict[int, int] = {}  # lattice index -> body
+        #: riding cubes that a bump displaced: lattice index -> (offset in spaces, orientation)
+        self.offsets: dict[int, tuple[float, tuple[float, ...]]] = {}
+        self._sync_until = -math.inf  # belt displacement of the next spawn or arrival
+        self.dynamic: set[int] = set()  # riding cubes simulated (near the arm, while it moves)
+        self.free: dict[int, FreeCube] = {}  # body -> state
+        self._next_block = 0
+        self._resolved: set[int] = set()
+        self.push_count = 0
+        self.touched: set[int] = set()  # bodies the paddle's face met in this push
+        self.blocks_pushed = 0
+        self.blocks_missed = 0
+
+    # -- riding cubes -------------------------------------------------------------------
+    def riding_position(self, j: int, t_ns: int) -> float:
+        """Belt position (spaces) of riding block ``j`` at ``t_ns``."""
+        offset = self.offsets.get(j)
+        return self.belt.block_position(j, t_ns) + (offset[0] if offset else 0.0)
+
+    def sync(self, t_ns: int) -> None:
+        """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
+        belt = self.belt
+        d = belt.displacement(t_ns)
+        if d < self._sync_until:
+            return  # no cube enters or reaches the end before the belt has moved that far
+        while belt.block_position(self._next_block, t_ns) >= 0.0:
+            j = self._next_block
+            self._next_block += 1
+            if belt.block_position(j, t_ns) >= self.belt_length:
+                self._resolve(j, pushed=False)  # entered and left while no step looked
+                continue
+            body = self.pool.pop() if self.pool else self.new_body()
+            self.generation[body] = self.generation.get(body, 0) + 1
+            self.carried[j] = body  # static until it comes near the moving arm
+        for j in [j for j in self.carried if self.riding_position(j, t_ns) >= self.belt_length]:
+            body = self.carried.pop(j)
+            self.offsets.pop(j, None)
+            self.dynamic.discard(body)
+            self._park(body)
+            self._resolve(j, pushed=False)  # into the bin
+        ibd = self.inter_block_distance
+        ends = [j * ibd + self.belt_length - self.offsets.get(j, (0.0,))[0]
+                for j in self.carried]
+        self._sync_until = min([self._next_block * ibd, *ends])
+
+    def pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
+        """Place riding cubes (all, or those in ``bodies``) where the lattice puts them."""
+        set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
+        position = self.belt.block_position
+        v = self.belt.speed * self.space_length_m
+        z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
+        x0, space = scene.BELT_START_X, self.space_length_m
+        offsets = self.offsets
+        for j, body in self.carried.items():
+            if bodies is None or body in bodies:
+                if j in offsets:
+                    dx, orn = offsets[j]
+                    set_pose(body, (x0 + (position(j, t_ns) + dx) * space, 0.0, z), orn)
+                else:
+                    set_pose(body, (x0 + position(j, t_ns) * space, 0.0, z), (0.0, 0.0, 0.0, 1.0))
+                set_velocity(body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+    def update_dynamic(self, t_ns: int, sweeping: bool) -> None:
+        """Riding cubes near C_a are simulated while the arm sweeps; the others are static
+        bodies (mass 0) placed by the lattice: nothing can touch them, so nothing to solve."""
+        if not sweeping and not self.dynamic:
+            return
+        lo, hi = self.arm_zone
+        want = set()
+        if sweeping:
+            for j, body in self.carried.items():
+                if lo - 1.5 <= self.riding_position(j, t_ns) < hi + 1.0:
+                    want.add(body)
+        if want != self.dynamic:
+            for body in want - self.dynamic:
+                self.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
+            for body in self.dynamic - want:
+                if body in self.carried.values():
+                    self.client.change_dynamics(body, -1, mass=0.0)
+            self.dynamic = want
+
+    def dynamic_to_static(self) -> None:
+        """Make the simulated riding cubes static again (the push is decided)."""
+        for body in self.dynamic:
+            self.client.change_dynamics(body, -1, mass=0.0)
+        self.dynamic = set()
+
+    # -- pushes -------------------------------------------------------------------------
+    def start_push(self) -> None:
+        """Number a new push; nothing touched in it yet."""
+        self.push_count += 1
+        self.touched = set()
+
+    def push_pending(self) -> bool:
+        """A cube the paddle's face met in this push is still on the belt."""
+        return any(f.touched_in == self.push_count for f in self.free.values())
+
+    def check_contacts(self, contact: Callable[[int], int]) -> None:
+        """Release every cube the paddle pressed on in the last step to full dynamics.
+
+        ``contact(body)`` is the kind of paddle contact (:meth:`PusherArm.contact`).
+        """
+        for j, body in list(self.carried.items()):
+            if body in self.dynamic:
+                kind = contact(body)
+                if kind:
+                    del self.carried[j]
+                    self.offsets.pop(j, None)
+                    self._sync_until = -math.inf
+                    self.dynamic.discard(body)
+                    if kind == FACE:
+                        self.free[body] = FreeCube(j, touched_in=self.push_count)
+                        self.touched.add(body)
+                    else:  # it ran into the paddle's side: bumped, and not pushed this time
+                        self.free[body] = FreeCube(j, bumped_in=self.push_count)
+        for body, cube in self.free.items():
+            if (body not in self.touched and cube.bumped_in != self.push_count
+                    and contact(body) == FACE):
+                cube.touched_in = self.push_count
+                self.touched.add(body)
+
+    def collect_pushed(self) -> int:
+        """Cubes touched in this push that have left the belt: pushed, counted, collected;
+        returns how many."""
+        hits = 0
+        for body in [b for b, f in self.free.items() if f.touched_in == self.push_count]:
+            if self._off_belt(body):
+                self._resolve(self.free.pop(body).block, pushed=True)
+                self._park(body)
+                hits += 1
+        return hits
+
+    def check_free(self, t_ns: int, sweeping: bool) -> None:
+        """Free cubes that left the belt without earning a reward are collected as missed;
+        a bumped cube that rides the belt again is carried from where it is (at ``t_ns``)."""
+        for body in [b for b, f in self.free.items() if f.touched_in != self.push_count
+                     or not sweeping]:
+            if self._off_belt(body):
+                self._resolve(self.free.pop(body).block, pushed=False)
+                self._park(body)
+            elif self._riding_again(body):
+                self._recapture(body, t_ns)
+
+    # -- internals ----------------------------------------------------------------------
+    def _resolve(self, j: int, pushed: bool) -> None:
+        if j in self._resolved:
+            return
+        self._resolved.add(j)
+        if pushed:
+            self.blocks_pushed += 1
+        else:
+            self.blocks_missed += 1
+
+    def _park(self, body: int) -> None:
+        c = self.client
+        c.change_dynamics(body, -1, mass=0.0)
+        i = self.bodies.index(body)
+        c.set_pose(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
+        c.set_velocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        self.pool.append(body)
+
+    def _off_belt(self, body: int) -> bool:
+        (x, y, z), _ = self.client.get_pose(body)
+        beyond_end = x >= scene.BELT_START_X + self.belt_length * self.space_length_m
+        beside = abs(y) > (scene.BELT_WIDTH + scene.CUBE_SIZE) / 2
+        return beyond_end or beside or z < scene.BELT_TOP_Z - scene.CUBE_SIZE / 2
+
+    def _riding_again(self, body: int) -> bool:
+        """A bumped cube that sits upright on the centre of the belt at belt speed rides it."""
+        c = self.client
+        (x, y, z), orn = c.get_pose(body)
+        (vx, vy, vz), w = c.get_velocity(body)
+        v = self.belt.speed * self.space_length_m
+        rest_z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
+        return (abs(vx - v) < RECAPTURE_SPEED_TOL and abs(vy) < RECAPTURE_SPEED_TOL
+                and abs(vz) < RECAPTURE_SPEED_TOL and max(map(abs, w)) < 0.05
+                and abs(z - rest_z) < 5e-4 and abs(y) < 1e-3)
+
+    def _recapture(self, body: int, t_ns: int) -> None:
+        """Carry the cube kinematically again, from where it is (offset from its lattice
+        place) and as it is oriented."""
+        cube = self.free.pop(body)
+        (x, _, _), orn = self.client.get_pose(body)
+        lattice = self.belt.block_position(cube.block, t_ns)
+        self.offsets[cube.block] = ((x - scene.BELT_START_X) / self.space_length_m
+                                    - lattice, tuple(orn))
+        self.carried[cube.block] = body
+        self._sync_until = -math.inf
+        self.client.change_dynamics(body, -1, mass=0.0)
