@@ -18,8 +18,6 @@ from tasks.base import NS_PER_S
 from urdf import scene
 from urdf.ur5 import VELOCITY_LIMIT
 
-MIN_SWEEP_FRACTION = 0.5
-FULL_SPEED_SWEEP = True  # slowest sweep, as a fraction of pi rad/s
 REST_CLEARANCE = 0.003  # paddle face to cube face at rest, m
 REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach it), m
 #: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
@@ -53,12 +51,11 @@ _APPROACH_CACHE: dict[tuple[float, float, float, int, int], Approach] = {}
 
 
 def sweep_speed(belt_speed: float) -> float:
-    """Pan speed (rad/s) for a belt speed: proportional to it, so that the contact window
-    stays one space wide (see :mod:`urdf.scene`), within [MIN_SWEEP_FRACTION, 1] x pi."""
-    if FULL_SPEED_SWEEP:
-        return VELOCITY_LIMIT
-    frac = min(1.0, max(MIN_SWEEP_FRACTION, belt_speed / scene.SWEEP_REFERENCE_SPEED))
-    return VELOCITY_LIMIT * frac
+    """Pan speed (rad/s) at a belt speed: the joint's limit (pi rad/s) at every belt speed,
+    a harder push and a shorter crossing than a sweep proportional to the belt speed, which
+    ``PUSH_LEAD_M`` assumes (see :mod:`urdf.scene`; :func:`lead_correction_ns` shifts the
+    crossing for the difference)."""
+    return VELOCITY_LIMIT
 
 
 def rest_offset(omega: float) -> float:
