@@ -24,20 +24,40 @@ Pushed cubes are collected once they have left the belt. The simulation steps at
 rate whenever something moves (the arm, a released cube); while the world is quiescent (arm
 at rest, all cubes riding the belt) nothing needs integrating and the clock jumps ahead, the
 kinematic cubes being placed analytically. See ``docs/bullet.md``.
+
+This module is the :class:`tasks.base.Task` wrapper only: it builds the world, keeps the
+clock and runs the actions. When a sweep starts and how fast is :mod:`bullet_sim.sweep`;
+which body is which block and what became of it is :mod:`bullet_sim.cubes`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from bullet_sim.arm import FACE, PusherArm
+from bullet_sim.arm import PusherArm
 from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
+from bullet_sim.cubes import (
+    GROUP_BELT,
+    GROUP_CUBES,
+    GROUP_PUSHER,
+    GROUP_STAND,
+    CubeLedger,
+    FreeCube,
+)
 from bullet_sim.errors import WorldError
+from bullet_sim.sweep import (
+    CROSSING_DELAY_NS,
+    SweepPlan,
+    SweepPlanner,
+    lead_correction_ns,
+    rest_offset,
+    sweep_speed,
+)
 from bullet_sim.tracker import BeltTracker
 from tasks.base import NS_PER_S, StepResult, Task
 from tasks.conveyor import (
@@ -52,81 +72,28 @@ from tasks.conveyor import (
     action_timing,
 )
 from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
-from urdf.ur5 import VELOCITY_LIMIT
 
 PHYSICS_HZ = 240
-MIN_SWEEP_FRACTION = 0.5
-FULL_SPEED_SWEEP = True  # slowest sweep, as a fraction of pi rad/s
-REST_CLEARANCE = 0.003  # paddle face to cube face at rest, m
-REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach it), m
-#: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
-#: centres the contact window on C_a (discrete contacts meet a cube slightly late)
-CROSSING_DELAY_NS = 3_950_000
-PARK_Z = -2.0  # where collected cubes wait, far below everything
 BELT_LINK = 0  # the moving surface of the belt body
 #: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
 #: mu = 1 x 0.6; the paddle (default 0.5) slides along a cube
-BELT_FRICTION = 1.0 / 0.6
-CUBE_FRICTION = 0.6
-GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8  # collision filter groups
+BELT_FRICTION = 1.0 / 0.6  # with CUBE_FRICTION (bullet_sim.cubes)
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
 SETTLE_TOL_RAD = 4e-4
-#: a replayed approach stops one step of paddle travel plus this (m) before the paddle's face
-#: could meet a riding cube
-REPLAY_CLEARANCE = 0.002
-RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
+
+
+#: the name tests/test_bullet_world.py imports the free-cube state by
+_FreeCube = FreeCube
 
 
 @dataclass
 class _Counters:
-    blocks_pushed: int = 0
-    blocks_missed: int = 0
+    """The action counts of a run (the block counts are the ledger's)."""
+
     looks: int = 0
     pushes: int = 0
     empty_pushes: int = 0
-
-
-@dataclass
-class _FreeCube:
-    block: int  # lattice index
-    touched_in: int = -1  # push number in which the paddle's face met it
-    bumped_in: int = -1  # push number in which it first met the paddle's side instead
-
-
-@dataclass(frozen=True)
-class _Approach:
-    """A sweep from rest, integrated once in a private client holding only the arm."""
-
-    lead_ns: int  # sweep start to the paddle crossing the belt centreline
-    replay_steps: int  # steps before the paddle can come near any riding cube
-    q: tuple[float, ...]  # joint positions after ``replay_steps`` steps
-    qd: tuple[float, ...]  # joint velocities then
-
-
-@dataclass
-class _SweepPlan:
-    omega: float
-    rest_offset: float
-    approach: dict[int, _Approach] = field(default_factory=dict)  # by the side it starts on
-
-
-_APPROACH_CACHE: dict[tuple[float, float, float, int, int], _Approach] = {}
-
-
-def sweep_speed(belt_speed: float) -> float:
-    """Pan speed (rad/s) for a belt speed: proportional to it, so that the contact window
-    stays one space wide (see :mod:`urdf.scene`), within [MIN_SWEEP_FRACTION, 1] x pi."""
-    if FULL_SPEED_SWEEP:
-        return VELOCITY_LIMIT
-    frac = min(1.0, max(MIN_SWEEP_FRACTION, belt_speed / scene.SWEEP_REFERENCE_SPEED))
-    return VELOCITY_LIMIT * frac
-
-
-def rest_offset(omega: float) -> float:
-    """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``."""
-    return (scene.CUBE_SIZE / 2 + scene.PUSHER_THICKNESS / 2 + REST_CLEARANCE
-            + REST_ACCEL_ALLOWANCE * (omega / VELOCITY_LIMIT) ** 2)
 
 
 class BulletConveyor(Task):
@@ -140,7 +107,8 @@ class BulletConveyor(Task):
         edge_noise_px: standard deviation of the silhouette-edge detection noise, pixels.
         miss_probability: probability that a visible cube is not detected.
         replay_approach: resume a sweep that starts in a quiescent world from its
-            pre-integrated approach (see :meth:`_calibrate`); False integrates every step.
+            pre-integrated approach (see :func:`bullet_sim.sweep.calibrate`); False
+            integrates every step.
         paint_belt: paint the (unchanging) belt into camera frames from a reference frame
             instead of rasterizing it (see :meth:`ZoneCamera.paint_static_background`).
         urdf_dir: directory holding the scene's URDFs (default: the ``urdf`` package).
@@ -178,7 +146,7 @@ class BulletConveyor(Task):
             self.client.close()
             raise
         self._snapshot = self.client.save_state()
-        self._snapshot_cubes = len(self._cubes)
+        self._snapshot_cubes = len(self.cubes.bodies)
         self.reset(seed)
 
     # -- construction -----------------------------------------------------------------
@@ -193,15 +161,15 @@ class BulletConveyor(Task):
         self.stand_body = c.load_urdf(urdf_path(STAND, self._urdf_dir), belt_origin, fixed=True)
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
         push_x = self._x(arm_centre) - scene.PUSH_LEAD_M
-        self.arm = PusherArm(c, str(urdf_path(ARM, self._urdf_dir)), push_x)
+        arm_file = str(urdf_path(ARM, self._urdf_dir))
+        self.arm = PusherArm(c, arm_file, push_x)
         cam_centre = (cfg.camera_zone[0] + cfg.camera_zone[1]) / 2
         self.camera = ZoneCamera(c, self._x(cam_centre), cfg.space_length_m * 0.9,
                                  *self._image_size)
-        self._cube_file = str(urdf_path(CUBE, self._urdf_dir))
-        self._cubes: list[int] = []
+        self.cubes = CubeLedger(c, str(urdf_path(CUBE, self._urdf_dir)))
         n = math.ceil(cfg.belt_length / cfg.inter_block_distance) + 6
         for _ in range(n):
-            self._new_cube()
+            self.cubes.new_body()
         b = c.bullet
         b.changeDynamics(self.belt_body, BELT_LINK, lateralFriction=BELT_FRICTION)
         # Collision groups, set once before the t = 0 snapshot (PyBullet cannot restore a
@@ -222,78 +190,8 @@ class BulletConveyor(Task):
             # spaces downstream): not rasterizing them saves a third of a frame
             self.camera.cull_if_unseen(self.arm.body)
             self.camera.cull_if_unseen(self.stand_body)
-        self._plans: dict[float, _SweepPlan] = {}
+        self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns)
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
-
-    def _new_cube(self) -> int:
-        i = len(self._cubes)
-        body = self.client.load_urdf(self._cube_file, (-1.0 - 0.1 * i, 0.0, PARK_Z), maximal=True)
-        b = self.client.bullet
-        b.changeDynamics(body, -1, lateralFriction=CUBE_FRICTION, mass=0.0, linearDamping=0.0,
-                         angularDamping=0.0)  # parked: static
-        b.setCollisionFilterGroupMask(body, -1, GROUP_CUBES,
-                                      GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER)
-        self._cubes.append(body)
-        return body
-
-    # -- sweep timing -----------------------------------------------------------------
-    def _plan_for(self, belt_speed: float) -> _SweepPlan:
-        plan = self._plans.get(belt_speed)
-        if plan is None:
-            omega = sweep_speed(belt_speed)
-            plan = _SweepPlan(omega, rest_offset(omega))
-            for side in (1, -1):
-                plan.approach[side] = self._calibrate(plan.omega, plan.rest_offset, side)
-            half = self.config.action_durations_ns[PA] // 2
-            lead = max(a.lead_ns for a in plan.approach.values())
-            if lead > half:
-                raise WorldError(
-                    f"the arm needs {lead / 1e6:.1f} ms from rest to the "
-                    f"belt centre at {omega:.2f} rad/s, more than half the PushArm duration "
-                    f"({half / 1e6:.1f} ms)")
-            self._plans[belt_speed] = plan
-        return plan
-
-    def _calibrate(self, omega: float, offset: float, side: int) -> _Approach:
-        """Integrate a sweep from rest on ``side`` in a private client holding only the arm
-        (identical dynamics, nothing to disturb it); cached per process.
-
-        It gives the time from the sweep's start to the paddle crossing the belt centreline,
-        and the arm's state at the last step before the paddle comes within one step's
-        travel plus ``REPLAY_CLEARANCE`` of a riding cube's side: a sweep that starts from rest in a
-        quiescent world resumes from that state (the same integration, not repeated).
-        """
-        key = (omega, offset, self.arm.push_radius, side, self.dt_ns)
-        if key in _APPROACH_CACHE:
-            return _APPROACH_CACHE[key]
-        probe = PhysicsClient(self.dt_ns / NS_PER_S)
-        step_travel = omega * self.arm.push_radius * self.dt_ns / NS_PER_S
-        clear = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + step_travel + REPLAY_CLEARANCE
-        try:
-            arm = PusherArm(probe, str(urdf_path(ARM, self._urdf_dir)), self.arm.push_radius)
-            arm.place_at_rest(side, offset)
-            arm.start_sweep(omega, offset)
-            y_prev = arm.pusher_position()[1]
-            states = probe.joint_states(arm.body, arm.joints)
-            replay = (0, tuple(s[0] for s in states), tuple(s[1] for s in states))
-            for k in range(1, 200):
-                probe.step()
-                y = arm.pusher_position()[1]
-                if y * side >= clear:
-                    states = probe.joint_states(arm.body, arm.joints)
-                    replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
-                if y * side <= 0:  # crossed y = 0 during step k
-                    frac = y_prev / (y_prev - y)
-                    lead = round((k - 1 + frac) * self.dt_ns)
-                    break
-                y_prev = y
-            else:
-                raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
-        finally:
-            probe.close()
-        approach = _Approach(lead, *replay)
-        _APPROACH_CACHE[key] = approach
-        return approach
 
     # -- Task interface -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -301,12 +199,9 @@ class BulletConveyor(Task):
         if seed is not None:
             self.seed = seed
         self.config = self.initial_config
-        b = self.client.bullet
-        while len(self._cubes) > self._snapshot_cubes:  # cubes added after the snapshot
-            b.removeBody(self._cubes.pop())
+        self.cubes.remove_after(self._snapshot_cubes)  # cubes added after the snapshot
         self.client.restore_state(self._snapshot)
-        for body in self._cubes:
-            b.changeDynamics(body, -1, mass=0.0)
+        self.cubes.make_static()
         self.rng = np.random.default_rng(self.seed)
         self.belt = BeltKinematics(self.config.belt_speed, self.config.inter_block_distance)
         self._set_belt_velocity()
@@ -315,21 +210,9 @@ class BulletConveyor(Task):
         self._t = 0
         self._t_phys = 0
         self._arm_moving = False
-        self._pool = list(reversed(self._cubes))  # pop() gives the first cube first
-        self._generation = {body: 0 for body in self._cubes}
-        self._carried: dict[int, int] = {}  # lattice index -> body
-        #: riding cubes that a bump displaced: lattice index -> (offset in spaces, orientation)
-        self._offsets: dict[int, tuple[float, tuple[float, ...]]] = {}
-        self._sync_until = -math.inf  # belt displacement of the next spawn or arrival
-        self._dynamic: set[int] = set()  # riding cubes simulated (near the arm, while it moves)
-        self._free: dict[int, _FreeCube] = {}  # body -> state
-        self._next_block = 0
-        self._resolved_upto = 0  # blocks < this have been counted (pushed or missed)
-        self._resolved: set[int] = set()
-        self._push_count = 0
+        self.cubes.reset(self.config, self.belt)
         self._push_hits = 0
         self._sweeping = False  # a push is under way and its outcome not yet decided
-        self._touched: set[int] = set()
         self.counters = _Counters()
         self.tracker = BeltTracker()
         self.last_detections: list[tuple[int, float]] = []
@@ -361,11 +244,12 @@ class BulletConveyor(Task):
         elif action == PA:
             sense = timing.sense
             perceived = BT_MODALITY
-            self._push_count += 1
+            self.cubes.start_push()
             self._push_hits = 0
-            self._touched = set()
             plan = self._plan_for(self.belt.speed)
-            crossing = sense + CROSSING_DELAY_NS + self._lead_correction_ns(plan.omega)
+            belt_v = self.belt.speed * cfg.space_length_m
+            crossing = sense + CROSSING_DELAY_NS + lead_correction_ns(
+                plan.omega, self.arm.push_radius, belt_v)
             approach = plan.approach[self.arm.side]
             sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
@@ -376,8 +260,8 @@ class BulletConveyor(Task):
                 self.arm.set_joint_state(approach.q, approach.qd)
                 self._t_phys = sweep_start + approach.replay_steps * self.dt_ns
             self._advance(end)
-            hits = self._push_hits + self._collect_pushed()
-            p_bt = int(bool(self._touched))
+            hits = self._push_hits + self.cubes.collect_pushed()
+            p_bt = int(bool(self.cubes.touched))
             reward = -cfg.action_cost + cfg.push_reward * hits
             self.counters.pushes += 1
             if hits == 0:
@@ -385,7 +269,7 @@ class BulletConveyor(Task):
         else:
             self._advance(end)
         self._t = end
-        self._sync_lattice(end)
+        self.cubes.sync(end)
         speed, variance = self.tracker.estimate
         signals["belt_speed_estimate"] = speed
         signals["belt_speed_std"] = math.sqrt(variance)
@@ -400,8 +284,8 @@ class BulletConveyor(Task):
                           end_ns=end, info=info)
 
     def stats(self) -> dict[str, Any]:
-        c = self.counters
-        return {"blocks_pushed": c.blocks_pushed, "blocks_missed": c.blocks_missed,
+        c, cubes = self.counters, self.cubes
+        return {"blocks_pushed": cubes.blocks_pushed, "blocks_missed": cubes.blocks_missed,
                 "looks": c.looks, "pushes": c.pushes, "empty_pushes": c.empty_pushes}
 
     def set_parameter(self, name: str, value: float) -> None:
@@ -432,24 +316,22 @@ class BulletConveyor(Task):
         self.client.reset_joint(self.belt_body, BELT_LINK, 0.0, self._belt_v)
 
     def _active(self) -> bool:
-        return self._arm_moving or bool(self._free)
+        return self._arm_moving or bool(self.cubes.free)
 
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
-        c = self.client
         while self._active() and self._t_phys + self.dt_ns <= t_target:
             self._physics_step(self.dt_ns)
         if not self._active():
             self._t_phys = t_target
         elif exact and self._t_phys < t_target:
             self._physics_step(t_target - self._t_phys)
-        del c
 
     def _physics_step(self, dt_ns: int) -> None:
-        t = self._t_phys
-        self._sync_lattice(t)
-        self._update_dynamic(t)
-        self._pin_carried(t, self._dynamic)
+        t, cubes = self._t_phys, self.cubes
+        cubes.sync(t)
+        cubes.update_dynamic(t, self._sweeping)
+        cubes.pin_carried(t, cubes.dynamic)
         self._pin_belt()
         if dt_ns == self.dt_ns:
             self.client.step()
@@ -457,34 +339,29 @@ class BulletConveyor(Task):
             self.client.step_for(dt_ns / NS_PER_S)
         self._t_phys = t + dt_ns
         if self._sweeping:
-            if self._dynamic or self._free:
-                self._check_contacts()
-            if self._free:
-                self._push_hits += self._collect_pushed()
+            if cubes.dynamic or cubes.free:
+                cubes.check_contacts(self.arm.contact)
+            if cubes.free:
+                self._push_hits += cubes.collect_pushed()
             if self._push_decided():
                 # the paddle is past the belt and every cube it met has left: the outcome is
                 # known. The arm's braking to rest (deterministic, unobservable by the task,
                 # over before any next sweep can start) is not integrated.
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = self._sweeping = False
-                self._dynamic_to_static()
+                cubes.dynamic_to_static()
         elif self._arm_moving and self._steps_since_check():
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = False
-        if self._free:
-            self._check_free()
+        if cubes.free:
+            cubes.check_free(self._t_phys, self._sweeping)
 
-    def _lead_correction_ns(self, omega: float) -> int:
-        """Shift of the crossing when the sweep is faster than the belt-scaled one: the face
-        then meets a cube less than ``PUSH_LEAD_M`` upstream of its midpoint place, so the
-        paddle must cross earlier (a negative shift)."""
-        v_belt = self.belt.speed * self.config.space_length_m
-        half_crossing = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / (
-            2 * omega * self.arm.push_radius)
-        return round((half_crossing - scene.PUSH_LEAD_M / v_belt) * NS_PER_S)
+    def _plan_for(self, belt_speed: float) -> SweepPlan:
+        """The sweep plan at ``belt_speed`` (see :class:`bullet_sim.sweep.SweepPlanner`)."""
+        return self._planner.plan(belt_speed, self.config.action_durations_ns[PA])
 
-    def _at_rest(self, plan: _SweepPlan) -> bool:
+    def _at_rest(self, plan: SweepPlan) -> bool:
         return abs(self.arm.rest_offset - plan.rest_offset) < 1e-12
 
     def _steps_since_check(self) -> bool:
@@ -494,176 +371,18 @@ class BulletConveyor(Task):
         y = self.arm.pusher_position()[1] * self.arm.side
         if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + 0.002:
             return False  # it may still meet a cube riding the centreline
-        return not any(f.touched_in == self._push_count for f in self._free.values())
-
-    def _dynamic_to_static(self) -> None:
-        for body in self._dynamic:
-            self.client.change_dynamics(body, -1, mass=0.0)
-        self._dynamic = set()
-
-    def _update_dynamic(self, t_ns: int) -> None:
-        """Riding cubes near C_a are simulated while the arm moves; the others are static
-        bodies (mass 0) placed by the lattice: nothing can touch them, so nothing to solve."""
-        if not self._sweeping and not self._dynamic:
-            return
-        lo, hi = self.config.arm_zone
-        want = set()
-        if self._sweeping:
-            for j, body in self._carried.items():
-                if lo - 1.5 <= self._riding_position(j, t_ns) < hi + 1.0:
-                    want.add(body)
-        if want != self._dynamic:
-            for body in want - self._dynamic:
-                self.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
-            for body in self._dynamic - want:
-                if body in self._carried.values():
-                    self.client.change_dynamics(body, -1, mass=0.0)
-            self._dynamic = want
-
-    def _pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
-        """Place riding cubes (all, or those in ``bodies``) where the lattice puts them."""
-        set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
-        position = self.belt.block_position
-        v = self.belt.speed * self.config.space_length_m
-        z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
-        x0, space = scene.BELT_START_X, self.config.space_length_m
-        offsets = self._offsets
-        for j, body in self._carried.items():
-            if bodies is None or body in bodies:
-                if j in offsets:
-                    dx, orn = offsets[j]
-                    set_pose(body, (x0 + (position(j, t_ns) + dx) * space, 0.0, z), orn)
-                else:
-                    set_pose(body, (x0 + position(j, t_ns) * space, 0.0, z), (0.0, 0.0, 0.0, 1.0))
-                set_velocity(body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
-
-    def _riding_position(self, j: int, t_ns: int) -> float:
-        offset = self._offsets.get(j)
-        return self.belt.block_position(j, t_ns) + (offset[0] if offset else 0.0)
-
-    def _sync_lattice(self, t_ns: int) -> None:
-        """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
-        cfg, belt = self.config, self.belt
-        d = belt.displacement(t_ns)
-        if d < self._sync_until:
-            return  # no cube enters or reaches the end before the belt has moved that far
-        while belt.block_position(self._next_block, t_ns) >= 0.0:
-            j = self._next_block
-            self._next_block += 1
-            if belt.block_position(j, t_ns) >= cfg.belt_length:
-                self._resolve(j, pushed=False)  # entered and left while no step looked
-                continue
-            body = self._pool.pop() if self._pool else self._new_cube()
-            self._generation[body] = self._generation.get(body, 0) + 1
-            self._carried[j] = body  # static until it comes near the moving arm
-        for j in [j for j in self._carried if self._riding_position(j, t_ns) >= cfg.belt_length]:
-            body = self._carried.pop(j)
-            self._offsets.pop(j, None)
-            self._dynamic.discard(body)
-            self._park(body)
-            self._resolve(j, pushed=False)  # into the bin
-        ibd = cfg.inter_block_distance
-        ends = [j * ibd + cfg.belt_length - self._offsets.get(j, (0.0,))[0]
-                for j in self._carried]
-        self._sync_until = min([self._next_block * ibd, *ends])
-
-    def _resolve(self, j: int, pushed: bool) -> None:
-        if j in self._resolved:
-            return
-        self._resolved.add(j)
-        if pushed:
-            self.counters.blocks_pushed += 1
-        else:
-            self.counters.blocks_missed += 1
-
-    def _park(self, body: int) -> None:
-        c = self.client
-        c.change_dynamics(body, -1, mass=0.0)
-        i = self._cubes.index(body)
-        c.set_pose(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
-        c.set_velocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-        self._pool.append(body)
-
-    def _check_contacts(self) -> None:
-        """Release every cube the paddle pressed on in the last step to full dynamics."""
-        for j, body in list(self._carried.items()):
-            if body in self._dynamic:
-                contact = self.arm.contact(body)
-                if contact:
-                    del self._carried[j]
-                    self._offsets.pop(j, None)
-                    self._sync_until = -math.inf
-                    self._dynamic.discard(body)
-                    if contact == FACE:
-                        self._free[body] = _FreeCube(j, touched_in=self._push_count)
-                    else:  # it ran into the paddle's side: bumped, and not pushed this time
-                        self._free[body] = _FreeCube(j, bumped_in=self._push_count)
-                    if contact == FACE:
-                        self._touched.add(body)
-        for body, cube in self._free.items():
-            if (body not in self._touched and cube.bumped_in != self._push_count
-                    and self.arm.contact(body) == FACE):
-                cube.touched_in = self._push_count
-                self._touched.add(body)
-
-    def _off_belt(self, body: int) -> bool:
-        (x, y, z), _ = self.client.get_pose(body)
-        beyond_end = x >= self._x(self.config.belt_length)
-        beside = abs(y) > (scene.BELT_WIDTH + scene.CUBE_SIZE) / 2
-        return beyond_end or beside or z < scene.BELT_TOP_Z - scene.CUBE_SIZE / 2
-
-    def _collect_pushed(self) -> int:
-        """Cubes touched in this push that have left the belt: pushed, rewarded, collected."""
-        hits = 0
-        for body in [b for b, f in self._free.items() if f.touched_in == self._push_count]:
-            if self._off_belt(body):
-                self._resolve(self._free.pop(body).block, pushed=True)
-                self._park(body)
-                hits += 1
-        return hits
-
-    def _check_free(self) -> None:
-        """Free cubes that left the belt without earning a reward are collected as missed."""
-        for body in [b for b, f in self._free.items() if f.touched_in != self._push_count
-                     or not self._sweeping]:
-            if self._off_belt(body):
-                self._resolve(self._free.pop(body).block, pushed=False)
-                self._park(body)
-            elif self._riding_again(body):
-                self._recapture(body)
-
-    def _riding_again(self, body: int) -> bool:
-        """A bumped cube that sits upright on the centre of the belt at belt speed rides it."""
-        c = self.client
-        (x, y, z), orn = c.get_pose(body)
-        (vx, vy, vz), w = c.get_velocity(body)
-        v = self.belt.speed * self.config.space_length_m
-        rest_z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
-        return (abs(vx - v) < RECAPTURE_SPEED_TOL and abs(vy) < RECAPTURE_SPEED_TOL
-                and abs(vz) < RECAPTURE_SPEED_TOL and max(map(abs, w)) < 0.05
-                and abs(z - rest_z) < 5e-4 and abs(y) < 1e-3)
-
-    def _recapture(self, body: int) -> None:
-        """Carry the cube kinematically again, from where it is (offset from its lattice
-        place) and as it is oriented."""
-        cube = self._free.pop(body)
-        (x, _, _), orn = self.client.get_pose(body)
-        lattice = self.belt.block_position(cube.block, self._t_phys)
-        self._offsets[cube.block] = ((x - scene.BELT_START_X) / self.config.space_length_m
-                                     - lattice, tuple(orn))
-        self._carried[cube.block] = body
-        self._sync_until = -math.inf
-        self.client.change_dynamics(body, -1, mass=0.0)
+        return not self.cubes.push_pending()
 
     # -- perception ---------------------------------------------------------------------
     def _look(self, sense_ns: int, signals: dict[str, float]) -> tuple[int, np.ndarray]:
-        self._sync_lattice(sense_ns)
-        self._pin_carried(sense_ns)
+        self.cubes.sync(sense_ns)
+        self.cubes.pin_carried(sense_ns)
         rgb, seg = self.camera.capture()
-        detections = self.camera.detect(seg, self._cubes, self.rng, self.edge_noise_px,
+        detections = self.camera.detect(seg, self.cubes.bodies, self.rng, self.edge_noise_px,
                                         self.miss_probability)
         space = self.config.space_length_m
-        positions = [((d.body, self._generation[d.body]), (d.x - scene.BELT_START_X) / space)
+        generation = self.cubes.generation
+        positions = [((d.body, generation[d.body]), (d.x - scene.BELT_START_X) / space)
                      for d in detections]
         self.last_detections = [(body, x) for (body, _), x in positions]
         lo, hi = self.config.camera_zone
@@ -673,3 +392,19 @@ class BulletConveyor(Task):
             signals["belt_innovation"] = innovation
             signals["belt_updated"] = 1.0
         return seen, rgb
+
+    # -- the ledger under the names tests/test_bullet_world.py reaches for -----------
+    @property
+    def _carried(self) -> dict[int, int]:
+        return self.cubes.carried
+
+    @property
+    def _free(self) -> dict[int, FreeCube]:
+        return self.cubes.free
+
+    @property
+    def _offsets(self) -> dict[int, tuple[float, tuple[float, ...]]]:
+        return self.cubes.offsets
+
+    def _pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
+        self.cubes.pin_carried(t_ns, bodies)
