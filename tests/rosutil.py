@@ -1,5 +1,11 @@
 """Helpers for tests against a real ROS 1 master: a private rosmaster on a free port, node
 processes with captured logs, and waiting on conditions with deadlines (never fixed sleeps).
+
+Every child (rosmaster, nodes, ``rosbag record``, ``rostopic``, ``rosservice``) starts in a
+session and process group of its own, and is stopped by signalling the whole group: SIGINT,
+then SIGTERM, then SIGKILL, each with a bounded wait for *every* member of the group to go
+(``rosbag record`` is a Python wrapper around a C++ ``record`` child, for one). The
+``ros_master`` fixture lives in ``conftest.py``; tests get it without importing it.
 """
 
 from __future__ import annotations
@@ -10,6 +16,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -58,6 +65,64 @@ def _interruptible() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+# stop_group's signals, each followed by a bounded wait for the group to be gone
+STOP_SEQUENCE = ((signal.SIGINT, 5.0), (signal.SIGTERM, 5.0), (signal.SIGKILL, 10.0))
+KILL_SEQUENCE = ((signal.SIGKILL, 10.0),)  # a crash: no SIGINT or SIGTERM first
+
+
+def popen_group(args: Sequence[str], **kwargs) -> subprocess.Popen:
+    """``Popen`` in a new session (its pid is the group id), SIGINT at its default."""
+    return subprocess.Popen(list(args), start_new_session=True, preexec_fn=_interruptible,
+                            **kwargs)
+
+
+def group_members(pgid: int) -> list[int]:
+    """Live (not zombie) processes in process group ``pgid``, from /proc."""
+    out = []
+    for entry in os.scandir("/proc"):
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = Path(entry.path, "stat").read_text()
+        except OSError:
+            continue
+        # "pid (comm) state ppid pgrp ...": comm may hold spaces or parentheses
+        fields = stat[stat.rindex(")") + 2:].split()
+        if fields[0] != "Z" and int(fields[2]) == pgid:
+            out.append(int(entry.name))
+    return out
+
+
+def signal_group(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except ProcessLookupError:
+        pass
+
+
+def stop_group(p: subprocess.Popen,
+               sequence: Sequence[tuple[int, float]] = STOP_SEQUENCE) -> None:
+    """Stop ``p``'s whole process group: SIGINT, SIGTERM, SIGKILL, each followed by a bounded
+    wait until no member is left (the leader reaped, no grandchild alive). Raises if one
+    survives the last signal."""
+    pgid = p.pid  # start_new_session: the leader's pid is the group's id
+    for sig, wait_s in sequence:
+        p.poll()  # reap the leader if it has exited, so it is not counted
+        if not group_members(pgid):
+            break
+        signal_group(pgid, sig)
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline:
+            p.poll()
+            if not group_members(pgid):
+                break
+            time.sleep(0.02)
+    p.poll()
+    left = group_members(pgid)
+    if left:
+        raise AssertionError(f"process group {pgid} ({p.args!r}) outlived its stop: {left}")
+
+
 class Proc:
     """A child process whose stdout and stderr go to files the test can search."""
 
@@ -67,9 +132,7 @@ class Proc:
         self.err_path = logdir / f"{name}.err"
         self._out = open(self.out_path, "w")
         self._err = open(self.err_path, "w")
-        self.p = subprocess.Popen(list(args), env=env, stdout=self._out, stderr=self._err,
-                                  cwd=REPO, start_new_session=True,
-                                  preexec_fn=_interruptible)
+        self.p = popen_group(args, env=env, stdout=self._out, stderr=self._err, cwd=REPO)
 
     @property
     def stdout(self) -> str:
@@ -96,23 +159,20 @@ class Proc:
                                  f"{self.stderr[-3000:]}") from None
 
     def interrupt(self) -> None:
+        """SIGINT to the whole group, as Ctrl-C in a terminal sends it."""
         if self.p.poll() is None:
-            self.p.send_signal(signal.SIGINT)
+            signal_group(self.p.pid, signal.SIGINT)
 
     def kill(self) -> None:
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(10)
+        """SIGKILL to the whole group (a crash: no goodbye), and wait until it is gone."""
+        stop_group(self.p, KILL_SEQUENCE)
 
     def close(self) -> None:
-        if self.p.poll() is None:
-            self.p.terminate()
-            try:
-                self.p.wait(10)
-            except subprocess.TimeoutExpired:
-                self.kill()
-        self._out.close()
-        self._err.close()
+        try:
+            stop_group(self.p)
+        finally:
+            self._out.close()
+            self._err.close()
 
 
 class RosMaster:
@@ -128,13 +188,14 @@ class RosMaster:
                     "PYTHONUNBUFFERED": "1"}
         self.env.pop("ROS_HOSTNAME", None)
         self.proc: subprocess.Popen | None = None
+        self._masters: list[subprocess.Popen] = []  # every start, restarts included
         self.procs: list[Proc] = []
         self._n = 0
 
     def start(self) -> None:
-        self.proc = subprocess.Popen(
-            ["rosmaster", "--core", "-p", str(self.port)], env=self.env,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        self.proc = popen_group(["rosmaster", "--core", "-p", str(self.port)], env=self.env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self._masters.append(self.proc)
         wait_for(self.online, 20.0, f"rosmaster on port {self.port}", poll_s=0.05)
 
     def online(self) -> bool:
@@ -148,21 +209,23 @@ class RosMaster:
 
     def kill(self) -> None:
         """Kill the master as a crash would (SIGKILL), and wait until it is gone."""
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
+        if self.proc is not None:
+            stop_group(self.proc, KILL_SEQUENCE)
         wait_for(lambda: not self.online(), 10.0, "the master to go away")
 
     def stop(self) -> None:
-        for p in self.procs:
-            p.close()
-        if self.proc is not None and self.proc.poll() is None:
-            self.proc.terminate()
+        """Stop every spawned process group, then the master's; raise if any survived."""
+        failures = []
+        for p in [*self.procs, *self._masters]:
             try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
+                if isinstance(p, Proc):
+                    p.close()
+                else:
+                    stop_group(p)
+            except AssertionError as e:
+                failures.append(str(e))
+        if failures:
+            raise AssertionError("\n".join(failures))
 
     def spawn(self, args: Sequence[str], name: str | None = None) -> Proc:
         self._n += 1
@@ -175,8 +238,18 @@ class RosMaster:
 
     def run(self, args: Sequence[str], timeout_s: float = 60.0,
             python: str | None = None) -> subprocess.CompletedProcess:
-        return subprocess.run(list(args), env=self.env, capture_output=True, text=True,
-                              timeout=timeout_s, cwd=REPO)
+        """Run a short command (``rostopic pub -1``, ``rosservice call``) in a group of its
+        own until it exits; then whatever it left in its group is stopped too (on timeout
+        before the error). Output goes to files, so a leftover holding it cannot block."""
+        with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+            p = popen_group(args, env=self.env, stdout=out, stderr=err, cwd=REPO)
+            try:
+                p.wait(timeout_s)
+            finally:
+                stop_group(p)  # nothing it started may outlive it
+            out.seek(0)
+            err.seek(0)
+            return subprocess.CompletedProcess(p.args, p.returncode, out.read(), err.read())
 
     def system_state(self) -> tuple[list, list, list]:
         import xmlrpc.client
@@ -208,15 +281,3 @@ class RosMaster:
     def publishers(self, topic: str) -> list[str]:
         return next((nodes for t, nodes in self.system_state()[0] if t == topic), [])
 
-
-@pytest.fixture
-def ros_master(tmp_path: Path):
-    """A private rosmaster for one test, stopped (with every node it spawned) afterwards."""
-    if not ros_available():
-        pytest.skip("ROS 1 (Debian ros-core, python3-rospy) is not installed")
-    master = RosMaster(tmp_path)
-    master.start()
-    try:
-        yield master
-    finally:
-        master.stop()

@@ -7,13 +7,12 @@ import re
 
 import numpy as np
 import pytest
-from rosutil import requires_ros, ros_master, wait_for
+from rosutil import requires_ros, wait_for
 
 from recording import topics as T
 from recording.bag import read_run
 
 pytestmark = [pytest.mark.ros, requires_ros]
-_ = ros_master
 
 
 def last_json(text: str) -> dict:

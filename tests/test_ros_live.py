@@ -11,14 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosutil import DEBIAN_PYTHON, PYTHON, RosMaster, requires_ros, ros_master, wait_for
+from rosutil import DEBIAN_PYTHON, PYTHON, RosMaster, requires_ros, wait_for
 
 from habitbench.metrics import summarize
 from recording import topics as T
 from recording.bag import RunRecord, read_run
 
 pytestmark = [pytest.mark.ros, requires_ros]
-_ = ros_master  # the fixture, imported for pytest
 
 SUMMARY_KEYS = ("decisions", "cumulative_reward", "slope_last15", "sim_time_s",
                 "deciding_time_s", "planning_time_s", "expert_share", "blocks_pushed",
