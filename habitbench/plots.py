@@ -16,7 +16,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from habitbench.analysis import SLOPE_EVERY, RunResult, mean_curve  # noqa: E402
+from habitbench.analysis.runs import SLOPE_EVERY, RunResult  # noqa: E402
+from habitbench.analysis.stats import mean_curve  # noqa: E402
 
 RC = {
     "figure.dpi": 100, "savefig.dpi": 100, "font.family": "DejaVu Sans", "font.size": 9,

@@ -12,15 +12,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from decision.experts.flexible import FlexibleParams
-from habitbench.analysis import (
-    ALIKE_MARGIN,
-    Finding,
-    RunResult,
-    describe,
-    evaluate_findings,
-    group_by,
-    metric,
-)
+from habitbench.analysis.findings import ALIKE_MARGIN, Finding, evaluate_findings
+from habitbench.analysis.runs import RunResult, group_by, metric
+from habitbench.analysis.stats import describe
 from habitbench.plots import LABELS
 
 #: columns of the per-group tables: (summary key, header)

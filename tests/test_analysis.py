@@ -9,18 +9,9 @@ import numpy as np
 import pytest
 
 from habitbench import plots
-from habitbench.analysis import (
-    RunResult,
-    alike,
-    describe,
-    evaluate_findings,
-    find_bags,
-    greater,
-    mean_curve,
-    more_spread,
-    read_record,
-    read_records,
-)
+from habitbench.analysis.findings import evaluate_findings
+from habitbench.analysis.runs import RunResult, find_bags, read_record, read_records
+from habitbench.analysis.stats import alike, describe, greater, mean_curve, more_spread
 from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
 from habitbench.runner import RunSpec, run
 

@@ -1,0 +1,127 @@
+"""Reading runs: a set of ROS 1 bags into per-run summaries (:class:`RunResult`).
+
+A bag written by the headless runner and a bag recorded live with ``rosbag record`` over the
+ROS bridge carry the same topics, so they read the same way. :func:`read_record`
+computes a run's metrics from its bag: :func:`recording.bag.read_run`, then
+:func:`habitbench.metrics.summarize` on the recorded rewards, experts and latencies, plus the
+curves the figures need.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from habitbench.metrics import slope_over_time, summarize
+from recording import topics as T
+from recording.bag import BagError, read_run
+
+BAG_SUFFIX = ".bag"
+SLOPE_EVERY = 70  # decisions per window of Fig. 4b, as in the paper
+
+#: metrics tabulated in reports (key, label)
+METRICS: tuple[tuple[str, str], ...] = (
+    ("slope_last15", "slope_last15"),
+    ("slope_before_shift", "slope_before_shift"),
+    ("loss_at_shift", "loss_at_shift"),
+    ("cumulative_reward", "CR"),
+    ("blocks_pushed", "blocks pushed"),
+    ("deciding_share", "deciding share"),
+)
+
+#: what the analysis reads of a bag (actions and belt speed it does not need)
+ANALYSED_TOPICS = (T.REWARD, T.EXPERT, T.LATENCY, T.BLOCKS, T.EXPERT_COST)
+
+
+@dataclass
+class RunResult:
+    """One run, as read back from its bag."""
+
+    path: str
+    spec: dict[str, Any]
+    summary: dict[str, Any]
+    cumulative: np.ndarray  # CR after each decision
+    slopes: np.ndarray  # CR slope in consecutive windows of SLOPE_EVERY decisions
+
+    @property
+    def controller(self) -> str:
+        return str(self.spec.get("controller", "?"))
+
+    @property
+    def case(self) -> str:
+        return str(self.spec.get("case", "?"))
+
+
+def find_bags(paths: Iterable[str | Path]) -> list[Path]:
+    """Every ``.bag`` file given or found (recursively) under the given directories, sorted."""
+    found: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found.extend(sorted(p.rglob(f"*{BAG_SUFFIX}")))
+        else:
+            found.append(p)
+    return found
+
+
+def read_record(path: str | Path) -> RunResult:
+    """Read a run's bag (a ``.bag`` file or a run directory holding ``run.bag``).
+
+    Raises:
+        BagError: the bag is missing, truncated, corrupt, or not a habitbench run.
+    """
+    path = Path(path)
+    bag = path / "run.bag" if path.is_dir() else path
+    rec = read_run(bag, topics=ANALYSED_TOPICS)
+    spec = dict(rec.info.get("spec", {}))
+    n = rec.decisions
+    shift = spec.get("shift_decision") if spec.get("case") == "speed-shift" else None
+    if rec.clock_ns.size:
+        sim_time_s = float(rec.clock_ns.max()) * 1e-9
+    else:
+        sim_time_s = float(rec.decision_times_ns.max()) * 1e-9 if n else 0.0
+    planning = 0.0
+    if "mb" in rec.cost_roles and n:
+        costs = rec.expert_cost[:, rec.cost_roles.index("mb")]
+        planning = float(costs[costs >= 0].sum())
+    blocks = (int(rec.blocks[-1, 0]), int(rec.blocks[-1, 1])) if n else None
+    summary = summarize(rec.rewards, rec.experts, rec.latencies, sim_time_s, blocks,
+                        shift, planning)
+    _, slopes = slope_over_time(rec.rewards, SLOPE_EVERY)
+    return RunResult(str(bag), spec, summary, np.cumsum(rec.rewards), slopes)
+
+
+def read_records(paths: Iterable[str | Path]) -> tuple[list[RunResult], list[str]]:
+    """Read many bags; unreadable ones become warnings (``path: reason``), never a crash."""
+    results: list[RunResult] = []
+    warnings: list[str] = []
+    for bag in find_bags(paths):
+        try:
+            results.append(read_record(bag))
+        except BagError as exc:
+            warnings.append(str(exc))
+    return results, warnings
+
+
+def metric(results: Iterable[RunResult], key: str) -> list[float]:
+    """The values of summary ``key`` over ``results`` (NaN where a run lacks it)."""
+    return [float(r.summary.get(key, math.nan)) for r in results]
+
+
+def group_by(results: Iterable[RunResult], key: Any) -> dict[Any, list[RunResult]]:
+    """Results grouped by ``key(result)``, groups and members in first-seen order."""
+    out: dict[Any, list[RunResult]] = {}
+    for r in results:
+        out.setdefault(key(r), []).append(r)
+    return out
+
+
+def spec_label(r: RunResult) -> tuple[str, str, str]:
+    """(controller, case, parameters) of a run, from the spec in its bag."""
+    sets = r.spec.get("sets", {}) or {}
+    params = ",".join(f"{k}={v}" for k, v in sorted(sets.items()))
+    return r.controller, r.case, params
