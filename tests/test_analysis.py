@@ -12,8 +12,10 @@ from habitbench import plots
 from habitbench.analysis.findings import evaluate_findings
 from habitbench.analysis.runs import RunResult, find_bags, read_record, read_records
 from habitbench.analysis.stats import alike, describe, greater, mean_curve, more_spread
+from habitbench.commands.compare import comparison_row
 from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
 from habitbench.runner import RunSpec, run
+from recording.bag import read_run
 
 
 def fake(controller: str, case: str, **summary: float) -> RunResult:
@@ -111,6 +113,25 @@ def test_metrics_from_the_bag_equal_the_runners_summary(shift_run):
         assert rec.summary[key] == pytest.approx(summary[key]), key
     assert rec.controller == "random" and rec.case == "speed-shift"
     assert len(rec.cumulative) == 160 and len(rec.slopes) == 160 // 70
+
+
+def test_comparison_columns_are_the_runs_metrics_from_the_bag(shift_run):
+    rec = read_record(shift_run)
+    bag = read_run(shift_run / "run.bag")
+    post = float(bag.rewards[80:80 + 250].mean())  # the shift is at 80, the run ends at 160
+    assert rec.summary["post_shift_250"] == post
+    row = comparison_row(rec)
+    assert row == {"slope_last15": rec.summary["slope_last15"],
+                   "deciding_share": rec.summary["deciding_share"],
+                   "planning_s": rec.summary["planning_time_s"],
+                   "mb_share": float(np.mean([e == "mb" for e in bag.experts])),
+                   "post_shift_250": post, "loss_at_shift": rec.summary["loss_at_shift"]}
+    regular = RunResult("r.bag", {"case": "regular"}, {
+        "slope_last15": 0.1, "deciding_share": 0.0, "planning_time_s": 0.0,
+        "expert_share": {"mf": 1.0}}, np.zeros(1), np.zeros(0))
+    row = comparison_row(regular)
+    assert row["mb_share"] == 0.0
+    assert math.isnan(row["post_shift_250"]) and math.isnan(row["loss_at_shift"])
 
 
 def test_unreadable_bags_are_warnings_naming_the_file(shift_run, tmp_path):

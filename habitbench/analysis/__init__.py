@@ -14,6 +14,7 @@ from habitbench.analysis.runs import (
     ANALYSED_TOPICS,
     BAG_SUFFIX,
     METRICS,
+    POST_SHIFT_WINDOW,
     SLOPE_EVERY,
     RunResult,
     find_bags,
@@ -38,7 +39,7 @@ from habitbench.analysis.stats import (
 
 __all__ = [
     "ALIKE_MARGIN", "ALPHA_LEVEL", "ANALYSED_TOPICS", "BAG_SUFFIX", "METRICS",
-    "SLOPE_EVERY", "Claim", "Description", "Finding", "RunResult",
+    "POST_SHIFT_WINDOW", "SLOPE_EVERY", "Claim", "Description", "Finding", "RunResult",
     "alike", "describe", "evaluate_findings", "find_bags", "greater", "group_by",
     "mean_below", "mean_curve", "mean_positive", "metric", "more_spread", "read_record",
     "read_records", "spec_label",

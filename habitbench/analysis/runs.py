@@ -1,10 +1,12 @@
 """Reading runs: a set of ROS 1 bags into per-run summaries (:class:`RunResult`).
 
 A bag written by the headless runner and a bag recorded live with ``rosbag record`` over the
-ROS bridge carry the same topics, so they read the same way. :func:`read_record`
-computes a run's metrics from its bag: :func:`recording.bag.read_run`, then
+ROS bridge carry the same topics, so they read the same way. :func:`read_record` is the one
+place a run's metrics are computed from a bag: :func:`recording.bag.read_run`, then
 :func:`habitbench.metrics.summarize` on the recorded rewards, experts and latencies, plus the
-curves the figures need.
+comparison's ``post_shift_250`` and the curves the figures need. ``habitbench analyze``,
+``compare``, ``paper`` (through :func:`habitbench.parallel.complete_job`) and ``sweep`` all
+use it.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from recording.bag import BagError, read_run
 
 BAG_SUFFIX = ".bag"
 SLOPE_EVERY = 70  # decisions per window of Fig. 4b, as in the paper
+POST_SHIFT_WINDOW = 250  # decisions from the shift on averaged in ``post_shift_250``
 
 #: metrics tabulated in reports (key, label)
 METRICS: tuple[tuple[str, str], ...] = (
@@ -69,7 +72,11 @@ def find_bags(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def read_record(path: str | Path) -> RunResult:
-    """Read a run's bag (a ``.bag`` file or a run directory holding ``run.bag``).
+    """A run's metrics, from its bag (a ``.bag`` file or a run directory holding ``run.bag``).
+
+    ``summary`` holds the fields of :func:`habitbench.metrics.summarize` and, when the run
+    has a speed shift within it, ``post_shift_250``: the mean reward per decision over the
+    :data:`POST_SHIFT_WINDOW` decisions from the shift on.
 
     Raises:
         BagError: the bag is missing, truncated, corrupt, or not a habitbench run.
@@ -91,6 +98,8 @@ def read_record(path: str | Path) -> RunResult:
     blocks = (int(rec.blocks[-1, 0]), int(rec.blocks[-1, 1])) if n else None
     summary = summarize(rec.rewards, rec.experts, rec.latencies, sim_time_s, blocks,
                         shift, planning)
+    if "loss_at_shift" in summary:  # the shift lies within the run
+        summary["post_shift_250"] = float(rec.rewards[shift:shift + POST_SHIFT_WINDOW].mean())
     _, slopes = slope_over_time(rec.rewards, SLOPE_EVERY)
     return RunResult(str(bag), spec, summary, np.cumsum(rec.rewards), slopes)
 

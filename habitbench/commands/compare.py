@@ -2,8 +2,8 @@
 
 Runs go through :func:`habitbench.parallel.run_many` (finished runs are skipped, so an
 interrupted comparison resumes) into ``OUT/runs/<case>/<controller>/seed<k>/``. The table is
-computed from the bags alone (:func:`recording.bag.read_run` + :mod:`habitbench.metrics`),
-so bags recorded live with ``rosbag record`` compare the same way.
+computed from the bags alone (the runs' metrics as :func:`habitbench.analysis.runs.read_record`
+computes them), so bags recorded live with ``rosbag record`` compare the same way.
 
 Columns, mean ± sd over seeds:
 
@@ -26,7 +26,7 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,7 +34,9 @@ from habitbench.commands.common import add_world_options, positive_int
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
 
-POST_SHIFT_WINDOW = 250
+if TYPE_CHECKING:
+    from habitbench.analysis.runs import RunResult
+
 METRICS = ("slope_last15", "post_shift_250", "loss_at_shift", "deciding_share", "planning_s",
            "mb_share")
 
@@ -98,33 +100,18 @@ def run_dir(out: Path, case: str, controller: str, seed: int) -> Path:
     return out / "runs" / case / controller.replace(":", "_") / f"seed{seed}"
 
 
-def bag_metrics(bag: Path) -> dict[str, float]:
-    """The comparison's per-run metrics, from the bag alone."""
-    from habitbench.metrics import summarize
-    from recording.bag import read_run
-
-    rec = read_run(bag)
-    spec = rec.info.get("spec", {})
-    n = rec.decisions
-    shift = spec.get("shift_decision") if spec.get("case") == "speed-shift" else None
-    planning = 0.0
-    if "mb" in rec.cost_roles:
-        col = rec.expert_cost[:, rec.cost_roles.index("mb")]
-        planning = float(col[col >= 0].sum())
-    sim_s = float(rec.clock_ns[-1]) * 1e-9 if len(rec.clock_ns) else 0.0
-    s = summarize(rec.rewards, rec.experts, rec.latencies, sim_s, None, shift, planning)
-    out = {
+def comparison_row(result: RunResult) -> dict[str, float]:
+    """The comparison's columns of one run, picked from its metrics (NaN where they do not
+    apply: no shift within the run)."""
+    s = result.summary
+    return {
         "slope_last15": s["slope_last15"],
         "deciding_share": s["deciding_share"],
-        "planning_s": planning,
-        "mb_share": float(np.mean([e == "mb" for e in rec.experts])) if n else 0.0,
-        "post_shift_250": math.nan,
-        "loss_at_shift": math.nan,
+        "planning_s": s["planning_time_s"],
+        "mb_share": float(s["expert_share"].get("mb", 0.0)),
+        "post_shift_250": s.get("post_shift_250", math.nan),
+        "loss_at_shift": s.get("loss_at_shift", math.nan),
     }
-    if shift is not None and "loss_at_shift" in s:
-        out["loss_at_shift"] = s["loss_at_shift"]
-        out["post_shift_250"] = float(rec.rewards[shift:shift + POST_SHIFT_WINDOW].mean())
-    return out
 
 
 def _mean_sd(values: list[float]) -> tuple[float, float]:
@@ -275,12 +262,12 @@ def main(args: argparse.Namespace) -> int:
     outcomes = run_many(specs, args.jobs, progress, executor=args.executor, desc="compare")
     rows: dict[tuple[str, str], list[dict[str, float]]] = {}
     failed = []
-    for (spec, d), outcome in zip(specs, outcomes, strict=True):
+    for (spec, _), outcome in zip(specs, outcomes, strict=True):
         if not outcome.ok:
             failed.append(f"{spec.case}/{spec.controller}/seed{spec.seed}: "
                           f"{outcome.error or 'failed'}")
             continue
-        rows.setdefault((spec.case, spec.controller), []).append(bag_metrics(d / "run.bag"))
+        rows.setdefault((spec.case, spec.controller), []).append(comparison_row(outcome.result))
     table = tabulate(rows)
     verdict = check_bar(table)
     command = "habitbench " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("habitbench") \
