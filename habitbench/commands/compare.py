@@ -2,8 +2,8 @@
 
 Runs go through :func:`habitbench.parallel.run_many` (finished runs are skipped, so an
 interrupted comparison resumes) into ``OUT/runs/<case>/<controller>/seed<k>/``. The table is
-computed from the bags alone (:func:`recording.read_run` + :mod:`habitbench.metrics`),
-so bags recorded live with ``rosbag record`` compare the same way.
+computed from the bags alone (the runs' metrics as :func:`habitbench.analysis.runs.read_record`
+computes them), so bags recorded live with ``rosbag record`` compare the same way.
 
 Columns, mean ± sd over seeds:
 
@@ -23,20 +23,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from habitbench.commands.common import add_world_options, positive_int
+from habitbench.comparison import METRICS, check_bar, comparison_row, figure, markdown, tabulate
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
-
-POST_SHIFT_WINDOW = 250
-METRICS = ("slope_last15", "post_shift_250", "loss_at_shift", "deciding_share", "planning_s",
-           "mb_share")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -98,144 +91,6 @@ def run_dir(out: Path, case: str, controller: str, seed: int) -> Path:
     return out / "runs" / case / controller.replace(":", "_") / f"seed{seed}"
 
 
-def bag_metrics(bag: Path) -> dict[str, float]:
-    """The comparison's per-run metrics, from the bag alone."""
-    from habitbench.episode import shift_of
-    from habitbench.metrics import summarize
-    from recording import read_run
-
-    rec = read_run(bag)
-    spec = rec.info.get("spec", {})
-    n = rec.decisions
-    shift = shift_of(spec)
-    planning = 0.0
-    if "mb" in rec.cost_roles:
-        col = rec.expert_cost[:, rec.cost_roles.index("mb")]
-        planning = float(col[col >= 0].sum())
-    sim_s = float(rec.clock_ns[-1]) * 1e-9 if len(rec.clock_ns) else 0.0
-    s = summarize(rec.rewards, rec.experts, rec.latencies, sim_s, None, shift, planning)
-    out = {
-        "slope_last15": s["slope_last15"],
-        "deciding_share": s["deciding_share"],
-        "planning_s": planning,
-        "mb_share": float(np.mean([e == "mb" for e in rec.experts])) if n else 0.0,
-        "post_shift_250": math.nan,
-        "loss_at_shift": math.nan,
-    }
-    if shift is not None and "loss_at_shift" in s:
-        out["loss_at_shift"] = s["loss_at_shift"]
-        out["post_shift_250"] = float(rec.rewards[shift:shift + POST_SHIFT_WINDOW].mean())
-    return out
-
-
-def _mean_sd(values: list[float]) -> tuple[float, float]:
-    arr = np.array([v for v in values if not math.isnan(v)], dtype=float)
-    if arr.size == 0:
-        return math.nan, math.nan
-    return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0
-
-
-def tabulate(rows: dict[tuple[str, str], list[dict[str, float]]]) -> dict[str, Any]:
-    """Mean and sd of every metric per (case, controller)."""
-    table: dict[str, Any] = {}
-    for (case, ctrl), runs in rows.items():
-        entry = {"runs": len(runs)}
-        for m in METRICS:
-            mean, sd = _mean_sd([r[m] for r in runs])
-            entry[m] = mean
-            entry[m + "_sd"] = sd
-        table.setdefault(case, {})[ctrl] = entry
-    return table
-
-
-def check_bar(table: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The issue's bar for every controller, against the single experts mf and mb."""
-    reg, shift = table.get("regular", {}), table.get("speed-shift", {})
-    verdict: dict[str, dict[str, Any]] = {}
-    controllers = sorted({c for case in table.values() for c in case})
-    for c in controllers:
-        v: dict[str, Any] = {}
-        if "mf" in reg and "mb" in reg and c in reg:
-            best = max(reg["mf"]["slope_last15"], reg["mb"]["slope_last15"])
-            v["regular_vs_best"] = reg[c]["slope_last15"] / best
-        if "mb" in shift and c in shift:
-            v["post_shift_vs_mb"] = shift[c]["post_shift_250"] / shift["mb"]["post_shift_250"]
-        ratios = [table[k][c]["planning_s"] / table[k]["mb"]["planning_s"]
-                  for k in table if c in table[k] and "mb" in table[k]
-                  and table[k]["mb"]["planning_s"] > 0]
-        if ratios:
-            v["planning_vs_mb"] = max(ratios)
-        if len(v) == 3:
-            v["meets_bar"] = bool(v["regular_vs_best"] >= 0.95 and v["post_shift_vs_mb"] >= 0.95
-                                  and v["planning_vs_mb"] <= 0.5)
-        verdict[c] = v
-    return verdict
-
-
-def _fmt(mean: float, sd: float, digits: int = 3) -> str:
-    if math.isnan(mean):
-        return "–"
-    return f"{mean:.{digits}f} ± {sd:.{digits}f}"
-
-
-def markdown(table: dict[str, Any], verdict: dict[str, dict[str, Any]], command: str) -> str:
-    lines = [f"Command: `{command}`", ""]
-    for case, ctrls in table.items():
-        lines += [f"### {case}", "",
-                  "| controller | runs | slope_last15 | post_shift_250 | loss_at_shift | "
-                  "deciding_share (%) | planning_s | mb_share |",
-                  "|---|---|---|---|---|---|---|---|"]
-        for c, e in ctrls.items():
-            lines.append(
-                f"| {c} | {e['runs']} | {_fmt(e['slope_last15'], e['slope_last15_sd'])} | "
-                f"{_fmt(e['post_shift_250'], e['post_shift_250_sd'])} | "
-                f"{_fmt(e['loss_at_shift'], e['loss_at_shift_sd'])} | "
-                f"{_fmt(100 * e['deciding_share'], 100 * e['deciding_share_sd'], 4)} | "
-                f"{_fmt(e['planning_s'], e['planning_s_sd'])} | "
-                f"{_fmt(e['mb_share'], e['mb_share_sd'], 2)} |")
-        lines.append("")
-    if any("meets_bar" in v for v in verdict.values()):
-        lines += ["### The bar", "",
-                  "regular slope_last15 ≥ 95 % of the best single expert's; speed-shift "
-                  "post_shift_250 ≥ 95 % of MB's; planning_s ≤ 50 % of MB's in every case.", "",
-                  "| controller | regular / best | post-shift / MB | planning / MB | meets |",
-                  "|---|---|---|---|---|"]
-        for c, v in verdict.items():
-            if "meets_bar" in v:
-                lines.append(f"| {c} | {v['regular_vs_best']:.2f} | {v['post_shift_vs_mb']:.2f}"
-                             f" | {v['planning_vs_mb']:.2f} | "
-                             f"{'yes' if v['meets_bar'] else 'no'} |")
-        lines.append("")
-    return "\n".join(lines)
-
-
-def figure(table: dict[str, Any], path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = [(case, "slope_last15") for case in table]
-    if "speed-shift" in table:
-        panels.append(("speed-shift", "post_shift_250"))
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False)
-    for ax, (case, metric) in zip(axes[0], panels, strict=True):
-        for c, e in table[case].items():
-            ax.errorbar(e["planning_s"], e[metric], xerr=e["planning_s_sd"],
-                        yerr=e[metric + "_sd"], fmt="o", capsize=3, label=c)
-            ax.annotate(c, (e["planning_s"], e[metric]), textcoords="offset points",
-                        xytext=(4, 4), fontsize=8)
-        ax.set_xlabel("total planning time (sim s, MB latencies)")
-        ax.set_ylabel(metric.replace("_", " ") + " (reward / decision)")
-        ax.set_title(f"{case}: {metric}")
-        ax.grid(alpha=0.3)
-    axes[0][-1].legend(fontsize=7, loc="best")
-    fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def main(args: argparse.Namespace) -> int:
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
@@ -272,12 +127,12 @@ def main(args: argparse.Namespace) -> int:
     outcomes = run_many(specs, args.jobs, progress, executor=args.executor, desc="compare")
     rows: dict[tuple[str, str], list[dict[str, float]]] = {}
     failed = []
-    for (spec, d), outcome in zip(specs, outcomes, strict=True):
+    for (spec, _), outcome in zip(specs, outcomes, strict=True):
         if not outcome.ok:
             failed.append(f"{spec.case}/{spec.controller}/seed{spec.seed}: "
                           f"{outcome.error or 'failed'}")
             continue
-        rows.setdefault((spec.case, spec.controller), []).append(bag_metrics(d / "run.bag"))
+        rows.setdefault((spec.case, spec.controller), []).append(comparison_row(outcome.result))
     table = tabulate(rows)
     verdict = check_bar(table)
     command = "habitbench " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("habitbench") \
