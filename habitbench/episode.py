@@ -180,18 +180,27 @@ class Agent:
             self.layer.end_trial()
 
 
+def config_of(spec: Mapping[str, Any]) -> Any:
+    """The task config a recorded run used, rebuilt from the spec its bag holds (task, case
+    and ``task.*`` settings) exactly as the run built it, so an analysis reads the run's
+    settings the run's way (never a parse of its own)."""
+    plugin = get_task(str(spec.get("task", "conveyor")))
+    case = str(spec.get("case", next(iter(plugin.cases))))
+    settings = {k.split(".", 1)[1]: v for k, v in dict(spec.get("sets") or {}).items()
+                if k.startswith("task.")}
+    return build_config(plugin, case, settings)
+
+
 def shift_of(spec: Mapping[str, Any]) -> int | None:
     """The decision of a recorded run's first scheduled change ("the shift"), from the spec
-    its bag holds (task, case and ``task.*`` settings), or None when its case changes
-    nothing. Bags written before the cases moved into the tasks carry ``shift_decision``."""
+    its bag holds, or None when its case changes nothing. Bags written before the cases
+    moved into the tasks carry ``shift_decision``."""
     if "shift_decision" in spec:  # a bag of habitbench 0.1.0 before the task plugins
         return int(spec["shift_decision"]) if spec.get("case") == "speed-shift" else None
     try:
         plugin = get_task(str(spec.get("task", "conveyor")))
-        case = str(spec.get("case", next(iter(plugin.cases))))
-        settings = {k.split(".", 1)[1]: v for k, v in dict(spec.get("sets") or {}).items()
-                    if k.startswith("task.")}
-        changes = get_case(plugin, case).schedule(build_config(plugin, case, settings))
+        case = get_case(plugin, str(spec.get("case", next(iter(plugin.cases)))))
+        changes = case.schedule(config_of(spec))
     except ConfigError:
         return None
     return min(c.decision for c in changes) if changes else None

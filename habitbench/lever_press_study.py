@@ -20,6 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     from pathlib import Path
 
     from habitbench.config import parse_assignments
+    from habitbench.episode import config_of
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
     from recording import read_run
@@ -35,7 +36,6 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     out = Path(args.out)
     sets = parse_assignments(args.sets)
-    ends = str(sets.get("task.empty_magazine_ends_trial", "true")).lower() in ("1", "true")
     jobs = [(RunSpec(controller=args.controller, task="lever-press", case=case, seed=s,
                      sets=sets), out / case / f"seed{s}")
             for case in CASES for s in range(args.seeds)]
@@ -50,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
         tables = []
         for s in range(args.seeds):
             rec = read_run(out / case / f"seed{s}" / "run.bag")
-            tables.append(trial_table(rec.actions, rec.experts, ends))
+            rule = config_of(rec.info.get("spec", {})).empty_magazine_ends_trial
+            tables.append(trial_table(rec.actions, rec.experts, rule))
         report[case] = devaluation_report(tables, case_params["devaluation_trial"])
         n = min(t.trials for t in tables)
         curves[case] = (np.array([t.first_action[:n] == PL for t in tables]).mean(0),

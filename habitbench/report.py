@@ -112,7 +112,7 @@ def differing_parameters(protocol: object) -> list[str]:
         lines.append(f"| decisions | {protocol.decisions} | 2500 | --quick smoke protocol |")
     lines.append("| action durations, zones | DN/LC 98.48 ms, PA 106.06 ms; C_c [1.5, 2.5), "
                  "C_a [5.5, 6.5) | not given | chosen so the paper's optimal cycles hold "
-                 "(habitbench/tasks/conveyor.py) |")
+                 "(tasks/conveyor.py) |")
     return lines
 
 
