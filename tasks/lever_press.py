@@ -46,7 +46,6 @@ from tasks.base import (
     StepResult,
     Task,
     TaskPlugin,
-    TopicDatum,
     seconds_to_ns,
 )
 from tasks.errors import ConfigError
@@ -232,11 +231,6 @@ class LeverPressTask(TaskPlugin):
     Config = LeverPressConfig
     cases = {name: Case(name, f"{p['trials']} trials, devaluation from trial "
                         f"{p['devaluation_trial']}", params=p) for name, p in CASES.items()}
-    # recorded as before the task plugins existed (counters and a belt speed of 0), so that
-    # the restructuring provably changed no bag; they carry nothing for this task
-    topics = {"/habitbench/blocks": "std_msgs/msg/UInt32MultiArray",
-              "/habitbench/belt_speed": "std_msgs/msg/Float64"}
-
     def make_reference(self, config: LeverPressConfig, seed: int) -> Task:
         return LeverPress(config)
 
@@ -247,8 +241,3 @@ class LeverPressTask(TaskPlugin):
 
     def observation(self, config: LeverPressConfig) -> ObservationSpec:
         return ObservationSpec((1,), S1)
-
-    def record(self, result: StepResult, task: Task) -> tuple[TopicDatum, ...]:
-        return (TopicDatum("/habitbench/blocks", "std_msgs/msg/UInt32MultiArray",
-                           ((0, 0), "pushed,missed")),
-                TopicDatum("/habitbench/belt_speed", "std_msgs/msg/Float64", 0.0))
