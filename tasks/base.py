@@ -191,6 +191,11 @@ class TaskPlugin(ABC):
     def observation(self, config: Any) -> ObservationSpec:
         """The shape of :meth:`Perception.state_array` for a config."""
 
+    def expand_settings(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """The task's settings with any shorthand expanded (e.g. a named preset standing
+        for several settings); called before they are converted and checked."""
+        return dict(values)
+
     def summary_extras(self, task: Task) -> dict[str, Any]:
         """Fields the task adds to ``summary.json`` (e.g. blocks pushed and missed)."""
         return {}

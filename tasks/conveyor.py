@@ -36,8 +36,11 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
+
+import numpy as np
 
 from tasks.base import (
     NS_PER_S,
@@ -75,6 +78,10 @@ class ConveyorConfig:
         camera_zone: C_c as ``(start, end)`` in spaces.
         arm_zone: C_a as ``(start, end)`` in spaces; must lie downstream of C_c.
         action_durations_ns: duration of DN, LC, PA.
+        action_jitter_ns: mean delay of an action's end past its duration (ROS execution and
+            reporting; :class:`TimingJitter`), 0 for none.
+        latency_jitter_ns: mean transport delay before each action (the ROS round trip of
+            state and command), 0 for none.
         action_cost: cost of LC and PA (the paper's 0.03).
         push_reward: reward per pushed block (the paper's 1, net 0.97 with the cost).
         space_length_m: metres per space in the physical world.
@@ -92,6 +99,8 @@ class ConveyorConfig:
         SHORT_ACTION_NS,
         PUSH_ACTION_NS,
     )
+    action_jitter_ns: int = 0
+    latency_jitter_ns: int = 0
     action_cost: float = 0.03
     push_reward: float = 1.0
     space_length_m: float = 0.05
@@ -131,6 +140,9 @@ class ConveyorConfig:
                 f"action_durations_ns must be {len(ACTIONS)} positive integers, "
                 f"got {self.action_durations_ns}"
             )
+        for name in ("action_jitter_ns", "latency_jitter_ns"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"{name} must be >= 0 ns, got {getattr(self, name)}")
         if self.space_length_m <= 0:
             raise ConfigError(f"space_length_m must be > 0, got {self.space_length_m}")
         if not (math.isfinite(self.shift_speed) and self.shift_speed > 0):
@@ -165,17 +177,57 @@ class ActionTiming:
     end: int
 
 
-def action_timing(cfg: ConveyorConfig, start_ns: int, action: int,
-                  decision_time_s: float) -> ActionTiming:
-    """Validate a step's inputs and place its instants: latency first, then the action."""
+class TimingJitter:
+    """The seeded timing noise of a ROS-based system (docs/paper.md, "Reading of time").
+
+    Two delays, each Gamma-distributed (shape 2: never negative, rarely near 0, a tail to
+    several times its mean), drawn from their own random stream so that every backend draws
+    the same sequence for a seed:
+
+    * before each action, ``latency_jitter_ns`` on average: the round trip of the state to
+      the deciding node and of its command back (message transport, scheduling);
+    * after each action's nominal duration, ``action_jitter_ns`` on average: the execution and
+      the report of its completion running late. The action's effect (its perception, the
+      push) stays at the nominal midpoint from its start.
+
+    With both means 0 nothing is drawn and the timing is exactly the nominal one.
+    """
+
+    SHAPE = 2.0
+    STREAM = 0x7113  # the timing stream of a seed, apart from any other noise of a backend
+
+    def __init__(self, cfg: ConveyorConfig, seed: int | None) -> None:
+        self.latency_ns = cfg.latency_jitter_ns
+        self.action_ns = cfg.action_jitter_ns
+        self.rng = np.random.default_rng([int(seed or 0), self.STREAM])
+
+    def _draw(self, mean_ns: int) -> int:
+        if mean_ns <= 0:
+            return 0
+        return int(round(self.rng.gamma(self.SHAPE, mean_ns / self.SHAPE)))
+
+    def before_action(self) -> int:
+        return self._draw(self.latency_ns)
+
+    def after_action(self) -> int:
+        return self._draw(self.action_ns)
+
+
+def action_timing(cfg: ConveyorConfig, start_ns: int, action: int, decision_time_s: float,
+                  jitter: TimingJitter | None = None) -> ActionTiming:
+    """Validate a step's inputs and place its instants: latency first (the decision's, then
+    the transport's), then the action, whose perception is at its nominal midpoint and whose
+    end may run late (``jitter``)."""
     if action not in (DN, LC, PA):
         raise ValueError(f"invalid conveyor action {action!r}; expected 0 (DN), 1 (LC), 2 (PA)")
     if not decision_time_s >= 0.0:
         raise ValueError(f"decision time must be >= 0 s, got {decision_time_s!r}")
-    action_start = start_ns + seconds_to_ns(decision_time_s)
+    late_start = jitter.before_action() if jitter is not None else 0
+    late_end = jitter.after_action() if jitter is not None else 0
+    action_start = start_ns + seconds_to_ns(decision_time_s) + late_start
     duration = cfg.action_durations_ns[action]
     return ActionTiming(start_ns, action_start, action_start + duration // 2,
-                        action_start + duration)
+                        action_start + duration + late_end)
 
 
 @dataclass
@@ -233,21 +285,24 @@ class ConveyorCounters:
 class ReferenceConveyor(Task):
     """The paper's discrete conveyor in plain Python: fast, exact, deterministic.
 
-    It has no randomness: the seed of :meth:`reset` is accepted for interface uniformity
-    (the PyBullet backend uses it for detection noise).
+    Its only randomness is the timing jitter (:class:`TimingJitter`, seeded by
+    :meth:`reset`; none unless configured), drawn exactly as the PyBullet backend draws it.
     """
 
     actions = ACTIONS
     modalities = MODALITIES
 
-    def __init__(self, config: ConveyorConfig | None = None) -> None:
+    def __init__(self, config: ConveyorConfig | None = None, seed: int = 0) -> None:
         self.initial_config = self.config = config or ConveyorConfig()
+        self.seed = seed
         self.reset()
 
     # -- Task interface ---------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
         """Back to t = 0 with the world as configured (a speed shift is undone)."""
         cfg = self.config = self.initial_config
+        self.seed = self.seed if seed is None else seed
+        self._jitter = TimingJitter(cfg, self.seed)
         self._t = 0
         self.belt = BeltKinematics(cfg.belt_speed, cfg.inter_block_distance)
         self.counters = ConveyorCounters()
@@ -260,7 +315,7 @@ class ReferenceConveyor(Task):
 
     def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
         cfg = self.config
-        timing = action_timing(cfg, self._t, action, decision_time_s)
+        timing = action_timing(cfg, self._t, action, decision_time_s, self._jitter)
         start, action_start, end = timing.start, timing.action_start, timing.end
         p_bs = p_bt = 0
         perceived: int | None = None
@@ -369,6 +424,16 @@ _IMAGE = "sensor_msgs/msg/Image"
 _CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 
 
+#: Readings of the timing the paper leaves unstated (docs/paper.md, "Reading of time"), each a
+#: bundle of task settings: ``--timing NAME`` (``--set task.timing=NAME``) applies one.
+TIMING_PRESETS: dict[str, dict[str, Any]] = {
+    # today's durations, solved so that both optimal cycles phase-lock exactly; no jitter
+    "phase-locked": {"action_durations_ns": (SHORT_ACTION_NS, SHORT_ACTION_NS,
+                                             PUSH_ACTION_NS),
+                     "action_jitter_ns": 0, "latency_jitter_ns": 0},
+}
+
+
 def _speed_shift(cfg: ConveyorConfig) -> tuple[Change, ...]:
     return (Change(cfg.shift_decision, "belt_speed", cfg.shift_speed),)
 
@@ -390,7 +455,20 @@ class ConveyorTask(TaskPlugin):
               BELT_ESTIMATE_TOPIC: _FLOAT64S}
 
     def make_reference(self, config: ConveyorConfig, seed: int) -> Task:
-        return ReferenceConveyor(config)
+        return ReferenceConveyor(config, seed)
+
+    def expand_settings(self, values: Mapping[str, Any]) -> dict[str, Any]:
+        """``timing=NAME`` stands for the settings of a timing preset; explicit settings win."""
+        values = dict(values)
+        name = values.pop("timing", None)
+        if name is None:
+            return values
+        try:
+            preset = TIMING_PRESETS[str(name)]
+        except KeyError:
+            raise ConfigError(f"unknown timing {name!r}; choose "
+                              f"{', '.join(TIMING_PRESETS)}") from None
+        return {**preset, **values}
 
     def make_perception(self, task: Task) -> Perception:
         from tasks.perception import MemoryStates

@@ -64,7 +64,7 @@ def get_case(plugin: TaskPlugin, case: str) -> Case:
 def build_config(plugin: TaskPlugin, case: str, settings: Mapping[str, Any]) -> Any:
     """The task's config for a case: the case's own settings, then the user's (which win),
     each converted and checked."""
-    values = {**get_case(plugin, case).params, **settings}
+    values = plugin.expand_settings({**get_case(plugin, case).params, **settings})
     return plugin.Config(**coerce_task_params(plugin.Config(), values))
 
 
