@@ -23,9 +23,7 @@ import json
 import sys
 import threading
 import time
-from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -33,7 +31,6 @@ import numpy as np
 import habitbench
 from decision.layer import PLANNING_ROLE
 from habitbench.episode import Episode, Step
-from habitbench.errors import ConfigError
 from recording import BagRecorder, Messages
 from recording import topics as T
 from recording.writer import IMAGE_TYPES
@@ -47,56 +44,14 @@ from ros1_bridge.protocol import (
     parse_action,
     quote,
 )
-from tasks.registry import check_backend, get_case, get_task
+from ros1_bridge.sim_options import SimOptions
 
-MODES = ("lockstep", "realtime")
 #: seconds the sim waits for the latency a controller published with its action
 PAIR_TIMEOUT_S = 5.0
 #: first action of a node never seen: how long to wait for a latency it may have sent
 FIRST_PAIR_TIMEOUT_S = 0.5
 #: a reset waits at most this long for a driving controller's next action
 RESET_WAIT_S = 5.0
-
-
-@dataclass(frozen=True)
-class SimOptions:
-    task: str = "conveyor"
-    backend: str = "reference"
-    case: str = "regular"
-    seed: int = 0
-    sets: Mapping[str, str] = field(default_factory=dict)
-    mode: str = "lockstep"
-    rate: float = 1.0
-    decisions: int = 0  # 0: until stopped
-    record: str | None = None
-    queue: int = 16
-    start_paused: bool = False
-    master_timeout_s: float = 30.0
-    clock_hz: float = 50.0
-    camera_images: bool = True
-
-    def validate(self) -> None:
-        check_backend(self.task, self.backend)
-        get_case(get_task(self.task), self.case)
-        if self.mode not in MODES:
-            raise ConfigError(f"unknown mode {self.mode!r}; choose {', '.join(MODES)}")
-        if not self.rate > 0:
-            raise ConfigError(f"--rate must be > 0, got {self.rate}")
-        if self.decisions < 0:
-            raise ConfigError(f"--decisions must be >= 0, got {self.decisions}")
-        if self.queue < 1:
-            raise ConfigError(f"--queue must be >= 1, got {self.queue}")
-        bad = sorted(k for k in self.sets if not k.startswith("task."))
-        if bad:
-            raise ConfigError(f"the sim node takes only task.* settings, not {bad[0]!r} "
-                              "(controller settings go to `habitbench ros decide`)")
-        if self.record:
-            path = Path(self.record)
-            if path.exists():
-                raise ConfigError(f"--record {path} exists; choose a new file "
-                                  "(nothing overwritten)")
-            if not path.parent.is_dir():
-                raise ConfigError(f"--record {path}: no directory {path.parent}")
 
 
 @dataclass
