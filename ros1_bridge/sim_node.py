@@ -44,6 +44,7 @@ from ros1_bridge.protocol import (
     parse_action,
     quote,
 )
+from ros1_bridge.sim_clock import RealtimeClock
 from ros1_bridge.sim_options import SimOptions
 
 #: seconds the sim waits for the latency a controller published with its action
@@ -102,9 +103,8 @@ class SimNode:
         self._controller_info: str | None = None  # latest from a decide node
         self._controller_info_written: str | None = None
         self._state = 0
-        # realtime: sim time runs from an anchor (wall, task ns) at `rate`
-        self._anchor_wall = 0.0
-        self._anchor_task_ns = 0
+        self.realtime_clock = RealtimeClock(opts.rate, opts.clock_hz, self.clock,
+                                            lambda: self.task.sim_time_ns, self._publish_tick)
         self._controllers = 0
         self._reset_request: _Reply | None = None
         self._reset_deadline = 0.0
@@ -255,7 +255,7 @@ class SimNode:
         realtime = self.opts.mode == "realtime"
         self._publish_info("paused" if self.paused else "running")
         self._begin_episode(publish_state=not self.paused)
-        tick_s = 1.0 / self.opts.clock_hz
+        tick_s = self.realtime_clock.tick_s
         next_tick = time.monotonic()
         while not self._stop.is_set():
             if self.opts.decisions and self.total >= self.opts.decisions:
@@ -281,7 +281,7 @@ class SimNode:
                     time.monotonic() > self._reset_deadline or not self._controller_driving()):
                 self._reset(self._reset_request)
             if realtime and not self.paused and time.monotonic() >= next_tick:
-                self._tick()
+                self.realtime_clock.tick(self.paused)
                 next_tick = time.monotonic() + tick_s
 
     def _watch_controllers(self) -> None:
@@ -300,20 +300,8 @@ class SimNode:
             self.log(f"{n} publisher(s) connected on {T.ACTION_CMD}")
         self._controllers = n
 
-    # -- realtime clock ---------------------------------------------------------------
-    def _virtual_task_ns(self) -> int:
-        """Realtime: where the task's clock would be now, had it moved on its own."""
-        if self.paused:
-            return self._anchor_task_ns
-        elapsed = time.monotonic() - self._anchor_wall
-        return self._anchor_task_ns + int(elapsed * self.opts.rate * 1e9)
-
-    def _set_anchor(self, task_ns: int) -> None:
-        self._anchor_wall = time.monotonic()
-        self._anchor_task_ns = task_ns
-
-    def _tick(self) -> None:
-        t = self.clock.at(max(self._virtual_task_ns(), self.task.sim_time_ns))
+    def _publish_tick(self, t: int) -> None:
+        """A realtime ``/clock`` tick, recorded too."""
         self.pub[T.CLOCK].publish(self.L.Clock(clock=self.L.stamp(t)))
         if self.bag is not None:
             self.bag.write(T.CLOCK, t, Messages.clock(t))
@@ -321,7 +309,7 @@ class SimNode:
     # -- episode control --------------------------------------------------------------
     def _begin_episode(self, publish_state: bool) -> None:
         self._state = self.perception.reset(self.task.sim_time_ns)
-        self._set_anchor(self.task.sim_time_ns)
+        self.realtime_clock.set_anchor(self.task.sim_time_ns)
         self._marker_pending = True
         if publish_state:
             self._publish_start()
@@ -361,7 +349,7 @@ class SimNode:
         self._reset_request = None
         before = self.task.sim_time_ns
         if self.opts.mode == "realtime":
-            before = max(before, self._virtual_task_ns())
+            before = max(before, self.realtime_clock.task_now_ns(self.paused))
         cleared = self.queue.clear()
         for _, caller, _ in cleared:
             self._paired(caller)  # consume what its sender published with it
@@ -386,12 +374,12 @@ class SimNode:
     def _pause(self, reply: _Reply) -> None:
         want = bool(reply.arg)
         if want and not self.paused:
-            self._anchor_task_ns = self._virtual_task_ns()
+            self.realtime_clock.hold()
             self.paused = True
             reply.message = "paused"
         elif not want and self.paused:
             self.paused = False
-            self._anchor_wall = time.monotonic()
+            self.realtime_clock.release()
             if self._marker_pending:
                 self._publish_start()
             reply.message = "resumed"
@@ -436,11 +424,11 @@ class SimNode:
         if opts.mode == "lockstep":
             decision_s = latency or 0.0
         else:
-            decision_s = max(0, self._virtual_task_ns() - t0_task) * 1e-9
+            decision_s = max(0, self.realtime_clock.task_now_ns(self.paused) - t0_task) * 1e-9
         step = self.world.step(action, decision_s)  # the case's change, if due, first
         result = step.result
         if opts.mode == "realtime":
-            self._wait_until(result.end_ns)
+            self.realtime_clock.wait_until(result.end_ns, self.paused, self._stop)
         t0, t1 = self.clock.peek(t0_task), self.clock.peek(result.end_ns)
         roles = cost.layout.dim[0].label if cost is not None and cost.layout.dim else ""
         self._cost_label = roles or self._cost_label
@@ -479,20 +467,8 @@ class SimNode:
         if result.terminal:  # a trial ended: the controller learns it, then a fresh start
             self._state = self.world.next_trial()
             self._publish_start()
-        self._set_anchor(result.end_ns)
+        self.realtime_clock.set_anchor(result.end_ns)
         self._ready_wall = self._last_wall = time.monotonic()
-
-    def _wait_until(self, end_task_ns: int) -> None:
-        """Realtime: let the action take its duration in wall time, /clock ticking."""
-        tick_s = 1.0 / self.opts.clock_hz
-        while not self._stop.is_set():
-            now = self._virtual_task_ns()
-            if now >= end_task_ns:
-                return
-            left_s = (end_task_ns - now) * 1e-9 / self.opts.rate
-            time.sleep(min(tick_s, left_s))
-            if self._virtual_task_ns() < end_task_ns:
-                self._tick()
 
     def _publish_task_data(self, step: Step, task_data: Any, t1: int) -> None:
         """The task's own topics, stamped as in the bag (camera data when it looked)."""
