@@ -23,7 +23,7 @@ import json
 import sys
 import threading
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -39,30 +39,14 @@ from ros1_bridge.protocol import (
     STEP_KIND_STEP,
     ActionQueue,
     MonotonicClock,
-    PerCallerFifo,
     encode_step,
-    parse_action,
-    quote,
 )
 from ros1_bridge.sim_clock import RealtimeClock
 from ros1_bridge.sim_options import SimOptions
+from ros1_bridge.sim_wiring import Request, SimWiring
 
-#: seconds the sim waits for the latency a controller published with its action
-PAIR_TIMEOUT_S = 5.0
-#: first action of a node never seen: how long to wait for a latency it may have sent
-FIRST_PAIR_TIMEOUT_S = 0.5
 #: a reset waits at most this long for a driving controller's next action
 RESET_WAIT_S = 5.0
-
-
-@dataclass
-class _Reply:
-    """A service request handed to the main loop, answered when it has been applied."""
-
-    arg: Any = None
-    done: threading.Event = field(default_factory=threading.Event)
-    ok: bool = False
-    message: str = ""
 
 
 class SimNode:
@@ -81,10 +65,8 @@ class SimNode:
         self._log_fn = log
         self.clock = MonotonicClock()
         self.queue = ActionQueue(opts.queue)
-        self.latencies = PerCallerFifo()
-        self.experts = PerCallerFifo()
-        self.costs = PerCallerFifo()
-        self._callers: dict[str, bool] = {}  # caller -> publishes latencies
+        #: publishers, subscribers, services (connected when the node has started)
+        self.wiring = SimWiring(self.actions, self.queue, opts.queue, self.log)
         self.episode = 0
         self.total = 0  # decisions in the whole run (--decisions counts these)
         self.paused = opts.start_paused
@@ -100,13 +82,12 @@ class SimNode:
         self._first_wall: float | None = None  # wall time of the first action taken
         self._last_wall = 0.0  # ... and of the last one published
         self._cost_label = ""
-        self._controller_info: str | None = None  # latest from a decide node
         self._controller_info_written: str | None = None
         self._state = 0
         self.realtime_clock = RealtimeClock(opts.rate, opts.clock_hz, self.clock,
                                             lambda: self.task.sim_time_ns, self._publish_tick)
         self._controllers = 0
-        self._reset_request: _Reply | None = None
+        self._reset_request: Request | None = None
         self._reset_deadline = 0.0
         self._dropped_stale = 0
         self.queued_max = 0  # most actions seen waiting behind the one taken
@@ -117,91 +98,16 @@ class SimNode:
             self._log_fn(text)
         print(f"[habitbench sim] {text}", file=sys.stderr, flush=True)
 
-    # -- ROS setup --------------------------------------------------------------------
-    def _setup_ros(self, rospy: Any) -> None:
-        from std_srvs.srv import SetBool, SetBoolResponse, Trigger, TriggerResponse
-
-        from ros1_bridge import live_msgs as L
-
-        self.L = L
-        self.rospy = rospy
-        self.pub = {t: L.publisher(t) for t in (T.CLOCK, T.ACTION, T.PERCEPTION, T.REWARD)}
-        for topic, msgtype in self.world.plugin.topics.items():  # the task's own
-            self.pub[topic] = L.publisher(topic, msgtype=msgtype)
-        for t in (T.STATE, T.STEP, T.RUN_INFO):
-            self.pub[t] = L.publisher(t, latch=True)
-        self.sub_action = rospy.Subscriber(T.ACTION_CMD, rospy.AnyMsg, self._on_action,
-                                           tcp_nodelay=True)
-        self.sub_latency = rospy.Subscriber(T.LATENCY, L.msg_class(T.LATENCY),
-                                            self._fifo_cb(self.latencies), tcp_nodelay=True)
-        rospy.Subscriber(T.EXPERT, L.msg_class(T.EXPERT), self._fifo_cb(self.experts),
-                         tcp_nodelay=True)
-        rospy.Subscriber(T.EXPERT_COST, L.msg_class(T.EXPERT_COST), self._fifo_cb(self.costs),
-                         tcp_nodelay=True)
-        rospy.Subscriber(T.CONTROLLER_INFO, L.String, self._on_controller_info)
-
-        def reset(_req: Any) -> Any:
-            r = self._ask("reset")
-            return TriggerResponse(success=r.ok, message=r.message)
-
-        def pause(req: Any) -> Any:
-            r = self._ask("pause", bool(req.data))
-            return SetBoolResponse(success=r.ok, message=r.message)
-
-        self.services = [rospy.Service(T.RESET_SERVICE, Trigger, reset),
-                         rospy.Service(T.PAUSE_SERVICE, SetBool, pause)]
-
-    def _ask(self, kind: str, arg: Any = None) -> _Reply:
-        reply = _Reply(arg)
-        self.queue.post(kind, reply)
-        if not reply.done.wait(10.0):
-            reply.message = f"{kind}: the sim did not answer within 10 s"
-        return reply
-
-    def _on_controller_info(self, msg: Any) -> None:
-        """Kept for the bag (written by the main loop: the bag writer is not thread-safe)."""
-        self._controller_info = msg.data
-
-    def _fifo_cb(self, fifo: PerCallerFifo) -> Any:
-        def cb(msg: Any) -> None:
-            fifo.put(self.L.caller_of(msg), msg)
-        return cb
-
-    def _on_action(self, msg: Any) -> None:
-        """Accept exactly one of the action names in a std_msgs/String; refuse the rest."""
-        caller = self.L.caller_of(msg)
-        msgtype = (getattr(msg, "_connection_header", None) or {}).get("type", "?")
-        if msgtype != "std_msgs/String":
-            self.log(f"refused a {quote(msgtype)} message on {T.ACTION_CMD} from {caller}: "
-                     "expected std_msgs/String with DN, LC or PA")
-            return
-        try:
-            from std_msgs.msg import String
-
-            text = String().deserialize(msg._buff).data
-        except Exception as exc:
-            self.log(f"refused a malformed std_msgs/String on {T.ACTION_CMD} from {caller} "
-                     f"({type(exc).__name__})")
-            return
-        action = parse_action(text, self.actions)
-        if action is None:
-            self.log(f"refused action {quote(text)} from {caller}: expected one of "
-                     f"{', '.join(self.actions)}")
-            return
-        if not self.queue.offer(action, caller):
-            self.log(f"refused action {text} from {caller}: {self.opts.queue} actions already "
-                     "queued")
-
     # -- the run ----------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
         from ros1_bridge.master_watch import MasterWatch
         from ros1_bridge.ros_env import master_uri, start_node
 
         rospy, address = start_node("habitbench_sim", False, self.opts.master_timeout_s, self.log)
-        self._setup_ros(rospy)
+        self.wiring.connect(rospy, self.world.plugin.topics)
         self.log(f"node {rospy.get_name()} bound to {address or 'all interfaces'}, master "
                  f"{master_uri()}, {self.opts.mode} mode")
-        self.watch = MasterWatch(rospy, lambda: self.services, self.log,
+        self.watch = MasterWatch(rospy, lambda: self.wiring.services, self.log,
                                  self.opts.master_timeout_s,
                                  lambda: self.request_stop("ROS master gone"))
         self.watch.start()
@@ -249,7 +155,8 @@ class SimNode:
 
     def _publish_info(self, status: str) -> None:
         info = {**self.run_info(), "status": status}
-        self.pub[T.RUN_INFO].publish(self.L.String(data=json.dumps(info, sort_keys=True)))
+        w = self.wiring
+        w.pub[T.RUN_INFO].publish(w.L.String(data=json.dumps(info, sort_keys=True)))
 
     def _loop(self) -> None:
         realtime = self.opts.mode == "realtime"
@@ -285,7 +192,7 @@ class SimNode:
                 next_tick = time.monotonic() + tick_s
 
     def _watch_controllers(self) -> None:
-        n = self.sub_action.get_num_connections()
+        n = self.wiring.action_publishers()
         if n == self._controllers:
             return
         if n == 0:
@@ -302,7 +209,8 @@ class SimNode:
 
     def _publish_tick(self, t: int) -> None:
         """A realtime ``/clock`` tick, recorded too."""
-        self.pub[T.CLOCK].publish(self.L.Clock(clock=self.L.stamp(t)))
+        w = self.wiring
+        w.pub[T.CLOCK].publish(w.L.Clock(clock=w.L.stamp(t)))
         if self.bag is not None:
             self.bag.write(T.CLOCK, t, Messages.clock(t))
 
@@ -316,21 +224,22 @@ class SimNode:
 
     def _publish_start(self) -> None:
         data, label = encode_step(STEP_KIND_RESET, self.episode, self.world.index, False, {})
-        self.pub[T.STEP].publish(self.L.float64_array(data, label))
+        self.wiring.pub[T.STEP].publish(self.wiring.L.float64_array(data, label))
         self._publish_state()
         self._marker_pending = False
         self._ready_wall = time.monotonic()
 
     def _publish_state(self) -> None:
-        self.pub[T.STATE].publish(self.L.uint8_array(self.perception.state_array(),
-                                                     self.perception.dims))
+        w = self.wiring
+        w.pub[T.STATE].publish(w.L.uint8_array(self.perception.state_array(),
+                                               self.perception.dims))
 
     def _controller_driving(self) -> bool:
         """A controller node (one that publishes latencies) is connected and acting."""
-        return (self.sub_action.get_num_connections() > 0 and any(self._callers.values())
+        return (self.wiring.action_publishers() > 0 and self.wiring.knows_controller()
                 and not self.paused and not self._marker_pending)
 
-    def _request_reset(self, reply: _Reply) -> None:
+    def _request_reset(self, reply: Request) -> None:
         """Reset at once, or, while a controller drives, at its next action (dropped: it was
         chosen for the old episode). A controller thus always has one action in flight."""
         if self._reset_request is not None:  # one already waits: answer this one with it
@@ -341,24 +250,25 @@ class SimNode:
         self._reset_deadline = time.monotonic() + RESET_WAIT_S
 
     def _drop_stale(self, action: int, caller: str, arrived: float) -> None:
-        self._paired(caller)  # keep the per-controller pairing aligned
+        self.wiring.paired(caller)  # keep the per-controller pairing aligned
         self._dropped_stale += 1
         self._reset(self._reset_request)
 
-    def _reset(self, reply: _Reply) -> None:
+    def _reset(self, reply: Request) -> None:
         self._reset_request = None
         before = self.task.sim_time_ns
         if self.opts.mode == "realtime":
             before = max(before, self.realtime_clock.task_now_ns(self.paused))
         cleared = self.queue.clear()
         for _, caller, _ in cleared:
-            self._paired(caller)  # consume what its sender published with it
+            self.wiring.paired(caller)  # consume what its sender published with it
         dropped = len(cleared)
         self.world.begin()  # the world as configured: a case's changes are undone
         self.clock.on_reset(before, self.task.sim_time_ns)
         self.episode += 1
         t = self.clock.at(self.task.sim_time_ns)
-        self.pub[T.CLOCK].publish(self.L.Clock(clock=self.L.stamp(t)))
+        w = self.wiring
+        w.pub[T.CLOCK].publish(w.L.Clock(clock=w.L.stamp(t)))
         self._publish_info("paused" if self.paused else "running")
         self._begin_episode(publish_state=not self.paused)
         reply.ok = True
@@ -371,7 +281,7 @@ class SimNode:
         self.log(reply.message)
         reply.done.set()
 
-    def _pause(self, reply: _Reply) -> None:
+    def _pause(self, reply: Request) -> None:
         want = bool(reply.arg)
         if want and not self.paused:
             self.realtime_clock.hold()
@@ -391,35 +301,18 @@ class SimNode:
         reply.done.set()
 
     # -- one action -------------------------------------------------------------------
-    def _paired(self, caller: str) -> tuple[float | None, str, Any]:
-        """The latency, expert and cost the controller ``caller`` published for this action."""
-        known = self._callers.get(caller)
-        if known is False:
-            return None, "external", None
-        latency = self.latencies.take(caller, PAIR_TIMEOUT_S if known else FIRST_PAIR_TIMEOUT_S)
-        if latency is None:
-            if known:
-                self.log(f"no latency from {caller} for its action within {PAIR_TIMEOUT_S} s; "
-                         "charging 0")
-            else:
-                self._callers[caller] = False
-            return None, "external", None
-        self._callers[caller] = True
-        expert = self.experts.take(caller, 1.0)
-        cost = self.costs.take(caller, 1.0)
-        return float(latency.data), (expert.data if expert else "unknown"), cost
-
     def _execute(self, action: int, caller: str, arrived: float) -> None:
         t_start = time.monotonic()
         self._step(action, caller, arrived)
         self.execute_s.append(time.monotonic() - t_start)
 
     def _step(self, action: int, caller: str, arrived: float) -> None:
-        opts, task, L, pub = self.opts, self.task, self.L, self.pub
+        opts, task = self.opts, self.task
+        L, pub = self.wiring.L, self.wiring.pub
         self.round_trip_s.append(arrived - self._ready_wall)
         if self._first_wall is None:
             self._first_wall = time.monotonic()
-        latency, expert, cost = self._paired(caller)
+        latency, expert, cost = self.wiring.paired(caller)
         t0_task = task.sim_time_ns
         if opts.mode == "lockstep":
             decision_s = latency or 0.0
@@ -439,7 +332,7 @@ class SimNode:
             self.planning_s += max(planned, 0.0)
         task_data = self.world.task_data(step)
         if self.bag is not None:
-            info_text = self._controller_info
+            info_text = self.wiring.controller_info
             if info_text is not None and info_text != self._controller_info_written:
                 self.bag.write(T.CONTROLLER_INFO, t0, Messages.string(info_text))
                 self._controller_info_written = info_text
@@ -474,11 +367,12 @@ class SimNode:
         """The task's own topics, stamped as in the bag (camera data when it looked)."""
         sensed = step.result.sense_time_ns
         t_sensed = self.clock.peek(sensed) if sensed else t1
+        w = self.wiring
         for datum in task_data:
             if datum.msgtype in IMAGE_TYPES and not self.opts.camera_images:
                 continue
             t = t_sensed if datum.stamp == "sensed" else t1
-            self.pub[datum.topic].publish(self.L.build(datum.msgtype, datum.value, t))
+            w.pub[datum.topic].publish(w.L.build(datum.msgtype, datum.value, t))
 
     # -- result -----------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
