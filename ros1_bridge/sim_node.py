@@ -15,6 +15,11 @@ Modes:
 
 An action that arrives while another executes (or waits to) is queued, up to ``queue``
 actions; beyond, it is refused with a log line.
+
+This module steps: it runs the main loop and executes one action at a time. Its parts are
+apart, one job each: the options (:mod:`ros1_bridge.sim_options`), the ROS side
+(:mod:`ros1_bridge.sim_wiring`), episodes, reset and pause (:mod:`ros1_bridge.sim_control`)
+and realtime sim time (:mod:`ros1_bridge.sim_clock`).
 """
 
 from __future__ import annotations
@@ -34,23 +39,25 @@ from habitbench.episode import Episode, Step
 from recording import BagRecorder, Messages
 from recording import topics as T
 from recording.writer import IMAGE_TYPES
-from ros1_bridge.protocol import (
-    STEP_KIND_RESET,
-    STEP_KIND_STEP,
-    ActionQueue,
-    MonotonicClock,
-    encode_step,
-)
+from ros1_bridge.protocol import STEP_KIND_STEP, ActionQueue, MonotonicClock, encode_step
 from ros1_bridge.sim_clock import RealtimeClock
+from ros1_bridge.sim_control import EpisodeControl
 from ros1_bridge.sim_options import SimOptions
-from ros1_bridge.sim_wiring import Request, SimWiring
+from ros1_bridge.sim_wiring import SimWiring
 
-#: a reset waits at most this long for a driving controller's next action
-RESET_WAIT_S = 5.0
+__all__ = ["SimNode", "SimOptions"]  # SimOptions: where the command line and tests find it
 
 
 class SimNode:
-    """The task, its perception module and the ROS plumbing around them."""
+    """The task, its perception module and the ROS plumbing around them.
+
+    Args:
+        opts: what to run and how (validated here).
+        log: also given each log line (they always go to stderr).
+
+    Raises:
+        ConfigError: invalid options.
+    """
 
     def __init__(self, opts: SimOptions, log: Any = None) -> None:
         opts.validate()
@@ -67,9 +74,7 @@ class SimNode:
         self.queue = ActionQueue(opts.queue)
         #: publishers, subscribers, services (connected when the node has started)
         self.wiring = SimWiring(self.actions, self.queue, opts.queue, self.log)
-        self.episode = 0
         self.total = 0  # decisions in the whole run (--decisions counts these)
-        self.paused = opts.start_paused
         self.stop_reason = ""
         self._stop = threading.Event()
         self.rewards: list[float] = []
@@ -78,28 +83,32 @@ class SimNode:
         self.planning_s = 0.0
         self.round_trip_s: list[float] = []
         self.execute_s: list[float] = []  # wall time the sim spent on each action
-        self._ready_wall = time.monotonic()
         self._first_wall: float | None = None  # wall time of the first action taken
         self._last_wall = 0.0  # ... and of the last one published
         self._cost_label = ""
         self._controller_info_written: str | None = None
-        self._state = 0
         self.realtime_clock = RealtimeClock(opts.rate, opts.clock_hz, self.clock,
                                             lambda: self.task.sim_time_ns, self._publish_tick)
-        self._controllers = 0
-        self._reset_request: Request | None = None
-        self._reset_deadline = 0.0
-        self._dropped_stale = 0
+        #: episodes, reset and pause (applied by the main loop)
+        self.control = EpisodeControl(self.world, opts.mode, opts.start_paused, self.clock,
+                                      self.realtime_clock, self.wiring, self.queue,
+                                      self._publish_info, self.log)
         self.queued_max = 0  # most actions seen waiting behind the one taken
 
     # -- logging ----------------------------------------------------------------------
     def log(self, text: str) -> None:
+        """Write a log line to stderr (and to the ``log`` given)."""
         if self._log_fn is not None:
             self._log_fn(text)
         print(f"[habitbench sim] {text}", file=sys.stderr, flush=True)
 
     # -- the run ----------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
+        """Start the node, run until stopped or ``decisions`` are done, and shut it down.
+
+        Returns:
+            The run's summary (as :meth:`summary`).
+        """
         from ros1_bridge.master_watch import MasterWatch
         from ros1_bridge.ros_env import master_uri, start_node
 
@@ -138,20 +147,27 @@ class SimNode:
 
     @property
     def stop_requested(self) -> bool:
+        """A stop was asked for (signal, lost master)."""
         return self._stop.is_set()
 
     def request_stop(self, reason: str) -> None:
+        """Stop the loop (from any thread); the first reason given is kept.
+
+        Args:
+            reason: why, for the summary's status.
+        """
         if not self.stop_reason:
             self.stop_reason = reason
         self._stop.set()
         self.queue.post("stop")
 
     def run_info(self) -> dict[str, Any]:
+        """What runs: version, options, mode, actions and progress (bag and topic)."""
         spec = asdict(self.opts)
         spec["sets"] = dict(self.opts.sets)
         return {"habitbench": habitbench.__version__, "node": "sim", "spec": spec,
                 "mode": self.opts.mode, "rate": self.opts.rate, "actions": list(self.actions),
-                "episode": self.episode, "decisions_done": self.total}
+                "episode": self.control.episode, "decisions_done": self.total}
 
     def _publish_info(self, status: str) -> None:
         info = {**self.run_info(), "status": status}
@@ -159,53 +175,38 @@ class SimNode:
         w.pub[T.RUN_INFO].publish(w.L.String(data=json.dumps(info, sort_keys=True)))
 
     def _loop(self) -> None:
+        """Take actions and service requests one at a time; tick ``/clock`` in realtime."""
         realtime = self.opts.mode == "realtime"
-        self._publish_info("paused" if self.paused else "running")
-        self._begin_episode(publish_state=not self.paused)
+        control = self.control
+        self._publish_info(control.status)
+        control.begin_episode(publish_state=not control.paused)
         tick_s = self.realtime_clock.tick_s
         next_tick = time.monotonic()
         while not self._stop.is_set():
             if self.opts.decisions and self.total >= self.opts.decisions:
                 break
-            self._watch_controllers()
+            control.watch_controllers()
             wait = tick_s if realtime else 0.2
-            ev = self.queue.take(wait, accept_actions=not self.paused)
+            ev = self.queue.take(wait, accept_actions=not control.paused)
             if ev is not None:
                 kind, payload = ev
                 if kind == "stop":
                     break
                 if kind == "action":
                     self.queued_max = max(self.queued_max, len(self.queue))
-                    if self._reset_request is not None:
-                        self._drop_stale(*payload)
+                    if control.reset_request is not None:
+                        control.drop_stale(*payload)
                     else:
                         self._execute(*payload)
                 elif kind == "reset":
-                    self._request_reset(payload)
+                    control.request_reset(payload)
                 elif kind == "pause":
-                    self._pause(payload)
-            if self._reset_request is not None and (
-                    time.monotonic() > self._reset_deadline or not self._controller_driving()):
-                self._reset(self._reset_request)
-            if realtime and not self.paused and time.monotonic() >= next_tick:
-                self.realtime_clock.tick(self.paused)
+                    control.pause(payload)
+            if control.reset_due():
+                control.apply_reset()
+            if realtime and not control.paused and time.monotonic() >= next_tick:
+                self.realtime_clock.tick(control.paused)
                 next_tick = time.monotonic() + tick_s
-
-    def _watch_controllers(self) -> None:
-        n = self.wiring.action_publishers()
-        if n == self._controllers:
-            return
-        if n == 0:
-            if self.opts.mode == "lockstep":
-                self.log(f"no controller publishes on {T.ACTION_CMD} any more: lockstep, "
-                         f"waiting for the next action (clock held at "
-                         f"{self.clock.last_ns * 1e-9:.3f} s)")
-            else:
-                self.log(f"no controller publishes on {T.ACTION_CMD} any more: realtime, the "
-                         "belt and the clock keep running (blocks will be missed)")
-        elif self._controllers == 0:
-            self.log(f"{n} publisher(s) connected on {T.ACTION_CMD}")
-        self._controllers = n
 
     def _publish_tick(self, t: int) -> None:
         """A realtime ``/clock`` tick, recorded too."""
@@ -214,92 +215,6 @@ class SimNode:
         if self.bag is not None:
             self.bag.write(T.CLOCK, t, Messages.clock(t))
 
-    # -- episode control --------------------------------------------------------------
-    def _begin_episode(self, publish_state: bool) -> None:
-        self._state = self.perception.reset(self.task.sim_time_ns)
-        self.realtime_clock.set_anchor(self.task.sim_time_ns)
-        self._marker_pending = True
-        if publish_state:
-            self._publish_start()
-
-    def _publish_start(self) -> None:
-        data, label = encode_step(STEP_KIND_RESET, self.episode, self.world.index, False, {})
-        self.wiring.pub[T.STEP].publish(self.wiring.L.float64_array(data, label))
-        self._publish_state()
-        self._marker_pending = False
-        self._ready_wall = time.monotonic()
-
-    def _publish_state(self) -> None:
-        w = self.wiring
-        w.pub[T.STATE].publish(w.L.uint8_array(self.perception.state_array(),
-                                               self.perception.dims))
-
-    def _controller_driving(self) -> bool:
-        """A controller node (one that publishes latencies) is connected and acting."""
-        return (self.wiring.action_publishers() > 0 and self.wiring.knows_controller()
-                and not self.paused and not self._marker_pending)
-
-    def _request_reset(self, reply: Request) -> None:
-        """Reset at once, or, while a controller drives, at its next action (dropped: it was
-        chosen for the old episode). A controller thus always has one action in flight."""
-        if self._reset_request is not None:  # one already waits: answer this one with it
-            reply.ok, reply.message = True, "a reset is already pending"
-            reply.done.set()
-            return
-        self._reset_request = reply
-        self._reset_deadline = time.monotonic() + RESET_WAIT_S
-
-    def _drop_stale(self, action: int, caller: str, arrived: float) -> None:
-        self.wiring.paired(caller)  # keep the per-controller pairing aligned
-        self._dropped_stale += 1
-        self._reset(self._reset_request)
-
-    def _reset(self, reply: Request) -> None:
-        self._reset_request = None
-        before = self.task.sim_time_ns
-        if self.opts.mode == "realtime":
-            before = max(before, self.realtime_clock.task_now_ns(self.paused))
-        cleared = self.queue.clear()
-        for _, caller, _ in cleared:
-            self.wiring.paired(caller)  # consume what its sender published with it
-        dropped = len(cleared)
-        self.world.begin()  # the world as configured: a case's changes are undone
-        self.clock.on_reset(before, self.task.sim_time_ns)
-        self.episode += 1
-        t = self.clock.at(self.task.sim_time_ns)
-        w = self.wiring
-        w.pub[T.CLOCK].publish(w.L.Clock(clock=w.L.stamp(t)))
-        self._publish_info("paused" if self.paused else "running")
-        self._begin_episode(publish_state=not self.paused)
-        reply.ok = True
-        stale = self._dropped_stale
-        self._dropped_stale = 0
-        reply.message = (f"episode {self.episode} started at sim time {t * 1e-9:.6f} s"
-                         + (f"; {dropped} queued action(s) dropped" if dropped else "")
-                         + ("; the controller's action for the old episode was dropped"
-                            if stale else ""))
-        self.log(reply.message)
-        reply.done.set()
-
-    def _pause(self, reply: Request) -> None:
-        want = bool(reply.arg)
-        if want and not self.paused:
-            self.realtime_clock.hold()
-            self.paused = True
-            reply.message = "paused"
-        elif not want and self.paused:
-            self.paused = False
-            self.realtime_clock.release()
-            if self._marker_pending:
-                self._publish_start()
-            reply.message = "resumed"
-        else:
-            reply.message = "already " + ("paused" if want else "running")
-        reply.ok = True
-        self._publish_info("paused" if self.paused else "running")
-        self.log(reply.message)
-        reply.done.set()
-
     # -- one action -------------------------------------------------------------------
     def _execute(self, action: int, caller: str, arrived: float) -> None:
         t_start = time.monotonic()
@@ -307,9 +222,10 @@ class SimNode:
         self.execute_s.append(time.monotonic() - t_start)
 
     def _step(self, action: int, caller: str, arrived: float) -> None:
-        opts, task = self.opts, self.task
+        """Charge the decision time, execute the action, record it and publish it."""
+        opts, task, control = self.opts, self.task, self.control
         L, pub = self.wiring.L, self.wiring.pub
-        self.round_trip_s.append(arrived - self._ready_wall)
+        self.round_trip_s.append(arrived - control.ready_wall)
         if self._first_wall is None:
             self._first_wall = time.monotonic()
         latency, expert, cost = self.wiring.paired(caller)
@@ -317,11 +233,11 @@ class SimNode:
         if opts.mode == "lockstep":
             decision_s = latency or 0.0
         else:
-            decision_s = max(0, self.realtime_clock.task_now_ns(self.paused) - t0_task) * 1e-9
+            decision_s = max(0, self.realtime_clock.task_now_ns(control.paused) - t0_task) * 1e-9
         step = self.world.step(action, decision_s)  # the case's change, if due, first
         result = step.result
         if opts.mode == "realtime":
-            self.realtime_clock.wait_until(result.end_ns, self.paused, self._stop)
+            self.realtime_clock.wait_until(result.end_ns, control.paused, self._stop)
         t0, t1 = self.clock.peek(t0_task), self.clock.peek(result.end_ns)
         roles = cost.layout.dim[0].label if cost is not None and cost.layout.dim else ""
         self._cost_label = roles or self._cost_label
@@ -352,16 +268,16 @@ class SimNode:
         self.expert_names.append(expert)
         self.charged_s.append(decision_s)
         self.total += 1
-        self._state = step.next_state
-        data, label = encode_step(STEP_KIND_STEP, self.episode, self.world.index,
+        control.state = step.next_state
+        data, label = encode_step(STEP_KIND_STEP, control.episode, self.world.index,
                                   result.terminal, dict(result.info.get("signals", {})))
         pub[T.STEP].publish(L.float64_array(data, label))
-        self._publish_state()
+        control.publish_state()
         if result.terminal:  # a trial ended: the controller learns it, then a fresh start
-            self._state = self.world.next_trial()
-            self._publish_start()
+            control.state = self.world.next_trial()
+            control.publish_start()
         self.realtime_clock.set_anchor(result.end_ns)
-        self._ready_wall = self._last_wall = time.monotonic()
+        control.ready_wall = self._last_wall = time.monotonic()
 
     def _publish_task_data(self, step: Step, task_data: Any, t1: int) -> None:
         """The task's own topics, stamped as in the bag (camera data when it looked)."""
@@ -376,12 +292,17 @@ class SimNode:
 
     # -- result -----------------------------------------------------------------------
     def summary(self) -> dict[str, Any]:
+        """The run's result, as the runner's plus the live node's timings.
+
+        Returns:
+            A JSON-able dict (``decisions`` 0 and the timings when no action was taken).
+        """
         n = len(self.rewards)
         stats = self.task.stats()
         rt = np.asarray(self.round_trip_s[1:] or [0.0]) * 1e3  # first waits for start-up
         wall = self._last_wall - self._first_wall if self._first_wall is not None else 0.0
         extra = {"status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
-                 "mode": self.opts.mode, "episodes": self.episode + 1,
+                 "mode": self.opts.mode, "episodes": self.control.episode + 1,
                  "queued_max": self.queued_max,
                  "task_stats": stats,
                  "wall_s": wall,
@@ -399,4 +320,5 @@ class SimNode:
                                   self.planning_s, sim_s, extra)
 
     def close(self) -> None:
+        """Release the world (its backend may hold a physics server)."""
         self.world.close()
