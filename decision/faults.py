@@ -5,7 +5,13 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from types import FrameType
+from typing import Any, TypeAlias
+
+#: what :func:`signal.signal` returns: a Python handler, SIG_DFL / SIG_IGN, or None (a
+#: handler not installed from Python)
+_Handler: TypeAlias = "Callable[[int, FrameType | None], Any] | int | signal.Handlers | None"
 
 
 class _Timeout(BaseException):
@@ -20,7 +26,7 @@ def _expire(signum: int, frame: object) -> None:
 _watching = False  # the SIGALRM handler is installed by watch()
 
 
-def _restore(previous: object) -> None:
+def _restore(previous: _Handler) -> None:
     # None: the previous handler was not installed from Python; the default is the best guess
     signal.signal(signal.SIGALRM, signal.SIG_DFL if previous is None else previous)
 

@@ -10,6 +10,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 import habitbench
 from decision.errors import DecisionError
@@ -23,7 +24,7 @@ EXIT_FAILED = 1
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2, like argparse but shorter
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, like argparse but shorter
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 

@@ -54,7 +54,7 @@ def tabulate(rows: dict[tuple[str, str], list[dict[str, float]]]) -> dict[str, A
     """Mean and sd of every metric per (case, controller)."""
     table: dict[str, Any] = {}
     for (case, ctrl), runs in rows.items():
-        entry = {"runs": len(runs)}
+        entry: dict[str, float] = {"runs": len(runs)}
         for m in METRICS:
             mean, sd = _mean_sd([r[m] for r in runs])
             entry[m] = mean

@@ -16,7 +16,7 @@ import dataclasses
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from decision.base import build_params
+from decision.base import Expert, MetaController, build_params
 from decision.errors import ParameterError
 from decision.registry import load_expert, load_meta_controller
 from habitbench.errors import ConfigError
@@ -37,7 +37,7 @@ def parse_assignments(items: Iterable[str], option: str = "--set") -> dict[str, 
     return out
 
 
-def _param_names(cls: type) -> set[str]:
+def _param_names(cls: type[Expert] | type[MetaController]) -> set[str]:
     return {f.name for f in dataclasses.fields(cls.Params)}
 
 

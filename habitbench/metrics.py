@@ -73,4 +73,5 @@ def slope_over_time(rewards: np.ndarray, every: int = 70) -> tuple[np.ndarray, n
     """Fig. 4b: CR slope in consecutive windows of ``every`` decisions (centre, slope)."""
     cr = np.cumsum(rewards)
     starts = np.arange(0, len(cr) - every + 1, every)
-    return starts + every / 2, np.array([cr_slope(cr, s, s + every) for s in starts])
+    return starts + every / 2, np.array([cr_slope(cr, int(s), int(s) + every)
+                                          for s in starts])

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -19,7 +20,10 @@ import numpy as np  # noqa: E402
 from habitbench.analysis.runs import SLOPE_EVERY, RunResult  # noqa: E402
 from habitbench.analysis.stats import mean_curve  # noqa: E402
 
-RC = {
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
+
+RC: dict[RcKeyType, Any] = {
     "figure.dpi": 100, "savefig.dpi": 100, "font.family": "DejaVu Sans", "font.size": 9,
     "axes.grid": True, "grid.alpha": 0.3, "lines.linewidth": 1.4, "path.simplify": False,
     "svg.hashsalt": "habitbench",
@@ -54,7 +58,9 @@ def fig4a(groups: Mapping[str, Sequence[RunResult]], path: Path,
             if not len(s):
                 continue
             c = _color(label, i)
-            ax.hist(s, bins=bins, color=c, alpha=0.45, label=f"{label} (n={len(s)})")
+            # matplotlib's stub narrows bins to Sequence[float]; hist takes any array-like
+            ax.hist(s, bins=bins, color=c, alpha=0.45,  # type: ignore[arg-type]
+                    label=f"{label} (n={len(s)})")
             m, sd = float(np.mean(s)), float(np.std(s, ddof=1)) if len(s) > 1 else 0.0
             ax.axvline(m, color=c, linestyle="-")
             for x in (m - sd, m + sd):

@@ -30,7 +30,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 from habitbench.analysis import RunResult, describe, metric
 from habitbench.errors import ConfigError
@@ -252,6 +252,15 @@ def write_protocol_file(protocol: Protocol, root: Path, command: str | None) -> 
     os.replace(tmp, path)
 
 
+class _RunOptions(TypedDict):
+    """The keyword arguments every phase passes on to :func:`run_many`."""
+
+    n_jobs: int
+    executor: str
+    address: str | None
+    progress: bool
+
+
 def run_protocol(protocol: Protocol, out: str | Path, n_jobs: int = 1, executor: str = "local",
                  address: str | None = None, progress: bool = False,
                  command: str | None = None) -> ProtocolResult:
@@ -260,7 +269,8 @@ def run_protocol(protocol: Protocol, out: str | Path, n_jobs: int = 1, executor:
     root = Path(out)
     write_protocol_file(protocol, root, command)
     result = ProtocolResult(protocol, root)
-    kw = {"n_jobs": n_jobs, "executor": executor, "address": address, "progress": progress}
+    kw: _RunOptions = {"n_jobs": n_jobs, "executor": executor, "address": address,
+                       "progress": progress}
     search = protocol.search_jobs(root) if "search" in protocol.phases else []
     paper = (protocol.eval_jobs(root, "paper", CONTROLLERS, PAPER_PARAMS)
              if "paper" in protocol.phases else [])

@@ -10,12 +10,16 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from decision.experts.flexible import FlexibleParams
 from habitbench.analysis.findings import ALIKE_MARGIN, Finding, evaluate_findings
 from habitbench.analysis.runs import RunResult, group_by, metric
 from habitbench.analysis.stats import describe
 from habitbench.plots import LABELS
+
+if TYPE_CHECKING:  # types only: importing habitbench.protocol at run time loads the runner
+    from habitbench.protocol import Protocol, ProtocolResult
 
 #: columns of the per-group tables: (summary key, header)
 COLUMNS: tuple[tuple[str, str], ...] = (
@@ -95,7 +99,7 @@ def labelled(groups: Mapping[tuple[str, str], Sequence[RunResult]]) -> dict[str,
     return {f"{LABELS.get(c, c)} {case}": list(v) for (c, case), v in groups.items()}
 
 
-def differing_parameters(protocol: object) -> list[str]:
+def differing_parameters(protocol: Protocol) -> list[str]:
     """The report's list of every setting that is not the paper's, with its reason."""
     lines = ["| parameter | value here | paper | reason |", "|---|---|---|---|"]
     for key, value in sorted(getattr(protocol, "sets", {}).items()):
@@ -116,7 +120,7 @@ def differing_parameters(protocol: object) -> list[str]:
     return lines
 
 
-def write_report(result: object, path: Path, command: str | None,
+def write_report(result: ProtocolResult, path: Path, command: str | None,
                  figures: Sequence[Path] = ()) -> Path:
     """Write ``report.md`` for a :class:`habitbench.protocol.ProtocolResult`."""
     p = result.protocol

@@ -171,8 +171,8 @@ class Run:
                 if bar is not None:
                     bar.close()
         extra = {**status, "spec": spec.as_dict(), "task_stats": episode.task.stats()}
-        summary = episode.summary(rewards[:done], experts, latencies[:done], agent.planning_s,
-                                  episode.task.sim_time_ns * 1e-9, extra) \
+        summary = episode.summary(rewards[:done].tolist(), experts, latencies[:done].tolist(),
+                                  agent.planning_s, episode.task.sim_time_ns * 1e-9, extra) \
             if done else {**status, "decisions": 0, "spec": spec.as_dict()}
         _write_json_atomic(out_dir / SUMMARY_NAME, summary)
         if status["status"] != "ok":

@@ -199,6 +199,7 @@ class DecideNode:
                             f"{self.opts.connect_timeout_s:g} s (is `habitbench ros sim` "
                             "running on this ROS_MASTER_URI?)")
         info = self.run_info
+        assert info is not None  # _wait saw it set, and run_info is never set back to None
         self.mode = info.get("mode", "lockstep")
         actions = info.get("actions") or ["DN", "LC", "PA"]
         if not all(isinstance(a, str) for a in actions):
@@ -269,6 +270,7 @@ class DecideNode:
                 pending = None
             elif pending is not None:
                 state, decision = pending
+                assert tr.reward is not None  # not tr.is_reset, which is reward is None
                 agent.learn(state, decision, tr.reward, tr.state, tr.terminal, tr.signals)
                 pending = None
                 if tr.terminal:

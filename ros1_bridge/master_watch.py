@@ -13,7 +13,11 @@ import threading
 import time
 import xmlrpc.client
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
+
+#: a slave API answer of getPublications / getSubscriptions: [code, status message,
+#: [[topic, type], ...]] (XML-RPC values are untyped, see ``register_again``)
+_TopicsReply = tuple[int, str, list[list[str]]]
 
 #: seconds between two checks of the master
 POLL_S = 0.25
@@ -74,7 +78,8 @@ class MasterWatch:
                 self.lost_since = None
                 self.reconnections += 1
                 self._log(f"ROS master back at {uri}: re-registered {n} topics and services")
-            elif not alive and time.monotonic() - self.lost_since > self._give_up_s:
+            elif not alive and self.lost_since is not None \
+                    and time.monotonic() - self.lost_since > self._give_up_s:
                 self._log(f"ROS master gone for more than {self._give_up_s:g} s: stopping")
                 self._stop.set()
                 self._on_give_up()
@@ -83,8 +88,10 @@ class MasterWatch:
         """Register this node's topics and services with the (new) master; returns a count."""
         node_uri = self._rospy.get_node_uri()
         node = xmlrpc.client.ServerProxy(node_uri)
-        code, _, pubs = node.getPublications(self._caller)
-        code2, _, subs = node.getSubscriptions(self._caller)
+        # ServerProxy methods return any XML-RPC value; the ROS slave API answers these two
+        # with [code, message, [[topic, type], ...]] (ROS wiki, Slave API)
+        code, _, pubs = cast(_TopicsReply, node.getPublications(self._caller))
+        code2, _, subs = cast(_TopicsReply, node.getSubscriptions(self._caller))
         if code != 1 or code2 != 1:
             raise RuntimeError("the node's own slave API refused to list its topics")
         for topic, msgtype in pubs:

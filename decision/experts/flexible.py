@@ -92,7 +92,7 @@ class _Growable:
     """A 1-D numpy array that grows by doubling."""
 
     def __init__(self, dtype: type, capacity: int = 256) -> None:
-        self.data = np.zeros(capacity, dtype=dtype)
+        self.data: np.ndarray = np.zeros(capacity, dtype=dtype)
         self.n = 0
 
     def append(self, value: float) -> int:
@@ -151,8 +151,8 @@ class FlexibleExpert(Expert):
         alpha = self.params.alpha
         p = self.edge_p.data
         edges = self._edges_by_sa.setdefault(sa, [])
-        for e in edges:  # Eq. (5), other successors decay
-            p[e] *= 1.0 - alpha
+        for other in edges:  # Eq. (5), other successors decay
+            p[other] *= 1.0 - alpha
         e = self._edge_of.get((sa, next_state))
         if e is None:
             e = self.edge_sa.append(sa)

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -42,7 +43,7 @@ class EntropyCost(MetaController):
     """argmax_E −(H_E/H_max + exp(−κ·H_MF)·C_E/max C)."""
 
     name = "entropy-cost"
-    Params = EntropyCostParams
+    Params: ClassVar[type] = EntropyCostParams
     roles = {"mf": "mf", "mb": "mb"}
     use_cost = True
 

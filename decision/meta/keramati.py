@@ -38,6 +38,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from decision.base import Consult, Decision, MetaController, param
+from decision.errors import PluginFault
 from decision.meta.common import require_uncertainty, sequential_latency, softmax_decision
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -109,7 +110,11 @@ class Keramati(MetaController):
             self._pending_reward = None
         habit = consult("mf")
         mu = np.asarray(habit.values, dtype=float)
-        info_values = vpi(mu, self.experts["mf"].uncertainty(state))
+        variances = self.experts["mf"].uncertainty(state)
+        if variances is None:  # require_uncertainty saw an uncertainty() that can give none
+            raise PluginFault(f"{type(self.experts['mf']).__name__}.uncertainty({state}) "
+                              "returned None: keramati needs the habit's variances")
+        info_values = vpi(mu, variances)
         threshold = self.threshold
         deliberate = info_values >= threshold
         plan = None

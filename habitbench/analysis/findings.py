@@ -8,7 +8,7 @@ largest of the claims' p-values (intersection-union test).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from habitbench.analysis.runs import RunResult, metric
@@ -37,7 +37,8 @@ class Finding:
         return max(ps) if ps else math.nan
 
 
-def evaluate_findings(groups: dict[tuple[str, str], Sequence[RunResult]]) -> list[Finding]:
+def evaluate_findings(groups: Mapping[tuple[str, str], Sequence[RunResult]]
+                      ) -> list[Finding]:
     """The paper's three findings, tested on runs grouped by ``(controller, case)``."""
 
     def m(ctl: str, case: str, key: str) -> list[float]:

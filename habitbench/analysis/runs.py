@@ -99,7 +99,7 @@ def read_record(path: str | Path) -> RunResult:
     blocks = (int(rec.blocks[-1, 0]), int(rec.blocks[-1, 1])) if n else None
     summary = summarize(rec.rewards, rec.experts, rec.latencies, sim_time_s, blocks,
                         shift, planning)
-    if "loss_at_shift" in summary:  # the shift lies within the run
+    if shift is not None and "loss_at_shift" in summary:  # the shift lies within the run
         summary["post_shift_250"] = float(rec.rewards[shift:shift + POST_SHIFT_WINDOW].mean())
     _, slopes = slope_over_time(rec.rewards, SLOPE_EVERY)
     return RunResult(str(bag), spec, summary, np.cumsum(rec.rewards), slopes)
