@@ -51,9 +51,9 @@ from bullet_sim.cubes import (
 )
 from bullet_sim.errors import WorldError
 from bullet_sim.sweep import (
-    CROSSING_DELAY_NS,
     SweepPlan,
     SweepPlanner,
+    crossing_delay_ns,
     lead_correction_ns,
     rest_offset,
     sweep_speed,
@@ -85,6 +85,49 @@ SETTLE_TOL_RAD = 4e-4
 
 #: the name tests/test_bullet_world.py imports the free-cube state by
 _FreeCube = FreeCube
+#: joint-state sampling rate: the UR CB-series driver's 125 Hz (the e-series publishes 500)
+JOINT_STATE_HZ = 125.0
+
+#: a joint-state sample: (stamp ns, names, position, velocity, effort)
+JointSample = tuple[int, tuple[str, ...], tuple[float, ...], tuple[float, ...],
+                    tuple[float, ...]]
+
+
+@dataclass(frozen=True)
+class Fidelity:
+    """Which of the physics fixes are on (all by default; ``Fidelity.legacy()`` is the world
+    before them, kept so that ``benchmarks/sim_speed.py`` can price each fix in one run).
+
+    Attributes:
+        pin_riding: every riding cube is placed at its lattice place before every physics
+            step (not only those near the arm): no cube lingers, static and invisible to the
+            ledger, where it was last placed ("ghost" cubes the paddle struck).
+        velocity_limit: the solver clamps every arm joint to its velocity limit (pi rad/s).
+        step_scaled_crossing: the crossing's discretization delay scales with the time step
+            (:func:`bullet_sim.sweep.crossing_delay_ns`), so the contact window is C_a at
+            240, 480 and 960 Hz alike.
+        one_push_rule: a cube is pushed (counted and paid) only if the paddle's face met it in
+            a PushArm and it left the belt over a side before that PushArm ended; every other
+            way off the belt is a miss (see :class:`bullet_sim.cubes.CubeLedger`).
+        planned_sweep: a sweep follows a planned trapezoidal profile (acceleration limit
+            ``bullet_sim.arm.SWEEP_ACCEL``) and its braking to rest is integrated, instead of
+            a step command to the goal (which overshoots and rings) whose braking is skipped
+            by placing the arm at its rest pose (a velocity jump of pi rad/s).
+        joint_state_hz: joint-state samples per sim second in ``info["joint_states"]`` (0:
+            none, only ``info["joint_state"]`` at the step's end).
+    """
+
+    pin_riding: bool = True
+    velocity_limit: bool = True
+    step_scaled_crossing: bool = True
+    one_push_rule: bool = True
+    planned_sweep: bool = True
+    joint_state_hz: float = JOINT_STATE_HZ
+
+    @classmethod
+    def legacy(cls) -> Fidelity:
+        """The world before the fixes (for comparisons only)."""
+        return cls(False, False, False, False, False, 0.0)
 
 
 @dataclass
@@ -112,6 +155,7 @@ class BulletConveyor(Task):
         paint_belt: paint the (unchanging) belt into camera frames from a reference frame
             instead of rasterizing it (see :meth:`ZoneCamera.paint_static_background`).
         urdf_dir: directory holding the scene's URDFs (default: the ``urdf`` package).
+        fidelity: which physics fixes are on (default: all; see :class:`Fidelity`).
     """
 
     actions = ACTIONS
@@ -121,8 +165,13 @@ class BulletConveyor(Task):
                  physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 24),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
                  replay_approach: bool = True, paint_belt: bool = True,
-                 urdf_dir: str | None = None) -> None:
+                 urdf_dir: str | None = None, fidelity: Fidelity | None = None) -> None:
         cfg = cfg or ConveyorConfig()
+        self.fidelity = fidelity = fidelity or Fidelity()
+        if not fidelity.joint_state_hz >= 0:
+            raise WorldError(f"joint_state_hz must be >= 0, got {fidelity.joint_state_hz}")
+        self._js_period_ns = (round(NS_PER_S / fidelity.joint_state_hz)
+                              if fidelity.joint_state_hz > 0 else 0)
         cfg.validate()  # refuse BS <= 0, IBD <= 0, a camera zone downstream of the arm zone
         if not physics_hz > 0:
             raise WorldError(f"physics_hz must be > 0, got {physics_hz}")
@@ -162,11 +211,13 @@ class BulletConveyor(Task):
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
         push_x = self._x(arm_centre) - scene.PUSH_LEAD_M
         arm_file = str(urdf_path(ARM, self._urdf_dir))
-        self.arm = PusherArm(c, arm_file, push_x)
+        self.arm = PusherArm(c, arm_file, push_x,
+                             enforce_velocity_limit=self.fidelity.velocity_limit)
         cam_centre = (cfg.camera_zone[0] + cfg.camera_zone[1]) / 2
         self.camera = ZoneCamera(c, self._x(cam_centre), cfg.space_length_m * 0.9,
                                  *self._image_size)
-        self.cubes = CubeLedger(c, str(urdf_path(CUBE, self._urdf_dir)))
+        self.cubes = CubeLedger(c, str(urdf_path(CUBE, self._urdf_dir)),
+                                self.fidelity.one_push_rule)
         n = math.ceil(cfg.belt_length / cfg.inter_block_distance) + 6
         for _ in range(n):
             self.cubes.new_body()
@@ -183,14 +234,17 @@ class BulletConveyor(Task):
         b.setCollisionFilterGroupMask(self.belt_body, BELT_LINK, GROUP_BELT, GROUP_CUBES)
         for link in range(-1, b.getNumJoints(self.stand_body)):
             b.setCollisionFilterGroupMask(self.stand_body, link, GROUP_STAND, GROUP_CUBES)
-        self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed)))
+        self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed),
+                                              self.fidelity.planned_sweep))
         if self._paint_belt:
             self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
             # the arm and the stand never enter the camera's view (the paddle works 3.5
             # spaces downstream): not rasterizing them saves a third of a frame
             self.camera.cull_if_unseen(self.arm.body)
             self.camera.cull_if_unseen(self.stand_body)
-        self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns)
+        self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns,
+                                     self.fidelity.velocity_limit,
+                                     self.fidelity.planned_sweep)
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
 
     # -- Task interface -------------------------------------------------------------
@@ -216,6 +270,8 @@ class BulletConveyor(Task):
         self.counters = _Counters()
         self.tracker = BeltTracker()
         self.last_detections: list[tuple[int, float]] = []
+        self._js_next = 0  # the next joint-state sample's stamp
+        self._js_samples: list[JointSample] = []
 
     @property
     def sim_time_ns(self) -> int:
@@ -231,6 +287,7 @@ class BulletConveyor(Task):
         reward = 0.0
         info: dict[str, Any] = {}
         signals: dict[str, float] = {"belt_innovation": 0.0, "belt_updated": 0.0}
+        self._js_samples = []
         self._advance(action_start)
         if action == LC:
             sense = timing.sense
@@ -248,19 +305,24 @@ class BulletConveyor(Task):
             self._push_hits = 0
             plan = self._plan_for(self.belt.speed)
             belt_v = self.belt.speed * cfg.space_length_m
-            crossing = sense + CROSSING_DELAY_NS + lead_correction_ns(
+            crossing = sense + crossing_delay_ns(
+                self.dt_ns, self.fidelity.step_scaled_crossing) + lead_correction_ns(
                 plan.omega, self.arm.push_radius, belt_v)
             approach = plan.approach[self.arm.side]
             sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
             replay = self.replay_approach and not self._active() and self._at_rest(plan)
-            self.arm.start_sweep(plan.omega, plan.rest_offset)
+            self.arm.start_sweep(plan.omega, plan.rest_offset,
+                                 sweep_start if self.fidelity.planned_sweep else None)
             self._arm_moving = self._sweeping = True
             if replay:  # resume the pre-integrated approach (nothing near the paddle yet)
+                self._sample_replay(sweep_start, approach.states)
                 self.arm.set_joint_state(approach.q, approach.qd)
                 self._t_phys = sweep_start + approach.replay_steps * self.dt_ns
             self._advance(end)
             hits = self._push_hits + self.cubes.collect_pushed()
+            if self.fidelity.one_push_rule:
+                self.cubes.close_push()  # a touched cube still on the belt is not pushed
             p_bt = int(bool(self.cubes.touched))
             reward = -cfg.action_cost + cfg.push_reward * hits
             self.counters.pushes += 1
@@ -269,6 +331,7 @@ class BulletConveyor(Task):
         else:
             self._advance(end)
         self._t = end
+        self._sample_joints(end)
         self.cubes.sync(end)
         speed, variance = self.tracker.estimate
         signals["belt_speed_estimate"] = speed
@@ -276,6 +339,7 @@ class BulletConveyor(Task):
         info.update({
             "belt_speed": self.belt.speed,
             "joint_state": self.arm.joint_state(),
+            "joint_states": self._js_samples,
             "belt_estimate": (speed, variance),
             "signals": signals,
         })
@@ -323,16 +387,19 @@ class BulletConveyor(Task):
         while self._active() and self._t_phys + self.dt_ns <= t_target:
             self._physics_step(self.dt_ns)
         if not self._active():
+            self._sample_joints(t_target)
             self._t_phys = t_target
         elif exact and self._t_phys < t_target:
             self._physics_step(t_target - self._t_phys)
 
     def _physics_step(self, dt_ns: int) -> None:
         t, cubes = self._t_phys, self.cubes
+        self._sample_joints(t + dt_ns)
         cubes.sync(t)
         cubes.update_dynamic(t, self._sweeping)
-        cubes.pin_carried(t, cubes.dynamic)
+        cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
         self._pin_belt()
+        self.arm.track(t + dt_ns)
         if dt_ns == self.dt_ns:
             self.client.step()
         else:
@@ -345,10 +412,14 @@ class BulletConveyor(Task):
                 self._push_hits += cubes.collect_pushed()
             if self._push_decided():
                 # the paddle is past the belt and every cube it met has left: the outcome is
-                # known. The arm's braking to rest (deterministic, unobservable by the task,
-                # over before any next sweep can start) is not integrated.
-                self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
-                self._arm_moving = self._sweeping = False
+                # known. The arm brakes to rest (integrated, then snapped onto its rest pose
+                # like any move once settled), or, with ``planned_sweep`` off, it is placed
+                # at its rest pose at once.
+                if not self.fidelity.planned_sweep:
+                    self.arm.place_at_rest(self.arm.side, self.arm.rest_offset,
+                                           command_hold=False)
+                    self._arm_moving = False
+                self._sweeping = False
                 cubes.dynamic_to_static()
         elif self._arm_moving and self._steps_since_check():
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
@@ -356,6 +427,32 @@ class BulletConveyor(Task):
                 self._arm_moving = False
         if cubes.free:
             cubes.check_free(self._t_phys, self._sweeping)
+
+    # -- joint states at the driver's rate ---------------------------------------------
+    def _sample_joints(self, upto_ns: int) -> None:
+        """Sample the joints at every driver instant before ``upto_ns`` that is not sampled
+        yet. The physics state of ``_t_phys`` holds until the next step (zero-order hold),
+        so this is called before every step and before the clock jumps."""
+        period = self._js_period_ns
+        if not period or self._js_next >= upto_ns:
+            return
+        names, q, qd, tau = self.arm.joint_state()
+        sample = (names, tuple(q), tuple(qd), tuple(tau))
+        while self._js_next < upto_ns:
+            self._js_samples.append((self._js_next, *sample))
+            self._js_next += period
+
+    def _sample_replay(self, start_ns: int, states: tuple) -> None:
+        """The samples of a replayed approach, from the states its integration recorded."""
+        period = self._js_period_ns
+        if not period:
+            return
+        end = start_ns + len(states) * self.dt_ns
+        names = self.arm.joint_state()[0]
+        while self._js_next < end:
+            q, qd, tau = states[(self._js_next - start_ns) // self.dt_ns]
+            self._js_samples.append((self._js_next, names, q, qd, tau))
+            self._js_next += period
 
     def _plan_for(self, belt_speed: float) -> SweepPlan:
         """The sweep plan at ``belt_speed`` (see :class:`bullet_sim.sweep.SweepPlanner`)."""

@@ -9,8 +9,17 @@ fate (pushed or missed) once. A cube is in one of four states:
   displaced it), static unless it is near the arm while the arm moves (*dynamic*);
 * **free**: released to full dynamics after the paddle pressed on it (touched with its face,
   or bumped by its side);
-* **resolved**: off the belt (pushed if touched in the push that is under way, else missed),
-  then parked again for reuse.
+* **resolved**: off the belt, then parked again for reuse.
+
+One rule decides a block's fate (``one_push_rule``, the default): a block is **pushed** (counted
+and paid +1 in that PushArm) if and only if the paddle's face met it during a PushArm and it
+left the belt *over a side* (centre beyond the belt's edge by half a cube, or below the belt's
+surface) before that PushArm ended. Every other way off the belt is a **miss**: over the
+belt's end (into the bin), or over a side after the PushArm that touched it has ended (the push
+is closed at the action's end, :meth:`CubeLedger.close_push`), or never touched. The reference
+pays a push at the PushArm too, so the two backends count the same things.
+(Before this rule, a touched cube over the belt's end during its PushArm counted as pushed, and
+one still on the belt when its PushArm ended was pushed or missed depending on the next action.)
 
 ``BulletConveyor`` drives the ledger each physics step and reads the counts for ``stats()``.
 """
@@ -52,8 +61,9 @@ class CubeLedger:
         cube_file: the cube's URDF file.
     """
 
-    def __init__(self, client: PhysicsClient, cube_file: str) -> None:
+    def __init__(self, client: PhysicsClient, cube_file: str, one_push_rule: bool = True) -> None:
         self.client = client
+        self.one_push_rule = one_push_rule
         self.cube_file = cube_file
         self.bodies: list[int] = []  # every cube body, in creation order
 
@@ -104,6 +114,7 @@ class CubeLedger:
         self._next_block = 0
         self._resolved: set[int] = set()
         self.push_count = 0
+        self.push_open = False  # a PushArm is under way: its face contacts can push
         self.touched: set[int] = set()  # bodies the paddle's face met in this push
         self.blocks_pushed = 0
         self.blocks_missed = 0
@@ -186,11 +197,21 @@ class CubeLedger:
     def start_push(self) -> None:
         """Number a new push; nothing touched in it yet."""
         self.push_count += 1
+        self.push_open = True
         self.touched = set()
+
+    def close_push(self) -> None:
+        """The PushArm has ended: its touched cubes still on the belt are not pushed (they
+        stay free cubes: missed when they leave the belt, carried again if they ride it), and
+        the paddle's face, still moving, can no longer push anything until the next one."""
+        self.push_open = False
+        for cube in self.free.values():
+            if cube.touched_in == self.push_count:
+                cube.touched_in = -1
 
     def push_pending(self) -> bool:
         """A cube the paddle's face met in this push is still on the belt."""
-        return any(f.touched_in == self.push_count for f in self.free.values())
+        return self._open() and any(f.touched_in == self.push_count for f in self.free.values())
 
     def check_contacts(self, contact: Callable[[int], int]) -> None:
         """Release every cube the paddle pressed on in the last step to full dynamics.
@@ -205,14 +226,14 @@ class CubeLedger:
                     self.offsets.pop(j, None)
                     self._sync_until = -math.inf
                     self.dynamic.discard(body)
-                    if kind == FACE:
+                    if kind == FACE and self._open():
                         self.free[body] = FreeCube(j, touched_in=self.push_count)
                         self.touched.add(body)
                     else:  # it ran into the paddle's side: bumped, and not pushed this time
                         self.free[body] = FreeCube(j, bumped_in=self.push_count)
         for body, cube in self.free.items():
             if (body not in self.touched and cube.bumped_in != self.push_count
-                    and contact(body) == FACE):
+                    and self._open() and contact(body) == FACE):
                 cube.touched_in = self.push_count
                 self.touched.add(body)
 
@@ -220,18 +241,21 @@ class CubeLedger:
         """Cubes touched in this push that have left the belt: pushed, counted, collected;
         returns how many."""
         hits = 0
+        if not self._open():
+            return 0
         for body in [b for b, f in self.free.items() if f.touched_in == self.push_count]:
             if self._off_belt(body):
-                self._resolve(self.free.pop(body).block, pushed=True)
+                over_side = not self.one_push_rule or not self._beyond_end(body)
+                self._resolve(self.free.pop(body).block, pushed=over_side)
                 self._park(body)
-                hits += 1
+                hits += over_side
         return hits
 
     def check_free(self, t_ns: int, sweeping: bool) -> None:
         """Free cubes that left the belt without earning a reward are collected as missed;
         a bumped cube that rides the belt again is carried from where it is (at ``t_ns``)."""
         for body in [b for b, f in self.free.items() if f.touched_in != self.push_count
-                     or not sweeping]:
+                     or not sweeping or not self._open()]:
             if self._off_belt(body):
                 self._resolve(self.free.pop(body).block, pushed=False)
                 self._park(body)
@@ -255,6 +279,13 @@ class CubeLedger:
         c.set_pose(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
         c.set_velocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.pool.append(body)
+
+    def _open(self) -> bool:
+        return self.push_open or not self.one_push_rule
+
+    def _beyond_end(self, body: int) -> bool:
+        x = self.client.get_pose(body)[0][0]
+        return x >= scene.BELT_START_X + self.belt_length * self.space_length_m
 
     def _off_belt(self, body: int) -> bool:
         (x, y, z), _ = self.client.get_pose(body)

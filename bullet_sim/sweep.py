@@ -20,9 +20,15 @@ from urdf.ur5 import VELOCITY_LIMIT
 
 REST_CLEARANCE = 0.003  # paddle face to cube face at rest, m
 REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach it), m
+#: the same for a planned sweep: omega^2 R / (2 SWEEP_ACCEL) = 30 mm to reach pi rad/s, plus
+#: 4 mm at full speed before the face can meet a cube
+PLANNED_ACCEL_ALLOWANCE = 0.032
 #: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
-#: centres the contact window on C_a (discrete contacts meet a cube slightly late)
+#: centres the contact window on C_a (discrete contacts meet a cube slightly late). It is a
+#: discretization lag, about one step: :func:`crossing_delay_ns` scales it with the step so
+#: that the window stays on C_a at every rate (a fixed 3.95 ms shifts it at 480 and 960 Hz).
 CROSSING_DELAY_NS = 3_950_000
+CROSSING_DELAY_STEPS = CROSSING_DELAY_NS / (1e9 / 240)
 #: a replayed approach stops one step of paddle travel plus this (m) before the paddle's face
 #: could meet a riding cube
 REPLAY_CLEARANCE = 0.002
@@ -36,6 +42,9 @@ class Approach:
     replay_steps: int  # steps before the paddle can come near any riding cube
     q: tuple[float, ...]  # joint positions after ``replay_steps`` steps
     qd: tuple[float, ...]  # joint velocities then
+    #: joint states (position, velocity, effort) after 0 .. replay_steps - 1 steps, for the
+    #: joint-state samples of a replayed approach
+    states: tuple[tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...] = ()
 
 
 @dataclass
@@ -47,7 +56,7 @@ class SweepPlan:
     approach: dict[int, Approach] = field(default_factory=dict)  # by the side it starts on
 
 
-_APPROACH_CACHE: dict[tuple[float, float, float, int, int], Approach] = {}
+_APPROACH_CACHE: dict[tuple[float, float, float, int, int, bool, bool], Approach] = {}
 
 
 def sweep_speed(belt_speed: float) -> float:
@@ -58,14 +67,20 @@ def sweep_speed(belt_speed: float) -> float:
     return VELOCITY_LIMIT
 
 
-def rest_offset(omega: float) -> float:
+def rest_offset(omega: float, planned: bool = True) -> float:
     """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``."""
+    allowance = PLANNED_ACCEL_ALLOWANCE if planned else REST_ACCEL_ALLOWANCE
     return (scene.CUBE_SIZE / 2 + scene.PUSHER_THICKNESS / 2 + REST_CLEARANCE
-            + REST_ACCEL_ALLOWANCE * (omega / VELOCITY_LIMIT) ** 2)
+            + allowance * (omega / VELOCITY_LIMIT) ** 2)
+
+
+def _joint_tuple(states) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    return (tuple(s[0] for s in states), tuple(s[1] for s in states),
+            tuple(s[3] for s in states))
 
 
 def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, side: int,
-              dt_ns: int) -> Approach:
+              dt_ns: int, velocity_limit: bool = True, planned: bool = True) -> Approach:
     """Integrate a sweep from rest on ``side`` in a private client holding only the arm
     (identical dynamics, nothing to disturb it); cached per process.
 
@@ -74,24 +89,27 @@ def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, si
     travel plus ``REPLAY_CLEARANCE`` of a riding cube's side: a sweep that starts from rest in a
     quiescent world resumes from that state (the same integration, not repeated).
     """
-    key = (omega, offset, push_radius, side, dt_ns)
+    key = (omega, offset, push_radius, side, dt_ns, velocity_limit, planned)
     if key in _APPROACH_CACHE:
         return _APPROACH_CACHE[key]
     probe = PhysicsClient(dt_ns / NS_PER_S)
     step_travel = omega * push_radius * dt_ns / NS_PER_S
     clear = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + step_travel + REPLAY_CLEARANCE
     try:
-        arm = PusherArm(probe, arm_urdf, push_radius)
+        arm = PusherArm(probe, arm_urdf, push_radius, enforce_velocity_limit=velocity_limit)
         arm.place_at_rest(side, offset)
-        arm.start_sweep(omega, offset)
+        arm.start_sweep(omega, offset, 0 if planned else None)
         y_prev = arm.pusher_position()[1]
         states = probe.joint_states(arm.body, arm.joints)
+        trajectory = [_joint_tuple(states)]
         replay = (0, tuple(s[0] for s in states), tuple(s[1] for s in states))
         for k in range(1, 200):
+            arm.track(k * dt_ns)
             probe.step()
             y = arm.pusher_position()[1]
+            states = probe.joint_states(arm.body, arm.joints)
+            trajectory.append(_joint_tuple(states))
             if y * side >= clear:
-                states = probe.joint_states(arm.body, arm.joints)
                 replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
             if y * side <= 0:  # crossed y = 0 during step k
                 frac = y_prev / (y_prev - y)
@@ -102,9 +120,15 @@ def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, si
             raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
     finally:
         probe.close()
-    approach = Approach(lead, *replay)
+    approach = Approach(lead, *replay, states=tuple(trajectory[:replay[0]]))
     _APPROACH_CACHE[key] = approach
     return approach
+
+
+def crossing_delay_ns(dt_ns: int, scaled: bool = True) -> int:
+    """The crossing's delay after the midpoint at time step ``dt_ns``: ``CROSSING_DELAY_STEPS``
+    steps (``scaled``), or the fixed 240 Hz figure ``CROSSING_DELAY_NS``."""
+    return round(CROSSING_DELAY_STEPS * dt_ns) if scaled else CROSSING_DELAY_NS
 
 
 def lead_correction_ns(omega: float, push_radius: float, belt_v: float) -> int:
@@ -123,10 +147,15 @@ class SweepPlanner:
         arm_urdf: the arm's URDF file (loaded into the private calibration client).
         push_radius: the arm's push radius, m (:attr:`PusherArm.push_radius`).
         dt_ns: the physics time step.
+        velocity_limit: the arm's joints are clamped to their velocity limit (as in the world).
+        planned: sweeps follow a planned trapezoidal profile (:meth:`PusherArm.start_sweep`).
     """
 
-    def __init__(self, arm_urdf: str, push_radius: float, dt_ns: int) -> None:
+    def __init__(self, arm_urdf: str, push_radius: float, dt_ns: int,
+                 velocity_limit: bool = True, planned: bool = True) -> None:
         self.arm_urdf = arm_urdf
+        self.velocity_limit = velocity_limit
+        self.planned = planned
         self.push_radius = push_radius
         self.dt_ns = dt_ns
         self._plans: dict[float, SweepPlan] = {}
@@ -137,10 +166,11 @@ class SweepPlanner:
         plan = self._plans.get(belt_speed)
         if plan is None:
             omega = sweep_speed(belt_speed)
-            plan = SweepPlan(omega, rest_offset(omega))
+            plan = SweepPlan(omega, rest_offset(omega, self.planned))
             for side in (1, -1):
                 plan.approach[side] = calibrate(self.arm_urdf, self.push_radius, plan.omega,
-                                                plan.rest_offset, side, self.dt_ns)
+                                                plan.rest_offset, side, self.dt_ns,
+                                                self.velocity_limit, self.planned)
             half = push_duration_ns // 2
             lead = max(a.lead_ns for a in plan.approach.values())
             if lead > half:
