@@ -7,12 +7,19 @@
 3. In the same process, time bare ``stepSimulation`` calls of the same scene (arm holding,
    cubes on the belt) and the camera's frames.
 
-    .venv/bin/python benchmarks/sim_speed.py [--train 5000] [--decisions 2500]
+4. Before/after the physics fixes (``bullet_sim.conveyor_world.Fidelity``), side by side in
+   the same process, the same trained layer (copied) for each: the world before them
+   (``Fidelity.legacy()``), each fix alone on top of it, and all of them (the default), with
+   the real-time factor of the task and its price (RTF before / RTF with the fix).
+
+    .venv/bin/python benchmarks/sim_speed.py [--train 5000] [--decisions 2500] [--no-fixes]
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
+import dataclasses
 import json
 import os
 import platform
@@ -48,12 +55,32 @@ def main() -> None:
     ap.add_argument("--decisions", type=int, default=2500, help="timed decisions (bullet)")
     ap.add_argument("--bare-steps", type=int, default=3000)
     ap.add_argument("--frames", type=int, default=100)
+    ap.add_argument("--no-fixes", action="store_true", help="skip the before/after table")
     args = ap.parse_args()
 
-    from bullet_sim.conveyor_world import BulletConveyor
+    from bullet_sim.conveyor_world import BulletConveyor, Fidelity
 
     layer = DecisionLayer.build("mf", 3, seed=0)
     _, _, train_reward = drive(layer, ReferenceConveyor(ConveyorConfig()), args.train)
+    fixes = {}
+    if not args.no_fixes:
+        legacy = Fidelity.legacy()
+        configs = {"before (legacy)": legacy}
+        for f in dataclasses.fields(Fidelity):
+            value = getattr(Fidelity(), f.name)
+            configs[f"+ {f.name}"] = dataclasses.replace(legacy, **{f.name: value})
+        configs["after (all fixes)"] = Fidelity()
+        for name, fid in configs.items():
+            w = BulletConveyor(ConveyorConfig(), seed=0, fidelity=fid)
+            steps0 = w.client.steps
+            t_s, _, rew = drive(copy.deepcopy(layer), w, args.decisions)
+            fixes[name] = {"rtf_task": round(w.sim_time_ns / 1e9 / t_s, 1),
+                           "physics_steps": w.client.steps - steps0,
+                           "reward_per_decision": round(rew / args.decisions, 4)}
+            w.close()
+        base = fixes["before (legacy)"]["rtf_task"]
+        for v in fixes.values():
+            v["price_x"] = round(base / v["rtf_task"], 3)
     world = BulletConveyor(ConveyorConfig(), seed=0)
     camera_s = [0.0]
     capture = world.camera.capture
@@ -115,6 +142,7 @@ def main() -> None:
         "load_average_1min": round(os.getloadavg()[0], 2),
         "cpus": os.cpu_count(),
         "task_cpu_per_physics_step_us": round(task_s / max(steps, 1) * 1e6, 2),
+        "fixes": fixes,
     }, indent=2))
     world.close()
 

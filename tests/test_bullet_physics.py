@@ -1,0 +1,104 @@
+"""The PyBullet world's physics as a roboticist would check it: no ghost bodies, joints within
+their limits and sampled at a driver's rate, one rule for pushed cubes, results that do not
+hinge on the time step. Each test failed on the world before these fixes (``Fidelity.legacy()``
+reproduces it)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bullet_sim.conveyor_world import JOINT_STATE_HZ, BulletConveyor
+from tasks.conveyor import ConveyorConfig, ReferenceConveyor
+from urdf import scene
+from urdf.ur5 import JOINT_NAMES, VELOCITY_LIMIT
+
+pytestmark = pytest.mark.bullet
+
+N = 600
+
+
+@pytest.fixture(scope="module")
+def audited():
+    """A random policy through the speed shift, every physics step inspected."""
+    world = BulletConveyor(ConveyorConfig())
+    c, b = world.client, world.client.bullet
+    seen = {"ghost_contacts": 0, "stale_cubes": 0, "max_qd": 0.0}
+    step, step_for = c.step, c.step_for
+
+    def inspect():
+        simulated = set(world.cubes.dynamic) | set(world.cubes.free)
+        for p in b.getContactPoints(bodyA=world.arm.body):
+            seen["ghost_contacts"] += p[2] not in simulated
+        for j, body in world.cubes.carried.items():
+            x = b.getBasePositionAndOrientation(body)[0][0]
+            lattice = (scene.BELT_START_X + world.cubes.riding_position(j, world._t_phys)
+                       * world.config.space_length_m)
+            # pinned at the step's start: at most one step of belt travel (2.8 mm at 13.2)
+            seen["stale_cubes"] += abs(x - lattice) > 0.004
+        qd = [s[1] for s in c.joint_states(world.arm.body, world.arm.joints)]
+        seen["max_qd"] = max(seen["max_qd"], *map(abs, qd))
+
+    def s1():
+        step()
+        inspect()
+
+    def s2(seconds):
+        step_for(seconds)
+        inspect()
+
+    c.step, c.step_for = s1, s2
+    results = []
+    for i, a in enumerate(np.random.default_rng(1).integers(0, 3, N)):
+        if i == N // 2:
+            world.set_parameter("belt_speed", 13.2)
+        results.append((int(a), world.step(int(a))))
+    seen["stats"] = world.stats()
+    c.step, c.step_for = step, step_for
+    yield seen, results
+    world.close()
+
+
+def test_no_ghost_cubes(audited):
+    seen, _ = audited
+    assert seen["ghost_contacts"] == 0  # the paddle touched only cubes the ledger simulates
+    assert seen["stale_cubes"] == 0  # every riding cube is where the lattice puts it
+
+
+def test_joint_velocities_stay_within_the_limit(audited):
+    seen, _ = audited
+    assert seen["max_qd"] <= VELOCITY_LIMIT * 1.001
+
+
+def test_joint_states_at_the_driver_rate_and_continuous(audited):
+    _, results = audited
+    samples = [s for _, r in results for s in r.info["joint_states"]]
+    stamps = np.array([s[0] for s in samples])
+    period = round(1e9 / JOINT_STATE_HZ)
+    assert (np.diff(stamps) == period).all() and stamps[0] == 0
+    assert stamps[-1] < results[-1][1].end_ns <= stamps[-1] + period
+    for _, r in results:  # each step carries the samples of its own interval
+        assert all(r.start_ns <= s[0] < r.end_ns for s in r.info["joint_states"])
+    assert all(s[1] == JOINT_NAMES for s in samples)
+    qd = np.array([s[3] for s in samples])
+    # no teleport of the pan joint: between two samples 8 ms apart its speed changes by at
+    # most what its 150 N·m can do (88 rad/s^2 -> 0.70 rad/s, plus contact impulses)
+    assert np.abs(np.diff(qd[:, 0])).max() < 0.8
+    moving = np.abs(qd[:, 0]) > 0.5
+    assert moving.sum() > 0.05 * len(samples)  # the sweeps are sampled, not skipped
+
+
+def test_one_rule_pushed_blocks_are_the_paid_ones(audited):
+    seen, results = audited
+    paid = sum(round(r.reward + 0.03) for a, r in results if a == 2)
+    assert seen["stats"]["blocks_pushed"] == paid
+
+
+def test_optimal_cycle_at_960_hz_agrees_with_the_reference():
+    world = BulletConveyor(ConveyorConfig(), physics_hz=960)
+    ref = ReferenceConveyor(ConveyorConfig())
+    try:
+        rewards = [(world.step(a).reward, ref.step(a).reward) for a in [0, 0, 2] * 200]
+    finally:
+        world.close()
+    assert sum(w for w, _ in rewards) == pytest.approx(sum(r for _, r in rewards))
