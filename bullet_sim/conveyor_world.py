@@ -69,6 +69,7 @@ from tasks.conveyor import (
     PA,
     BeltKinematics,
     ConveyorConfig,
+    TimingJitter,
     action_timing,
 )
 from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
@@ -257,6 +258,7 @@ class BulletConveyor(Task):
         self.client.restore_state(self._snapshot)
         self.cubes.make_static()
         self.rng = np.random.default_rng(self.seed)
+        self._jitter = TimingJitter(self.config, self.seed)  # the reference's very draws
         self.belt = BeltKinematics(self.config.belt_speed, self.config.inter_block_distance)
         self._set_belt_velocity()
         plan = self._plan_for(self.config.belt_speed)
@@ -279,7 +281,7 @@ class BulletConveyor(Task):
 
     def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
         cfg = self.config
-        timing = action_timing(cfg, self._t, action, decision_time_s)
+        timing = action_timing(cfg, self._t, action, decision_time_s, self._jitter)
         start, action_start, end = timing.start, timing.action_start, timing.end
         p_bs = p_bt = 0
         perceived: int | None = None
