@@ -145,7 +145,8 @@ class PusherArm:
 
         With ``t_ns`` (the sweep's start) the sweep is *planned*: a trapezoidal velocity
         profile (``SWEEP_ACCEL``, ``SWEEP_DECEL``) that the pan motor tracks, as a joint
-        trajectory controller would, through :meth:`track` before every step; it brakes as smoothly as it starts.
+        trajectory controller would, through :meth:`track` before every step; it brakes as
+        smoothly as it starts.
         Without it the pan motor is commanded to the goal at once (speed-clamped, torque
         limited: it overshoots and rings for ~150 ms when it arrives).
         """
