@@ -13,7 +13,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from decision.experts.flexible import FlexibleParams
-from habitbench.analysis.findings import ALIKE_MARGIN, Finding, evaluate_findings
+from habitbench.analysis.findings import (
+    ALIKE_MARGIN,
+    HARDLY_MARGIN,
+    Finding,
+    evaluate_findings,
+)
 from habitbench.analysis.runs import RunResult, group_by, metric
 from habitbench.analysis.stats import describe
 from habitbench.plots import LABELS
@@ -79,14 +84,14 @@ def metrics_table(groups: Mapping[str, Sequence[RunResult]]) -> list[str]:
 def findings_section(findings: Sequence[Finding]) -> list[str]:
     lines = []
     for f in findings:
-        verdict = "**reproduced**" if f.reproduced else "**not reproduced**"
-        lines += [f"### Finding {f.number}: {verdict} (intersection-union p = {_p(f.p_value)})",
+        lines += [f"### Finding {f.number}: **{f.verdict}** "
+                  f"(intersection-union p = {_p(f.p_value)})",
                   "", f"> {f.text}", "",
-                  "| claim | test | statistic | p | observed | holds |",
-                  "|---|---|---|---|---|---|"]
+                  "| claim | source | test | statistic | p | p (opposite) | observed | verdict |",
+                  "|---|---|---|---|---|---|---|---|"]
         for c in f.claims:
-            lines.append(f"| {c.text} | {c.test} | {_num(c.statistic)} | {_p(c.p_value)} | "
-                         f"{c.detail} | {'yes' if c.holds else 'no'} |")
+            lines.append(f"| {c.text} | {c.source} | {c.test} | {_num(c.statistic)} | "
+                         f"{_p(c.p_value)} | {_p(c.p_opposite)} | {c.detail} | {c.verdict} |")
         lines.append("")
     return lines
 
@@ -140,10 +145,17 @@ def write_report(result: ProtocolResult, path: Path, command: str | None,
     if result.failures:
         lines += ["## Failed runs", ""] + [f"- `{d}`: {e}" for d, e in result.failures] + [""]
     lines += ["## The paper's findings", "",
-              "Tests on the `paper`-parameter runs (Welch t-tests one-sided in the claimed "
-              "direction; spread by the Brown-Forsythe test; \"alike\" by two one-sided tests "
-              f"with a margin of ±{ALIKE_MARGIN} reward per decision; level 0.05; a finding is "
-              "reproduced when all its claims hold). `loss_at_shift` = slope of CR over the "
+              "Tests on the `paper`-parameter runs, level 0.05: Welch t-tests one-sided in the "
+              "claimed direction; spread by the Brown-Forsythe test, one-sided by the mean "
+              "deviation from the median it compares; \"alike\" by two one-sided tests with a "
+              f"margin of ±{ALIKE_MARGIN} reward per decision; \"hardly affected\" by paired "
+              "two one-sided tests on the slope as a fraction of the optimum (the best rate "
+              "the belt allows, which rises with its speed), just after vs just before the "
+              f"shift, margin ±{HARDLY_MARGIN}. A claim is *reproduced* when its test is "
+              "significant, *contradicted* when the test of the opposite is, else *not "
+              "reproduced*. Only the paper's own statements (source `paper`) decide a "
+              "finding: reproduced when all are, contradicted when one is; claims we add "
+              "(source `added`) are shown beside them. `loss_at_shift` = slope of CR over the "
               "15 % window just before the shift minus the slope over the same length just "
               "after it.", ""]
     lines += findings_section(evaluate_findings(groups))

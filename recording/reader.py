@@ -34,6 +34,8 @@ class RunRecord:
     clock_ns: np.ndarray  # sim time of every /clock message (its content), in bag order
     decision_times_ns: np.ndarray  # bag stamps of the rewards (receive time in live bags)
     extra_topics: dict[str, int] = field(default_factory=dict)
+    #: each decision's state, as its bytes (read only when asked for: topic ``T.STATE``)
+    states: list[bytes] = field(default_factory=list)
 
     @property
     def decisions(self) -> int:
@@ -87,7 +89,7 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
     if not path.is_file():
         raise BagError(f"{path}: no such bag")
     chosen = {T.REWARD, *topics}
-    unknown = chosen - set(RECORD_TOPICS)
+    unknown = chosen - set(RECORD_TOPICS) - {T.STATE}
     if unknown:
         raise ValueError(f"not per-decision topics of a run record: {sorted(unknown)}")
     wanted = [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO, *sorted(chosen)]
@@ -137,6 +139,8 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
         clock_ns=np.array([m.clock.sec * 1_000_000_000 + m.clock.nanosec
                            for _, m in msgs[T.CLOCK]], dtype=np.int64),
         decision_times_ns=np.array([t for t, _ in msgs[T.REWARD]], dtype=np.int64),
+        states=[bytes(np.asarray(m.data, dtype=np.uint8)) for m in col(T.STATE, lambda m: m, None)
+                if m is not None],
         extra_topics={k: v for k, v in counts.items()
                       if k not in wanted and k not in T.PER_DECISION},
     )

@@ -196,6 +196,11 @@ class TaskPlugin(ABC):
         for several settings); called before they are converted and checked."""
         return dict(values)
 
+    def reward_rate_bound(self, config: Any, after_change: bool) -> float | None:
+        """The best reward per decision the task allows (before or after its case's first
+        change), for metrics relative to it; None when the task does not say."""
+        return None
+
     def summary_extras(self, task: Task) -> dict[str, Any]:
         """Fields the task adds to ``summary.json`` (e.g. blocks pushed and missed)."""
         return {}

@@ -480,6 +480,17 @@ class ConveyorTask(TaskPlugin):
 
         return ObservationSpec((len(MODALITIES) * MEMORY_LENGTH,), 1)
 
+    def reward_rate_bound(self, config: ConveyorConfig, after_change: bool) -> float:
+        """Every block pushed by one PA, free DNs in between: with blocks at ``f = BS/IBD``
+        per second, ``f·(R − c) / (f + (1 − f·π)/δ)`` per decision (δ the DN duration, π the
+        PA's; no decision latency). 0.194 at BS 8 and 0.320 at BS 13.2 with 0.1 s actions."""
+        speed = config.shift_speed if after_change else config.belt_speed
+        f = speed / config.inter_block_distance
+        dn, _, pa = (d * 1e-9 for d in config.action_durations_ns)
+        pushes = min(f, 1.0 / pa)  # a PA at most every π seconds
+        return pushes * (config.push_reward - config.action_cost) / (
+            pushes + max(0.0, 1.0 - pushes * pa) / dn)
+
     def summary_extras(self, task: Task) -> dict[str, Any]:
         stats = task.stats()
         return {"blocks_pushed": int(stats["blocks_pushed"]),

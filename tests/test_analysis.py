@@ -11,7 +11,15 @@ import pytest
 from habitbench import plots
 from habitbench.analysis.findings import evaluate_findings
 from habitbench.analysis.runs import RunResult, find_bags, read_record, read_records
-from habitbench.analysis.stats import alike, describe, greater, mean_curve, more_spread
+from habitbench.analysis.stats import (
+    alike,
+    describe,
+    greater,
+    mean_curve,
+    mean_positive,
+    more_spread,
+    unchanged,
+)
 from habitbench.comparison import comparison_row
 from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
 from habitbench.runner import RunSpec, run
@@ -63,7 +71,9 @@ def test_findings_reproduced_on_runs_that_behave_like_the_paper():
                  loss_at_shift=0.08 + 0.005 * e[0]),
             fake("mb", "speed-shift", slope_last15=0.15 + 0.002 * e[2],
                  loss_at_shift=0.01 + 0.005 * e[1]),
-            fake("random", "speed-shift", slope_last15=0.17, loss_at_shift=0.0 + 0.002 * e[3]),
+            fake("random", "speed-shift", slope_last15=0.17, loss_at_shift=0.0 + 0.002 * e[3],
+                 fraction_before_shift=0.8 + 0.01 * e[1],
+                 fraction_after_shift=0.8 + 0.01 * e[1] + 0.005 * e[2]),
         ]
     groups: dict = {}
     for r in runs:
@@ -76,6 +86,37 @@ def test_findings_reproduced_on_runs_that_behave_like_the_paper():
                                                             groups[("mf", "regular")])
     f1, _, f3 = evaluate_findings(groups)
     assert not f1.reproduced and not f3.reproduced and f1.p_value > 0.5
+    assert f1.verdict == "contradicted"  # MF significantly *below* MB: the reverse
+
+
+def test_the_spread_test_takes_its_direction_from_what_it_tests_not_from_the_sd():
+    """One outlier gives ``a`` the larger sd but the smaller deviation from the median, which
+    is what Brown-Forsythe compares: the claim "a spreads more" must not hold."""
+    a = [0.0] * 19 + [10.0]
+    b = [-1.5, 1.5] * 10
+    assert np.std(a, ddof=1) > np.std(b, ddof=1)
+    assert np.abs(np.subtract(a, np.median(a))).mean() < np.abs(np.subtract(b, 0.0)).mean()
+    claim = more_spread(a, b, "a spreads more")
+    assert not claim.holds and claim.p_value > 0.5
+    assert more_spread(b, a, "b spreads more").p_value < 0.5
+
+
+def test_hardly_affected_fails_on_a_29_percent_rise_and_holds_on_noise():
+    rng = np.random.default_rng(3)
+    before = 0.6 + 0.02 * rng.standard_normal(20)
+    rise = unchanged(before, before * 1.29, 0.10, "")
+    assert not rise.holds and rise.verdict == "contradicted"  # beyond the margin
+    same = unchanged(before, before + 0.01 * rng.standard_normal(20), 0.10, "")
+    assert same.holds and same.verdict == "reproduced"
+
+
+def test_a_reversed_effect_is_contradicted_not_merely_not_reproduced():
+    rng = np.random.default_rng(4)
+    low, high = 0.1 + 0.01 * rng.standard_normal(20), 0.2 + 0.01 * rng.standard_normal(20)
+    assert greater(low, high, "").verdict == "contradicted"
+    assert greater(high, low, "").verdict == "reproduced"
+    assert greater(low, low + 0.0001 * rng.standard_normal(20), "").verdict == "not reproduced"
+    assert mean_positive(-high, "").verdict == "contradicted"
 
 
 def test_search_ranking_by_mean_then_sd():

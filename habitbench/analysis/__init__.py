@@ -31,16 +31,16 @@ from habitbench.analysis.stats import (
     alike,
     describe,
     greater,
-    mean_below,
     mean_curve,
     mean_positive,
     more_spread,
+    unchanged,
 )
 
 __all__ = [
     "ALIKE_MARGIN", "ALPHA_LEVEL", "ANALYSED_TOPICS", "BAG_SUFFIX", "METRICS",
     "POST_SHIFT_WINDOW", "SLOPE_EVERY", "Claim", "Description", "Finding", "RunResult",
     "alike", "describe", "evaluate_findings", "find_bags", "greater", "group_by",
-    "mean_below", "mean_curve", "mean_positive", "metric", "more_spread", "read_record",
+    "unchanged", "mean_curve", "mean_positive", "metric", "more_spread", "read_record",
     "read_records", "spec_label",
 ]

@@ -1,8 +1,11 @@
 """The paper's three findings (Renaudo et al. 2014), as tests on runs grouped by
 ``(controller, case)``.
 
-A finding made of several claims is reproduced when every claim is; its p-value is the
-largest of the claims' p-values (intersection-union test).
+Each claim has a verdict (reproduced, not reproduced, contradicted: see
+:mod:`habitbench.analysis.stats`). Only the statements the paper makes (``source="paper"``)
+decide a finding: it is *reproduced* when every one of them is, *contradicted* when any is,
+else *not reproduced*; its p-value is the largest of theirs (intersection-union test).
+Claims we add (``source="added"``) are reported beside them and decide nothing.
 """
 
 from __future__ import annotations
@@ -12,10 +15,23 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from habitbench.analysis.runs import RunResult, metric
-from habitbench.analysis.stats import Claim, alike, greater, mean_below, mean_positive, more_spread
+from habitbench.analysis.stats import (
+    CONTRADICTED,
+    NOT_REPRODUCED,
+    REPRODUCED,
+    Claim,
+    alike,
+    greater,
+    mean_positive,
+    more_spread,
+    unchanged,
+)
 
 #: equivalence margin of "alike" claims, reward per decision (5 % of the regular optimum 0.194)
 ALIKE_MARGIN = 0.01
+#: equivalence margin of "hardly affected": the slope as a fraction of the optimum may change
+#: by less than 10 percentage points across the shift
+HARDLY_MARGIN = 0.10
 
 
 @dataclass
@@ -27,14 +43,33 @@ class Finding:
     claims: list[Claim] = field(default_factory=list)
 
     @property
+    def paper_claims(self) -> list[Claim]:
+        return [c for c in self.claims if c.source == "paper"]
+
+    @property
     def reproduced(self) -> bool:
-        return bool(self.claims) and all(c.holds for c in self.claims)
+        return self.verdict == REPRODUCED
+
+    @property
+    def verdict(self) -> str:
+        verdicts = [c.verdict for c in self.paper_claims]
+        if not verdicts:
+            return NOT_REPRODUCED
+        if CONTRADICTED in verdicts:
+            return CONTRADICTED
+        return REPRODUCED if all(v == REPRODUCED for v in verdicts) else NOT_REPRODUCED
 
     @property
     def p_value(self) -> float:
-        """Intersection-union p-value of the claims that are tests of a difference."""
-        ps = [c.p_value for c in self.claims if not math.isnan(c.p_value)]
+        """Intersection-union p-value of the paper's claims."""
+        ps = [c.p_value for c in self.paper_claims if not math.isnan(c.p_value)]
         return max(ps) if ps else math.nan
+
+
+def added(claim: Claim) -> Claim:
+    """Mark a claim as ours: reported, but it decides no finding."""
+    claim.source = "added"
+    return claim
 
 
 def evaluate_findings(groups: Mapping[tuple[str, str], Sequence[RunResult]]
@@ -71,9 +106,11 @@ def evaluate_findings(groups: Mapping[tuple[str, str], Sequence[RunResult]]
                 "Regular slope_last15: MB+MF > MB"),
         greater(m("mf", reg, "slope_last15"), m("random", reg, "slope_last15"),
                 "Regular slope_last15: MF > MB+MF"),
-        greater(m("mf", shift, "loss_at_shift"), m("random", shift, "loss_at_shift"),
-                "Speed Shift loss_at_shift: MF > MB+MF"),
-        mean_below(m("random", shift, "loss_at_shift"), ALIKE_MARGIN,
-                   "hardly affected: loss_at_shift(MB+MF) < margin"),
+        unchanged(m("random", shift, "fraction_before_shift"),
+                  m("random", shift, "fraction_after_shift"), HARDLY_MARGIN,
+                  "Speed Shift, hardly affected: MB+MF's slope as a fraction of the optimum, "
+                  "just after vs just before the shift"),
+        added(greater(m("mf", shift, "loss_at_shift"), m("random", shift, "loss_at_shift"),
+                      "Speed Shift loss_at_shift: MF > MB+MF")),
     ]
     return [f1, f2, f3]

@@ -19,10 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from habitbench.episode import shift_of
+from habitbench.episode import config_of, shift_of
+from habitbench.errors import ConfigError
 from habitbench.metrics import slope_over_time, summarize
 from recording import BagError, read_run
 from recording import topics as T
+from tasks.registry import get_task
 
 BAG_SUFFIX = ".bag"
 SLOPE_EVERY = 70  # decisions per window of Fig. 4b, as in the paper
@@ -39,7 +41,7 @@ METRICS: tuple[tuple[str, str], ...] = (
 )
 
 #: what the analysis reads of a bag (actions and belt speed it does not need)
-ANALYSED_TOPICS = (T.REWARD, T.EXPERT, T.LATENCY, T.BLOCKS, T.EXPERT_COST)
+ANALYSED_TOPICS = (T.REWARD, T.EXPERT, T.LATENCY, T.BLOCKS, T.EXPERT_COST, T.STATE)
 
 
 @dataclass
@@ -101,8 +103,26 @@ def read_record(path: str | Path) -> RunResult:
                         shift, planning)
     if shift is not None and "loss_at_shift" in summary:  # the shift lies within the run
         summary["post_shift_250"] = float(rec.rewards[shift:shift + POST_SHIFT_WINDOW].mean())
+        # the slopes as fractions of the best rate the world allows before / after: the
+        # optimum rises with the belt speed, so a raw slope would rise with it
+        before, after = _optima(spec)
+        summary["fraction_before_shift"] = summary["slope_before_shift"] / before
+        summary["fraction_after_shift"] = summary["slope_after_shift"] / after
+    # distinct states decided in: those the decision layer (and so MB's model) knew
+    summary["states_seen"] = len(set(rec.states)) if rec.states else math.nan
     _, slopes = slope_over_time(rec.rewards, SLOPE_EVERY)
     return RunResult(str(bag), spec, summary, np.cumsum(rec.rewards), slopes)
+
+
+def _optima(spec: dict[str, Any]) -> tuple[float, float]:
+    """The task's best reward rate before and after its case's change (NaN if unknown)."""
+    try:
+        plugin = get_task(str(spec.get("task", "conveyor")))
+        config = config_of(spec)
+    except ConfigError:
+        return math.nan, math.nan
+    rates = (plugin.reward_rate_bound(config, False), plugin.reward_rate_bound(config, True))
+    return tuple(math.nan if r is None or r <= 0 else r for r in rates)  # type: ignore[return-value]
 
 
 def read_records(paths: Iterable[str | Path]) -> tuple[list[RunResult], list[str]]:

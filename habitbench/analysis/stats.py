@@ -5,13 +5,15 @@
 * Comparisons of two groups: Welch's t-test (unequal variances), one-sided in the claimed
   direction (:func:`greater`); equivalence within a margin by two one-sided Welch tests
   (:func:`alike`); spread by the Brown-Forsythe test (Levene, centre = median), made
-  one-sided by halving p when the observed sd ratio goes the claimed way
-  (:func:`more_spread`).
-* One group against a constant: one-sample t-tests, one-sided (:func:`mean_positive`,
-  :func:`mean_below`).
+  one-sided by the direction of the quantity it tests, the mean absolute deviation from the
+  median (:func:`more_spread`; not the sd, which can point the other way).
+* One group against a constant: one-sample t-tests, one-sided (:func:`mean_positive`);
+  paired equivalence of two measurements of the same runs (:func:`unchanged`, TOST).
 
-Every test returns a :class:`Claim`; NaN values are ignored, and fewer than two values make
-a claim that does not hold ("too few runs").
+Every test returns a :class:`Claim` with a verdict: *reproduced* (the claim's test is
+significant), *contradicted* (the same test in the opposite direction is significant: the
+data say the reverse) or *not reproduced* (neither). NaN values are ignored, and fewer than
+two values make a claim that is not reproduced ("too few runs").
 """
 
 from __future__ import annotations
@@ -61,9 +63,19 @@ def describe(values: Sequence[float]) -> Description:
     return Description(n, mean, sd, mean - half, mean + half)
 
 
+REPRODUCED, NOT_REPRODUCED, CONTRADICTED = "reproduced", "not reproduced", "contradicted"
+
+
 @dataclass
 class Claim:
-    """One testable statement and its test."""
+    """One testable statement and its test.
+
+    Attributes:
+        p_value: of the claim's own test (small: the claim is supported).
+        p_opposite: of the test of the opposite statement (small: contradicted).
+        source: ``paper`` for a statement the paper makes, ``added`` for one of ours (kept
+            apart: it does not enter a finding's verdict).
+    """
 
     text: str
     test: str
@@ -71,6 +83,16 @@ class Claim:
     p_value: float
     holds: bool
     detail: str = ""
+    p_opposite: float = math.nan
+    source: str = "paper"
+
+    @property
+    def verdict(self) -> str:
+        if self.holds:
+            return REPRODUCED
+        if not math.isnan(self.p_opposite) and self.p_opposite < ALPHA_LEVEL:
+            return CONTRADICTED
+        return NOT_REPRODUCED
 
 
 def _clean(x: Sequence[float]) -> np.ndarray:
@@ -87,8 +109,11 @@ def greater(a: Sequence[float], b: Sequence[float], text: str, b_factor: float =
     t, p = float(res.statistic), float(res.pvalue)
     if math.isnan(p):  # both groups constant: decide on the means
         p = 0.0 if xa.mean() > xb.mean() else 1.0
+        q = 0.0 if xa.mean() < xb.mean() else 1.0
+    else:
+        q = float(stats.ttest_ind(xa, xb, equal_var=False, alternative="less").pvalue)
     return Claim(text, "Welch t (one-sided)", t, p, p < ALPHA_LEVEL,
-                 f"{xa.mean():.4f} vs {xb.mean():.4f}")
+                 f"{xa.mean():.4f} vs {xb.mean():.4f}", p_opposite=q)
 
 
 def alike(a: Sequence[float], b: Sequence[float], text: str, margin: float) -> Claim:
@@ -105,8 +130,12 @@ def alike(a: Sequence[float], b: Sequence[float], text: str, margin: float) -> C
     hi = stats.ttest_ind(xa - margin, xb, equal_var=False, alternative="less")
     p = max(float(lo.pvalue), float(hi.pvalue))
     diff = float(xa.mean() - xb.mean())
+    # the opposite: the difference lies beyond the margin (one side or the other)
+    out_hi = stats.ttest_ind(xa - margin, xb, equal_var=False, alternative="greater")
+    out_lo = stats.ttest_ind(xa + margin, xb, equal_var=False, alternative="less")
+    q = min(float(out_hi.pvalue), float(out_lo.pvalue))
     return Claim(text, f"TOST Welch, margin ±{margin}", diff, p, p < ALPHA_LEVEL,
-                 f"difference {diff:+.4f}")
+                 f"difference {diff:+.4f}", p_opposite=q)
 
 
 def more_spread(a: Sequence[float], b: Sequence[float], text: str) -> Claim:
@@ -120,9 +149,14 @@ def more_spread(a: Sequence[float], b: Sequence[float], text: str) -> Claim:
         return Claim(text, "Brown-Forsythe (one-sided)", math.nan, 1.0, False, "no spread")
     res = stats.levene(xa, xb, center="median")
     p2 = float(res.pvalue)
-    p = p2 / 2 if sa > sb else 1 - p2 / 2
+    # the direction of what the test compares: mean absolute deviations from the medians
+    da = float(np.abs(xa - np.median(xa)).mean())
+    db = float(np.abs(xb - np.median(xb)).mean())
+    p = p2 / 2 if da > db else 1 - p2 / 2
+    q = p2 / 2 if db > da else 1 - p2 / 2
     return Claim(text, "Brown-Forsythe (one-sided)", float(res.statistic), p, p < ALPHA_LEVEL,
-                 f"sd {sa:.4f} vs {sb:.4f}")
+                 f"deviation from median {da:.4f} vs {db:.4f} (sd {sa:.4f} vs {sb:.4f})",
+                 p_opposite=q)
 
 
 def mean_positive(x: Sequence[float], text: str) -> Claim:
@@ -134,21 +168,37 @@ def mean_positive(x: Sequence[float], text: str) -> Claim:
     p = float(res.pvalue)
     if math.isnan(p):
         p = 0.0 if a.mean() > 0 else 1.0
+        q = 0.0 if a.mean() < 0 else 1.0
+    else:
+        q = float(stats.ttest_1samp(a, 0.0, alternative="less").pvalue)
     return Claim(text, "one-sample t (one-sided)", float(res.statistic), p, p < ALPHA_LEVEL,
-                 f"mean {a.mean():+.4f}")
+                 f"mean {a.mean():+.4f}", p_opposite=q)
 
 
-def mean_below(x: Sequence[float], margin: float, text: str) -> Claim:
-    """Claim ``mean(x) < margin``: one-sample t-test, one-sided (``margin`` ends the text)."""
-    a = _clean(x)
-    if len(a) < 2:
-        return Claim(text, "one-sample t (one-sided)", math.nan, math.nan, False, "too few runs")
-    res = stats.ttest_1samp(a, margin, alternative="less")
-    p = float(res.pvalue)
-    if math.isnan(p):
-        p = 0.0 if a.mean() < margin else 1.0
-    return Claim(f"{text} ({margin})", "one-sample t (one-sided)", float(res.statistic), p,
-                 p < ALPHA_LEVEL, f"mean {a.mean():+.4f}")
+def unchanged(before: Sequence[float], after: Sequence[float], margin: float,
+              text: str) -> Claim:
+    """Claim that a measurement of the same runs is unchanged, within ``±margin``:
+    paired two one-sided t-tests (TOST) on ``after − before``.
+
+    Contradicted when the change is significantly beyond the margin (one side or the other).
+    """
+    b, a = np.asarray(before, dtype=float), np.asarray(after, dtype=float)
+    keep = ~(np.isnan(a) | np.isnan(b))
+    d = a[keep] - b[keep]
+    name = f"paired TOST, margin ±{margin}"
+    if len(d) < 2:
+        return Claim(text, name, math.nan, math.nan, False, "too few runs")
+    if float(d.std(ddof=1)) == 0.0:
+        inside = abs(float(d.mean())) < margin
+        return Claim(text, name, float(d.mean()), 0.0 if inside else 1.0, inside,
+                     f"change {d.mean():+.4f}", p_opposite=1.0 if inside else 0.0)
+    p = max(float(stats.ttest_1samp(d, -margin, alternative="greater").pvalue),
+            float(stats.ttest_1samp(d, margin, alternative="less").pvalue))
+    q = min(float(stats.ttest_1samp(d, margin, alternative="greater").pvalue),
+            float(stats.ttest_1samp(d, -margin, alternative="less").pvalue))
+    return Claim(text, name, float(d.mean()), p, p < ALPHA_LEVEL,
+                 f"change {d.mean():+.4f} (before {b[keep].mean():.3f}, after "
+                 f"{a[keep].mean():.3f})", p_opposite=q)
 
 
 def mean_curve(curves: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
