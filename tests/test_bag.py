@@ -78,5 +78,8 @@ def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) ->
     assert part.actions == [] and part.belt_speed.size == 0 and part.expert_cost.size == 0
     # state and perception are per-decision topics, not "extra"; the belt estimate is
     assert part.extra_topics == full.extra_topics == {T.BELT_ESTIMATE: 9}
-    with pytest.raises(ValueError, match="/habitbench/state"):
-        read_run(tmp_path / "a.bag", topics=(T.STATE,))
+    with pytest.raises(ValueError, match="/habitbench/perception"):
+        read_run(tmp_path / "a.bag", topics=(T.PERCEPTION,))
+    # the states are read when asked for: one per decision, as their bytes
+    states = read_run(tmp_path / "a.bag", topics=(T.STATE,)).states
+    assert len(states) == 9 and full.states == []
