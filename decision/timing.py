@@ -4,7 +4,8 @@ The belt keeps moving while an expert deliberates, so every decision's latency i
 sim time before its action executes. Three models:
 
 * ``modelled`` (default, deterministic): the cost of the work an expert counted (Bellman
-  backups, transition terms, sweeps, ...) times the constants below.
+  backups, transition terms, sweeps, ...) times the constants below, times ``scale`` (1 by
+  default: a slower computer is a larger scale).
 * ``measured``: the process time the call really took on this machine, times ``scale``.
 * ``none``: decisions are free; planning is still bounded in modelled units, so the
   algorithm is the same as under ``modelled`` and only the charge differs.
@@ -44,12 +45,21 @@ class TimeModel:
             raise ValueError(f"time scale must be > 0, got {self.scale}")
 
     def charge(self, modelled_s: float, measured_ns: int) -> float:
-        """Sim seconds charged for a call that modelled ``modelled_s`` and took ``measured_ns``."""
+        """Sim seconds charged for a call that modelled ``modelled_s`` and took ``measured_ns``.
+
+        ``scale`` multiplies the charge under both clocks: under ``modelled`` it stands for a
+        slower (or faster) computer, every counted unit of work costing ``scale`` times more.
+        """
         if self.kind == "modelled":
-            return modelled_s
+            return modelled_s * self.scale
         if self.kind == "measured":
             return measured_ns * 1e-9 * self.scale
         return 0.0
+
+    @property
+    def modelled_scale(self) -> float:
+        """What a unit of modelled work costs in sim time (budgets compare with this)."""
+        return self.scale if self.kind == "modelled" else 1.0
 
     @property
     def bounds_in_measured_time(self) -> bool:

@@ -203,6 +203,9 @@ class FlexibleExpert(Expert):
         if not prm.warm_start:
             q[sa_focus] = prm.initial_value
         scale = prm.cost_scale  # sensitivity studies: how slow may MB be (docs/paper.md)
+        # a slower computer (--time-scale under the modelled clock) charges each unit of work
+        # more sim time, so fewer sweeps fit the budget (which is in sim seconds)
+        clock = self.time_model.modelled_scale
         sweep_cost = scale * (MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src))
         spent = scale * (MB_DECISION_S + MB_FOCUS_PER_STATE_S * n)
         measured = self.time_model.bounds_in_measured_time
@@ -216,7 +219,7 @@ class FlexibleExpert(Expert):
             if measured:
                 if sweeps > 0 and self.time_model.now_ns() - t0 >= budget_ns:
                     break
-            elif spent + sweep_cost > prm.budget_s:
+            elif (spent + sweep_cost) * clock > prm.budget_s:
                 break
             v = q2.max(axis=1)
             future = np.bincount(src, weights=prob * v[dst], minlength=len(sa_focus))

@@ -35,6 +35,24 @@ def positive_float(text: str) -> float:
     return value
 
 
+def sets_of(args: argparse.Namespace) -> dict[str, str]:
+    """The ``--set`` assignments, with ``--timing NAME`` as ``task.timing=NAME`` (an explicit
+    ``--set task.timing`` wins)."""
+    from habitbench.config import parse_assignments
+
+    sets = parse_assignments(args.sets)
+    if getattr(args, "timing", None):
+        sets = {"task.timing": args.timing, **sets}
+    return sets
+
+
+def add_timing_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--timing", default=None, metavar="NAME",
+                   help="a timing preset of the task (conveyor: paper, phase-locked; "
+                   "docs/paper.md 'Reading of time'); short for --set task.timing=NAME, "
+                   "which explicit task settings override (default: the task's default)")
+
+
 def _task_names() -> list[str]:
     from tasks.registry import task_names
 
@@ -60,11 +78,12 @@ def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "ref
                    "PARAM for every expert that has it; repeatable")
     p.add_argument("--time-model", default="modelled", choices=TIME_MODELS,
                    help="how decisions cost sim time: modelled (deterministic, counted "
-                   "work), measured (real process time x --time-scale), none "
+                   "work x --time-scale), measured (real process time x --time-scale), none "
                    "(default: %(default)s)")
     p.add_argument("--time-scale", type=positive_float, default=1.0,
-                   help="measured time model: sim seconds per process second "
-                   "(default: %(default)s)")
+                   help="sim seconds per modelled (or measured process) second: a slower "
+                   "computer is a larger scale (default: %(default)s)")
+    add_timing_option(p)
     p.add_argument("--decision-timeout", type=positive_float, default=30.0, metavar="SECONDS",
                    help="wall-clock limit of one decision; a plugin that exceeds it stops "
                    "the run (default: %(default)s)")

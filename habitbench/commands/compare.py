@@ -26,7 +26,7 @@ import json
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import add_world_options, positive_int
+from habitbench.commands.common import add_world_options, positive_int, sets_of
 from habitbench.comparison import METRICS, check_bar, comparison_row, figure, markdown, tabulate
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
@@ -100,7 +100,7 @@ def main(args: argparse.Namespace) -> int:
     cases = _split(args.case, "case")
     for case in cases:
         get_case(get_task(args.task), case)
-    common = parse_assignments(args.sets)
+    common = sets_of(args)
     per_ctrl = _controller_sets(args.controller_sets, controllers)
     out = Path(args.out)
     specs = []

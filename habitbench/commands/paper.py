@@ -8,8 +8,7 @@ import sys
 import time
 from pathlib import Path
 
-from habitbench.commands.common import positive_int
-from habitbench.config import parse_assignments
+from habitbench.commands.common import add_timing_option, positive_int, sets_of
 
 
 def add_executor_options(p: argparse.ArgumentParser) -> None:
@@ -53,6 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="extra parameter for every run (e.g. mb.budget_s=0.05); listed in the "
                    "report as a difference from the paper; repeatable")
+    add_timing_option(p)
     p.add_argument("--quick", action="store_true",
                    help="smoke version: 3 seeds, 400 decisions, a corner of the grid (~1 min)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
@@ -72,6 +72,8 @@ def canonical_command(args: argparse.Namespace) -> str:
         words += ["--phases", args.phases]
     if args.time_model != "modelled":
         words += ["--time-model", args.time_model]
+    if args.timing:
+        words += ["--timing", args.timing]
     for s in args.sets:
         words += ["--set", s]
     if args.quick:
@@ -93,7 +95,7 @@ def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
                                              "shift_decision") if getattr(args, k) is not None}
     phases = tuple(x.strip() for x in args.phases.split(",") if x.strip())
     changes.update(backend=args.backend, time_model=args.time_model, phases=phases,
-                   sets=parse_assignments(args.sets))
+                   sets=sets_of(args))
     if "decisions" in changes and "shift_decision" not in changes:
         changes["shift_decision"] = changes["decisions"] // 2
     proto = Protocol.quick_version(**changes) if args.quick else Protocol(**changes)

@@ -7,8 +7,7 @@ import json
 import sys
 import time
 
-from habitbench.commands.common import add_world_options, nonneg_int
-from habitbench.config import parse_assignments
+from habitbench.commands.common import add_world_options, nonneg_int, sets_of
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +33,7 @@ def main(args: argparse.Namespace) -> int:
 
     spec = RunSpec(
         controller=args.controller, task=args.task, backend=args.backend, case=args.case,
-        decisions=args.decisions, seed=args.seed, sets=parse_assignments(args.sets),
+        decisions=args.decisions, seed=args.seed, sets=sets_of(args),
         time_model=args.time_model, time_scale=args.time_scale,
         decision_timeout_s=args.decision_timeout,
     )

@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import add_world_options, nonneg_int, positive_int
+from habitbench.commands.common import add_world_options, nonneg_int, positive_int, sets_of
 from habitbench.commands.paper import add_executor_options
 
 
@@ -53,13 +53,12 @@ def parse_grid(items: list[str]) -> dict[str, list[str]]:
 
 def main(args: argparse.Namespace) -> int:
     from habitbench.analysis import describe, metric
-    from habitbench.config import parse_assignments
     from habitbench.parallel import Interrupted, run_many
     from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
     from habitbench.runner import RunSpec
 
     grid = parse_grid(args.grid)
-    base = parse_assignments(args.sets)
+    base = sets_of(args)
     points = grid_points(grid)
     out = Path(args.out)
     jobs, keys = [], []
