@@ -1,88 +1,159 @@
-"""Gymnasium environment ``habitbench/ConveyorPush-v0``: the conveyor task for any agent.
+"""Gymnasium environments: every registered task, as ``habitbench/<task>-v0``.
 
-Actions: ``Discrete(3)`` (0 DN, 1 LC, 2 PA). Observation: the Perception Module's two
-8-element memories (``M_bs`` then ``M_bt``, element 0 newest) as ``MultiBinary(16)``. The task
-is continuing; an episode is truncated after ``max_decisions`` decisions. ``info`` holds the
-sim time, the step's perceptions and what the backend adds (belt speed, counters).
+One class, :class:`TaskEnv`, serves any task of the ``habitbench.tasks`` entry-point group
+through the world half of the one loop (:class:`habitbench.episode.Episode`): the task on a
+backend, in one of its cases (whose scheduled changes apply as in ``habitbench run``), with
+its Perception Module.
+
+* Actions: ``Discrete(len(actions))``, in the task's action order.
+* Observation: the Perception Module's state array, shaped by the plugin's
+  :meth:`~tasks.base.TaskPlugin.observation`: ``MultiBinary`` (``int8``) when every element is
+  0 or 1, else ``MultiDiscrete`` (``uint8``). The conveyor's is ``MultiBinary(16)``: its two
+  8-element memories (``M_bs`` then ``M_bt``, element 0 newest).
+* ``terminated`` on a terminal step (a trial-based task's trial ends) or once the task is
+  finished; ``truncated`` after ``max_decisions`` decisions since the world began.
+* ``reset(seed=s)`` builds the world with seed ``s`` (the seed of ``habitbench run --seed s``);
+  ``reset()`` draws one from the env's generator. ``reset(options={"next_trial": True})``
+  after a terminal step starts the next trial instead, the task's clock, trial count and case
+  running on (so a trial-based task's whole session, devaluation included, is one run).
+* ``info``: sim time, the step's perceptions, the backend's scalar extras (belt speed, trial)
+  and the task's counters.
 
 Each decision may cost sim time (``decision_time_s``, charged before the action, as in the
-runner): an agent that thinks longer sees the belt move on.
+runner): an agent that thinks longer sees the world move on.
+
+Ids are registered at ``import habitbench`` (:func:`register_envs`): ``habitbench/ConveyorPush-v0``
+(the conveyor, as before) and one per registered task. A task a package registers later is
+added by calling :func:`habitbench.register_envs` again.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from tasks.conveyor import ConveyorConfig, ReferenceConveyor
-from tasks.perception import MemoryStates
+if TYPE_CHECKING:
+    from tasks.base import ObservationSpec
 
-ENV_ID = "habitbench/ConveyorPush-v0"
+#: ``tasks.registry.TASK_GROUP``, spelled out: registering the ids at ``import habitbench``
+#: reads the task names only, without importing the decision layer behind the registry
+TASK_GROUP = "habitbench.tasks"
+NAMESPACE = "habitbench"
+ENV_ID = f"{NAMESPACE}/ConveyorPush-v0"
+ENTRY_POINT = "habitbench.gym_env:TaskEnv"
+_SCALARS = (bool, int, float, str, np.integer, np.floating, np.bool_)
 
 
-class ConveyorPushEnv(gym.Env):
-    """The paper's conveyor task behind the Gymnasium interface.
+def env_id(task: str) -> str:
+    """The Gymnasium id of a registered task: ``habitbench/<task>-v0``."""
+    return f"{NAMESPACE}/{task}-v0"
+
+
+def observation_space(spec: ObservationSpec) -> spaces.Space:
+    """The Gymnasium space of an :class:`ObservationSpec` (every element in ``[0, high]``)."""
+    shape = tuple(int(n) for n in spec.shape)
+    if not shape or min(shape) < 1:
+        raise ValueError(f"an observation needs a non-empty shape, got {spec.shape!r}")
+    if not 0 <= spec.high <= np.iinfo(np.uint8).max:
+        raise ValueError(f"observation elements must fit a uint8, got high={spec.high!r}")
+    if spec.high == 1:
+        return spaces.MultiBinary(shape[0] if len(shape) == 1 else shape)
+    return spaces.MultiDiscrete(np.full(shape, spec.high + 1), dtype=np.uint8)
+
+
+class TaskEnv(gym.Env):
+    """A registered task behind the Gymnasium interface.
 
     Args:
-        backend: ``reference`` (exact numpy belt) or ``bullet`` (the PyBullet world).
-        max_decisions: decisions per episode (truncation).
+        task: a registered task name (``habitbench.tasks`` entry point).
+        backend: ``reference`` or a backend registered for the task (``bullet``).
+        case: one of the task's cases (default: its first).
+        max_decisions: decisions after which the episode is truncated.
         decision_time_s: sim time charged before every action.
-        **task_params: :class:`ConveyorConfig` fields (e.g. ``belt_speed=13.2``).
+        **task_settings: fields of the task's config (e.g. ``belt_speed=13.2``), as values or
+            as text (``--set task.X`` without the prefix).
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, backend: str = "reference", max_decisions: int = 2500,
-                 decision_time_s: float = 0.0, **task_params: Any) -> None:
-        cfg = ConveyorConfig(**task_params)
-        if backend == "reference":
-            self.task = ReferenceConveyor(cfg)
-        elif backend == "bullet":
-            from bullet_sim.conveyor_world import BulletConveyor
+    def __init__(self, task: str = "conveyor", backend: str = "reference",
+                 case: str | None = None, max_decisions: int = 2500,
+                 decision_time_s: float = 0.0, **task_settings: Any) -> None:
+        from habitbench.episode import Episode
+        from tasks.registry import get_task
 
-            self.task = BulletConveyor(cfg)
-        else:
-            raise ValueError(f"unknown backend {backend!r}; choose reference or bullet")
-        self.perception = MemoryStates(self.task.modalities)
-        self.max_decisions = max_decisions
-        self.decision_time_s = decision_time_s
-        self.action_space = spaces.Discrete(len(self.task.actions))
-        self.observation_space = spaces.MultiBinary(2 * 8)
-        self._decisions = 0
+        if isinstance(max_decisions, bool) or not int(max_decisions) == max_decisions \
+                or max_decisions < 1:
+            raise ValueError(f"max_decisions must be a positive integer, got {max_decisions!r}")
+        if not decision_time_s >= 0.0:
+            raise ValueError(f"decision_time_s must be >= 0, got {decision_time_s!r}")
+        case = next(iter(get_task(task).cases)) if case is None else case
+        self.episode = Episode(task, backend, case, task_settings, seed=0,
+                               decisions=int(max_decisions), images=False)
+        self.task = self.episode.task
+        self.perception = self.episode.perception
+        self.max_decisions = int(max_decisions)
+        self.decision_time_s = float(decision_time_s)
+        self.action_space = spaces.Discrete(len(self.episode.actions))
+        spec = self.episode.plugin.observation(self.episode.config)
+        self.observation_space = observation_space(spec)
+        self._shape = self.observation_space.shape
+        self._terminal = False
 
     def _observation(self) -> np.ndarray:
-        return self.perception.state_array().reshape(-1).astype(np.int8)
+        state = np.asarray(self.perception.state_array())
+        return state.reshape(self._shape).astype(self.observation_space.dtype)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        self.task.reset(seed)
-        self.perception.reset(self.task.sim_time_ns)
-        self._decisions = 0
-        return self._observation(), {"sim_time_s": 0.0}
+        options = dict(options or {})
+        if options.pop("next_trial", False) and self._terminal and not self.episode.finished \
+                and seed is None:
+            self.episode.next_trial()
+        else:
+            self.episode.seed = int(seed if seed is not None
+                                    else self.np_random.integers(2 ** 31))
+            self.episode.begin()
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; known: next_trial")
+        self._terminal = False
+        return self._observation(), {"sim_time_s": self.task.sim_time_ns * 1e-9}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        result = self.task.step(int(action), self.decision_time_s)
-        self.perception.observe(result)
-        self._decisions += 1
+        step = self.episode.step(int(action), self.decision_time_s)
+        result = step.result
         info = {
             "sim_time_s": result.end_ns * 1e-9,
             "perceptions": result.perceptions,
             "perceived": result.perceived,
-            "belt_speed": result.info.get("belt_speed"),
+            **{k: v for k, v in result.info.items() if isinstance(v, _SCALARS)},
             **self.task.stats(),
         }
-        truncated = self._decisions >= self.max_decisions
-        return self._observation(), float(result.reward), bool(result.terminal), truncated, info
+        terminated = bool(result.terminal or self.episode.finished)
+        self._terminal = terminated
+        truncated = self.episode.index >= self.max_decisions
+        return self._observation(), float(result.reward), terminated, truncated, info
 
     def close(self) -> None:
-        self.task.close()
+        self.episode.close()
 
 
-def register() -> None:
-    """Register :data:`ENV_ID` with Gymnasium (idempotent)."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="habitbench.gym_env:ConveyorPushEnv")
+def register_envs() -> list[str]:
+    """Register ``habitbench/ConveyorPush-v0`` and ``habitbench/<task>-v0`` for every task
+    registered now (entry points scanned afresh, so a package installed since is found);
+    idempotent. Returns the ids registered by this call."""
+    wanted = {ENV_ID: "conveyor"}
+    wanted.update({env_id(ep.name): ep.name for ep in entry_points(group=TASK_GROUP)})
+    added = []
+    for gym_id, task in wanted.items():
+        if gym_id not in gym.registry:
+            gym.register(id=gym_id, entry_point=ENTRY_POINT, kwargs={"task": task})
+            added.append(gym_id)
+    return added
+
