@@ -200,8 +200,9 @@ class DecideNode:
                             "running on this ROS_MASTER_URI?)")
         info = self.run_info
         self.mode = info.get("mode", "lockstep")
-        actions = info.get("actions") or ["DN", "LC", "PA"]
-        if not all(isinstance(a, str) for a in actions):
+        actions = info.get("actions")  # the task's: no default, the sim knows its task
+        if not isinstance(actions, list) or not actions \
+                or not all(isinstance(a, str) for a in actions):
             raise RunFailed(f"the sim announced invalid actions {quote(actions)}")
         self.actions = tuple(actions)
         #: the decide half of the one loop (habitbench.episode)

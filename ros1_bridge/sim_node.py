@@ -218,7 +218,7 @@ class SimNode:
         msgtype = (getattr(msg, "_connection_header", None) or {}).get("type", "?")
         if msgtype != "std_msgs/String":
             self.log(f"refused a {quote(msgtype)} message on {T.ACTION_CMD} from {caller}: "
-                     "expected std_msgs/String with DN, LC or PA")
+                     f"expected std_msgs/String with {' or '.join(self.actions)}")
             return
         try:
             from std_msgs.msg import String

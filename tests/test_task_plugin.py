@@ -18,6 +18,8 @@ from pathlib import Path
 import pytest
 from rosutil import RosMaster, requires_ros
 
+from recording import topics as T
+
 REPO = Path(__file__).resolve().parent.parent
 PACKAGE = REPO / "tests" / "plugins" / "habitbench_bandit"
 
@@ -140,6 +142,13 @@ def test_ros_lockstep_sim_and_decide_equal_the_headless_run(site: Path, ros_mast
     sim = m.habitbench("ros", "sim", "--task", "bandit", "--case", "reversal", "--mode",
                        "lockstep", "--decisions", str(n), "--seed", str(seed), name="sim")
     sim.wait_log("lockstep mode")
+    # the sim parses the bandit's action names, not the conveyor's (refused: no step taken)
+    pubs = [m.spawn(["rostopic", "pub", "-1", T.ACTION_CMD, *args], name=f"bad{i}")
+            for i, args in enumerate([("std_msgs/String", "PA"), ("std_msgs/Int32", "0")])]
+    sim.wait_log("refused action 'PA'")
+    sim.wait_log("expected std_msgs/String with left or right")  # the Int32's refusal
+    assert "expected one of left, right" in sim.stderr
+    assert all(p.wait(30) == 0 for p in pubs)
     decide = m.habitbench("ros", "decide", "--controller", "mf", "--seed", str(seed),
                           name="decide")
     assert sim.wait(120) == 0, sim.stderr
