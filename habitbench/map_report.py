@@ -54,11 +54,11 @@ def markdown(spec: FindingsMap, results: Sequence[CellResult], command: str | No
         for j, s in _rows(spec):
             cells = []
             for d in spec.durations_ms:
-                r = by.get((d, j, s))
-                if r is None:
+                here = by.get((d, j, s))
+                if here is None:
                     cells.append("")
                     continue
-                f = r.findings[k]
+                f = here.findings[k]
                 cells.append(f"{VERDICTS[f.verdict][0]} {_fmt_p(f.p_value)}")
             lines.append(f"| {j:g} | {s:g} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -69,8 +69,9 @@ def markdown(spec: FindingsMap, results: Sequence[CellResult], command: str | No
     for j, s in _rows(spec):
         vals = []
         for d in spec.durations_ms:
-            r = by.get((d, j, s))
-            vals.append("" if r is None or math.isnan(r.mb_states) else f"{r.mb_states:.0f}")
+            here = by.get((d, j, s))
+            vals.append("" if here is None or math.isnan(here.mb_states)
+                        else f"{here.mb_states:.0f}")
         lines.append(f"| {j:g} | {s:g} | " + " | ".join(vals) + " |")
     failed = sum(r.failed for r in results)
     lines += ["", f"Runs failed: {failed}."]

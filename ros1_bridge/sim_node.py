@@ -4,7 +4,8 @@ Per executed action it publishes, in this order, the executed action, the percep
 reward, the block counters, the belt speed, the backend's extras (joint states, camera image
 and info, belt tracker), ``/clock`` at the action's end, a step marker and the new state
 (topics in :mod:`recording.topics`, table in ``docs/ros.md``). It takes actions from
-``/habitbench/action_cmd`` (std_msgs/String: exactly DN, LC or PA).
+``/habitbench/action_cmd`` (std_msgs/String: exactly one of the task's action names, e.g. DN, LC
+or PA).
 
 Modes:
 

@@ -32,7 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "sim", help="the task as a node: publishes /clock and /habitbench/*, takes actions",
         description="The task as a ROS 1 node. Publishes /clock (sim time) and the state, "
         "perceptions, reward, blocks, belt speed, joint states, camera image and belt tracker "
-        "under /habitbench; takes actions (std_msgs/String DN, LC or PA) on "
+        "under /habitbench; takes actions (std_msgs/String: an action name of the task, "
+        "e.g. DN, LC or PA) on "
         "/habitbench/action_cmd; services /habitbench/reset (std_srvs/Trigger) and "
         "/habitbench/pause (std_srvs/SetBool). " + _LOOPBACK_NOTE)
     s.add_argument("--task", default="conveyor", help="task (default: %(default)s)")
