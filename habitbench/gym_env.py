@@ -19,6 +19,17 @@ its Perception Module.
 * ``info``: sim time, the step's perceptions, the backend's scalar extras (belt speed, trial)
   and the task's counters.
 
+Rendering (Gymnasium's conventions: ``render_mode`` given to ``gymnasium.make``):
+
+* ``"rgb_array"``: :meth:`TaskEnv.render` returns an RGB ``(H, W, 3)`` uint8 frame. The
+  PyBullet backend: an overview camera of the arm, belt and cubes (a fixed 3/4 view,
+  :mod:`bullet_sim.overview`); the reference conveyor: the belt drawn from above with its
+  blocks, C_c, C_a and the last action (numpy); any other task: its recent actions.
+  ``render_size=(W, H)`` sets the size (default 480 x 320).
+* ``"human"``: the same frames in a matplotlib window, updated after every ``reset`` and
+  ``step`` at ``metadata["render_fps"]``; refused at construction where there is no display.
+* ``None`` (default): nothing is built or drawn; the env costs what it did without rendering.
+
 Each decision may cost sim time (``decision_time_s``, charged before the action, as in the
 runner): an agent that thinks longer sees the world move on.
 
@@ -29,6 +40,8 @@ added by calling :func:`habitbench.register_envs` again.
 
 from __future__ import annotations
 
+import os
+import sys
 from collections.abc import Mapping
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any
@@ -47,6 +60,14 @@ NAMESPACE = "habitbench"
 ENV_ID = f"{NAMESPACE}/ConveyorPush-v0"
 ENTRY_POINT = "habitbench.gym_env:TaskEnv"
 _SCALARS = (bool, int, float, str, np.integer, np.floating, np.bool_)
+
+
+def _has_display() -> bool:
+    return sys.platform in ("darwin", "win32") or bool(
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+RENDER_MODES = ["rgb_array", "human"] if _has_display() else ["rgb_array"]
 
 
 def env_id(task: str) -> str:
@@ -79,13 +100,29 @@ class TaskEnv(gym.Env):
             as text (``--set task.X`` without the prefix).
     """
 
-    metadata = {"render_modes": []}
+    #: ``render_modes``: ``human`` only where a display exists (so that Gymnasium's
+    #: ``check_env``, which tries every declared mode, passes headless too);
+    #: ``render_fps``: about one decision per frame at the conveyor's short action (0.1 s)
+    metadata = {"render_modes": RENDER_MODES, "render_fps": 10}
 
     def __init__(self, task: str = "conveyor", backend: str = "reference",
                  case: str | None = None, max_decisions: int = 2500,
-                 decision_time_s: float = 0.0, **task_settings: Any) -> None:
+                 decision_time_s: float = 0.0, render_mode: str | None = None,
+                 render_size: tuple[int, int] = (480, 320), **task_settings: Any) -> None:
         from habitbench.episode import Episode
         from tasks.registry import get_task
+
+        if render_mode is not None and render_mode not in ("rgb_array", "human"):
+            raise ValueError(f"unknown render_mode {render_mode!r}; choose rgb_array, human "
+                             "or None")
+        if render_mode == "human" and not _has_display():
+            raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); "
+                               "use render_mode='rgb_array' here, or run under xvfb-run")
+        self.render_mode = render_mode
+        self._render_size = (int(render_size[0]), int(render_size[1]))
+        self._renderer: Any = None
+        self._window: Any = None
+        self._last_action: int | None = None
 
         if isinstance(max_decisions, bool) or not int(max_decisions) == max_decisions \
                 or max_decisions < 1:
@@ -123,6 +160,11 @@ class TaskEnv(gym.Env):
         if options:
             raise ValueError(f"unknown reset option(s) {sorted(options)}; known: next_trial")
         self._terminal = False
+        self._last_action = None
+        if self._renderer is not None:
+            self._renderer.reset()
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), {"sim_time_s": self.task.sim_time_ns * 1e-9}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -138,10 +180,49 @@ class TaskEnv(gym.Env):
         terminated = bool(result.terminal or self.episode.finished)
         self._terminal = terminated
         truncated = self.episode.index >= self.max_decisions
+        self._last_action = int(action)
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), float(result.reward), terminated, truncated, info
 
+    def render(self) -> np.ndarray | None:
+        """The frame now (``rgb_array``), or draw it in the window (``human``); None without a
+        render mode (Gymnasium warns)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; give one to "
+                            "gymnasium.make(..., render_mode='rgb_array')")
+            return None
+        if self._renderer is None:
+            from habitbench.render import Renderer
+
+            self._renderer = Renderer(self.task, self._render_size)
+        frame = self._renderer.frame(self._last_action)
+        if self.render_mode == "rgb_array":
+            return frame
+        self._show(frame)
+        return None
+
+    def _show(self, frame: np.ndarray) -> None:
+        import matplotlib.pyplot as plt
+
+        if self._window is None:
+            plt.ion()
+            fig, ax = plt.subplots(num="habitbench")
+            ax.set_axis_off()
+            self._window = (fig, ax.imshow(frame))
+        else:
+            self._window[1].set_data(frame)
+        plt.pause(1.0 / self.metadata["render_fps"])
+
     def close(self) -> None:
+        if self._window is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._window[0])
+            self._window = None
         self.episode.close()
+
+
 
 
 def register_envs() -> list[str]:

@@ -31,6 +31,10 @@ ACTION_CMD = f"{NAMESPACE}/action_cmd"  # std_msgs/String: actions requested by 
 # live bridge only (see docs/ros.md)
 STEP = f"{NAMESPACE}/step"  # std_msgs/Float64MultiArray: (kind, episode, decision, terminal, ...)
 CONTROLLER_INFO = f"{NAMESPACE}/controller_info"  # std_msgs/String, JSON: the decide node
+#: visualization_msgs/MarkerArray (latched): belt, zones and one cube per cube on the belt
+MARKERS = f"{NAMESPACE}/markers"
+#: the ROS parameter the sim sets to the URDF its world loads (PyBullet backend)
+ROBOT_DESCRIPTION = "robot_description"
 
 # services of the live sim node (std_srvs)
 RESET_SERVICE = f"{NAMESPACE}/reset"  # std_srvs/Trigger: restart the episode (clock continues)

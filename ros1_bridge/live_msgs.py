@@ -187,3 +187,47 @@ def subscribers_known_to_master(topic: str, me: str) -> set[str]:
         if name == topic:
             return {n for n in nodes if n != me}
     return set()
+
+
+#: the frame markers are drawn in: the arm's base, which is the world frame of the scene
+SCENE_FRAME = "base_link"
+_RGBA = {"cube": (0.8, 0.12, 0.12, 1.0), "belt": (0.16, 0.16, 0.18, 1.0),
+         "camera_zone": (0.27, 0.51, 0.78, 0.45), "arm_zone": (0.9, 0.55, 0.16, 0.45)}
+
+
+def marker_array(scene: Any) -> Any:
+    """A ``visualization_msgs/MarkerArray`` of a :class:`habitbench.render.Scene`: a
+    DELETEALL, then the belt, the zones C_c and C_a (namespace ``zones``) and one cube per
+    cube on the belt (namespace ``cubes``, ids 0..n-1), in :data:`SCENE_FRAME`, stamped 0
+    (RViz draws them with the latest transform)."""
+    from geometry_msgs.msg import Point, Pose, Quaternion, Vector3
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    hdr = Header(stamp=rospy.Time(0), frame_id=SCENE_FRAME)
+
+    def box(ns: str, i: int, centre: Sequence[float], size: Sequence[float],
+            colour: str, orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Any:
+        return Marker(header=hdr, ns=ns, id=i, type=Marker.CUBE, action=Marker.ADD,
+                      pose=Pose(position=Point(*centre), orientation=Quaternion(*orientation)),
+                      scale=Vector3(*size), color=ColorRGBA(*_RGBA[colour]), frame_locked=True)
+
+    s = scene
+    thin = 0.002
+    belt_len = s.belt[1] - s.belt[0]
+    out = [Marker(header=hdr, action=Marker.DELETEALL),
+           box("belt", 0, ((s.belt[0] + s.belt[1]) / 2, 0.0, s.belt_top - thin / 2),
+               (belt_len, s.belt_width, thin), "belt")]
+    for i, (name, (lo, hi)) in enumerate((("camera_zone", s.camera_zone),
+                                          ("arm_zone", s.arm_zone))):
+        out.append(box("zones", i, ((lo + hi) / 2, 0.0, s.belt_top + thin / 2),
+                       (hi - lo, s.belt_width * 1.6, thin), name))
+    for i, cube in enumerate(s.cubes):
+        out.append(box("cubes", i, cube[:3], (s.cube_size,) * 3, "cube", cube[3:7]))
+    return MarkerArray(markers=out)
+
+
+def marker_publisher(topic: str) -> Any:
+    from visualization_msgs.msg import MarkerArray
+
+    return rospy.Publisher(topic, MarkerArray, queue_size=None, latch=True, tcp_nodelay=True)

@@ -115,6 +115,7 @@ class SimNode:
 
         rospy, address = start_node("habitbench_sim", False, self.opts.master_timeout_s, self.log)
         self.wiring.connect(rospy, self.world.plugin.topics)
+        self._connect_scene(rospy)
         self.log(f"node {rospy.get_name()} bound to {address or 'all interfaces'}, master "
                  f"{master_uri()}, {self.opts.mode} mode")
         self.watch = MasterWatch(rospy, lambda: self.wiring.services, self.log,
@@ -205,6 +206,7 @@ class SimNode:
                     control.pause(payload)
             if control.reset_due():
                 control.apply_reset()
+                self.publish_scene()
             if realtime and not control.paused and time.monotonic() >= next_tick:
                 self.realtime_clock.tick(control.paused)
                 next_tick = time.monotonic() + tick_s
@@ -215,6 +217,32 @@ class SimNode:
         w.pub[T.CLOCK].publish(w.L.Clock(clock=w.L.stamp(t)))
         if self.bag is not None:
             self.bag.write(T.CLOCK, t, Messages.clock(t))
+
+    # -- what RViz shows ---------------------------------------------------------------
+    def _connect_scene(self, rospy: Any) -> None:
+        """``robot_description`` (the URDF the world loads, PyBullet backend: with
+        ``/joint_states``, what ``robot_state_publisher`` needs for TF) and the latched
+        marker topic of the belt, the zones and the cubes (any conveyor backend)."""
+        from habitbench.render import robot_description, scene_of
+
+        self._scene_of = scene_of
+        urdf = robot_description(self.task)
+        if urdf is not None:
+            rospy.set_param(T.ROBOT_DESCRIPTION, urdf)
+            self.log(f"set /{T.ROBOT_DESCRIPTION} ({len(urdf)} characters of URDF)")
+        self._markers = None
+        if scene_of(self.task) is not None:
+            self._markers = self.wiring.L.marker_publisher(T.MARKERS)
+            self.publish_scene(always=True)
+
+    def publish_scene(self, always: bool = False) -> None:
+        """The scene's markers now: when someone listens (or ``always``: the latched first)."""
+        pub = getattr(self, "_markers", None)
+        if pub is None or not (always or pub.get_num_connections()):
+            return
+        scene = self._scene_of(self.task)
+        if scene is not None:
+            pub.publish(self.wiring.L.marker_array(scene))
 
     # -- one action -------------------------------------------------------------------
     def _execute(self, action: int, caller: str, arrived: float) -> None:
@@ -273,6 +301,7 @@ class SimNode:
         data, label = encode_step(STEP_KIND_STEP, control.episode, self.world.index,
                                   result.terminal, dict(result.info.get("signals", {})))
         pub[T.STEP].publish(L.float64_array(data, label))
+        self.publish_scene()
         control.publish_state()
         if result.terminal:  # a trial ended: the controller learns it, then a fresh start
             control.state = self.world.next_trial()

@@ -64,7 +64,8 @@ LAYERS: tuple[Layer, ...] = (
           frozenset({"numpy", "pybullet", "pybullet_utils", "filterpy"})),
     Layer(3, "recording", ("recording",), frozenset({"numpy", "rosbags"})),
     Layer(4, "orchestration", ("habitbench",),
-          frozenset({"numpy", "scipy", "matplotlib", "tqdm", "gymnasium", "ray", "rosbags"})),
+          frozenset({"numpy", "scipy", "matplotlib", "tqdm", "gymnasium", "ray", "rosbags",
+                     "PIL", "imageio"})),
     Layer(5, "live ROS nodes", ("ros1_bridge",), frozenset({"numpy", ROS})),
     # the command line: the standard library (argparse, shlex, importlib...) and the layers below
     Layer(6, "command line", ("habitbench.cli", "habitbench.commands"), frozenset()),

@@ -1,0 +1,92 @@
+"""What RViz needs from the live sim: ``robot_description``, joint states that
+``robot_state_publisher`` turns into TF, and markers for the belt, zones and cubes.
+
+Against a real rosmaster and Debian's ``robot_state_publisher``; every wait is on an event
+(a log line, a subscription, a process exiting).
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import pytest
+import yaml
+from rosutil import requires_ros, wait_for
+
+from habitbench.episode import Episode
+from habitbench.render import scene_of
+from recording import read_run
+from recording import topics as T
+
+RSP = shutil.which("robot_state_publisher") or "/usr/lib/robot_state_publisher/" \
+    "robot_state_publisher"
+MOVING_LINKS = {"shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
+                "wrist_2_link", "wrist_3_link"}
+FIXED_LINKS = {"tool0", "pusher"}
+
+pytestmark = [pytest.mark.ros, requires_ros,
+              pytest.mark.skipif(not shutil.which(RSP),
+                                 reason="Debian ros-robot-state-publisher missing")]
+
+
+def _docs(text: str) -> list[dict]:
+    """The messages ``rostopic echo`` printed (YAML documents separated by ``---``)."""
+    return [d for d in yaml.safe_load_all(text) if d]
+
+
+def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tmp_path):
+    m, n, seed = ros_master, 40, 3
+    bag = tmp_path / "sim.bag"
+    sim = m.habitbench("ros", "sim", "--backend", "bullet", "--decisions", str(n), "--seed",
+                       str(seed), "--start-paused", "--record", str(bag), name="sim")
+    sim.wait_log("set /robot_description", timeout_s=60)
+    sim.wait_log("lockstep mode", timeout_s=60)
+    rsp = m.spawn([RSP], name="robot_state_publisher")
+    wait_for(lambda: "/robot_state_publisher" in m.subscribers(T.JOINT_STATES), 20.0,
+             "robot_state_publisher to subscribe to /joint_states")
+    echo_tf = m.spawn(["rostopic", "echo", "-n", "1", "/tf"], name="echo_tf")
+    echo_static = m.spawn(["rostopic", "echo", "-n", "1", "/tf_static"], name="echo_static")
+    echo_markers = m.spawn(["rostopic", "echo", T.MARKERS], name="echo_markers")
+    wait_for(lambda: any("rostopic" in s for s in m.connected_subscribers("/tf"))
+             and any("rostopic" in s for s in m.connected_subscribers(T.MARKERS)), 20.0,
+             "rostopic echo to connect to /tf and the markers")
+    decide = m.habitbench("ros", "decide", "--controller", "random", "--seed", str(seed),
+                          name="decide")
+    decide.wait_log("deciding", timeout_s=60)
+    r = m.run(["rosservice", "call", T.PAUSE_SERVICE, "data: false"], timeout_s=30)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert echo_tf.wait(60) == 0, echo_tf.stderr
+    assert echo_static.wait(60) == 0, echo_static.stderr
+    assert sim.wait(120) == 0, sim.stderr
+    assert decide.wait(30) == 0, decide.stderr
+
+    # TF: the UR5's link frames, from the URDF the sim set and its joint states
+    tf = _docs(echo_tf.stdout)[0]
+    moving = {t["child_frame_id"] for t in tf["transforms"]}
+    assert moving >= MOVING_LINKS, moving
+    static = {t["child_frame_id"] for t in _docs(echo_static.stdout)[0]["transforms"]}
+    assert static >= FIXED_LINKS, static
+    assert rsp.p.poll() is None  # it accepted the URDF
+
+    # markers: the last message is the world after decision n; rebuild it from the sim's bag
+    wait_for(lambda: echo_markers.stdout.count("markers:") >= 2, 20.0, "marker messages")
+    echo_markers.interrupt()
+    echo_markers.wait(20)
+    last = _docs(echo_markers.stdout)[-1]["markers"]
+    cubes = [mk for mk in last if mk["ns"] == "cubes"]
+    assert {mk["ns"] for mk in last} >= {"belt", "zones", "cubes"}
+    rec = read_run(bag)
+    assert rec.decisions == n
+    world = Episode("conveyor", "bullet", "regular", {}, seed, n, images=False)
+    try:
+        world.begin()
+        for a, lat in zip(rec.actions, rec.latencies):
+            world.step(world.actions.index(a), float(lat))
+        expected = scene_of(world.task).cubes
+    finally:
+        world.close()
+    assert len(expected) > 0
+    assert len(cubes) == len(expected)  # one marker per cube on the belt
+    got = sorted(mk["pose"]["position"]["x"] for mk in cubes)
+    assert got == pytest.approx(sorted(c[0] for c in expected), abs=1e-6)
+    assert all(mk["header"]["frame_id"] == "base_link" for mk in last)
