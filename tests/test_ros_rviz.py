@@ -80,7 +80,7 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
     world = Episode("conveyor", "bullet", "regular", {}, seed, n, images=False)
     try:
         world.begin()
-        for a, lat in zip(rec.actions, rec.latencies):
+        for a, lat in zip(rec.actions, rec.latencies, strict=True):
             world.step(world.actions.index(a), float(lat))
         expected = scene_of(world.task).cubes
     finally:
