@@ -5,7 +5,8 @@
 #                         parameters, 2,500 decisions) into runs/first-run-<timestamp>/
 #   ./setup.sh --no-run   install only (used by .ci/run)
 #
-# Installs: Debian's ROS 1 packages (for the optional bridge), liburdfdom-tools (check_urdf),
+# Installs: Debian's ROS 1 packages (for the optional bridge; robot_state_publisher, rviz and
+# xvfb to see the arm in RViz, headless too), liburdfdom-tools (check_urdf),
 # python3-venv; a virtual environment .venv made from /usr/bin/python3 with
 # --system-site-packages so Debian's rospy is importable while the venv's own numpy wins;
 # habitbench itself (editable) with its dev and ray extras.
@@ -20,6 +21,7 @@ DEBIAN_PACKAGES=(
   ros-core python3-rospy python3-rosbag python3-rostopic python3-rosservice python3-rosmaster
   python3-std-msgs python3-sensor-msgs python3-rosgraph-msgs python3-std-srvs
   liburdfdom-tools
+  ros-robot-state-publisher rviz xvfb python3-visualization-msgs python3-geometry-msgs
 )
 
 if command -v apt-get >/dev/null 2>&1; then
