@@ -132,6 +132,7 @@ class SimNode:
             self.bag = bag
             self.looping = True
             self._loop()
+            self.publish_scene(always=True)  # the world as the run left it (latched)
         finally:
             self.watch.stop()
             if bag is not None:
@@ -235,11 +236,22 @@ class SimNode:
             self._markers = self.wiring.L.marker_publisher(T.MARKERS)
             self.publish_scene(always=True)
 
+    #: markers per wall second at most (RViz draws at 30 fps; a lockstep sim runs hundreds of
+    #: actions a second, and every subscriber, ``rosbag record -a`` too, would take them all)
+    MARKER_HZ = 30.0
+    _scene_wall = -1e9
+
     def publish_scene(self, always: bool = False) -> None:
-        """The scene's markers now: when someone listens (or ``always``: the latched first)."""
+        """The scene's markers now, while someone listens and at most :attr:`MARKER_HZ` a
+        second; ``always``: now in any case (the latched first and last)."""
         pub = getattr(self, "_markers", None)
-        if pub is None or not (always or pub.get_num_connections()):
+        if pub is None:
             return
+        now = time.monotonic()
+        if not always and (not pub.get_num_connections()
+                           or now - self._scene_wall < 1.0 / self.MARKER_HZ):
+            return
+        self._scene_wall = now
         scene = self._scene_of(self.task)
         if scene is not None:
             pub.publish(self.wiring.L.marker_array(scene))
