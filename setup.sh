@@ -6,7 +6,8 @@
 #   ./setup.sh --no-run   install only (used by .ci/run)
 #
 # Installs: Debian's ROS 1 packages (for the optional bridge; robot_state_publisher, rviz and
-# xvfb to see the arm in RViz, headless too), liburdfdom-tools (check_urdf),
+# xvfb to see the arm in RViz, headless too; python3-tk for render_mode="human"),
+# liburdfdom-tools (check_urdf),
 # python3-venv; a virtual environment .venv made from /usr/bin/python3 with
 # --system-site-packages so Debian's rospy is importable while the venv's own numpy wins;
 # habitbench itself (editable) with its dev and ray extras.
@@ -22,6 +23,7 @@ DEBIAN_PACKAGES=(
   python3-std-msgs python3-sensor-msgs python3-rosgraph-msgs python3-std-srvs
   liburdfdom-tools
   ros-robot-state-publisher rviz xvfb python3-visualization-msgs python3-geometry-msgs
+  python3-tk
 )
 
 if command -v apt-get >/dev/null 2>&1; then

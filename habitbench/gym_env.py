@@ -68,6 +68,23 @@ def _has_display() -> bool:
 
 
 RENDER_MODES = ["rgb_array", "human"] if _has_display() else ["rgb_array"]
+#: matplotlib backends that draw into files or buffers only, never a window
+_FILE_BACKENDS = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
+
+
+def _check_window() -> None:
+    """Refuse ``human`` rendering, with what to do, where no window can open."""
+    if not _has_display():
+        raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); use "
+                           "render_mode='rgb_array' here, or run under xvfb-run")
+    import matplotlib
+    import matplotlib.pyplot  # noqa: F401  (resolves the automatic backend)
+
+    backend = matplotlib.get_backend().lower()
+    if backend in _FILE_BACKENDS:
+        raise RuntimeError(f"render_mode='human' needs an interactive matplotlib backend, "
+                           f"got {backend!r} (install Debian's python3-tk for TkAgg, or set "
+                           "MPLBACKEND); render_mode='rgb_array' works without one")
 
 
 def env_id(task: str) -> str:
@@ -115,9 +132,8 @@ class TaskEnv(gym.Env):
         if render_mode is not None and render_mode not in ("rgb_array", "human"):
             raise ValueError(f"unknown render_mode {render_mode!r}; choose rgb_array, human "
                              "or None")
-        if render_mode == "human" and not _has_display():
-            raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); "
-                               "use render_mode='rgb_array' here, or run under xvfb-run")
+        if render_mode == "human":
+            _check_window()
         self.render_mode = render_mode
         self._render_size = (int(render_size[0]), int(render_size[1]))
         self._renderer: Any = None

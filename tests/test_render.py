@@ -96,6 +96,15 @@ def test_human_mode_without_a_display_is_refused_clearly(monkeypatch):
         TaskEnv(render_mode="ascii")
 
 
+def test_human_mode_without_a_window_backend_is_refused_clearly(monkeypatch):
+    import matplotlib
+
+    monkeypatch.setenv("DISPLAY", ":12345")
+    monkeypatch.setattr(matplotlib, "get_backend", lambda: "agg")
+    with pytest.raises(RuntimeError, match="interactive matplotlib backend"):
+        TaskEnv(render_mode="human")
+
+
 def test_render_of_a_300_decision_bullet_run_has_one_frame_per_decision(tmp_path, capsys):
     run = tmp_path / "run"
     assert cli(["run", "--backend", "bullet", "--decisions", "300", "--seed", "1",
