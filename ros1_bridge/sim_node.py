@@ -233,7 +233,12 @@ class SimNode:
             self.log(f"set /{T.ROBOT_DESCRIPTION} ({len(urdf)} characters of URDF)")
         self._markers = None
         if scene_of(self.task) is not None:
-            self._markers = self.wiring.L.marker_publisher(T.MARKERS)
+            try:
+                self._markers = self.wiring.L.marker_publisher(T.MARKERS)
+            except ImportError as exc:  # the bridge runs on without the markers
+                self.log(f"no {T.MARKERS} ({exc.name} missing: apt-get install "
+                         "python3-visualization-msgs python3-geometry-msgs)")
+                return
             self.publish_scene(always=True)
 
     #: markers per wall second at most (RViz draws at 30 fps; a lockstep sim runs hundreds of
