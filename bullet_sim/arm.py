@@ -23,7 +23,10 @@ TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)  # flange z down, flange x along the belt (+x)
 #: elbow-up seed for the push pose's inverse kinematics
 IK_SEED = (0.2, -2.3, -1.3, 2.1, -math.pi / 2, 1.77)
 PAN_GAIN = 1.0  # position gain of the pan motor: speed-clamped until ~omega*dt from target
-HOLD_GAIN = 0.3
+#: 1/s: the hold motors' position feedback. PyBullet's position gain is per step (the motor
+#: asks for gain x error / dt), so it is set from this rate for each step's length
+#: (:func:`step_gain`): the same response at any rate, and no jolt in a short step
+HOLD_RATE = 150.0
 NONE, SIDE, FACE = 0, 1, 2  # kinds of pusher contact
 FACE_RATIO = 2.0  # a face contact: normal within atan(1/2) = 27 degrees of the sweep direction
 #: accelerations of a planned sweep, rad/s^2. The pan joint's 150 N·m accelerate the
@@ -33,8 +36,14 @@ FACE_RATIO = 2.0  # a face contact: normal within atan(1/2) = 27 degrees of the 
 #: (75 rad/s^2, 128 N·m), so the motor tracks it without saturating and it does not ring.
 SWEEP_ACCEL = 80.0
 SWEEP_DECEL = 75.0
-TRACK_POSITION_GAIN = 0.5  # the tracking motor's gains (PyBullet's motor constraint)
-TRACK_VELOCITY_GAIN = 1.0
+TRACK_GAIN = 150.0  # 1/s: the trajectory controller's position feedback (see PusherArm.track)
+
+
+def step_gain(rate: float, dt_s: float) -> float:
+    """PyBullet's per-step position gain that makes a position error decay as
+    ``exp(-rate t)`` over a step of ``dt_s``: ``1 - exp(-rate dt)``. (A fixed gain is a decay
+    per *step*: its rate in time changes with the step.)"""
+    return 1.0 - math.exp(-rate * dt_s)
 
 
 def trapezoid(distance: float, v_max: float, accel: float, decel: float,
@@ -91,6 +100,7 @@ class PusherArm:
         self.rest_offset = 0.05
         self.omega = VELOCITY_LIMIT
         self._pan_target = 0.0
+        self._hold_dt = 0.0
         #: a planned sweep under way: (start ns, start angle, signed distance, speed)
         self._profile: tuple[int, float, float, float] | None = None
 
@@ -129,10 +139,19 @@ class PusherArm:
         self._pan_target = float(q[0])
         self._profile = None
         if command_hold:
-            b.setJointMotorControlArray(self.body, self.joints, b.POSITION_CONTROL,
-                                        targetPositions=list(q), forces=list(EFFORT_LIMITS),
-                                        positionGains=[HOLD_GAIN] * 6)
+            self._hold_dt = 0.0
+            self.hold_for_step(self.client.time_step_s)
         self._command_pan(q[0], VELOCITY_LIMIT)
+
+    def hold_for_step(self, dt_s: float) -> None:
+        """Set the five holding joints' gains for a step of ``dt_s`` (when it changes)."""
+        if dt_s == self._hold_dt:
+            return
+        self._hold_dt = dt_s
+        self.client.bullet.setJointMotorControlArray(
+            self.body, self.joints[1:], pybullet.POSITION_CONTROL,
+            targetPositions=[float(v) for v in self.centre_pose[1:]],
+            forces=list(EFFORT_LIMITS[1:]), positionGains=[step_gain(HOLD_RATE, dt_s)] * 5)
 
     def _command_pan(self, target: float, max_velocity: float) -> None:
         self._pan_target = target
@@ -161,19 +180,32 @@ class PusherArm:
         self._pan_target = goal
         self._profile = (t_ns, q0, goal - q0, omega)
 
-    def track(self, t_ns: int) -> None:
-        """Command the planned sweep's reference at ``t_ns`` (the end of the next step)."""
+    def track(self, t_ns: int, t_start_ns: int | None = None) -> None:
+        """Command the planned sweep for the step from ``t_start_ns`` to ``t_ns``.
+
+        The velocity a joint trajectory controller commands: the reference's speed at the
+        step's end plus ``TRACK_GAIN`` (1/s) times the position error at its start. Both
+        terms are continuous-time quantities, so the tracking converges as the step shrinks
+        and a shorter step (a contact landing) does not jolt the arm; PyBullet's position
+        motor instead corrects a fraction of the error *per step* (a gain that scales with
+        1/dt). After the profile's end the same law holds the goal.
+        """
         if self._profile is None:
             return
         t0, q0, dist, omega = self._profile
-        q, qd = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_ns - t0) / 1e9)
         sign = 1.0 if dist >= 0 else -1.0
-        if q >= abs(dist):
-            self._profile = None
+        if t_start_ns is None:
+            t_start_ns = t_ns - round(self.client.time_step_s * 1e9)
+        q_a, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_start_ns - t0) / 1e9)
+        _, v_b = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_ns - t0) / 1e9)
+        dt = (t_ns - t_start_ns) / 1e9
+        # PyBullet's position motor asks for the velocity v_target + kp (q_target - q) / dt
+        # by the step's end: with kp = step_gain(TRACK_GAIN, dt) the error decays as
+        # exp(-TRACK_GAIN t) whatever the step's length
         self.client.motor(self.body, self.joints[0], pybullet.POSITION_CONTROL,
-                          targetPosition=q0 + sign * q, targetVelocity=sign * qd,
+                          targetPosition=q0 + sign * q_a, targetVelocity=sign * v_b,
                           force=EFFORT_LIMITS[0], maxVelocity=VELOCITY_LIMIT,
-                          positionGain=TRACK_POSITION_GAIN, velocityGain=TRACK_VELOCITY_GAIN)
+                          positionGain=step_gain(TRACK_GAIN, dt), velocityGain=1.0)
 
     def set_joint_state(self, q: tuple[float, ...], qd: tuple[float, ...]) -> None:
         """Set every joint's position and velocity (motor commands unchanged)."""
@@ -186,7 +218,10 @@ class PusherArm:
 
     # -- sensing ----------------------------------------------------------------------
     def pusher_position(self) -> tuple[float, float, float]:
-        return self.client.link_state(self.body, self.pusher_link)[0]
+        """The paddle's centre now. (Without ``computeForwardKinematics`` PyBullet returns
+        the link pose it computed at the start of the last step: one step stale, which made
+        every crossing measured that late.)"""
+        return self.client.link_state(self.body, self.pusher_link, 0, 1)[0]
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
         states = self.client.joint_states(self.body, self.joints)
@@ -194,9 +229,12 @@ class PusherArm:
                 [s[3] for s in states])
 
     def settled(self, tol_rad: float = 1e-3, tol_rad_s: float = 1e-2) -> bool:
-        """At rest on the pan target (every joint slower than ``tol_rad_s``)."""
+        """At rest in the rest pose: every joint within ``tol_rad`` of it (the pan of its
+        target) and slower than ``tol_rad_s``."""
         states = self.client.joint_states(self.body, self.joints)
         if abs(states[0][0] - self._pan_target) > tol_rad:
+            return False
+        if any(abs(s[0] - q) > tol_rad for s, q in zip(states[1:], self.centre_pose[1:])):
             return False
         return all(abs(s[1]) < tol_rad_s for s in states)
 
@@ -205,8 +243,10 @@ class PusherArm:
 
         A contact presses when it penetrates or carries a normal force. It is a ``FACE``
         contact (the one the paddle's force sensor measures) when its normal lies within 27
-        degrees (atan(1/FACE_RATIO)) of the sweep direction (the paddle's y axis); a cube
-        that runs into the paddle's narrow side along the belt is a ``SIDE`` contact.
+        degrees (atan(1/FACE_RATIO)) of the sweep direction (the paddle's y axis) and the
+        paddle's *leading* face presses the cube forward; a cube that runs into the paddle's
+        narrow side along the belt, or into its trailing face once the paddle has passed, is a
+        ``SIDE`` contact.
         """
         points = self.client.contact_points(self.body, body, self.pusher_link)
         if not points:
@@ -214,8 +254,8 @@ class PusherArm:
         kind = NONE
         for c in points:
             if c[8] <= 0.0 or c[9] > 0.0:
-                nx, ny = c[7][0], c[7][1]
-                if abs(ny) >= FACE_RATIO * abs(nx):
+                nx, ny = c[7][0], c[7][1]  # the normal on the cube, towards the paddle
+                if ny * self.side < 0 and abs(ny) >= FACE_RATIO * abs(nx):
                     return FACE
                 kind = SIDE
         return kind

@@ -73,6 +73,7 @@ from tasks.conveyor import (
     action_timing,
 )
 from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
+from urdf.ur5 import JOINT_NAMES, VELOCITY_LIMIT
 
 PHYSICS_HZ = 240
 BELT_LINK = 0  # the moving surface of the belt body
@@ -81,7 +82,15 @@ BELT_LINK = 0  # the moving surface of the belt body
 BELT_FRICTION = 1.0 / 0.6  # with CUBE_FRICTION (bullet_sim.cubes)
 #: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
 #: paddle)
-SETTLE_TOL_RAD = 4e-4
+SETTLE_TOL_RAD = 1e-7  # rad; and 10x that in rad/s
+#: a step lands when the paddle's face is this deep inside the cubes' strip (at most; at
+#: least a third of it): :meth:`BulletConveyor._contact_event`
+LANDING_DEPTH_M = 3e-4
+MIN_STEP_NS = 1000  # the shortest landing step
+#: sub-steps at the edge of the paddle (:meth:`BulletConveyor._edge_contact`)
+CONTACT_HZ = 3840
+EDGE_BAND_M = 0.003
+MAX_LANDINGS = 10  # landing steps per sweep, at most
 
 
 #: the name tests/test_bullet_world.py imports the free-cube state by
@@ -104,9 +113,13 @@ class Fidelity:
             step (not only those near the arm): no cube lingers, static and invisible to the
             ledger, where it was last placed ("ghost" cubes the paddle struck).
         velocity_limit: the solver clamps every arm joint to its velocity limit (pi rad/s).
-        step_scaled_crossing: the crossing's discretization delay scales with the time step
-            (:func:`bullet_sim.sweep.crossing_delay_ns`), so the contact window is C_a at
-            240, 480 and 960 Hz alike.
+        contact_landing: the physics lands a (shorter) step on the instant the paddle's face
+            reaches the cubes' strip (:meth:`BulletConveyor._contact_event`), so the contact
+            is found with the boxes where they are at that instant, at any time step; the
+            crossing then needs no delay. Off: the contact is found at the start of the step
+            in which the face arrives (up to one step early, its geometry one step of belt
+            travel off), and the crossing is delayed by ``CROSSING_DELAY_NS`` (measured at
+            240 Hz; the window drifts at other rates).
         one_push_rule: a cube is pushed (counted and paid) only if the paddle's face met it in
             a PushArm and it left the belt over a side before that PushArm ended; every other
             way off the belt is a miss (see :class:`bullet_sim.cubes.CubeLedger`).
@@ -120,7 +133,7 @@ class Fidelity:
 
     pin_riding: bool = True
     velocity_limit: bool = True
-    step_scaled_crossing: bool = True
+    contact_landing: bool = True
     one_push_rule: bool = True
     planned_sweep: bool = True
     joint_state_hz: float = JOINT_STATE_HZ
@@ -163,7 +176,7 @@ class BulletConveyor(Task):
     modalities = MODALITIES
 
     def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
-                 physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 24),
+                 physics_hz: int = PHYSICS_HZ, contact_hz: int = CONTACT_HZ, image_size: tuple[int, int] = (128, 24),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
                  replay_approach: bool = True, paint_belt: bool = True,
                  urdf_dir: str | None = None, fidelity: Fidelity | None = None) -> None:
@@ -186,18 +199,23 @@ class BulletConveyor(Task):
         self.replay_approach = replay_approach
         self._paint_belt = paint_belt
         self.dt_ns = round(NS_PER_S / physics_hz)
+        self.contact_hz = contact_hz
+        self._contact_dt_ns = round(NS_PER_S / contact_hz)
         self.physics_hz = physics_hz
-        self.client = PhysicsClient(self.dt_ns / NS_PER_S)
         self._urdf_dir = urdf_dir
         self._image_size = image_size
+        self._new_client()
+        self.reset(seed)
+
+    def _new_client(self) -> None:
+        """Build the world in a new client (it is pristine until the next step)."""
+        self.client = PhysicsClient(self.dt_ns / NS_PER_S)
         try:
             self._build()
         except Exception:
             self.client.close()
             raise
-        self._snapshot = self.client.save_state()
-        self._snapshot_cubes = len(self.cubes.bodies)
-        self.reset(seed)
+        self._pristine = True
 
     # -- construction -----------------------------------------------------------------
     def _x(self, position: float) -> float:
@@ -210,7 +228,10 @@ class BulletConveyor(Task):
         self.belt_body = c.load_urdf(urdf_path(BELT, self._urdf_dir), belt_origin, fixed=True)
         self.stand_body = c.load_urdf(urdf_path(STAND, self._urdf_dir), belt_origin, fixed=True)
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
-        push_x = self._x(arm_centre) - scene.PUSH_LEAD_M
+        # with the contact landing the paddle crosses C_a's centre and its face meets the cubes
+        # at the PushArm's midpoint; before it, it crossed PUSH_LEAD_M upstream of it
+        push_x = self._x(arm_centre) - (0.0 if self.fidelity.contact_landing
+                                        else scene.PUSH_LEAD_M)
         arm_file = str(urdf_path(ARM, self._urdf_dir))
         self.arm = PusherArm(c, arm_file, push_x,
                              enforce_velocity_limit=self.fidelity.velocity_limit)
@@ -250,13 +271,20 @@ class BulletConveyor(Task):
 
     # -- Task interface -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
-        """Restore the t = 0 snapshot (and the initial config); reseed detection noise."""
+        """Start again from t = 0 with the initial config; reseed detection noise.
+
+        The world is rebuilt in a new client (20 ms) unless it has not moved since it was
+        built. (It was restored from a ``saveState`` snapshot: PyBullet does not restore all
+        of its solver's state, and after a run a replayed approach diverged from the same
+        replay in a fresh world, so the same seed did not give the same run.)
+        """
         if seed is not None:
             self.seed = seed
         self.config = self.initial_config
-        self.cubes.remove_after(self._snapshot_cubes)  # cubes added after the snapshot
-        self.client.restore_state(self._snapshot)
-        self.cubes.make_static()
+        if not self._pristine:
+            self.client.close()
+            self._new_client()
+
         self.rng = np.random.default_rng(self.seed)
         self._jitter = TimingJitter(self.config, self.seed)  # the reference's very draws
         self.belt = BeltKinematics(self.config.belt_speed, self.config.inter_block_distance)
@@ -269,9 +297,11 @@ class BulletConveyor(Task):
         self.cubes.reset(self.config, self.belt)
         self._push_hits = 0
         self._sweeping = False  # a push is under way and its outcome not yet decided
+        self._landed = True  # this sweep's step has landed on the face's arrival at the cubes
         self.counters = _Counters()
         self.tracker = BeltTracker()
         self.last_detections: list[tuple[int, float]] = []
+        self._run_steps = 0
         self._js_next = 0  # the next joint-state sample's stamp
         self._js_samples: list[JointSample] = []
 
@@ -280,6 +310,7 @@ class BulletConveyor(Task):
         return self._t
 
     def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
+        self._pristine = False
         cfg = self.config
         timing = action_timing(cfg, self._t, action, decision_time_s, self._jitter)
         start, action_start, end = timing.start, timing.action_start, timing.end
@@ -307,16 +338,24 @@ class BulletConveyor(Task):
             self._push_hits = 0
             plan = self._plan_for(self.belt.speed)
             belt_v = self.belt.speed * cfg.space_length_m
-            crossing = sense + crossing_delay_ns(
-                self.dt_ns, self.fidelity.step_scaled_crossing) + lead_correction_ns(
-                plan.omega, self.arm.push_radius, belt_v)
             approach = plan.approach[self.arm.side]
-            sweep_start = max(action_start, crossing - approach.lead_ns)
+            if self.fidelity.contact_landing:
+                # the face reaches the cubes' strip (measured in the approach's integration)
+                # when a block at C_a's centre at the midpoint is in front of the paddle
+                x_mid = self._x((cfg.arm_zone[0] + cfg.arm_zone[1]) / 2)
+                arrival = sense + round((approach.arrival_x - x_mid) / belt_v * NS_PER_S)
+                sweep_start = max(action_start, arrival - approach.arrival_ns)
+            else:
+                crossing = sense + crossing_delay_ns(False) + lead_correction_ns(
+                    plan.omega, self.arm.push_radius, belt_v)
+                sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
             replay = self.replay_approach and not self._active() and self._at_rest(plan)
             self.arm.start_sweep(plan.omega, plan.rest_offset,
                                  sweep_start if self.fidelity.planned_sweep else None)
             self._arm_moving = self._sweeping = True
+            self._landed = not self.fidelity.contact_landing
+            self._landings = 0
             if replay:  # resume the pre-integrated approach (nothing near the paddle yet)
                 self._sample_replay(sweep_start, approach.states)
                 self.arm.set_joint_state(approach.q, approach.qd)
@@ -357,6 +396,7 @@ class BulletConveyor(Task):
     def set_parameter(self, name: str, value: float) -> None:
         if name != "belt_speed":
             raise KeyError(f"the conveyor can change only belt_speed mid-run, not {name!r}")
+        self._pristine = False
         self.config = self.config.with_updates(belt_speed=float(value))
         self._advance(self._t)
         self.belt.set_speed(self._t, float(value))
@@ -387,6 +427,14 @@ class BulletConveyor(Task):
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
         while self._active() and self._t_phys + self.dt_ns <= t_target:
+            if not self._landed and self._sweeping:
+                event = self._contact_event()
+                if event is not None:
+                    self._physics_step(event)
+                    continue
+                if self._edge_contact():
+                    self._physics_step(min(self.dt_ns, self._contact_dt_ns))
+                    continue
             self._physics_step(self.dt_ns)
         if not self._active():
             self._sample_joints(t_target)
@@ -396,17 +444,22 @@ class BulletConveyor(Task):
 
     def _physics_step(self, dt_ns: int) -> None:
         t, cubes = self._t_phys, self.cubes
-        self._sample_joints(t + dt_ns)
+        sampled = self._js_period_ns and self._js_next < t + dt_ns
+        if sampled:
+            before = self.arm.joint_state()
         cubes.sync(t)
         cubes.update_dynamic(t, self._sweeping)
         cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
         self._pin_belt()
-        self.arm.track(t + dt_ns)
+        self.arm.track(t + dt_ns, t)
+        self.arm.hold_for_step(dt_ns / NS_PER_S)
         if dt_ns == self.dt_ns:
             self.client.step()
         else:
             self.client.step_for(dt_ns / NS_PER_S)
         self._t_phys = t + dt_ns
+        if sampled:
+            self._sample_between(t, t + dt_ns, before[1:], self.arm.joint_state()[1:])
         if self._sweeping:
             if cubes.dynamic or cubes.free:
                 cubes.check_contacts(self.arm.contact)
@@ -444,17 +497,34 @@ class BulletConveyor(Task):
             self._js_samples.append((self._js_next, *sample))
             self._js_next += period
 
+    def _sample_between(self, t_a: int, t_b: int, a: tuple, b: tuple) -> None:
+        """The samples stamped in [t_a, t_b), one step from state ``a`` (position, velocity,
+        effort) to state ``b``: positions and velocities interpolated linearly to the stamp
+        (a driver reads the joints at its own instants, not at the simulator's), the effort
+        that of the step (the torque the motors applied during it)."""
+        names = JOINT_NAMES
+        qa, va, _ = a
+        qb, vb, tau = b
+        span = t_b - t_a
+        tau = tuple(tau)
+        while self._js_next < t_b:
+            f = (self._js_next - t_a) / span
+            self._js_samples.append((
+                self._js_next, names,
+                tuple(x + f * (y - x) for x, y in zip(qa, qb, strict=True)),
+                tuple(x + f * (y - x) for x, y in zip(va, vb, strict=True)), tau))
+            self._js_next += self._js_period_ns
+
     def _sample_replay(self, start_ns: int, states: tuple) -> None:
         """The samples of a replayed approach, from the states its integration recorded."""
-        period = self._js_period_ns
-        if not period:
+        if not self._js_period_ns:
             return
-        end = start_ns + len(states) * self.dt_ns
-        names = self.arm.joint_state()[0]
+        dt = self.dt_ns
+        end = start_ns + (len(states) - 1) * dt
         while self._js_next < end:
-            q, qd, tau = states[(self._js_next - start_ns) // self.dt_ns]
-            self._js_samples.append((self._js_next, names, q, qd, tau))
-            self._js_next += period
+            i = (self._js_next - start_ns) // dt
+            self._sample_between(start_ns + i * dt, start_ns + (i + 1) * dt, states[i],
+                                 states[i + 1])
 
     def _plan_for(self, belt_speed: float) -> SweepPlan:
         """The sweep plan at ``belt_speed`` (see :class:`bullet_sim.sweep.SweepPlanner`)."""
@@ -464,7 +534,72 @@ class BulletConveyor(Task):
         return abs(self.arm.rest_offset - plan.rest_offset) < 1e-12
 
     def _steps_since_check(self) -> bool:
-        return self.client.steps % 2 == 0
+        """Every second step of this run (a run's own count: a reset restarts it)."""
+        self._run_steps += 1
+        return self._run_steps % 2 == 0
+
+    def _contact_event(self) -> int | None:
+        """The length of a step that ends with the paddle's leading face just inside the strip
+        of the belt's centreline where riding cubes have their near faces, if it can get there
+        within the next step (None otherwise).
+
+        Bullet finds contacts between bodies that overlap at a step's start and separates them
+        along the axis of least penetration. Stepping across the strip's edge, the face is up
+        to one step's travel (7 mm at 240 Hz) inside a cube when the contact is found: a cube
+        that overlaps the paddle along the belt by less than that is pushed along the belt, by
+        the paddle's narrow side, instead of across it by its face, and the cubes have moved
+        by up to one step of belt travel. Landing a step once the face is ``LANDING_DEPTH_M``
+        inside the strip makes the contact the one of the first touch (face if the boxes
+        overlap by more than that along the belt, side otherwise), whatever the time step.
+        Each landing step assumes the paddle's largest possible speed (the pan's velocity
+        limit, which the solver enforces), so it does not overshoot; while the pan still
+        accelerates it takes two or three.
+        """
+        arm = self.arm
+        half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
+        if self._landings >= MAX_LANDINGS or arm.pusher_position()[1] * arm.side > half:
+            self._landed = True  # past the cubes' strip: nothing new to meet
+            return None
+        v_cap = 1.02 * VELOCITY_LIMIT * arm.push_radius + self._belt_v  # closing speed bound
+        reach = v_cap * self.dt_ns / NS_PER_S
+        closest = self.client.bullet.getClosestPoints
+        cubes = self.cubes
+        cubes.sync(self._t_phys)
+        cubes.pin_carried(self._t_phys)  # where the lattice puts them now
+        gaps = [p[8] for body in cubes.carried.values()
+                for p in closest(arm.body, body, reach, arm.pusher_link, -1)]
+        apart = [d for d in gaps if d > 0.0]
+        if not apart or min(gaps) <= 0.0:
+            return None  # nothing within a step, or a contact already found at this start
+        self._landings += 1
+        return max(MIN_STEP_NS, int((min(apart) + LANDING_DEPTH_M) / v_cap * NS_PER_S))
+
+    def _edge_contact(self) -> bool:
+        """A cube meets the paddle's edge or narrow side while its face crosses the cubes'
+        strip: a riding cube whose footprint along the belt overlaps the paddle's by less than
+        ``EDGE_BAND_M`` or misses it by less than that, or a cube bumped in this push.
+
+        Such corner and side impacts (a cube run into by the paddle's edge, spun, slowed) are
+        the one place where the outcome depends on how finely the impact is integrated, so
+        these steps are taken at ``contact_hz`` (sub-steps of the physics step).
+        """
+        if self._contact_dt_ns >= self.dt_ns:
+            return False
+        cubes = self.cubes
+        x_p, y_p, _ = self.arm.pusher_position()
+        half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
+        step_travel = VELOCITY_LIMIT * self.arm.push_radius * self.dt_ns / NS_PER_S
+        if abs(y_p) > half + step_travel:
+            return False  # the paddle is not over the cubes' strip, nor one step from it
+        if any(f.bumped_in == cubes.push_count for f in cubes.free.values()):
+            return True
+        reach = (scene.CUBE_SIZE + scene.PUSHER_WIDTH) / 2
+        x0, space, t = scene.BELT_START_X, self.config.space_length_m, self._t_phys
+        for j in cubes.carried:
+            x = x0 + cubes.riding_position(j, t) * space
+            if abs(abs(x - x_p) - reach) < EDGE_BAND_M:
+                return True
+        return False
 
     def _push_decided(self) -> bool:
         y = self.arm.pusher_position()[1] * self.arm.side

@@ -23,12 +23,11 @@ REST_ACCEL_ALLOWANCE = 0.032  # extra rest offset at full sweep speed (to reach 
 #: the same for a planned sweep: omega^2 R / (2 SWEEP_ACCEL) = 30 mm to reach pi rad/s, plus
 #: 4 mm at full speed before the face can meet a cube
 PLANNED_ACCEL_ALLOWANCE = 0.032
-#: the paddle crosses the centreline this much after the midpoint: measured at 240 Hz, it
-#: centres the contact window on C_a (discrete contacts meet a cube slightly late). It is a
-#: discretization lag, about one step: :func:`crossing_delay_ns` scales it with the step so
-#: that the window stays on C_a at every rate (a fixed 3.95 ms shifts it at 480 and 960 Hz).
+#: legacy only (``Fidelity(contact_landing=False)``): the paddle crosses the centreline this
+#: much after the midpoint, measured at 240 Hz to centre the window on C_a there; a
+#: discretization lag of the step, wrong at other steps. With the contact landing there is
+#: no lag to compensate and no delay.
 CROSSING_DELAY_NS = 3_950_000
-CROSSING_DELAY_STEPS = CROSSING_DELAY_NS / (1e9 / 240)
 #: a replayed approach stops one step of paddle travel plus this (m) before the paddle's face
 #: could meet a riding cube
 REPLAY_CLEARANCE = 0.002
@@ -42,9 +41,12 @@ class Approach:
     replay_steps: int  # steps before the paddle can come near any riding cube
     q: tuple[float, ...]  # joint positions after ``replay_steps`` steps
     qd: tuple[float, ...]  # joint velocities then
-    #: joint states (position, velocity, effort) after 0 .. replay_steps - 1 steps, for the
+    #: joint states (position, velocity, effort) after 0 .. replay_steps steps, for the
     #: joint-state samples of a replayed approach
     states: tuple[tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...] = ()
+    #: sweep start to the paddle's face reaching the strip of the riding cubes' near faces
+    arrival_ns: int = 0
+    arrival_x: float = 0.0  # world x of the paddle's centre then, m
 
 
 @dataclass
@@ -100,15 +102,24 @@ def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, si
         arm.place_at_rest(side, offset)
         arm.start_sweep(omega, offset, 0 if planned else None)
         y_prev = arm.pusher_position()[1]
+        vy_prev = 0.0
+        half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
+        arrival: tuple[int, float] | None = None
         states = probe.joint_states(arm.body, arm.joints)
         trajectory = [_joint_tuple(states)]
         replay = (0, tuple(s[0] for s in states), tuple(s[1] for s in states))
         for k in range(1, 200):
-            arm.track(k * dt_ns)
+            arm.track(k * dt_ns, (k - 1) * dt_ns)
             probe.step()
-            y = arm.pusher_position()[1]
+            x, y = arm.pusher_position()[:2]
+            vy = probe.link_state(arm.body, arm.pusher_link, 1, 1)[6][1]
             states = probe.joint_states(arm.body, arm.joints)
             trajectory.append(_joint_tuple(states))
+            if arrival is None and y * side <= half:  # the face reached the strip in step k
+                arrival = (round((k - 1 + _crossing_fraction(
+                    y_prev * side - half, y * side - half, vy_prev * side, vy * side,
+                    dt_ns / NS_PER_S)) * dt_ns), x)
+            vy_prev = vy
             if y * side >= clear:
                 replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
             if y * side <= 0:  # crossed y = 0 during step k
@@ -120,15 +131,35 @@ def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, si
             raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
     finally:
         probe.close()
-    approach = Approach(lead, *replay, states=tuple(trajectory[:replay[0]]))
+    assert arrival is not None
+    approach = Approach(lead, *replay, states=tuple(trajectory[:replay[0] + 1]),
+                        arrival_ns=arrival[0], arrival_x=arrival[1])
     _APPROACH_CACHE[key] = approach
     return approach
 
 
-def crossing_delay_ns(dt_ns: int, scaled: bool = True) -> int:
-    """The crossing's delay after the midpoint at time step ``dt_ns``: ``CROSSING_DELAY_STEPS``
-    steps (``scaled``), or the fixed 240 Hz figure ``CROSSING_DELAY_NS``."""
-    return round(CROSSING_DELAY_STEPS * dt_ns) if scaled else CROSSING_DELAY_NS
+def _crossing_fraction(g0: float, g1: float, v0: float, v1: float, dt: float) -> float:
+    """Where in a step a gap goes from ``g0`` > 0 to ``g1`` <= 0, as a fraction of it: the
+    root of the cubic Hermite interpolant of the gap and its rate (``v0``, ``v1``), found by
+    bisection. (Linear interpolation is off by a*dt^2/8 while the paddle still accelerates.)"""
+    def gap(f: float) -> float:
+        h00, h10 = 2 * f**3 - 3 * f**2 + 1, f**3 - 2 * f**2 + f
+        h01, h11 = -2 * f**3 + 3 * f**2, f**3 - f**2
+        return h00 * g0 + h10 * dt * v0 + h01 * g1 + h11 * dt * v1
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = (lo + hi) / 2
+        if gap(mid) > 0:
+            lo = mid
+        else:
+            hi = mid
+    return (lo + hi) / 2
+
+
+def crossing_delay_ns(landing: bool = True) -> int:
+    """The crossing's delay after the midpoint: none when a step lands on the face's arrival
+    at the cubes (``Fidelity.contact_landing``), else the 240 Hz figure ``CROSSING_DELAY_NS``."""
+    return 0 if landing else CROSSING_DELAY_NS
 
 
 def lead_correction_ns(omega: float, push_radius: float, belt_v: float) -> int:

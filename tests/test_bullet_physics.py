@@ -81,9 +81,10 @@ def test_joint_states_at_the_driver_rate_and_continuous(audited):
         assert all(r.start_ns <= s[0] < r.end_ns for s in r.info["joint_states"])
     assert all(s[1] == JOINT_NAMES for s in samples)
     qd = np.array([s[3] for s in samples])
-    # no teleport of the pan joint: between two samples 8 ms apart its speed changes by at
-    # most what its 150 N·m can do (88 rad/s^2 -> 0.70 rad/s, plus contact impulses)
-    assert np.abs(np.diff(qd[:, 0])).max() < 0.8
+    q = np.array([s[2] for s in samples])
+    # no teleport: between two samples no joint moves farther than its speed allows
+    bound = np.maximum(np.abs(qd[1:]), np.abs(qd[:-1])) * (period / 1e9 + 1 / 240) + 1e-3
+    assert (np.abs(np.diff(q, axis=0)) <= bound).all()
     moving = np.abs(qd[:, 0]) > 0.5
     assert moving.sum() > 0.05 * len(samples)  # the sweeps are sampled, not skipped
 
@@ -102,3 +103,23 @@ def test_optimal_cycle_at_960_hz_agrees_with_the_reference():
     finally:
         world.close()
     assert sum(w for w, _ in rewards) == pytest.approx(sum(r for _, r in rewards))
+
+
+@pytest.mark.parametrize("belt_speed", [8.0, 13.2])
+def test_rewards_converge_as_the_physics_step_shrinks(belt_speed):
+    """The same action sequences earn the same rewards (within 1 %) at 240, 480 and 960 Hz:
+    the contact is found where the boxes first touch, not where a step happens to end."""
+    n = 1500
+    sequences = {"DN-DN-PA": [0, 0, 2] * (n // 3), "DNx4-PA": [0, 0, 0, 0, 2] * (n // 5),
+                 "random": [int(a) for a in np.random.default_rng(1).integers(0, 3, n)]}
+    cfg = ConveyorConfig(belt_speed=belt_speed)
+    for name, actions in sequences.items():
+        totals = []
+        for hz in (240, 480, 960):
+            world = BulletConveyor(cfg, physics_hz=hz)
+            try:
+                totals.append(sum(world.step(a).reward for a in actions))
+            finally:
+                world.close()
+        scale = max(abs(t) for t in totals)
+        assert max(totals) - min(totals) <= 0.01 * scale + 1e-9, (name, totals)

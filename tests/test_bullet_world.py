@@ -197,7 +197,10 @@ def test_malformed_urdf_names_the_file(tmp_path):
 
 
 def test_geometry_window_is_one_space():
-    assert scene.CUBE_SIZE + scene.PUSHER_WIDTH == pytest.approx(scene.SPACE_M + 0.0022)
+    # the face meets a cube when their footprints overlap along the belt: one space, plus
+    # the 0.4 mm that the paddle's face, turned by the pan, loses at its corners (measured with
+    # the contact landing, the same at 240, 480 and 960 Hz)
+    assert scene.CUBE_SIZE + scene.PUSHER_WIDTH == pytest.approx(scene.SPACE_M + 0.0004)
 
 
 def test_cli_run_with_bullet_backend(tmp_path, capsys):

@@ -46,7 +46,7 @@ PUSHER_CLEARANCE = 0.003  # gap between the pusher's lower edge and the belt sur
 PUSHER_MASS = 0.15
 #: face contact iff |x_cube - x_paddle| < one space / 2, plus what discrete contact detection
 #: loses at the corners (measured at 240 Hz: 2.2 mm makes the window one space wide)
-PUSHER_WIDTH = SPACE_M - CUBE_SIZE + 0.0022
+PUSHER_WIDTH = SPACE_M - CUBE_SIZE + 0.0004
 FLANGE_Z = BELT_TOP_Z + PUSHER_CLEARANCE + PUSHER_LENGTH  # flange height in the push pose
 BIN_LENGTH = 0.12  # the bin after the belt's end, along x
 BIN_DEPTH = 0.04

@@ -179,16 +179,16 @@
     <inertial>
       <origin xyz="0 0 0.03" rpy="0 0 0"/>
       <mass value="0.15"/>
-      <inertia ixx="4.52e-05" ixy="0" ixz="0" iyy="5.4248e-05" iyz="0" izz="9.448e-06"/>
+      <inertia ixx="4.52e-05" ixy="0" ixz="0" iyy="5.30645e-05" iyz="0" izz="8.2645e-06"/>
     </inertial>
     <visual>
       <origin xyz="0 0 0.03" rpy="0 0 0"/>
-      <geometry><box size="0.0272 0.004 0.06"/></geometry>
+      <geometry><box size="0.0254 0.004 0.06"/></geometry>
       <material name="pusher_orange"/>
     </visual>
     <collision>
       <origin xyz="0 0 0.03" rpy="0 0 0"/>
-      <geometry><box size="0.0272 0.004 0.06"/></geometry>
+      <geometry><box size="0.0254 0.004 0.06"/></geometry>
     </collision>
   </link>
   <joint name="tool0-pusher_fixed_joint" type="fixed">
