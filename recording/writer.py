@@ -163,6 +163,8 @@ class DecisionRecord:
     images: bool = True  # False: camera messages are left out
 
     def stamp_of(self, datum: TopicDatum) -> int:
+        if isinstance(datum.stamp, int):
+            return self.done_ns + datum.stamp
         if datum.stamp == "sensed":
             return self.sensed_ns or self.done_ns
         return self.done_ns

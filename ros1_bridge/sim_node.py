@@ -287,7 +287,10 @@ class SimNode:
         for datum in task_data:
             if datum.msgtype in IMAGE_TYPES and not self.opts.camera_images:
                 continue
-            t = t_sensed if datum.stamp == "sensed" else t1
+            if isinstance(datum.stamp, int):
+                t = t1 + datum.stamp  # its own instant, relative to the action's end
+            else:
+                t = t_sensed if datum.stamp == "sensed" else t1
             w.pub[datum.topic].publish(w.L.build(datum.msgtype, datum.value, t))
 
     # -- result -----------------------------------------------------------------------

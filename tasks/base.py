@@ -141,13 +141,15 @@ class TopicDatum:
 
     The recording layer turns it into a standard ROS message of type ``msgtype`` (``value``
     as that type's builder takes it, see ``recording.messages``); ``stamp`` says which instant
-    of the step it belongs to: ``"done"`` (the action's end) or ``"sensed"`` (its perception).
+    of the step it belongs to: ``"done"`` (the action's end), ``"sensed"`` (its perception),
+    or an int: its own instant, in ns relative to the action's end (<= 0; e.g. one joint-state
+    sample of several a step carries).
     """
 
     topic: str
     msgtype: str
     value: Any
-    stamp: str = "done"
+    stamp: str | int = "done"
 
 
 @dataclass(frozen=True, slots=True)

@@ -492,9 +492,14 @@ class ConveyorTask(TaskPlugin):
                           ((int(stats["blocks_pushed"]), int(stats["blocks_missed"])),
                            "pushed,missed")),
                TopicDatum(BELT_SPEED_TOPIC, _FLOAT64, float(info.get("belt_speed", 0.0)))]
-        joints = info.get("joint_state")  # (names, position, velocity, effort)
-        if joints is not None:
-            out.append(TopicDatum(JOINT_STATES_TOPIC, _JOINTS, joints))
+        samples = info.get("joint_states")  # (t_ns, names, position, velocity, effort) each
+        if samples:  # every sample at the driver's rate, stamped at its own instant
+            out.extend(TopicDatum(JOINT_STATES_TOPIC, _JOINTS, tuple(sample[1:]),
+                                  int(sample[0]) - result.end_ns) for sample in samples)
+        else:
+            joints = info.get("joint_state")  # (names, position, velocity, effort)
+            if joints is not None:
+                out.append(TopicDatum(JOINT_STATES_TOPIC, _JOINTS, joints))
         image = info.get("image")  # RGB uint8 (H, W, 3), when the camera looked
         if image is not None:
             out.append(TopicDatum(IMAGE_TOPIC, _IMAGE, image, "sensed"))

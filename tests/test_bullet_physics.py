@@ -11,7 +11,7 @@ import pytest
 from bullet_sim.conveyor_world import JOINT_STATE_HZ, BulletConveyor
 from tasks.conveyor import ConveyorConfig, ReferenceConveyor
 from urdf import scene
-from urdf.ur5 import JOINT_NAMES, VELOCITY_LIMIT
+from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT
 
 pytestmark = pytest.mark.bullet
 
@@ -123,3 +123,43 @@ def test_rewards_converge_as_the_physics_step_shrinks(belt_speed):
                 world.close()
         scale = max(abs(t) for t in totals)
         assert max(totals) - min(totals) <= 0.01 * scale + 1e-9, (name, totals)
+
+
+@pytest.mark.parametrize("durations", [None, "100000000,100000000,100000000"])
+def test_recorded_joint_states_are_continuous_at_the_driver_rate(tmp_path, durations):
+    """``habitbench run --backend bullet`` records /joint_states at 125 Hz, each message at
+    its own stamp, and no joint moves between two messages farther than its speed allows:
+    the sweeps are in the bag, and nothing snaps (under today's timing and the paper's)."""
+    from rosbags.rosbag1 import Reader
+
+    from habitbench.cli import main
+    from recording import deserialize
+    from recording import topics as T
+
+    out = tmp_path / "run"
+    args = ["run", "--backend", "bullet", "--controller", "random", "--decisions", "300",
+            "--seed", "2", "--out", str(out), "--no-progress"]
+    if durations:
+        args += ["--set", f"task.action_durations_ns={durations}"]
+    assert main(args) == 0
+    stamps, q, qd, effort = [], [], [], []
+    with Reader(out / "run.bag") as bag:
+        conns = [c for c in bag.connections if c.topic == T.JOINT_STATES]
+        for c, _, raw in bag.messages(connections=conns):
+            m = deserialize(raw, c.msgtype)
+            assert list(m.name) == list(JOINT_NAMES)
+            stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+            q.append(m.position)
+            qd.append(m.velocity)
+            effort.append(m.effort)
+    stamps, q, qd = np.array(stamps), np.array(q), np.array(qd)
+    period = round(1e9 / JOINT_STATE_HZ)
+    assert (np.diff(stamps) == period).all()  # every 8 ms, in order, none missing
+    assert (np.abs(qd) <= VELOCITY_LIMIT * 1.001).all()
+    dt = period / 1e9 + 1 / 240  # a sample interval, plus the physics step it may straddle
+    # + 5 mrad: the wrists ring for a few steps when a pushed cube leaves the paddle (faster
+    # than 125 Hz samples their speed); the old snap to the rest pose was 50 mrad of the pan
+    bound = np.maximum(np.abs(qd[1:]), np.abs(qd[:-1])) * dt + 5e-3
+    assert (np.abs(np.diff(q, axis=0)) <= bound).all()
+    assert (np.abs(qd[:, 0]) > 1.0).sum() > 20  # the sweeps are there
+    assert (np.abs(np.array(effort)) <= np.array(EFFORT_LIMITS) * 1.001).all()

@@ -217,7 +217,8 @@ def test_cli_run_with_bullet_backend(tmp_path, capsys):
 
     with Reader(out / "run.bag") as bag:
         counts = {c.topic: c.msgcount for c in bag.connections}
-    assert counts[T.JOINT_STATES] == 60
+    # joint states at the driver's 125 Hz, not one per decision
+    assert counts[T.JOINT_STATES] == pytest.approx(summary["sim_time_s"] * 125, abs=2)
     assert counts[T.IMAGE] == summary["task_stats"]["looks"] > 0
 
 
