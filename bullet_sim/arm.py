@@ -36,6 +36,7 @@ FACE_RATIO = 2.0  # a face contact: normal within atan(1/2) = 27 degrees of the 
 #: (75 rad/s^2, 128 N·m), so the motor tracks it without saturating and it does not ring.
 SWEEP_ACCEL = 80.0
 SWEEP_DECEL = 75.0
+ARRIVE_GAIN = 400.0  # 1/s: the same once the reference has reached the goal
 TRACK_GAIN = 150.0  # 1/s: the trajectory controller's position feedback (see PusherArm.track)
 
 
@@ -130,7 +131,6 @@ class PusherArm:
         ``command_hold=False`` skips re-commanding the five joints that only ever hold the
         push pose (their commands persist; they must be issued after a snapshot restore).
         """
-        b = self.client.bullet
         self.side = side
         self.rest_offset = rest_offset
         q = self.centre_pose.copy()
@@ -199,13 +199,15 @@ class PusherArm:
         q_a, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_start_ns - t0) / 1e9)
         _, v_b = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_ns - t0) / 1e9)
         dt = (t_ns - t_start_ns) / 1e9
+        # once the reference has stopped, the goal is held as stiffly as the joints are
+        gain = TRACK_GAIN if q_a < abs(dist) else ARRIVE_GAIN
         # PyBullet's position motor asks for the velocity v_target + kp (q_target - q) / dt
         # by the step's end: with kp = step_gain(TRACK_GAIN, dt) the error decays as
         # exp(-TRACK_GAIN t) whatever the step's length
         self.client.motor(self.body, self.joints[0], pybullet.POSITION_CONTROL,
                           targetPosition=q0 + sign * q_a, targetVelocity=sign * v_b,
                           force=EFFORT_LIMITS[0], maxVelocity=VELOCITY_LIMIT,
-                          positionGain=step_gain(TRACK_GAIN, dt), velocityGain=1.0)
+                          positionGain=step_gain(gain, dt), velocityGain=1.0)
 
     def set_joint_state(self, q: tuple[float, ...], qd: tuple[float, ...]) -> None:
         """Set every joint's position and velocity (motor commands unchanged)."""
@@ -234,7 +236,8 @@ class PusherArm:
         states = self.client.joint_states(self.body, self.joints)
         if abs(states[0][0] - self._pan_target) > tol_rad:
             return False
-        if any(abs(s[0] - q) > tol_rad for s, q in zip(states[1:], self.centre_pose[1:])):
+        hold = zip(states[1:], self.centre_pose[1:], strict=True)
+        if any(abs(s[0] - q) > tol_rad for s, q in hold):
             return False
         return all(abs(s[1]) < tol_rad_s for s in states)
 

@@ -1,11 +1,14 @@
 """The synthetic camera over zone C_c: TinyRenderer images and block detection from them.
 
 A pinhole camera ``CAMERA_HEIGHT`` above the belt looks straight down at the centre of C_c;
-image columns run along the belt (+x). Blocks are found in the segmentation mask (which body
-each pixel shows). A cube seen off the optical axis shows one side face as well as its top
-face, so its centre is recovered from the *outer* edge of its silhouette (the edge farther
-from the axis, which always belongs to the top face, at a known depth), or from both edges
-when the cube straddles the axis. A cube cut by the image border is not detected (its centre
+image columns run along the belt (+x). Blocks are found in the RGB image: a pixel shows a cube
+when its red exceeds its green and blue by ``RED_MARGIN`` (the red cubes on the black belt;
+:meth:`ZoneCamera.detect_rgb`); runs of such columns are cubes. The segmentation mask (which
+body each pixel shows) is the test oracle only (:meth:`ZoneCamera.detect`; the two agree on
+every image of ``tests/test_bullet_world.py``). A cube seen off the optical axis shows one
+side face as well as its top face, so its centre is recovered from the *outer* edge of its
+silhouette (the edge farther from the axis, which always belongs to the top face, at a known
+depth), or from both edges when the cube straddles the axis. A cube cut by the image border is not detected (its centre
 is then more than half a space outside C_c anyway).
 """
 
@@ -21,6 +24,9 @@ from bullet_sim.client import PhysicsClient
 from urdf import scene
 
 RASTER_BIAS_PX = 1.0
+#: a pixel is a cube's when its red channel exceeds green and blue by this much: cube pixels
+#: are (129..202, 15..23, 15..23) as shaded by TinyRenderer, the belt (23, 23, 23)
+RED_MARGIN = 50
 
 
 @dataclass(frozen=True)
@@ -121,33 +127,60 @@ class ZoneCamera:
         """World x on the cubes' top plane of a column boundary (0 = left image border)."""
         return self.centre_x + (column_edge - self.width / 2) / self.fx * self.top_depth
 
+    def detect_rgb(self, rgb: np.ndarray, rng: np.random.Generator | None = None,
+                   edge_noise_px: float = 0.0, miss_probability: float = 0.0) -> list[float]:
+        """World x of the centre of every cube fully inside the RGB image, left to right."""
+        r = rgb[:, :, 0].astype(np.int16)
+        cube = (r - np.maximum(rgb[:, :, 1], rgb[:, :, 2]).astype(np.int16)) > RED_MARGIN
+        cols = cube.any(axis=0)
+        out = []
+        start = None
+        for c in range(self.width + 1):
+            inside = c < self.width and bool(cols[c])
+            if inside and start is None:
+                start = c
+            elif not inside and start is not None:
+                x = self._centre(start, c - 1, rng, edge_noise_px, miss_probability)
+                if x is not None:
+                    out.append(x)
+                start = None
+        return out
+
     def detect(self, seg: np.ndarray, bodies: Iterable[int], rng: np.random.Generator | None = None,
                edge_noise_px: float = 0.0, miss_probability: float = 0.0) -> list[Detection]:
-        """Cubes (among ``bodies``) fully inside the image, with their centre's world x."""
-        half = scene.CUBE_SIZE / 2
+        """Cubes (among ``bodies``) fully inside the image, with their centre's world x, from
+        the segmentation mask (ground truth: the test oracle of :meth:`detect_rgb`)."""
         out = []
         for body in bodies:
             cols = np.flatnonzero((seg == body).any(axis=0))
             if not len(cols):
                 continue  # not in view
-            lo, hi = int(cols[0]), int(cols[-1])
-            if lo == 0 or hi == self.width - 1:
-                continue  # cut by the image border
-            # silhouette edges in column units; TinyRenderer rasterizes a silhouette one
-            # pixel to the right of the ideal pinhole projection on average (measured:
-            # bias +1.0 px, spread +-1 px), so the edges are shifted back by one pixel
-            left, right = float(lo) - RASTER_BIAS_PX, float(hi + 1) - RASTER_BIAS_PX
-            if rng is not None and edge_noise_px > 0:
-                left += rng.normal(0.0, edge_noise_px)
-                right += rng.normal(0.0, edge_noise_px)
-            if rng is not None and miss_probability > 0 and rng.random() < miss_probability:
-                continue
-            x_left, x_right = self._column_to_x(left), self._column_to_x(right)
-            if x_left > self.centre_x:  # right of the axis: the right edge is the top face's
-                x = x_right - half
-            elif x_right < self.centre_x:
-                x = x_left + half
-            else:
-                x = (x_left + x_right) / 2
-            out.append(Detection(body, x))
+            x = self._centre(int(cols[0]), int(cols[-1]), rng, edge_noise_px, miss_probability)
+            if x is not None:
+                out.append(Detection(body, x))
         return out
+
+    def _centre(self, lo: int, hi: int, rng: np.random.Generator | None, edge_noise_px: float,
+                miss_probability: float) -> float | None:
+        """A cube's centre from its silhouette's first and last columns (None if it is cut by
+        the image border, or missed)."""
+        half = scene.CUBE_SIZE / 2
+        if lo == 0 or hi == self.width - 1:
+            return None  # cut by the image border
+        # silhouette edges in column units; TinyRenderer rasterizes a silhouette one
+        # pixel to the right of the ideal pinhole projection on average (measured:
+        # bias +1.0 px, spread +-1 px), so the edges are shifted back by one pixel
+        left, right = float(lo) - RASTER_BIAS_PX, float(hi + 1) - RASTER_BIAS_PX
+        if rng is not None and edge_noise_px > 0:
+            left += rng.normal(0.0, edge_noise_px)
+            right += rng.normal(0.0, edge_noise_px)
+        if rng is not None and miss_probability > 0 and rng.random() < miss_probability:
+            return None
+        x_left, x_right = self._column_to_x(left), self._column_to_x(right)
+        if x_left > self.centre_x:  # right of the axis: the right edge is the top face's
+            x = x_right - half
+        elif x_right < self.centre_x:
+            x = x_left + half
+        else:
+            x = (x_left + x_right) / 2
+        return x

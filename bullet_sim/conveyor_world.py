@@ -80,9 +80,9 @@ BELT_LINK = 0  # the moving surface of the belt body
 #: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
 #: mu = 1 x 0.6; the paddle (default 0.5) slides along a cube
 BELT_FRICTION = 1.0 / 0.6  # with CUBE_FRICTION (bullet_sim.cubes)
-#: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
-#: paddle)
-SETTLE_TOL_RAD = 1e-7  # rad; and 10x that in rad/s
+#: the arm counts as at rest (and is placed exactly on its rest pose) within this (5 um at
+#: the paddle)
+SETTLE_TOL_RAD = 1e-5  # rad; and 10x that in rad/s
 #: a step lands when the paddle's face is this deep inside the cubes' strip (at most; at
 #: least a third of it): :meth:`BulletConveyor._contact_event`
 LANDING_DEPTH_M = 3e-4
@@ -90,6 +90,10 @@ MIN_STEP_NS = 1000  # the shortest landing step
 #: sub-steps at the edge of the paddle (:meth:`BulletConveyor._edge_contact`)
 CONTACT_HZ = 3840
 EDGE_BAND_M = 0.003
+#: identities of detected cubes (:meth:`BulletConveyor._label`): the fastest belt the
+#: tracker follows (spaces/s) and the detection error tolerated (spaces)
+MAX_BELT_SPEED = 20.0
+LABEL_TOLERANCE = 0.05
 MAX_LANDINGS = 10  # landing steps per sweep, at most
 
 
@@ -176,7 +180,8 @@ class BulletConveyor(Task):
     modalities = MODALITIES
 
     def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
-                 physics_hz: int = PHYSICS_HZ, contact_hz: int = CONTACT_HZ, image_size: tuple[int, int] = (128, 24),
+                 physics_hz: int = PHYSICS_HZ, contact_hz: int = CONTACT_HZ,
+                 image_size: tuple[int, int] = (128, 24),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
                  replay_approach: bool = True, paint_belt: bool = True,
                  urdf_dir: str | None = None, fidelity: Fidelity | None = None) -> None:
@@ -300,8 +305,11 @@ class BulletConveyor(Task):
         self._landed = True  # this sweep's step has landed on the face's arrival at the cubes
         self.counters = _Counters()
         self.tracker = BeltTracker()
-        self.last_detections: list[tuple[int, float]] = []
+        self.last_detections: list[tuple[int, float]] = []  # (label, belt position)
+        self._last_frame: tuple[int, list[tuple[int, float]]] = (0, [])
+        self._next_label = 0
         self._run_steps = 0
+        self._paddle_on = True
         self._js_next = 0  # the next joint-state sample's stamp
         self._js_samples: list[JointSample] = []
 
@@ -335,6 +343,7 @@ class BulletConveyor(Task):
             sense = timing.sense
             perceived = BT_MODALITY
             self.cubes.start_push()
+            self._paddle_collides(True)
             self._push_hits = 0
             plan = self._plan_for(self.belt.speed)
             belt_v = self.belt.speed * cfg.space_length_m
@@ -447,9 +456,10 @@ class BulletConveyor(Task):
         sampled = self._js_period_ns and self._js_next < t + dt_ns
         if sampled:
             before = self.arm.joint_state()
-        cubes.sync(t)
-        cubes.update_dynamic(t, self._sweeping)
-        cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
+        if self._paddle_on:  # else only the arm moves, and it touches nothing
+            cubes.sync(t)
+            cubes.update_dynamic(t, self._sweeping)
+            cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
         self._pin_belt()
         self.arm.track(t + dt_ns, t)
         self.arm.hold_for_step(dt_ns / NS_PER_S)
@@ -476,6 +486,11 @@ class BulletConveyor(Task):
                     self._arm_moving = False
                 self._sweeping = False
                 cubes.dynamic_to_static()
+                if not cubes.free and self.fidelity.planned_sweep:
+                    # nothing is left for the paddle to meet: it is past the belt and brakes
+                    # away from it. It leaves the cubes' collision group until the next
+                    # sweep, so the static riding cubes need not be re-placed every step
+                    self._paddle_collides(False)
         elif self._arm_moving and self._steps_since_check():
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
@@ -574,6 +589,14 @@ class BulletConveyor(Task):
         self._landings += 1
         return max(MIN_STEP_NS, int((min(apart) + LANDING_DEPTH_M) / v_cap * NS_PER_S))
 
+    def _paddle_collides(self, on: bool) -> None:
+        """Put the paddle in (or out of) the cubes' collision group."""
+        if on != self._paddle_on:
+            self._paddle_on = on
+            self.client.bullet.setCollisionFilterGroupMask(
+                self.arm.body, self.arm.pusher_link, GROUP_PUSHER if on else 0,
+                GROUP_CUBES if on else 0)
+
     def _edge_contact(self) -> bool:
         """A cube meets the paddle's edge or narrow side while its face crosses the cubes'
         strip: a riding cube whose footprint along the belt overlaps the paddle's by less than
@@ -611,14 +634,11 @@ class BulletConveyor(Task):
     def _look(self, sense_ns: int, signals: dict[str, float]) -> tuple[int, np.ndarray]:
         self.cubes.sync(sense_ns)
         self.cubes.pin_carried(sense_ns)
-        rgb, seg = self.camera.capture()
-        detections = self.camera.detect(seg, self.cubes.bodies, self.rng, self.edge_noise_px,
-                                        self.miss_probability)
+        rgb, _ = self.camera.capture()  # the mask is not used: detection reads the image
+        xs = self.camera.detect_rgb(rgb, self.rng, self.edge_noise_px, self.miss_probability)
         space = self.config.space_length_m
-        generation = self.cubes.generation
-        positions = [((d.body, generation[d.body]), (d.x - scene.BELT_START_X) / space)
-                     for d in detections]
-        self.last_detections = [(body, x) for (body, _), x in positions]
+        positions = self._label((sense_ns, [(x - scene.BELT_START_X) / space for x in xs]))
+        self.last_detections = positions
         lo, hi = self.config.camera_zone
         seen = int(any(lo <= x < hi for _, x in positions))
         innovation = self.tracker.observe(sense_ns / NS_PER_S, positions)
@@ -626,6 +646,32 @@ class BulletConveyor(Task):
             signals["belt_innovation"] = innovation
             signals["belt_updated"] = 1.0
         return seen, rgb
+
+    def _label(self, frame: tuple[int, list[float]]) -> list[tuple[int, float]]:
+        """Give each detected cube (belt positions, left to right) an identity: the one it had
+        in the previous frame if it can be the same cube (at most ``MAX_BELT_SPEED`` x dt
+        downstream of it, and not upstream by more than ``LABEL_TOLERANCE``; belts run one
+        way), else a new one. From the images alone, as a vision pipeline's tracker would."""
+        t_ns, xs = frame
+        prev_t, prev = self._last_frame
+        dt = (t_ns - prev_t) / NS_PER_S
+        out: list[tuple[int, float]] = []
+        free = list(prev)
+        for x in xs:
+            match = None
+            for label, x_prev in free:
+                if -LABEL_TOLERANCE <= x - x_prev <= MAX_BELT_SPEED * dt + LABEL_TOLERANCE:
+                    match = (label, x_prev)
+                    break
+            if match is None:
+                self._next_label += 1
+                label = self._next_label
+            else:
+                free.remove(match)
+                label = match[0]
+            out.append((label, x))
+        self._last_frame = (t_ns, out)
+        return out
 
     # -- the ledger under the names tests/test_bullet_world.py reaches for -----------
     @property

@@ -77,12 +77,12 @@ def test_cube_moves_at_belt_speed_seen_by_the_camera(world):
     t_first = world.sim_time_ns
     world.step(1)
     second = dict(world.last_detections)
-    (body,) = set(first) & set(second)
+    (label,) = set(first) & set(second)  # the same cube, by its image-tracker identity
     dt = (world.sim_time_ns - t_first) / 1e9
-    speed = (second[body] - first[body]) / dt
+    speed = (second[label] - first[label]) / dt
     assert speed == pytest.approx(8.0, rel=0.01)
     # and the kinematic cube body really is where the lattice puts it
-    x = world.client.bullet.getBasePositionAndOrientation(body)[0][0]
+    x = world.client.bullet.getBasePositionAndOrientation(world._carried[0])[0][0]
     sense = world.sim_time_ns - 98_484_848 // 2 - 98_484_848 % 2
     assert x == pytest.approx(world._x(world.belt.block_position(0, sense)), abs=1e-6)
 
@@ -253,3 +253,25 @@ def test_painted_belt_gives_the_same_images():
     finally:
         painted.close()
         drawn.close()
+
+
+def test_rgb_detection_agrees_with_the_segmentation_mask():
+    """Cubes are detected from the RGB image; the mask (ground truth) is only the oracle:
+    on 300 images at random belt phases, speeds and spacings the two find the same cubes at
+    the same places."""
+    rng = np.random.default_rng(4)
+    images = 0
+    for ibd in (1.5, 2.0, 4.0):
+        w = BulletConveyor(ConveyorConfig(inter_block_distance=ibd))
+        try:
+            for _ in range(100):
+                w.reset(0)
+                w.step(1, float(rng.uniform(0.0, 1.0)))
+                rgb, seg = w.camera.capture()
+                from_rgb = w.camera.detect_rgb(rgb)
+                from_mask = sorted(d.x for d in w.camera.detect(seg, w.cubes.bodies))
+                assert from_rgb == pytest.approx(from_mask, abs=1e-9)
+                images += bool(from_mask)
+        finally:
+            w.close()
+    assert images > 150  # most images show a cube
