@@ -8,8 +8,8 @@ body each pixel shows) is the test oracle only (:meth:`ZoneCamera.detect`; the t
 every image of ``tests/test_bullet_world.py``). A cube seen off the optical axis shows one
 side face as well as its top face, so its centre is recovered from the *outer* edge of its
 silhouette (the edge farther from the axis, which always belongs to the top face, at a known
-depth), or from both edges when the cube straddles the axis. A cube cut by the image border is not detected (its centre
-is then more than half a space outside C_c anyway).
+depth), or from both edges when the cube straddles the axis. A cube cut by the image border
+is not detected (its centre is then more than half a space outside C_c anyway).
 """
 
 from __future__ import annotations
