@@ -19,6 +19,9 @@ from bullet_sim.errors import WorldError
 from urdf import scene
 from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT, forward_kinematics
 
+#: the arm counts as at rest (and is placed exactly on its rest pose) within this (5 um at
+#: the paddle), and 10x that in rad/s
+SETTLE_TOL_RAD = 1e-5
 TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)  # flange z down, flange x along the belt (+x)
 #: elbow-up seed for the push pose's inverse kinematics
 IK_SEED = (0.2, -2.3, -1.3, 2.1, -math.pi / 2, 1.77)

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from bullet_sim.arm import PusherArm
+from bullet_sim.arm import SETTLE_TOL_RAD, PusherArm
 from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
 from bullet_sim.cubes import (
@@ -51,6 +51,7 @@ from bullet_sim.cubes import (
 )
 from bullet_sim.errors import WorldError
 from bullet_sim.sweep import (
+    DECIDED_CLEARANCE,
     SweepPlan,
     SweepPlanner,
     crossing_delay_ns,
@@ -80,13 +81,16 @@ BELT_LINK = 0  # the moving surface of the belt body
 #: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
 #: mu = 1 x 0.6; the paddle (default 0.5) slides along a cube
 BELT_FRICTION = 1.0 / 0.6  # with CUBE_FRICTION (bullet_sim.cubes)
-#: the arm counts as at rest (and is placed exactly on its rest pose) within this (5 um at
-#: the paddle)
-SETTLE_TOL_RAD = 1e-5  # rad; and 10x that in rad/s
 #: a step lands when the paddle's face is this deep inside the cubes' strip (at most; at
 #: least a third of it): :meth:`BulletConveyor._contact_event`
 LANDING_DEPTH_M = 3e-4
 MIN_STEP_NS = 1000  # the shortest landing step
+#: a free sweep brakes along its one-time integration if its state when its push is decided
+#: is within this of the integration's (rad; 10x in rad/s). Bit for bit they differ by up to
+#: 1.5e-4 rad: PyBullet solves the arm in one batch with the belt's and cubes' contacts, so
+#: their presence perturbs the arm's last digits (``tests/test_bullet_physics.py`` compares
+#: replayed and integrated braking)
+BRAKE_MATCH_RAD = 2e-4
 #: sub-steps at the edge of the paddle (:meth:`BulletConveyor._edge_contact`)
 CONTACT_HZ = 3840
 EDGE_BAND_M = 0.003
@@ -310,6 +314,8 @@ class BulletConveyor(Task):
         self._next_label = 0
         self._run_steps = 0
         self._paddle_on = True
+        self._sweep: tuple[int, Any] | None = None  # (start, approach) of a free sweep
+        self._brake: tuple[int, Any] | None = None  # a braking replay under way
         self._js_next = 0  # the next joint-state sample's stamp
         self._js_samples: list[JointSample] = []
 
@@ -343,6 +349,7 @@ class BulletConveyor(Task):
             sense = timing.sense
             perceived = BT_MODALITY
             self.cubes.start_push()
+            self._materialize()
             self._paddle_collides(True)
             self._push_hits = 0
             plan = self._plan_for(self.belt.speed)
@@ -360,6 +367,7 @@ class BulletConveyor(Task):
                 sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
             replay = self.replay_approach and not self._active() and self._at_rest(plan)
+            self._sweep = (sweep_start, approach) if replay else None  # a free sweep so far
             self.arm.start_sweep(plan.omega, plan.rest_offset,
                                  sweep_start if self.fidelity.planned_sweep else None)
             self._arm_moving = self._sweeping = True
@@ -388,7 +396,7 @@ class BulletConveyor(Task):
         signals["belt_speed_std"] = math.sqrt(variance)
         info.update({
             "belt_speed": self.belt.speed,
-            "joint_state": self.arm.joint_state(),
+            "joint_state": self._arm_state(),
             "joint_states": self._js_samples,
             "belt_estimate": (speed, variance),
             "signals": signals,
@@ -408,6 +416,7 @@ class BulletConveyor(Task):
         self._pristine = False
         self.config = self.config.with_updates(belt_speed=float(value))
         self._advance(self._t)
+        self._materialize()
         self.belt.set_speed(self._t, float(value))
         self._set_belt_velocity()
         plan = self._plan_for(float(value))
@@ -435,6 +444,10 @@ class BulletConveyor(Task):
 
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
+        if self._brake is not None:
+            self._replay_brake(t_target)
+            if self._brake is not None and exact and self._t_phys < t_target:
+                self._materialize()
         while self._active() and self._t_phys + self.dt_ns <= t_target:
             if not self._landed and self._sweeping:
                 event = self._contact_event()
@@ -468,6 +481,8 @@ class BulletConveyor(Task):
         else:
             self.client.step_for(dt_ns / NS_PER_S)
         self._t_phys = t + dt_ns
+        if self._sweep is not None and (dt_ns != self.dt_ns or cubes.free or cubes.touched):
+            self._sweep = None  # it met something, or a step landed: it is not the free one
         if sampled:
             self._sample_between(t, t + dt_ns, before[1:], self.arm.joint_state()[1:])
         if self._sweeping:
@@ -491,7 +506,8 @@ class BulletConveyor(Task):
                     # away from it. It leaves the cubes' collision group until the next
                     # sweep, so the static riding cubes need not be re-placed every step
                     self._paddle_collides(False)
-        elif self._arm_moving and self._steps_since_check():
+                    self._start_brake_replay()
+        elif self._arm_moving:
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = False
@@ -506,7 +522,7 @@ class BulletConveyor(Task):
         period = self._js_period_ns
         if not period or self._js_next >= upto_ns:
             return
-        names, q, qd, tau = self.arm.joint_state()
+        names, q, qd, tau = self._arm_state()
         sample = (names, tuple(q), tuple(qd), tuple(tau))
         while self._js_next < upto_ns:
             self._js_samples.append((self._js_next, *sample))
@@ -548,11 +564,6 @@ class BulletConveyor(Task):
     def _at_rest(self, plan: SweepPlan) -> bool:
         return abs(self.arm.rest_offset - plan.rest_offset) < 1e-12
 
-    def _steps_since_check(self) -> bool:
-        """Every second step of this run (a run's own count: a reset restarts it)."""
-        self._run_steps += 1
-        return self._run_steps % 2 == 0
-
     def _contact_event(self) -> int | None:
         """The length of a step that ends with the paddle's leading face just inside the strip
         of the belt's centreline where riding cubes have their near faces, if it can get there
@@ -588,6 +599,62 @@ class BulletConveyor(Task):
             return None  # nothing within a step, or a contact already found at this start
         self._landings += 1
         return max(MIN_STEP_NS, int((min(apart) + LANDING_DEPTH_M) / v_cap * NS_PER_S))
+
+    def _start_brake_replay(self) -> None:
+        """A sweep that met nothing and is (within ``BRAKE_MATCH_RAD``) in the state its one-time
+        integration (:func:`bullet_sim.sweep.calibrate`) had when its push was decided brakes
+        along that integration (the arm alone moves, touching nothing: the same dynamics);
+        else it is integrated. ``replay_approach=False`` integrates every braking."""
+        if self._sweep is None:
+            return
+        start, approach = self._sweep
+        self._sweep = None
+        if not approach.brake or self._t_phys != start + approach.brake_k * self.dt_ns:
+            return
+        states = self.client.joint_states(self.arm.body, self.arm.joints)
+        q0, qd0, _ = approach.brake[0]
+        if (max(abs(s[0] - q) for s, q in zip(states, q0, strict=True)) <= BRAKE_MATCH_RAD
+                and max(abs(s[1] - v) for s, v in zip(states, qd0, strict=True))
+                <= 10 * BRAKE_MATCH_RAD):
+            self._brake = (start, approach)
+
+    def _replay_brake(self, t_target: int) -> None:
+        """Follow the recorded braking up to ``t_target`` (samples included); at its end the
+        arm is at rest."""
+        start, approach = self._brake  # type: ignore[misc]
+        dt, states, k0 = self.dt_ns, approach.brake, approach.brake_k
+        end = start + (k0 + len(states) - 1) * dt
+        upto = min(t_target, end)
+        if self._js_period_ns:
+            while self._js_next < upto:
+                i = (self._js_next - start) // dt - k0
+                self._sample_between(start + (k0 + i) * dt, start + (k0 + i + 1) * dt,
+                                     states[i], states[i + 1])
+        if t_target >= end:
+            self._t_phys = end
+            self.arm.set_joint_state(*states[-1][:2])
+            self._brake = None
+            self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
+            self._arm_moving = False
+        else:
+            self._t_phys = start + ((t_target - start) // dt) * dt
+
+    def _materialize(self) -> None:
+        """Leave a braking replay where it is: the arm takes its recorded state now."""
+        if self._brake is None:
+            return
+        start, approach = self._brake
+        q, qd, _ = approach.brake[(self._t_phys - start) // self.dt_ns - approach.brake_k]
+        self.arm.set_joint_state(q, qd)
+        self._brake = None
+
+    def _arm_state(self) -> tuple:
+        """(names, position, velocity, effort) of the arm now (a braking replay's included)."""
+        if self._brake is None:
+            return self.arm.joint_state()
+        start, approach = self._brake
+        q, qd, tau = approach.brake[(self._t_phys - start) // self.dt_ns - approach.brake_k]
+        return (JOINT_NAMES, list(q), list(qd), list(tau))
 
     def _paddle_collides(self, on: bool) -> None:
         """Put the paddle in (or out of) the cubes' collision group."""
@@ -626,7 +693,7 @@ class BulletConveyor(Task):
 
     def _push_decided(self) -> bool:
         y = self.arm.pusher_position()[1] * self.arm.side
-        if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + 0.002:
+        if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + DECIDED_CLEARANCE:
             return False  # it may still meet a cube riding the centreline
         return not self.cubes.push_pending()
 

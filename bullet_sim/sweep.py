@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from bullet_sim.arm import PusherArm
+from bullet_sim.arm import SETTLE_TOL_RAD, PusherArm
 from bullet_sim.client import PhysicsClient
 from bullet_sim.errors import WorldError
 from tasks.base import NS_PER_S
@@ -31,6 +31,8 @@ CROSSING_DELAY_NS = 3_950_000
 #: a replayed approach stops one step of paddle travel plus this (m) before the paddle's face
 #: could meet a riding cube
 REPLAY_CLEARANCE = 0.002
+#: a push is decided once the paddle's centre is this much past the cubes' strip
+DECIDED_CLEARANCE = 0.002
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,11 @@ class Approach:
     #: sweep start to the paddle's face reaching the strip of the riding cubes' near faces
     arrival_ns: int = 0
     arrival_x: float = 0.0  # world x of the paddle's centre then, m
+    #: the step after which a free sweep's push is decided (the paddle past the cubes), and
+    #: the joint states (position, velocity, effort) from then until it is settled at rest:
+    #: a sweep that met nothing, in that exact state then, brakes along them
+    brake_k: int = 0
+    brake: tuple[tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...] = ()
 
 
 @dataclass
@@ -129,10 +136,26 @@ def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, si
             y_prev = y
         else:
             raise WorldError(f"the paddle never crossed the belt at {omega:.2f} rad/s")
+        # the rest of the free sweep, by the world's rules: the push is decided once the
+        # paddle is 2 mm past the cubes' strip, then the arm brakes until it is settled
+        brake_k = brake_end = 0
+        for k in range(k + 1, 400):  # noqa: B020 (it continues the count)
+            arm.track(k * dt_ns, (k - 1) * dt_ns)
+            arm.hold_for_step(dt_ns / NS_PER_S)
+            probe.step()
+            states = probe.joint_states(arm.body, arm.joints)
+            trajectory.append(_joint_tuple(states))
+            if not brake_k:
+                if -side * arm.pusher_position()[1] >= half + DECIDED_CLEARANCE:
+                    brake_k = k
+            elif arm.settled(SETTLE_TOL_RAD, 10 * SETTLE_TOL_RAD):
+                brake_end = k
+                break
     finally:
         probe.close()
     assert arrival is not None
     approach = Approach(lead, *replay, states=tuple(trajectory[:replay[0] + 1]),
+                        brake_k=brake_k, brake=tuple(trajectory[brake_k:brake_end + 1]),
                         arrival_ns=arrival[0], arrival_x=arrival[1])
     _APPROACH_CACHE[key] = approach
     return approach

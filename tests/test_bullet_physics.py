@@ -166,3 +166,24 @@ def test_recorded_joint_states_are_continuous_at_the_driver_rate(tmp_path, durat
     assert (np.abs(np.diff(q, axis=0)) <= bound).all()
     assert (np.abs(qd[:, 0]) > 1.0).sum() > 20  # the sweeps are there
     assert (np.abs(np.array(effort)) <= np.array(EFFORT_LIMITS) * 1.001).all()
+
+
+def test_replayed_braking_follows_the_integrated_one():
+    """A sweep that met nothing brakes along its one-time integration: the same rewards, and
+    the joint samples of 99 % of the 8 ms instants within 0.2 mrad (0.1 mm at the paddle) of
+    integrating every approach and braking (the rest: wrist ringing after pushes, < 10 mrad)."""
+    actions = [0, 0, 2] * 100 + [int(a) for a in np.random.default_rng(3).integers(0, 3, 300)]
+    runs = []
+    for replay in (True, False):
+        world = BulletConveyor(ConveyorConfig(), replay_approach=replay)
+        try:
+            steps = [world.step(a) for a in actions]
+        finally:
+            world.close()
+        runs.append(([s.reward for s in steps],
+                     np.array([x[2] for s in steps for x in s.info["joint_states"]])))
+    (r_replay, q_replay), (r_full, q_full) = runs
+    assert sum(a == b for a, b in zip(r_replay, r_full, strict=True)) >= len(actions) - 3
+    assert q_replay.shape == q_full.shape
+    deviation = np.abs(q_replay - q_full).max(axis=1)
+    assert np.percentile(deviation, 99) < 2e-4 and deviation.max() < 1e-2
