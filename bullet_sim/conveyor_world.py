@@ -73,7 +73,7 @@ from tasks.conveyor import (
     TimingJitter,
     action_timing,
 )
-from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
+from urdf import ARM, BELT, CUBE, STAND, TABLE, scene, urdf_path
 from urdf.ur5 import JOINT_NAMES, VELOCITY_LIMIT
 
 PHYSICS_HZ = 240
@@ -236,6 +236,7 @@ class BulletConveyor(Task):
         belt_origin = (scene.BELT_START_X, 0.0, scene.BELT_TOP_Z)
         self.belt_body = c.load_urdf(urdf_path(BELT, self._urdf_dir), belt_origin, fixed=True)
         self.stand_body = c.load_urdf(urdf_path(STAND, self._urdf_dir), belt_origin, fixed=True)
+        self.table_body = c.load_urdf(urdf_path(TABLE, self._urdf_dir), fixed=True)
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
         # with the contact landing the paddle crosses C_a's centre and its face meets the cubes
         # at the PushArm's midpoint; before it, it crossed PUSH_LEAD_M upstream of it
@@ -265,12 +266,16 @@ class BulletConveyor(Task):
         b.setCollisionFilterGroupMask(self.belt_body, BELT_LINK, GROUP_BELT, GROUP_CUBES)
         for link in range(-1, b.getNumJoints(self.stand_body)):
             b.setCollisionFilterGroupMask(self.stand_body, link, GROUP_STAND, GROUP_CUBES)
+        b.setCollisionFilterGroupMask(self.table_body, -1, GROUP_STAND, GROUP_CUBES)
+        self.cubes.table = self.table_body
         self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed),
                                               self.fidelity.planned_sweep))
         if self._paint_belt:
-            self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
             # the arm and the stand never enter the camera's view (the paddle works 3.5
-            # spaces downstream): not rasterizing them saves a third of a frame
+            # spaces downstream), the table lies under the belt: not rasterizing them saves a
+            # third of a frame (checked before the belt is painted instead of drawn)
+            self.camera.cull_if_unseen(self.table_body)
+            self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
             self.camera.cull_if_unseen(self.arm.body)
             self.camera.cull_if_unseen(self.stand_body)
         self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns,
@@ -440,7 +445,7 @@ class BulletConveyor(Task):
         self.client.reset_joint(self.belt_body, BELT_LINK, 0.0, self._belt_v)
 
     def _active(self) -> bool:
-        return self._arm_moving or bool(self.cubes.free)
+        return self._arm_moving or bool(self.cubes.free) or bool(self.cubes.falling)
 
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
@@ -501,7 +506,7 @@ class BulletConveyor(Task):
                     self._arm_moving = False
                 self._sweeping = False
                 cubes.dynamic_to_static()
-                if not cubes.free and self.fidelity.planned_sweep:
+                if not cubes.free and not cubes.falling and self.fidelity.planned_sweep:
                     # nothing is left for the paddle to meet: it is past the belt and brakes
                     # away from it. It leaves the cubes' collision group until the next
                     # sweep, so the static riding cubes need not be re-placed every step
@@ -513,6 +518,8 @@ class BulletConveyor(Task):
                 self._arm_moving = False
         if cubes.free:
             cubes.check_free(self._t_phys, self._sweeping)
+        if cubes.falling:
+            cubes.check_falling(self._t_phys)
 
     # -- joint states at the driver's rate ---------------------------------------------
     def _sample_joints(self, upto_ns: int) -> None:

@@ -9,7 +9,10 @@ fate (pushed or missed) once. A cube is in one of four states:
   displaced it), static unless it is near the arm while the arm moves (*dynamic*);
 * **free**: released to full dynamics after the paddle pressed on it (touched with its face,
   or bumped by its side);
-* **resolved**: off the belt, then parked again for reuse.
+* **falling**: off the belt over a side (resolved: pushed or missed), under full dynamics
+  until it lands on the table under the scene (or ``FALL_TIMEOUT_NS`` has passed);
+* **resolved**: off the belt, then parked again for reuse (a cube that drops off the belt's
+  end into the bin is parked at once).
 
 One rule decides a block's fate (``one_push_rule``, the default): a block is **pushed** (counted
 and paid +1 in that PushArm) if and only if the paddle's face met it during a PushArm and it
@@ -41,6 +44,9 @@ PARK_Z = -2.0  # where collected cubes wait, far below everything
 CUBE_FRICTION = 0.6
 #: collision filter groups: in this scene everything collides only with cubes
 GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8
+#: a cube that left the belt over a side is collected once it touches the table, or this long
+#: after it left (it fell off the table)
+FALL_TIMEOUT_NS = 500_000_000
 RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
 
 
@@ -66,6 +72,7 @@ class CubeLedger:
         self.one_push_rule = one_push_rule
         self.cube_file = cube_file
         self.bodies: list[int] = []  # every cube body, in creation order
+        self.table: int | None = None  # the table cubes fall onto (None: parked at once)
 
     # -- bodies -----------------------------------------------------------------------
     def new_body(self) -> int:
@@ -111,6 +118,7 @@ class CubeLedger:
         self._sync_until = -math.inf  # belt displacement of the next spawn or arrival
         self.dynamic: set[int] = set()  # riding cubes simulated (near the arm, while it moves)
         self.free: dict[int, FreeCube] = {}  # body -> state
+        self.falling: dict[int, int] = {}  # body -> when it left the belt over a side, ns
         self._next_block = 0
         self._resolved: set[int] = set()
         self.push_count = 0
@@ -247,9 +255,19 @@ class CubeLedger:
             if self._off_belt(body):
                 over_side = not self.one_push_rule or not self._beyond_end(body)
                 self._resolve(self.free.pop(body).block, pushed=over_side)
-                self._park(body)
+                self._leave(body, over_side)
                 hits += over_side
         return hits
+
+    def check_falling(self, t_ns: int) -> None:
+        """Collect the cubes that fell off the belt once they lie on the table."""
+        contact = self.client.contact_points
+        for body, since in list(self.falling.items()):
+            if since < 0:
+                self.falling[body] = t_ns  # the instant it left, now known
+            elif contact(body, self.table) or t_ns - since >= FALL_TIMEOUT_NS:
+                del self.falling[body]
+                self._park(body)
 
     def check_free(self, t_ns: int, sweeping: bool) -> None:
         """Free cubes that left the belt without earning a reward are collected as missed;
@@ -258,7 +276,7 @@ class CubeLedger:
                      or not sweeping or not self._open()]:
             if self._off_belt(body):
                 self._resolve(self.free.pop(body).block, pushed=False)
-                self._park(body)
+                self._leave(body, not self._beyond_end(body))
             elif self._riding_again(body):
                 self._recapture(body, t_ns)
 
@@ -271,6 +289,14 @@ class CubeLedger:
             self.blocks_pushed += 1
         else:
             self.blocks_missed += 1
+
+    def _leave(self, body: int, over_side: bool) -> None:
+        """A resolved cube off the belt: over a side it falls onto the table (collected when
+        it lands); over the end, into the bin, it is collected at once."""
+        if over_side and self.table is not None:
+            self.falling[body] = -1
+        else:
+            self._park(body)
 
     def _park(self, body: int) -> None:
         c = self.client

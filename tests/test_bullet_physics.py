@@ -27,7 +27,7 @@ def audited():
     step, step_for = c.step, c.step_for
 
     def inspect():
-        simulated = set(world.cubes.dynamic) | set(world.cubes.free)
+        simulated = set(world.cubes.dynamic) | set(world.cubes.free) | set(world.cubes.falling)
         for p in b.getContactPoints(bodyA=world.arm.body):
             seen["ghost_contacts"] += p[2] not in simulated
         # every riding cube is where the lattice says whenever the paddle can meet it; while
@@ -187,3 +187,33 @@ def test_replayed_braking_follows_the_integrated_one():
     assert q_replay.shape == q_full.shape
     deviation = np.abs(q_replay - q_full).max(axis=1)
     assert np.percentile(deviation, 99) < 2e-4 and deviation.max() < 1e-2
+
+
+def test_pushed_cube_falls_onto_the_table_before_it_is_collected():
+    """A pushed cube is not parked in mid air: it falls off the belt onto the table under the
+    scene (whose top is the world's z = 0) and is collected once it lies there."""
+    world = BulletConveyor(ConveyorConfig())
+    try:
+        b = world.client.bullet
+        world.step(2, 6.0 / 8 - 0.053)  # block 0 at C_a's centre at the midpoint: pushed
+        assert world.stats()["blocks_pushed"] == 1
+        (body,) = world.cubes.falling  # off the belt, counted, still falling
+        heights = []
+        step = world.client.step
+
+        def watched():
+            step()
+            if body in world.cubes.falling:
+                heights.append(b.getBasePositionAndOrientation(body)[0][2])
+
+        world.client.step = watched
+        while body in world.cubes.falling:
+            world.step(0)
+        world.client.step = step
+        lowest = min(heights)
+        # it came down from the belt (top at 50 mm) to the table: a cube on it is at 12.5 mm
+        assert lowest < scene.CUBE_SIZE
+        assert b.getBasePositionAndOrientation(body)[0][2] < -1  # collected: parked far below
+        assert lowest > -0.005  # and it never went through the table
+    finally:
+        world.close()

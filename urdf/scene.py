@@ -51,3 +51,9 @@ FLANGE_Z = BELT_TOP_Z + PUSHER_CLEARANCE + PUSHER_LENGTH  # flange height in the
 BIN_LENGTH = 0.12  # the bin after the belt's end, along x
 BIN_DEPTH = 0.04
 CAMERA_HEIGHT = 0.25  # above the belt surface, looking straight down at C_c
+#: the table under the scene: its top is the world's z = 0 (the robot's base and the
+#: conveyor's legs stand on it; pushed cubes fall onto it), from behind the robot to past the
+#: bin, and wide enough for a cube pushed off the belt at full sweep speed to land on it
+TABLE_THICKNESS = 0.03
+TABLE_X = (-0.3, 0.9)
+TABLE_HALF_WIDTH = 0.5
