@@ -7,6 +7,11 @@ when the perceptions and the reward are the same. Disagreements are broken down 
 and kind, for docs/bullet.md.
 
     .venv/bin/python benchmarks/bullet_agreement.py [--decisions 2500] [--seeds 2]
+
+With ``--convergence N``: instead, the total reward of DN-DN-PA, DN x4-PA and a random
+sequence (seed 1), N decisions each, at BS 8 and 13.2, on the reference and on the PyBullet
+world at 240, 480 and 960 Hz (the physics rate is ``BulletConveyor(physics_hz=...)``), and the
+largest relative spread between the rates.
 """
 
 from __future__ import annotations
@@ -40,11 +45,41 @@ def compare(world, actions, shift_at):
     return same / len(actions), dict(kinds), world.stats(), ref.stats()
 
 
+def convergence(n: int) -> dict:
+    """Rewards of fixed sequences at 240, 480 and 960 Hz (and on the reference)."""
+    from bullet_sim.conveyor_world import BulletConveyor
+
+    sequences = {"DN-DN-PA": [0, 0, 2], "DNx4-PA": [0, 0, 0, 0, 2]}
+    out: dict = {}
+    for speed in (8.0, 13.2):
+        cfg = ConveyorConfig(belt_speed=speed)
+        for name in [*sequences, "random"]:
+            acts = ([int(a) for a in np.random.default_rng(1).integers(0, 3, n)]
+                    if name == "random" else
+                    [sequences[name][i % len(sequences[name])] for i in range(n)])
+            ref = ReferenceConveyor(cfg)
+            row = {"reference": round(sum(ref.step(a).reward for a in acts), 2)}
+            for hz in (240, 480, 960):
+                world = BulletConveyor(cfg, physics_hz=hz)
+                row[f"{hz} Hz"] = round(sum(world.step(a).reward for a in acts), 2)
+                world.close()
+            rates = [row[f"{hz} Hz"] for hz in (240, 480, 960)]
+            row["spread"] = round((max(rates) - min(rates)) / max(map(abs, rates)), 4)
+            out[f"BS {speed} {name}"] = row
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--decisions", type=int, default=2500)
     ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--convergence", type=int, default=0, metavar="N",
+                    help="rewards at 240/480/960 Hz of fixed sequences of N decisions")
     args = ap.parse_args()
+    if args.convergence:
+        print(json.dumps({"decisions": args.convergence,
+                          "runs": convergence(args.convergence)}, indent=1))
+        return
     from bullet_sim.conveyor_world import BulletConveyor
 
     world = BulletConveyor(ConveyorConfig())
