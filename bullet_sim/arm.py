@@ -111,8 +111,8 @@ class PusherArm:
     # -- geometry -------------------------------------------------------------------
     def _solve_push_pose(self, push_x: float) -> np.ndarray:
         b = self.client.bullet
-        for j, q in zip(self.joints, IK_SEED, strict=True):
-            b.resetJointState(self.body, j, q)
+        for j, q_seed in zip(self.joints, IK_SEED, strict=True):
+            b.resetJointState(self.body, j, q_seed)
         target = (push_x, 0.0, scene.FLANGE_Z)
         q = b.calculateInverseKinematics(self.body, self.flange_link, target, TOOL_DOWN,
                                          restPoses=list(IK_SEED), maxNumIterations=1000,
