@@ -230,8 +230,9 @@ def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tm
     assert float(wire.rewards.sum()) == float(ref.rewards.sum())
     looks = ref.actions.count("LC")
     assert looks > 0
-    for topic, count in ((T.JOINT_STATES, n), (T.BELT_ESTIMATE, n), (T.IMAGE, looks),
-                         (T.CAMERA_INFO, looks)):
+    # joint states at the driver's 125 Hz (one message per sample), the same on the wire
+    assert wire.extra_topics[T.JOINT_STATES] == ref.extra_topics[T.JOINT_STATES] > 10 * n
+    for topic, count in ((T.BELT_ESTIMATE, n), (T.IMAGE, looks), (T.CAMERA_INFO, looks)):
         assert ref.extra_topics[topic] == count
         assert wire.extra_topics[topic] == count, topic
 
