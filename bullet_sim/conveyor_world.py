@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from bullet_sim.arm import PusherArm
+from bullet_sim.arm import SETTLE_TOL_RAD, PusherArm
 from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
 from bullet_sim.cubes import (
@@ -51,6 +51,7 @@ from bullet_sim.cubes import (
 )
 from bullet_sim.errors import WorldError
 from bullet_sim.sweep import (
+    DECIDED_CLEARANCE,
     SweepPlan,
     SweepPlanner,
     crossing_delay_ns,
@@ -72,16 +73,32 @@ from tasks.conveyor import (
     TimingJitter,
     action_timing,
 )
-from urdf import ARM, BELT, CUBE, STAND, scene, urdf_path
+from urdf import ARM, BELT, CUBE, STAND, TABLE, scene, urdf_path
+from urdf.ur5 import JOINT_NAMES, VELOCITY_LIMIT
 
 PHYSICS_HZ = 240
 BELT_LINK = 0  # the moving surface of the belt body
 #: friction coefficients (PyBullet multiplies them): a rubber belt grips a wooden cube with
 #: mu = 1 x 0.6; the paddle (default 0.5) slides along a cube
 BELT_FRICTION = 1.0 / 0.6  # with CUBE_FRICTION (bullet_sim.cubes)
-#: the arm counts as at rest (and is snapped onto its rest pose) within this (0.2 mm at the
-#: paddle)
-SETTLE_TOL_RAD = 4e-4
+#: a step lands when the paddle's face is this deep inside the cubes' strip (at most; at
+#: least a third of it): :meth:`BulletConveyor._contact_event`
+LANDING_DEPTH_M = 3e-4
+MIN_STEP_NS = 1000  # the shortest landing step
+#: a free sweep brakes along its one-time integration if its state when its push is decided
+#: is within this of the integration's (rad; 10x in rad/s). Bit for bit they differ by up to
+#: 1.5e-4 rad: PyBullet solves the arm in one batch with the belt's and cubes' contacts, so
+#: their presence perturbs the arm's last digits (``tests/test_bullet_physics.py`` compares
+#: replayed and integrated braking)
+BRAKE_MATCH_RAD = 2e-4
+#: sub-steps at the edge of the paddle (:meth:`BulletConveyor._edge_contact`)
+CONTACT_HZ = 3840
+EDGE_BAND_M = 0.003
+#: identities of detected cubes (:meth:`BulletConveyor._label`): the fastest belt the
+#: tracker follows (spaces/s) and the detection error tolerated (spaces)
+MAX_BELT_SPEED = 20.0
+LABEL_TOLERANCE = 0.05
+MAX_LANDINGS = 10  # landing steps per sweep, at most
 
 
 #: the name tests/test_bullet_world.py imports the free-cube state by
@@ -104,9 +121,13 @@ class Fidelity:
             step (not only those near the arm): no cube lingers, static and invisible to the
             ledger, where it was last placed ("ghost" cubes the paddle struck).
         velocity_limit: the solver clamps every arm joint to its velocity limit (pi rad/s).
-        step_scaled_crossing: the crossing's discretization delay scales with the time step
-            (:func:`bullet_sim.sweep.crossing_delay_ns`), so the contact window is C_a at
-            240, 480 and 960 Hz alike.
+        contact_landing: the physics lands a (shorter) step on the instant the paddle's face
+            reaches the cubes' strip (:meth:`BulletConveyor._contact_event`), so the contact
+            is found with the boxes where they are at that instant, at any time step; the
+            crossing then needs no delay. Off: the contact is found at the start of the step
+            in which the face arrives (up to one step early, its geometry one step of belt
+            travel off), and the crossing is delayed by ``CROSSING_DELAY_NS`` (measured at
+            240 Hz; the window drifts at other rates).
         one_push_rule: a cube is pushed (counted and paid) only if the paddle's face met it in
             a PushArm and it left the belt over a side before that PushArm ended; every other
             way off the belt is a miss (see :class:`bullet_sim.cubes.CubeLedger`).
@@ -120,7 +141,7 @@ class Fidelity:
 
     pin_riding: bool = True
     velocity_limit: bool = True
-    step_scaled_crossing: bool = True
+    contact_landing: bool = True
     one_push_rule: bool = True
     planned_sweep: bool = True
     joint_state_hz: float = JOINT_STATE_HZ
@@ -163,7 +184,8 @@ class BulletConveyor(Task):
     modalities = MODALITIES
 
     def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
-                 physics_hz: int = PHYSICS_HZ, image_size: tuple[int, int] = (128, 24),
+                 physics_hz: int = PHYSICS_HZ, contact_hz: int = CONTACT_HZ,
+                 image_size: tuple[int, int] = (128, 24),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
                  replay_approach: bool = True, paint_belt: bool = True,
                  urdf_dir: str | None = None, fidelity: Fidelity | None = None) -> None:
@@ -186,18 +208,23 @@ class BulletConveyor(Task):
         self.replay_approach = replay_approach
         self._paint_belt = paint_belt
         self.dt_ns = round(NS_PER_S / physics_hz)
+        self.contact_hz = contact_hz
+        self._contact_dt_ns = round(NS_PER_S / contact_hz)
         self.physics_hz = physics_hz
-        self.client = PhysicsClient(self.dt_ns / NS_PER_S)
         self._urdf_dir = urdf_dir
         self._image_size = image_size
+        self._new_client()
+        self.reset(seed)
+
+    def _new_client(self) -> None:
+        """Build the world in a new client (it is pristine until the next step)."""
+        self.client = PhysicsClient(self.dt_ns / NS_PER_S)
         try:
             self._build()
         except Exception:
             self.client.close()
             raise
-        self._snapshot = self.client.save_state()
-        self._snapshot_cubes = len(self.cubes.bodies)
-        self.reset(seed)
+        self._pristine = True
 
     # -- construction -----------------------------------------------------------------
     def _x(self, position: float) -> float:
@@ -209,8 +236,12 @@ class BulletConveyor(Task):
         belt_origin = (scene.BELT_START_X, 0.0, scene.BELT_TOP_Z)
         self.belt_body = c.load_urdf(urdf_path(BELT, self._urdf_dir), belt_origin, fixed=True)
         self.stand_body = c.load_urdf(urdf_path(STAND, self._urdf_dir), belt_origin, fixed=True)
+        self.table_body = c.load_urdf(urdf_path(TABLE, self._urdf_dir), fixed=True)
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
-        push_x = self._x(arm_centre) - scene.PUSH_LEAD_M
+        # with the contact landing the paddle crosses C_a's centre and its face meets the cubes
+        # at the PushArm's midpoint; before it, it crossed PUSH_LEAD_M upstream of it
+        push_x = self._x(arm_centre) - (0.0 if self.fidelity.contact_landing
+                                        else scene.PUSH_LEAD_M)
         arm_file = str(urdf_path(ARM, self._urdf_dir))
         self.arm = PusherArm(c, arm_file, push_x,
                              enforce_velocity_limit=self.fidelity.velocity_limit)
@@ -235,12 +266,16 @@ class BulletConveyor(Task):
         b.setCollisionFilterGroupMask(self.belt_body, BELT_LINK, GROUP_BELT, GROUP_CUBES)
         for link in range(-1, b.getNumJoints(self.stand_body)):
             b.setCollisionFilterGroupMask(self.stand_body, link, GROUP_STAND, GROUP_CUBES)
+        b.setCollisionFilterGroupMask(self.table_body, -1, GROUP_STAND, GROUP_CUBES)
+        self.cubes.table = self.table_body
         self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed),
                                               self.fidelity.planned_sweep))
         if self._paint_belt:
-            self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
             # the arm and the stand never enter the camera's view (the paddle works 3.5
-            # spaces downstream): not rasterizing them saves a third of a frame
+            # spaces downstream), the table lies under the belt: not rasterizing them saves a
+            # third of a frame (checked before the belt is painted instead of drawn)
+            self.camera.cull_if_unseen(self.table_body)
+            self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
             self.camera.cull_if_unseen(self.arm.body)
             self.camera.cull_if_unseen(self.stand_body)
         self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns,
@@ -250,13 +285,20 @@ class BulletConveyor(Task):
 
     # -- Task interface -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
-        """Restore the t = 0 snapshot (and the initial config); reseed detection noise."""
+        """Start again from t = 0 with the initial config; reseed detection noise.
+
+        The world is rebuilt in a new client (20 ms) unless it has not moved since it was
+        built. (It was restored from a ``saveState`` snapshot: PyBullet does not restore all
+        of its solver's state, and after a run a replayed approach diverged from the same
+        replay in a fresh world, so the same seed did not give the same run.)
+        """
         if seed is not None:
             self.seed = seed
         self.config = self.initial_config
-        self.cubes.remove_after(self._snapshot_cubes)  # cubes added after the snapshot
-        self.client.restore_state(self._snapshot)
-        self.cubes.make_static()
+        if not self._pristine:
+            self.client.close()
+            self._new_client()
+
         self.rng = np.random.default_rng(self.seed)
         self._jitter = TimingJitter(self.config, self.seed)  # the reference's very draws
         self.belt = BeltKinematics(self.config.belt_speed, self.config.inter_block_distance)
@@ -269,9 +311,16 @@ class BulletConveyor(Task):
         self.cubes.reset(self.config, self.belt)
         self._push_hits = 0
         self._sweeping = False  # a push is under way and its outcome not yet decided
+        self._landed = True  # this sweep's step has landed on the face's arrival at the cubes
         self.counters = _Counters()
         self.tracker = BeltTracker()
-        self.last_detections: list[tuple[int, float]] = []
+        self.last_detections: list[tuple[int, float]] = []  # (label, belt position)
+        self._last_frame: tuple[int, list[tuple[int, float]]] = (0, [])
+        self._next_label = 0
+        self._run_steps = 0
+        self._paddle_on = True
+        self._sweep: tuple[int, Any] | None = None  # (start, approach) of a free sweep
+        self._brake: tuple[int, Any] | None = None  # a braking replay under way
         self._js_next = 0  # the next joint-state sample's stamp
         self._js_samples: list[JointSample] = []
 
@@ -280,6 +329,7 @@ class BulletConveyor(Task):
         return self._t
 
     def step(self, action: int, decision_time_s: float = 0.0) -> StepResult:
+        self._pristine = False
         cfg = self.config
         timing = action_timing(cfg, self._t, action, decision_time_s, self._jitter)
         start, action_start, end = timing.start, timing.action_start, timing.end
@@ -304,19 +354,30 @@ class BulletConveyor(Task):
             sense = timing.sense
             perceived = BT_MODALITY
             self.cubes.start_push()
+            self._materialize()
+            self._paddle_collides(True)
             self._push_hits = 0
             plan = self._plan_for(self.belt.speed)
             belt_v = self.belt.speed * cfg.space_length_m
-            crossing = sense + crossing_delay_ns(
-                self.dt_ns, self.fidelity.step_scaled_crossing) + lead_correction_ns(
-                plan.omega, self.arm.push_radius, belt_v)
             approach = plan.approach[self.arm.side]
-            sweep_start = max(action_start, crossing - approach.lead_ns)
+            if self.fidelity.contact_landing:
+                # the face reaches the cubes' strip (measured in the approach's integration)
+                # when a block at C_a's centre at the midpoint is in front of the paddle
+                x_mid = self._x((cfg.arm_zone[0] + cfg.arm_zone[1]) / 2)
+                arrival = sense + round((approach.arrival_x - x_mid) / belt_v * NS_PER_S)
+                sweep_start = max(action_start, arrival - approach.arrival_ns)
+            else:
+                crossing = sense + crossing_delay_ns(False) + lead_correction_ns(
+                    plan.omega, self.arm.push_radius, belt_v)
+                sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
             replay = self.replay_approach and not self._active() and self._at_rest(plan)
+            self._sweep = (sweep_start, approach) if replay else None  # a free sweep so far
             self.arm.start_sweep(plan.omega, plan.rest_offset,
                                  sweep_start if self.fidelity.planned_sweep else None)
             self._arm_moving = self._sweeping = True
+            self._landed = not self.fidelity.contact_landing
+            self._landings = 0
             if replay:  # resume the pre-integrated approach (nothing near the paddle yet)
                 self._sample_replay(sweep_start, approach.states)
                 self.arm.set_joint_state(approach.q, approach.qd)
@@ -340,7 +401,7 @@ class BulletConveyor(Task):
         signals["belt_speed_std"] = math.sqrt(variance)
         info.update({
             "belt_speed": self.belt.speed,
-            "joint_state": self.arm.joint_state(),
+            "joint_state": self._arm_state(),
             "joint_states": self._js_samples,
             "belt_estimate": (speed, variance),
             "signals": signals,
@@ -357,8 +418,10 @@ class BulletConveyor(Task):
     def set_parameter(self, name: str, value: float) -> None:
         if name != "belt_speed":
             raise KeyError(f"the conveyor can change only belt_speed mid-run, not {name!r}")
+        self._pristine = False
         self.config = self.config.with_updates(belt_speed=float(value))
         self._advance(self._t)
+        self._materialize()
         self.belt.set_speed(self._t, float(value))
         self._set_belt_velocity()
         plan = self._plan_for(float(value))
@@ -382,11 +445,23 @@ class BulletConveyor(Task):
         self.client.reset_joint(self.belt_body, BELT_LINK, 0.0, self._belt_v)
 
     def _active(self) -> bool:
-        return self._arm_moving or bool(self.cubes.free)
+        return self._arm_moving or bool(self.cubes.free) or bool(self.cubes.falling)
 
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
+        if self._brake is not None:
+            self._replay_brake(t_target)
+            if self._brake is not None and exact and self._t_phys < t_target:
+                self._materialize()
         while self._active() and self._t_phys + self.dt_ns <= t_target:
+            if not self._landed and self._sweeping:
+                event = self._contact_event()
+                if event is not None:
+                    self._physics_step(event)
+                    continue
+                if self._edge_contact():
+                    self._physics_step(min(self.dt_ns, self._contact_dt_ns))
+                    continue
             self._physics_step(self.dt_ns)
         if not self._active():
             self._sample_joints(t_target)
@@ -396,17 +471,25 @@ class BulletConveyor(Task):
 
     def _physics_step(self, dt_ns: int) -> None:
         t, cubes = self._t_phys, self.cubes
-        self._sample_joints(t + dt_ns)
-        cubes.sync(t)
-        cubes.update_dynamic(t, self._sweeping)
-        cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
+        sampled = self._js_period_ns and self._js_next < t + dt_ns
+        if sampled:
+            before = self.arm.joint_state()
+        if self._paddle_on:  # else only the arm moves, and it touches nothing
+            cubes.sync(t)
+            cubes.update_dynamic(t, self._sweeping)
+            cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
         self._pin_belt()
-        self.arm.track(t + dt_ns)
+        self.arm.track(t + dt_ns, t)
+        self.arm.hold_for_step(dt_ns / NS_PER_S)
         if dt_ns == self.dt_ns:
             self.client.step()
         else:
             self.client.step_for(dt_ns / NS_PER_S)
         self._t_phys = t + dt_ns
+        if self._sweep is not None and (dt_ns != self.dt_ns or cubes.free or cubes.touched):
+            self._sweep = None  # it met something, or a step landed: it is not the free one
+        if sampled:
+            self._sample_between(t, t + dt_ns, before[1:], self.arm.joint_state()[1:])
         if self._sweeping:
             if cubes.dynamic or cubes.free:
                 cubes.check_contacts(self.arm.contact)
@@ -423,12 +506,20 @@ class BulletConveyor(Task):
                     self._arm_moving = False
                 self._sweeping = False
                 cubes.dynamic_to_static()
-        elif self._arm_moving and self._steps_since_check():
+                if not cubes.free and not cubes.falling and self.fidelity.planned_sweep:
+                    # nothing is left for the paddle to meet: it is past the belt and brakes
+                    # away from it. It leaves the cubes' collision group until the next
+                    # sweep, so the static riding cubes need not be re-placed every step
+                    self._paddle_collides(False)
+                    self._start_brake_replay()
+        elif self._arm_moving:
             if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = False
         if cubes.free:
             cubes.check_free(self._t_phys, self._sweeping)
+        if cubes.falling:
+            cubes.check_falling(self._t_phys)
 
     # -- joint states at the driver's rate ---------------------------------------------
     def _sample_joints(self, upto_ns: int) -> None:
@@ -438,23 +529,40 @@ class BulletConveyor(Task):
         period = self._js_period_ns
         if not period or self._js_next >= upto_ns:
             return
-        names, q, qd, tau = self.arm.joint_state()
+        names, q, qd, tau = self._arm_state()
         sample = (names, tuple(q), tuple(qd), tuple(tau))
         while self._js_next < upto_ns:
             self._js_samples.append((self._js_next, *sample))
             self._js_next += period
 
+    def _sample_between(self, t_a: int, t_b: int, a: tuple, b: tuple) -> None:
+        """The samples stamped in [t_a, t_b), one step from state ``a`` (position, velocity,
+        effort) to state ``b``: positions and velocities interpolated linearly to the stamp
+        (a driver reads the joints at its own instants, not at the simulator's), the effort
+        that of the step (the torque the motors applied during it)."""
+        names = JOINT_NAMES
+        qa, va, _ = a
+        qb, vb, tau = b
+        span = t_b - t_a
+        tau = tuple(tau)
+        while self._js_next < t_b:
+            f = (self._js_next - t_a) / span
+            self._js_samples.append((
+                self._js_next, names,
+                tuple(x + f * (y - x) for x, y in zip(qa, qb, strict=True)),
+                tuple(x + f * (y - x) for x, y in zip(va, vb, strict=True)), tau))
+            self._js_next += self._js_period_ns
+
     def _sample_replay(self, start_ns: int, states: tuple) -> None:
         """The samples of a replayed approach, from the states its integration recorded."""
-        period = self._js_period_ns
-        if not period:
+        if not self._js_period_ns:
             return
-        end = start_ns + len(states) * self.dt_ns
-        names = self.arm.joint_state()[0]
+        dt = self.dt_ns
+        end = start_ns + (len(states) - 1) * dt
         while self._js_next < end:
-            q, qd, tau = states[(self._js_next - start_ns) // self.dt_ns]
-            self._js_samples.append((self._js_next, names, q, qd, tau))
-            self._js_next += period
+            i = (self._js_next - start_ns) // dt
+            self._sample_between(start_ns + i * dt, start_ns + (i + 1) * dt, states[i],
+                                 states[i + 1])
 
     def _plan_for(self, belt_speed: float) -> SweepPlan:
         """The sweep plan at ``belt_speed`` (see :class:`bullet_sim.sweep.SweepPlanner`)."""
@@ -463,12 +571,136 @@ class BulletConveyor(Task):
     def _at_rest(self, plan: SweepPlan) -> bool:
         return abs(self.arm.rest_offset - plan.rest_offset) < 1e-12
 
-    def _steps_since_check(self) -> bool:
-        return self.client.steps % 2 == 0
+    def _contact_event(self) -> int | None:
+        """The length of a step that ends with the paddle's leading face just inside the strip
+        of the belt's centreline where riding cubes have their near faces, if it can get there
+        within the next step (None otherwise).
+
+        Bullet finds contacts between bodies that overlap at a step's start and separates them
+        along the axis of least penetration. Stepping across the strip's edge, the face is up
+        to one step's travel (7 mm at 240 Hz) inside a cube when the contact is found: a cube
+        that overlaps the paddle along the belt by less than that is pushed along the belt, by
+        the paddle's narrow side, instead of across it by its face, and the cubes have moved
+        by up to one step of belt travel. Landing a step once the face is ``LANDING_DEPTH_M``
+        inside the strip makes the contact the one of the first touch (face if the boxes
+        overlap by more than that along the belt, side otherwise), whatever the time step.
+        Each landing step assumes the paddle's largest possible speed (the pan's velocity
+        limit, which the solver enforces), so it does not overshoot; while the pan still
+        accelerates it takes two or three.
+        """
+        arm = self.arm
+        half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
+        if self._landings >= MAX_LANDINGS or arm.pusher_position()[1] * arm.side > half:
+            self._landed = True  # past the cubes' strip: nothing new to meet
+            return None
+        v_cap = 1.02 * VELOCITY_LIMIT * arm.push_radius + self._belt_v  # closing speed bound
+        reach = v_cap * self.dt_ns / NS_PER_S
+        closest = self.client.bullet.getClosestPoints
+        cubes = self.cubes
+        cubes.sync(self._t_phys)
+        cubes.pin_carried(self._t_phys)  # where the lattice puts them now
+        gaps = [p[8] for body in cubes.carried.values()
+                for p in closest(arm.body, body, reach, arm.pusher_link, -1)]
+        apart = [d for d in gaps if d > 0.0]
+        if not apart or min(gaps) <= 0.0:
+            return None  # nothing within a step, or a contact already found at this start
+        self._landings += 1
+        return max(MIN_STEP_NS, int((min(apart) + LANDING_DEPTH_M) / v_cap * NS_PER_S))
+
+    def _start_brake_replay(self) -> None:
+        """A sweep that met nothing and is (within ``BRAKE_MATCH_RAD``) in the state its one-time
+        integration (:func:`bullet_sim.sweep.calibrate`) had when its push was decided brakes
+        along that integration (the arm alone moves, touching nothing: the same dynamics);
+        else it is integrated. ``replay_approach=False`` integrates every braking."""
+        if self._sweep is None:
+            return
+        start, approach = self._sweep
+        self._sweep = None
+        if not approach.brake or self._t_phys != start + approach.brake_k * self.dt_ns:
+            return
+        states = self.client.joint_states(self.arm.body, self.arm.joints)
+        q0, qd0, _ = approach.brake[0]
+        if (max(abs(s[0] - q) for s, q in zip(states, q0, strict=True)) <= BRAKE_MATCH_RAD
+                and max(abs(s[1] - v) for s, v in zip(states, qd0, strict=True))
+                <= 10 * BRAKE_MATCH_RAD):
+            self._brake = (start, approach)
+
+    def _replay_brake(self, t_target: int) -> None:
+        """Follow the recorded braking up to ``t_target`` (samples included); at its end the
+        arm is at rest."""
+        start, approach = self._brake  # type: ignore[misc]
+        dt, states, k0 = self.dt_ns, approach.brake, approach.brake_k
+        end = start + (k0 + len(states) - 1) * dt
+        upto = min(t_target, end)
+        if self._js_period_ns:
+            while self._js_next < upto:
+                i = (self._js_next - start) // dt - k0
+                self._sample_between(start + (k0 + i) * dt, start + (k0 + i + 1) * dt,
+                                     states[i], states[i + 1])
+        if t_target >= end:
+            self._t_phys = end
+            self.arm.set_joint_state(*states[-1][:2])
+            self._brake = None
+            self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
+            self._arm_moving = False
+        else:
+            self._t_phys = start + ((t_target - start) // dt) * dt
+
+    def _materialize(self) -> None:
+        """Leave a braking replay where it is: the arm takes its recorded state now."""
+        if self._brake is None:
+            return
+        start, approach = self._brake
+        q, qd, _ = approach.brake[(self._t_phys - start) // self.dt_ns - approach.brake_k]
+        self.arm.set_joint_state(q, qd)
+        self._brake = None
+
+    def _arm_state(self) -> tuple:
+        """(names, position, velocity, effort) of the arm now (a braking replay's included)."""
+        if self._brake is None:
+            return self.arm.joint_state()
+        start, approach = self._brake
+        q, qd, tau = approach.brake[(self._t_phys - start) // self.dt_ns - approach.brake_k]
+        return (JOINT_NAMES, list(q), list(qd), list(tau))
+
+    def _paddle_collides(self, on: bool) -> None:
+        """Put the paddle in (or out of) the cubes' collision group."""
+        if on != self._paddle_on:
+            self._paddle_on = on
+            self.client.bullet.setCollisionFilterGroupMask(
+                self.arm.body, self.arm.pusher_link, GROUP_PUSHER if on else 0,
+                GROUP_CUBES if on else 0)
+
+    def _edge_contact(self) -> bool:
+        """A cube meets the paddle's edge or narrow side while its face crosses the cubes'
+        strip: a riding cube whose footprint along the belt overlaps the paddle's by less than
+        ``EDGE_BAND_M`` or misses it by less than that, or a cube bumped in this push.
+
+        Such corner and side impacts (a cube run into by the paddle's edge, spun, slowed) are
+        the one place where the outcome depends on how finely the impact is integrated, so
+        these steps are taken at ``contact_hz`` (sub-steps of the physics step).
+        """
+        if self._contact_dt_ns >= self.dt_ns:
+            return False
+        cubes = self.cubes
+        x_p, y_p, _ = self.arm.pusher_position()
+        half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
+        step_travel = VELOCITY_LIMIT * self.arm.push_radius * self.dt_ns / NS_PER_S
+        if abs(y_p) > half + step_travel:
+            return False  # the paddle is not over the cubes' strip, nor one step from it
+        if any(f.bumped_in == cubes.push_count for f in cubes.free.values()):
+            return True
+        reach = (scene.CUBE_SIZE + scene.PUSHER_WIDTH) / 2
+        x0, space, t = scene.BELT_START_X, self.config.space_length_m, self._t_phys
+        for j in cubes.carried:
+            x = x0 + cubes.riding_position(j, t) * space
+            if abs(abs(x - x_p) - reach) < EDGE_BAND_M:
+                return True
+        return False
 
     def _push_decided(self) -> bool:
         y = self.arm.pusher_position()[1] * self.arm.side
-        if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + 0.002:
+        if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + DECIDED_CLEARANCE:
             return False  # it may still meet a cube riding the centreline
         return not self.cubes.push_pending()
 
@@ -476,14 +708,11 @@ class BulletConveyor(Task):
     def _look(self, sense_ns: int, signals: dict[str, float]) -> tuple[int, np.ndarray]:
         self.cubes.sync(sense_ns)
         self.cubes.pin_carried(sense_ns)
-        rgb, seg = self.camera.capture()
-        detections = self.camera.detect(seg, self.cubes.bodies, self.rng, self.edge_noise_px,
-                                        self.miss_probability)
+        rgb, _ = self.camera.capture()  # the mask is not used: detection reads the image
+        xs = self.camera.detect_rgb(rgb, self.rng, self.edge_noise_px, self.miss_probability)
         space = self.config.space_length_m
-        generation = self.cubes.generation
-        positions = [((d.body, generation[d.body]), (d.x - scene.BELT_START_X) / space)
-                     for d in detections]
-        self.last_detections = [(body, x) for (body, _), x in positions]
+        positions = self._label((sense_ns, [(x - scene.BELT_START_X) / space for x in xs]))
+        self.last_detections = positions
         lo, hi = self.config.camera_zone
         seen = int(any(lo <= x < hi for _, x in positions))
         innovation = self.tracker.observe(sense_ns / NS_PER_S, positions)
@@ -491,6 +720,32 @@ class BulletConveyor(Task):
             signals["belt_innovation"] = innovation
             signals["belt_updated"] = 1.0
         return seen, rgb
+
+    def _label(self, frame: tuple[int, list[float]]) -> list[tuple[int, float]]:
+        """Give each detected cube (belt positions, left to right) an identity: the one it had
+        in the previous frame if it can be the same cube (at most ``MAX_BELT_SPEED`` x dt
+        downstream of it, and not upstream by more than ``LABEL_TOLERANCE``; belts run one
+        way), else a new one. From the images alone, as a vision pipeline's tracker would."""
+        t_ns, xs = frame
+        prev_t, prev = self._last_frame
+        dt = (t_ns - prev_t) / NS_PER_S
+        out: list[tuple[int, float]] = []
+        free = list(prev)
+        for x in xs:
+            match = None
+            for label, x_prev in free:
+                if -LABEL_TOLERANCE <= x - x_prev <= MAX_BELT_SPEED * dt + LABEL_TOLERANCE:
+                    match = (label, x_prev)
+                    break
+            if match is None:
+                self._next_label += 1
+                label = self._next_label
+            else:
+                free.remove(match)
+                label = match[0]
+            out.append((label, x))
+        self._last_frame = (t_ns, out)
+        return out
 
     # -- the ledger under the names tests/test_bullet_world.py reaches for -----------
     @property

@@ -11,7 +11,7 @@ import pytest
 from bullet_sim.conveyor_world import JOINT_STATE_HZ, BulletConveyor
 from tasks.conveyor import ConveyorConfig, ReferenceConveyor
 from urdf import scene
-from urdf.ur5 import JOINT_NAMES, VELOCITY_LIMIT
+from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT
 
 pytestmark = pytest.mark.bullet
 
@@ -27,10 +27,12 @@ def audited():
     step, step_for = c.step, c.step_for
 
     def inspect():
-        simulated = set(world.cubes.dynamic) | set(world.cubes.free)
+        simulated = set(world.cubes.dynamic) | set(world.cubes.free) | set(world.cubes.falling)
         for p in b.getContactPoints(bodyA=world.arm.body):
             seen["ghost_contacts"] += p[2] not in simulated
-        for j, body in world.cubes.carried.items():
+        # every riding cube is where the lattice says whenever the paddle can meet it; while
+        # the paddle brakes away from the belt it is out of the cubes' collision group
+        for j, body in (world.cubes.carried.items() if world._paddle_on else ()):
             x = b.getBasePositionAndOrientation(body)[0][0]
             lattice = (scene.BELT_START_X + world.cubes.riding_position(j, world._t_phys)
                        * world.config.space_length_m)
@@ -81,9 +83,11 @@ def test_joint_states_at_the_driver_rate_and_continuous(audited):
         assert all(r.start_ns <= s[0] < r.end_ns for s in r.info["joint_states"])
     assert all(s[1] == JOINT_NAMES for s in samples)
     qd = np.array([s[3] for s in samples])
-    # no teleport of the pan joint: between two samples 8 ms apart its speed changes by at
-    # most what its 150 N·m can do (88 rad/s^2 -> 0.70 rad/s, plus contact impulses)
-    assert np.abs(np.diff(qd[:, 0])).max() < 0.8
+    q = np.array([s[2] for s in samples])
+    # no teleport: between two samples no joint moves farther than its speed allows (+5 mrad
+    # of wrist ringing, see test_recorded_joint_states_are_continuous_at_the_driver_rate)
+    bound = np.maximum(np.abs(qd[1:]), np.abs(qd[:-1])) * (period / 1e9 + 1 / 240) + 5e-3
+    assert (np.abs(np.diff(q, axis=0)) <= bound).all()
     moving = np.abs(qd[:, 0]) > 0.5
     assert moving.sum() > 0.05 * len(samples)  # the sweeps are sampled, not skipped
 
@@ -102,3 +106,114 @@ def test_optimal_cycle_at_960_hz_agrees_with_the_reference():
     finally:
         world.close()
     assert sum(w for w, _ in rewards) == pytest.approx(sum(r for _, r in rewards))
+
+
+@pytest.mark.parametrize("belt_speed", [8.0, 13.2])
+def test_rewards_converge_as_the_physics_step_shrinks(belt_speed):
+    """The same action sequences earn the same rewards (within 1 %) at 240, 480 and 960 Hz:
+    the contact is found where the boxes first touch, not where a step happens to end."""
+    n = 1500
+    sequences = {"DN-DN-PA": [0, 0, 2] * (n // 3), "DNx4-PA": [0, 0, 0, 0, 2] * (n // 5),
+                 "random": [int(a) for a in np.random.default_rng(1).integers(0, 3, n)]}
+    cfg = ConveyorConfig(belt_speed=belt_speed)
+    for name, actions in sequences.items():
+        totals = []
+        for hz in (240, 480, 960):
+            world = BulletConveyor(cfg, physics_hz=hz)
+            try:
+                totals.append(sum(world.step(a).reward for a in actions))
+            finally:
+                world.close()
+        scale = max(abs(t) for t in totals)
+        assert max(totals) - min(totals) <= 0.01 * scale + 1e-9, (name, totals)
+
+
+@pytest.mark.parametrize("durations", [None, "100000000,100000000,100000000"])
+def test_recorded_joint_states_are_continuous_at_the_driver_rate(tmp_path, durations):
+    """``habitbench run --backend bullet`` records /joint_states at 125 Hz, each message at
+    its own stamp, and no joint moves between two messages farther than its speed allows:
+    the sweeps are in the bag, and nothing snaps (under today's timing and the paper's)."""
+    from rosbags.rosbag1 import Reader
+
+    from habitbench.cli import main
+    from recording import deserialize
+    from recording import topics as T
+
+    out = tmp_path / "run"
+    args = ["run", "--backend", "bullet", "--controller", "random", "--decisions", "300",
+            "--seed", "2", "--out", str(out), "--no-progress"]
+    if durations:
+        args += ["--set", f"task.action_durations_ns={durations}"]
+    assert main(args) == 0
+    stamps, q, qd, effort = [], [], [], []
+    with Reader(out / "run.bag") as bag:
+        conns = [c for c in bag.connections if c.topic == T.JOINT_STATES]
+        for c, _, raw in bag.messages(connections=conns):
+            m = deserialize(raw, c.msgtype)
+            assert list(m.name) == list(JOINT_NAMES)
+            stamps.append(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec)
+            q.append(m.position)
+            qd.append(m.velocity)
+            effort.append(m.effort)
+    stamps, q, qd = np.array(stamps), np.array(q), np.array(qd)
+    period = round(1e9 / JOINT_STATE_HZ)
+    assert (np.diff(stamps) == period).all()  # every 8 ms, in order, none missing
+    assert (np.abs(qd) <= VELOCITY_LIMIT * 1.001).all()
+    dt = period / 1e9 + 1 / 240  # a sample interval, plus the physics step it may straddle
+    # + 5 mrad: the wrists ring for a few steps when a pushed cube leaves the paddle (faster
+    # than 125 Hz samples their speed); the old snap to the rest pose was 50 mrad of the pan
+    bound = np.maximum(np.abs(qd[1:]), np.abs(qd[:-1])) * dt + 5e-3
+    assert (np.abs(np.diff(q, axis=0)) <= bound).all()
+    assert (np.abs(qd[:, 0]) > 1.0).sum() > 20  # the sweeps are there
+    assert (np.abs(np.array(effort)) <= np.array(EFFORT_LIMITS) * 1.001).all()
+
+
+def test_replayed_braking_follows_the_integrated_one():
+    """A sweep that met nothing brakes along its one-time integration: the same rewards, and
+    the joint samples of 99 % of the 8 ms instants within 0.2 mrad (0.1 mm at the paddle) of
+    integrating every approach and braking (the rest: wrist ringing after pushes, < 10 mrad)."""
+    actions = [0, 0, 2] * 100 + [int(a) for a in np.random.default_rng(3).integers(0, 3, 300)]
+    runs = []
+    for replay in (True, False):
+        world = BulletConveyor(ConveyorConfig(), replay_approach=replay)
+        try:
+            steps = [world.step(a) for a in actions]
+        finally:
+            world.close()
+        runs.append(([s.reward for s in steps],
+                     np.array([x[2] for s in steps for x in s.info["joint_states"]])))
+    (r_replay, q_replay), (r_full, q_full) = runs
+    assert sum(a == b for a, b in zip(r_replay, r_full, strict=True)) >= len(actions) - 3
+    assert q_replay.shape == q_full.shape
+    deviation = np.abs(q_replay - q_full).max(axis=1)
+    assert np.percentile(deviation, 99) < 2e-4 and deviation.max() < 1e-2
+
+
+def test_pushed_cube_falls_onto_the_table_before_it_is_collected():
+    """A pushed cube is not parked in mid air: it falls off the belt onto the table under the
+    scene (whose top is the world's z = 0) and is collected once it lies there."""
+    world = BulletConveyor(ConveyorConfig())
+    try:
+        b = world.client.bullet
+        world.step(2, 6.0 / 8 - 0.053)  # block 0 at C_a's centre at the midpoint: pushed
+        assert world.stats()["blocks_pushed"] == 1
+        (body,) = world.cubes.falling  # off the belt, counted, still falling
+        heights = []
+        step = world.client.step
+
+        def watched():
+            step()
+            if body in world.cubes.falling:
+                heights.append(b.getBasePositionAndOrientation(body)[0][2])
+
+        world.client.step = watched
+        while body in world.cubes.falling:
+            world.step(0)
+        world.client.step = step
+        lowest = min(heights)
+        # it came down from the belt (top at 50 mm) to the table: a cube on it is at 12.5 mm
+        assert lowest < scene.CUBE_SIZE
+        assert b.getBasePositionAndOrientation(body)[0][2] < -1  # collected: parked far below
+        assert lowest > -0.005  # and it never went through the table
+    finally:
+        world.close()
