@@ -19,7 +19,7 @@ from pathlib import Path
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from bullet_sim.errors import UrdfError
+from bullet_sim.errors import UrdfError, WorldError
 
 GRAVITY = -9.81
 
@@ -59,11 +59,18 @@ def check_urdf_file(path: str | Path) -> Path:
 
 
 class PhysicsClient:
-    """One headless PyBullet client with the project's deterministic settings."""
+    """One PyBullet client with the project's deterministic settings: headless (DIRECT) by
+    default, or PyBullet's own window (``gui``, for people: the physics is the same)."""
 
-    def __init__(self, time_step_s: float, solver_iterations: int = 10) -> None:
+    def __init__(self, time_step_s: float, solver_iterations: int = 10,
+                 gui: bool = False) -> None:
+        if gui and not os.environ.get("DISPLAY"):
+            raise WorldError("the PyBullet window needs a display (DISPLAY is not set); "
+                             "run under xvfb-run, or use render_mode='rgb_array'")
         with _quiet_stdout():
-            self.bullet = BulletClient(connection_mode=pybullet.DIRECT)
+            self.bullet = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+        if gui:  # the scene only: no side panels over it
+            self.bullet.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
         self.time_step_s = time_step_s
         self.bullet.setPhysicsEngineParameter(
             fixedTimeStep=time_step_s, numSubSteps=0, numSolverIterations=solver_iterations,

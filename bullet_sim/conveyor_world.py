@@ -178,6 +178,7 @@ class BulletConveyor(Task):
             instead of rasterizing it (see :meth:`ZoneCamera.paint_static_background`).
         urdf_dir: directory holding the scene's URDFs (default: the ``urdf`` package).
         fidelity: which physics fixes are on (default: all; see :class:`Fidelity`).
+        gui: show the world in PyBullet's window (needs a display; the physics is the same).
     """
 
     actions = ACTIONS
@@ -188,8 +189,10 @@ class BulletConveyor(Task):
                  image_size: tuple[int, int] = (128, 24),
                  edge_noise_px: float = 0.0, miss_probability: float = 0.0,
                  replay_approach: bool = True, paint_belt: bool = True,
-                 urdf_dir: str | None = None, fidelity: Fidelity | None = None) -> None:
+                 urdf_dir: str | None = None, fidelity: Fidelity | None = None,
+                 gui: bool = False) -> None:
         cfg = cfg or ConveyorConfig()
+        self.gui = gui
         self.fidelity = fidelity = fidelity or Fidelity()
         if not fidelity.joint_state_hz >= 0:
             raise WorldError(f"joint_state_hz must be >= 0, got {fidelity.joint_state_hz}")
@@ -218,7 +221,7 @@ class BulletConveyor(Task):
 
     def _new_client(self) -> None:
         """Build the world in a new client (it is pristine until the next step)."""
-        self.client = PhysicsClient(self.dt_ns / NS_PER_S)
+        self.client = PhysicsClient(self.dt_ns / NS_PER_S, gui=self.gui)
         try:
             self._build()
         except Exception:

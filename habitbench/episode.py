@@ -65,10 +65,12 @@ class Episode:
         seed: the world's seed.
         decisions: the run's length, to check the case's schedule against (None: open).
         images: record camera images (the task's ``sensor_msgs/Image`` data).
+        backend_options: passed to a registered backend's constructor (e.g. ``gui``).
     """
 
     def __init__(self, task: str, backend: str, case: str, settings: Mapping[str, Any],
-                 seed: int, decisions: int | None = None, images: bool = True) -> None:
+                 seed: int, decisions: int | None = None, images: bool = True,
+                 backend_options: Mapping[str, Any] | None = None) -> None:
         self.plugin = get_task(task)
         check_backend(task, backend)
         self.case = get_case(self.plugin, case)
@@ -80,7 +82,8 @@ class Episode:
         self.shift = min(self.schedule) if self.schedule else None
         self.seed = seed
         self.images = images
-        self.task = make_task(self.plugin, backend, self.config, seed)
+        self.task = make_task(self.plugin, backend, self.config, seed,
+                              **dict(backend_options or {}))
         self.perception = self.plugin.make_perception(self.task)
         self.actions: tuple[str, ...] = tuple(self.task.actions)
         self.index = 0  # decisions in this episode: the schedule counts these

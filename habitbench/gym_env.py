@@ -26,8 +26,10 @@ Rendering (Gymnasium's conventions: ``render_mode`` given to ``gymnasium.make``)
   :mod:`bullet_sim.overview`); the reference conveyor: the belt drawn from above with its
   blocks, C_c, C_a and the last action (numpy); any other task: its recent actions.
   ``render_size=(W, H)`` sets the size (default 480 x 320).
-* ``"human"``: the same frames in a matplotlib window, updated after every ``reset`` and
-  ``step`` at ``metadata["render_fps"]``; refused at construction where there is no display.
+* ``"human"``: the PyBullet backend runs in PyBullet's own window (``BulletConveyor(gui=True)``,
+  the same physics); other backends show the frames above in a matplotlib window, updated
+  after every ``reset`` and ``step`` at ``metadata["render_fps"]``. Refused at construction,
+  saying what to do, where there is no display.
 * ``None`` (default): nothing is built or drawn; the env costs what it did without rendering.
 
 Each decision may cost sim time (``decision_time_s``, charged before the action, as in the
@@ -132,8 +134,14 @@ class TaskEnv(gym.Env):
         if render_mode is not None and render_mode not in ("rgb_array", "human"):
             raise ValueError(f"unknown render_mode {render_mode!r}; choose rgb_array, human "
                              "or None")
-        if render_mode == "human":
+        pybullet_window = render_mode == "human" and backend != "reference"
+        if render_mode == "human" and not pybullet_window:
             _check_window()
+        elif pybullet_window and not _has_display():
+            raise RuntimeError("render_mode='human' opens PyBullet's window, which needs a "
+                               "display (DISPLAY is not set); use render_mode='rgb_array' "
+                               "here, or run under xvfb-run")
+        self._pybullet_window = pybullet_window
         self.render_mode = render_mode
         self._render_size = (int(render_size[0]), int(render_size[1]))
         self._renderer: Any = None
@@ -147,7 +155,8 @@ class TaskEnv(gym.Env):
             raise ValueError(f"decision_time_s must be >= 0, got {decision_time_s!r}")
         case = next(iter(get_task(task).cases)) if case is None else case
         self.episode = Episode(task, backend, case, task_settings, seed=0,
-                               decisions=int(max_decisions), images=False)
+                               decisions=int(max_decisions), images=False,
+                               backend_options={"gui": True} if pybullet_window else None)
         self.task = self.episode.task
         self.perception = self.episode.perception
         self.max_decisions = int(max_decisions)
@@ -207,6 +216,11 @@ class TaskEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; give one to "
                             "gymnasium.make(..., render_mode='rgb_array')")
+            return None
+        if self._pybullet_window:  # the world draws itself; pace it for the eye
+            import time
+
+            time.sleep(1.0 / self.metadata["render_fps"])
             return None
         if self._renderer is None:
             from habitbench.render import Renderer

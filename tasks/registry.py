@@ -74,8 +74,10 @@ def check_backend(name: str, backend: str) -> None:
         raise ConfigError(f"task {name!r} has no backend {backend!r}; choose {', '.join(names)}")
 
 
-def make_task(plugin: TaskPlugin, backend: str, config: Any, seed: int) -> Task:
-    """Build the task on a backend."""
+def make_task(plugin: TaskPlugin, backend: str, config: Any, seed: int,
+              **options: Any) -> Task:
+    """Build the task on a backend; ``options`` go to a registered backend's constructor
+    (e.g. the PyBullet world's ``gui``), never to the reference."""
     check_backend(plugin.name, backend)
     if backend == REFERENCE:
         return plugin.make_reference(config, seed)
@@ -83,4 +85,4 @@ def make_task(plugin: TaskPlugin, backend: str, config: Any, seed: int) -> Task:
         cls = load(BACKEND_GROUP, f"{plugin.name}.{backend}")
     except PluginNotFound as exc:
         raise ConfigError(str(exc)) from None
-    return cls(config, seed=seed)
+    return cls(config, seed=seed, **options)

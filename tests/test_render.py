@@ -2,6 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
 import gymnasium as gym
 import imageio.v2 as iio2
 import imageio.v3 as iio
@@ -138,3 +145,49 @@ def test_replay_refuses_a_run_it_does_not_reproduce(tmp_path):
     replay.spec["sets"] = {"task.belt_speed": "11"}
     with pytest.raises(ReplayDiverged, match="decision"):
         list(replay.frames(0, 60))
+
+
+def _xvfb() -> tuple[subprocess.Popen, str]:
+    """A virtual X server; its display once it says it is ready (``-displayfd``)."""
+    xvfb = shutil.which("Xvfb")
+    if xvfb is None:
+        pytest.skip("Xvfb is not installed (Debian xvfb)")
+    read, write = os.pipe()
+    proc = subprocess.Popen([xvfb, "-displayfd", str(write), "-screen", "0", "800x600x24",
+                             "-nolisten", "tcp"], pass_fds=(write,),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    os.close(write)
+    with os.fdopen(read) as f:
+        number = f.readline().strip()  # written when the server accepts connections
+    assert number.isdigit(), "Xvfb did not report its display"
+    return proc, f":{number}"
+
+
+def test_human_mode_on_the_pybullet_backend_opens_pybullet_s_window(tmp_path):
+    """Under a (virtual) display, ``human`` runs the world in PyBullet's GUI client: the
+    same physics as headless, the same rewards."""
+    proc, display = _xvfb()
+    code = (
+        "import gymnasium as gym, pybullet, json, habitbench\n"
+        "out = {}\n"
+        "for mode in ('human', None):\n"
+        "    env = gym.make('habitbench/ConveyorPush-v0', backend='bullet', max_decisions=12,"
+        " render_mode=mode)\n"
+        "    env.reset(seed=1)\n"
+        "    cid = env.unwrapped.task.client.id\n"
+        "    method = pybullet.getConnectionInfo(physicsClientId=cid)['connectionMethod']\n"
+        "    rewards = [env.step(a)[1] for a in [0, 0, 2] * 4]\n"
+        "    out[str(mode)] = {'gui': method == pybullet.GUI, 'rewards': rewards}\n"
+        "    env.close()\n"
+        "print(json.dumps(out))\n")
+    try:
+        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           timeout=300, env={**os.environ, "DISPLAY": display}, cwd=tmp_path)
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(30)
+    assert r.returncode == 0, r.stderr[-2000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["human"]["gui"] is True and out["None"]["gui"] is False
+    assert out["human"]["rewards"] == out["None"]["rewards"]
