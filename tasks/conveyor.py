@@ -9,27 +9,30 @@ Geometry (all lengths in belt *spaces*; one space is ``space_length_m`` metres i
   A block is *in* a zone when its centre lies in the half-open interval.
 * A block that reaches ``belt_length`` without being pushed falls into the bin: missed.
 
-Actions (index: name, duration, effect, reward):
+Actions (index: name, effect, reward):
 
-* 0 ``DN`` (Do Nothing), 98.484848 ms: nothing is perceived; reward 0.
-* 1 ``LC`` (Look Cam), 98.484848 ms: at its midpoint, ``p_bs`` = a block is in C_c; −0.03.
-* 2 ``PA`` (Push Arm), 106.060608 ms: at its midpoint (the pusher crosses the belt) every
-  block in C_a is pushed off; ``p_bt`` = a block was pushed; −0.03 + 1 per pushed block.
+* 0 ``DN`` (Do Nothing): nothing is perceived; reward 0.
+* 1 ``LC`` (Look Cam): at its midpoint, ``p_bs`` = a block is in C_c; −0.03.
+* 2 ``PA`` (Push Arm): at its midpoint (the pusher crosses the belt) every block in C_a is
+  pushed off; ``p_bt`` = a block was pushed; −0.03 + 1 per pushed block.
 
-Why these durations: the paper states that at IBD = 4 the optimal cycle is DN-DN-DN-DN-PA at
-BS = 8 and DN-DN-PA at BS = 13.2, i.e. that one block period equals one cycle in both cases.
-With equal 0.1 s actions the 13.2 cycle (0.300 s) drifts against the block period
-(0.30303 s) by 3 ms a cycle, and a drifting DN-DN-PA is beaten by PA-PA-PA; so we solve
-``4·δ + π = 4/8`` and ``2·δ + π = 4/13.2`` for the durations δ (DN, LC) and π (PA), in integer
-nanoseconds so that ``4·δ + π`` is exactly 0.5 s. Both cycles then phase-lock exactly.
+Timing (``docs/paper.md``, "Reading of time"). The paper states State Max Duration (0.1 s)
+and that the system ran on ROS, not how long an action lasts. By default (preset ``paper``)
+every action lasts State Max Duration, and a ROS system's timing jitter is drawn, seeded
+(:class:`TimingJitter`): a transport delay before each action (mean 2 ms) and a late end
+after it (mean 1 ms). The stated optimal cycles are then near-optimal closed-loop policies,
+not exact phase-locked ones. Preset ``phase-locked`` keeps the earlier reading: δ = 98.484848
+ms for DN and LC and π = 106.060608 ms for PA, solved from ``4·δ + π = 4/8`` and
+``2·δ + π = 4/13.2`` so that both cycles lock exactly to the block period, without jitter.
+That reading made a PA-heavy habit near-optimal at both speeds; it is kept so that the earlier
+results stay reproducible.
 
 Why these zones: C_a = [5.5, 6.5) is one space, as in the paper ("its arm can reach the space
-C_a"). With the durations above, the phase-locked rotation of both optimal cycles senses the
-block at position 6.0, the middle of C_a, at both speeds (8 · (2δ + π/2) = 2.0 and
-13.2 · (δ + π/2) = 2.0 modulo IBD), leaving half a space of margin on each side.
-C_c = [1.5, 2.5) is one space, four spaces (one IBD) upstream.
+C_a"); C_c = [1.5, 2.5) is one space, four spaces (one IBD) upstream. Under the phase-locked
+durations both optimal cycles sense the block at position 6.0, the middle of C_a.
 
-``tests/test_conveyor_task.py`` checks the optimal-policy claims exhaustively.
+``tests/test_conveyor_task.py`` checks the optimal-policy claims of the phase-locked reading
+exhaustively, and the timing of both presets.
 """
 
 from __future__ import annotations
@@ -61,10 +64,16 @@ DN, LC, PA = 0, 1, 2
 MODALITIES: tuple[str, ...] = ("bs", "bt")  # block seen (camera), block touched (contact)
 BS_MODALITY, BT_MODALITY = 0, 1
 
-#: Duration of DN and LC, in ns (δ in the module docstring).
+#: State Max Duration, the one time the paper states: every action lasts it by default.
+STATE_MAX_DURATION_NS = 100_000_000
+#: The phase-locked reading (preset ``phase-locked``): DN and LC last δ, in ns ...
 SHORT_ACTION_NS = 98_484_848
-#: Duration of PA, in ns (π in the module docstring): 4·δ + π = 0.5 s exactly.
+#: ... and PA lasts π, in ns: 4·δ + π = 0.5 s exactly (see the module docstring).
 PUSH_ACTION_NS = 500_000_000 - 4 * SHORT_ACTION_NS
+#: The ``paper`` reading's ROS timing jitter (means, ns; :class:`TimingJitter`): the round trip
+#: of a state through the deciding nodes and of the command back, and an action's late end.
+PAPER_LATENCY_JITTER_NS = 2_000_000
+PAPER_ACTION_JITTER_NS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -95,12 +104,12 @@ class ConveyorConfig:
     camera_zone: tuple[float, float] = (1.5, 2.5)
     arm_zone: tuple[float, float] = (5.5, 6.5)
     action_durations_ns: tuple[int, int, int] = (
-        SHORT_ACTION_NS,
-        SHORT_ACTION_NS,
-        PUSH_ACTION_NS,
+        STATE_MAX_DURATION_NS,
+        STATE_MAX_DURATION_NS,
+        STATE_MAX_DURATION_NS,
     )
-    action_jitter_ns: int = 0
-    latency_jitter_ns: int = 0
+    action_jitter_ns: int = PAPER_ACTION_JITTER_NS
+    latency_jitter_ns: int = PAPER_LATENCY_JITTER_NS
     action_cost: float = 0.03
     push_reward: float = 1.0
     space_length_m: float = 0.05
@@ -427,7 +436,11 @@ _CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 #: Readings of the timing the paper leaves unstated (docs/paper.md, "Reading of time"), each a
 #: bundle of task settings: ``--timing NAME`` (``--set task.timing=NAME``) applies one.
 TIMING_PRESETS: dict[str, dict[str, Any]] = {
-    # today's durations, solved so that both optimal cycles phase-lock exactly; no jitter
+    # the default: every action lasts State Max Duration, with a ROS system's timing jitter
+    "paper": {"action_durations_ns": (STATE_MAX_DURATION_NS,) * 3,
+              "action_jitter_ns": PAPER_ACTION_JITTER_NS,
+              "latency_jitter_ns": PAPER_LATENCY_JITTER_NS},
+    # the earlier reading's durations, solved so that both optimal cycles phase-lock exactly; no jitter
     "phase-locked": {"action_durations_ns": (SHORT_ACTION_NS, SHORT_ACTION_NS,
                                              PUSH_ACTION_NS),
                      "action_jitter_ns": 0, "latency_jitter_ns": 0},

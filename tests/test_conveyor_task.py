@@ -4,10 +4,23 @@ from __future__ import annotations
 
 import itertools
 
+import numpy as np
 import pytest
 
 from habitbench.errors import ConfigError
-from tasks.conveyor import DN, LC, PA, ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import (
+    DN,
+    LC,
+    PA,
+    TIMING_PRESETS,
+    ConveyorConfig,
+    ConveyorTask,
+    ReferenceConveyor,
+    TimingJitter,
+)
+
+#: the optimal-policy claims below are those of the phase-locked reading (exact cycles)
+PHASE_LOCKED = TIMING_PRESETS["phase-locked"]
 
 OPTIMAL_RATE = 0.97 / 5  # one pushed block (1 − 0.03) every 5 decisions
 
@@ -15,7 +28,7 @@ OPTIMAL_RATE = 0.97 / 5  # one pushed block (1 − 0.03) every 5 decisions
 def mean_reward(cycle: tuple[int, ...], belt_speed: float = 8.0, warmup: int = 40,
                 window: int = 2000) -> float:
     """Mean reward per decision of a cyclic policy, after a warm-up of whole cycles."""
-    task = ReferenceConveyor(ConveyorConfig(belt_speed=belt_speed))
+    task = ReferenceConveyor(ConveyorConfig(belt_speed=belt_speed, **PHASE_LOCKED))
     k = len(cycle)
     warmup += -warmup % k
     window -= window % k
@@ -33,7 +46,7 @@ def rotations(cycle: tuple[int, ...]) -> list[tuple[int, ...]]:
 
 def test_phase_locked_dn4_pa_pushes_every_block_at_bs8() -> None:
     best = max(rotations((DN, DN, DN, DN, PA)), key=mean_reward)
-    task = ReferenceConveyor()
+    task = ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED))
     for i in range(10):  # the belt starts empty: block 0 reaches C_a at 0.6875 s
         task.step(best[i % 5])
     before = task.stats()
@@ -68,7 +81,8 @@ def test_look_cam_only_costs_so_it_never_helps_a_cyclic_policy() -> None:
             if LC not in cycle:
                 continue
             plain = tuple(DN if a == LC else a for a in cycle)
-            a, b = ReferenceConveyor(), ReferenceConveyor()
+            a = ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED))
+            b = ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED))
             for i in range(60):
                 ra, rb = a.step(cycle[i % k]), b.step(plain[i % k])
                 assert ra.end_ns == rb.end_ns
@@ -87,7 +101,7 @@ def test_dn_dn_pa_is_the_best_cycle_of_length_3_at_bs_13_2() -> None:
 
 
 def test_action_rewards_and_perceptions() -> None:
-    task = ReferenceConveyor()
+    task = ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED))
     r = task.step(DN)
     assert (r.reward, r.perceptions, r.perceived) == (0.0, (0, 0), None)
     r = task.step(LC)
@@ -115,7 +129,7 @@ def test_a_block_is_seen_in_c_c_then_pushed_in_c_a() -> None:
 
 
 def test_unpushed_blocks_fall_in_the_bin_and_count_as_missed() -> None:
-    task = ReferenceConveyor()
+    task = ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED))
     while task.sim_time_ns < 10_000_000_000:
         task.step(DN)
     # blocks 0..k whose centre passed position 8 within 10 s at 8 spaces/s, every 4 spaces
@@ -124,14 +138,14 @@ def test_unpushed_blocks_fall_in_the_bin_and_count_as_missed() -> None:
 
 
 def test_decision_time_moves_the_belt_before_the_action() -> None:
-    task = ReferenceConveyor()
+    task = ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED))
     r = task.step(DN, decision_time_s=0.25)
     assert r.action_start_ns - r.start_ns == 250_000_000
     assert task.belt.displacement(task.sim_time_ns) == pytest.approx(8.0 * r.end_ns * 1e-9)
 
 
 def test_speed_change_keeps_the_belt_continuous() -> None:
-    task = ReferenceConveyor()
+    task = ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED))
     for _ in range(7):
         task.step(DN)
     d0 = task.belt.displacement(task.sim_time_ns)
@@ -155,4 +169,49 @@ def test_impossible_worlds_are_refused_by_name(changes: dict, word: str) -> None
 
 def test_invalid_action_is_refused() -> None:
     with pytest.raises(ValueError, match="invalid conveyor action"):
-        ReferenceConveyor().step(3)
+        ReferenceConveyor(ConveyorConfig(**PHASE_LOCKED)).step(3)
+
+
+def test_the_paper_preset_is_the_default_every_action_lasting_state_max_duration() -> None:
+    cfg = ConveyorConfig()
+    assert cfg.action_durations_ns == (100_000_000,) * 3
+    assert (cfg.latency_jitter_ns, cfg.action_jitter_ns) == (2_000_000, 1_000_000)
+    plugin = ConveyorTask()
+    assert ConveyorConfig(**plugin.expand_settings({"timing": "paper"})) == cfg
+    locked = ConveyorConfig(**plugin.expand_settings({"timing": "phase-locked"}))
+    assert locked.action_durations_ns == (98_484_848, 98_484_848, 106_060_608)
+    assert (locked.latency_jitter_ns, locked.action_jitter_ns) == (0, 0)
+    # explicit settings win over the preset
+    mixed = plugin.expand_settings({"timing": "phase-locked", "action_jitter_ns": 5})
+    assert mixed["action_jitter_ns"] == 5 and mixed["latency_jitter_ns"] == 0
+
+
+def test_the_paper_jitter_draws_as_documented_and_is_fixed_by_the_seed() -> None:
+    """Gamma, shape 2, means 2 ms before an action and 1 ms after it; nominal midpoint."""
+    cfg = ConveyorConfig()
+    task = ReferenceConveyor(cfg, seed=11)
+    late_start, late_end = [], []
+    for i in range(4000):
+        r = task.step((DN, LC, PA)[i % 3])
+        late_start.append(r.action_start_ns - r.start_ns)
+        late_end.append(r.end_ns - r.action_start_ns - 100_000_000)
+        if r.sense_time_ns is not None:
+            assert r.sense_time_ns == r.action_start_ns + 50_000_000
+    for draws, mean in ((late_start, 2e6), (late_end, 1e6)):
+        x = np.asarray(draws, dtype=float)
+        assert x.min() >= 0 and abs(x.mean() - mean) < 0.05 * mean
+        assert abs(x.var() - 2 * (mean / 2) ** 2) < 0.15 * 2 * (mean / 2) ** 2  # k θ²
+    a, b = ReferenceConveyor(cfg, seed=3), ReferenceConveyor(cfg, seed=3)
+    assert [a.step(PA).end_ns for _ in range(100)] == [b.step(PA).end_ns for _ in range(100)]
+    c = ReferenceConveyor(cfg, seed=4)
+    assert [c.step(PA).end_ns for _ in range(100)] != [b.step(PA).end_ns for _ in range(100)]
+    fresh = [ReferenceConveyor(cfg, seed=3).step(PA).end_ns]
+    a.reset(3)  # a reset restarts the seed's timing stream
+    assert [a.step(PA).end_ns] == fresh
+
+
+def test_no_jitter_draws_nothing() -> None:
+    jitter = TimingJitter(ConveyorConfig(**PHASE_LOCKED), seed=0)
+    state = jitter.rng.bit_generator.state
+    assert (jitter.before_action(), jitter.after_action()) == (0, 0)
+    assert jitter.rng.bit_generator.state == state

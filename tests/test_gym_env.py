@@ -19,7 +19,7 @@ def test_registered_and_checker_passes():
 
 
 def test_phase_locked_cycle_earns_097_per_push_and_truncates():
-    env = gym.make(ENV_ID, max_decisions=50)
+    env = gym.make(ENV_ID, max_decisions=50, timing="phase-locked")
     obs, info = env.reset(seed=0)
     total, truncated, pushes = 0.0, False, 0
     for i in range(50):
