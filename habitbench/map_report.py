@@ -98,8 +98,8 @@ def heat_maps(spec: FindingsMap, results: Sequence[CellResult], out_dir: Path) -
     n_findings = len(results[0].findings) if results else 0
     for k in range(n_findings):
         grid = np.full((len(rows), len(spec.durations_ms)), np.nan)
-        fig, ax = plt.subplots(figsize=(1.0 + 0.9 * len(spec.durations_ms),
-                                        1.2 + 0.42 * len(rows)))
+        fig, ax = plt.subplots(figsize=(3.2 + 0.75 * len(spec.durations_ms),
+                                        1.8 + 0.4 * len(rows)))
         for i, (j, s) in enumerate(rows):
             for c, d in enumerate(spec.durations_ms):
                 r = by.get((d, j, s))
@@ -112,9 +112,11 @@ def heat_maps(spec: FindingsMap, results: Sequence[CellResult], out_dir: Path) -
         ax.set_xticks(range(len(spec.durations_ms)), [f"{d:g}" for d in spec.durations_ms])
         ax.set_yticks(range(len(rows)), [f"jitter ×{j:g}, latency ×{s:g}" for j, s in rows])
         ax.set_xlabel("action duration (ms)")
-        title = f"Finding {results[0].findings[k].number}: " + ", ".join(
-            f"{VERDICTS[v][0]} {v}" for v in names)
-        ax.set_title(title, fontsize=8)
+        from matplotlib.patches import Patch
+
+        ax.set_title(f"Finding {results[0].findings[k].number} (p in each cell)", fontsize=9)
+        ax.legend(handles=[Patch(color=VERDICTS[v][1], label=v) for v in names],
+                  loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
         fig.tight_layout()
         path = out_dir / f"map_finding{results[0].findings[k].number}.png"
         fig.savefig(path, dpi=110)

@@ -440,7 +440,7 @@ TIMING_PRESETS: dict[str, dict[str, Any]] = {
     "paper": {"action_durations_ns": (STATE_MAX_DURATION_NS,) * 3,
               "action_jitter_ns": PAPER_ACTION_JITTER_NS,
               "latency_jitter_ns": PAPER_LATENCY_JITTER_NS},
-    # the earlier reading's durations, solved so that both optimal cycles phase-lock exactly; no jitter
+    # the earlier reading: durations solved so that both optimal cycles phase-lock; no jitter
     "phase-locked": {"action_durations_ns": (SHORT_ACTION_NS, SHORT_ACTION_NS,
                                              PUSH_ACTION_NS),
                      "action_jitter_ns": 0, "latency_jitter_ns": 0},
