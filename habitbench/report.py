@@ -21,6 +21,7 @@ from habitbench.analysis.findings import (
 )
 from habitbench.analysis.runs import RunResult, group_by, metric
 from habitbench.analysis.stats import describe
+from habitbench.episode import config_of
 from habitbench.plots import LABELS
 
 if TYPE_CHECKING:  # types only: importing habitbench.protocol at run time loads the runner
@@ -33,6 +34,7 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("loss_at_shift", "loss_at_shift"),
     ("blocks_pushed", "blocks pushed"),
     ("deciding_share", "deciding share"),
+    ("states_seen", "states"),
 )
 
 #: MB settings the paper does not give, with the reason for our value
@@ -74,7 +76,8 @@ def metrics_table(groups: Mapping[str, Sequence[RunResult]]) -> list[str]:
         cells = []
         for key, _ in COLUMNS:
             d = describe(metric(runs, key))
-            digits = 1 if key == "blocks_pushed" else (5 if key == "deciding_share" else 3)
+            digits = (1 if key in ("blocks_pushed", "states_seen")
+                      else 5 if key == "deciding_share" else 3)
             cells.append(d.cell(digits))
         lines.append(f"| {label} | {len(runs)} | " + " | ".join(cells)
                      + f" | {share_cell(runs)} |")
@@ -119,9 +122,18 @@ def differing_parameters(protocol: Protocol) -> list[str]:
                      "unknown |")
     if getattr(protocol, "decisions", 2500) != 2500 or getattr(protocol, "quick", False):
         lines.append(f"| decisions | {protocol.decisions} | 2500 | --quick smoke protocol |")
-    lines.append("| action durations, zones | DN/LC 98.48 ms, PA 106.06 ms; C_c [1.5, 2.5), "
-                 "C_a [5.5, 6.5) | not given | chosen so the paper's optimal cycles hold "
-                 "(tasks/conveyor.py) |")
+    sets = dict(getattr(protocol, "sets", {}))
+    cfg = config_of({"task": "conveyor", "case": "regular", "sets": sets})
+    ms = "/".join(f"{d * 1e-6:g}" for d in cfg.action_durations_ns)
+    reading = sets.get("task.timing", "paper" if cfg == config_of(
+        {"task": "conveyor", "case": "regular", "sets": {"task.timing": "paper"}}) else "custom")
+    lines.append(f"| action durations (DN/LC/PA), jitter | {ms} ms; transport "
+                 f"{cfg.latency_jitter_ns * 1e-6:g} ms, late end "
+                 f"{cfg.action_jitter_ns * 1e-6:g} ms on average (timing `{reading}`) | "
+                 "State Max Duration 0.1 s; durations not given; ROS | docs/paper.md, "
+                 "\"Reading of time\" |")
+    lines.append("| zones | C_c [1.5, 2.5), C_a [5.5, 6.5) | one space each | "
+                 "tasks/conveyor.py |")
     return lines
 
 
