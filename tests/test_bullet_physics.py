@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from bullet_sim.conveyor_world import JOINT_STATE_HZ, BulletConveyor
-from tasks.conveyor import ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
 from urdf import scene
 from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT
 
@@ -115,7 +115,9 @@ def test_rewards_converge_as_the_physics_step_shrinks(belt_speed):
     n = 1500
     sequences = {"DN-DN-PA": [0, 0, 2] * (n // 3), "DNx4-PA": [0, 0, 0, 0, 2] * (n // 5),
                  "random": [int(a) for a in np.random.default_rng(1).integers(0, 3, n)]}
-    cfg = ConveyorConfig(belt_speed=belt_speed)
+    # the phase-locked timing (no jitter): fixed instants, so only the step size differs;
+    # under the paper's jitter one sequence of six (DNx4-PA) differs by one block in 66
+    cfg = ConveyorConfig(belt_speed=belt_speed, **TIMING_PRESETS["phase-locked"])
     for name, actions in sequences.items():
         totals = []
         for hz in (240, 480, 960):

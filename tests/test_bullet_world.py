@@ -11,16 +11,19 @@ import pytest
 from bullet_sim.conveyor_world import BulletConveyor
 from bullet_sim.errors import UrdfError
 from habitbench.errors import ConfigError
-from tasks.conveyor import PUSH_ACTION_NS, ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import PUSH_ACTION_NS, TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
 from tasks.registry import build_config, get_task, make_task
 from urdf import URDF_DIR, scene
 
 pytestmark = pytest.mark.bullet
 
+PHASE_LOCKED = TIMING_PRESETS["phase-locked"]
+
 
 @pytest.fixture(scope="module")
 def world():
-    w = BulletConveyor(ConveyorConfig())
+    # the phase-locked reading: these tests check exact cycles and instants against it
+    w = BulletConveyor(ConveyorConfig(**PHASE_LOCKED))
     yield w
     w.close()
 
@@ -120,7 +123,7 @@ def test_paper_optimal_policy_holds_in_physics(world):
     world.reset(0)
     total = sum(world.step(a).reward for a in [0, 0, 2, 0, 0] * 60)
     assert total == pytest.approx(59 * 0.97 - 0.03)  # every block after the first
-    fast = BulletConveyor(ConveyorConfig(belt_speed=13.2))
+    fast = BulletConveyor(ConveyorConfig(belt_speed=13.2, **PHASE_LOCKED))
     try:
         rewards = {}
         for rot in range(3):
@@ -153,7 +156,7 @@ def test_same_seed_bitwise_identical_and_reset_restores(world):
 
     first = trace(world)
     assert trace(world) == first  # reset restored the t = 0 snapshot
-    other = BulletConveyor(ConveyorConfig(), seed=7)
+    other = BulletConveyor(ConveyorConfig(**PHASE_LOCKED), seed=7)
     try:
         assert trace(other) == first  # a fresh world in the same process
     finally:
