@@ -54,19 +54,34 @@ def record_decisions(spec: RunSpec) -> list[DecisionRecord]:
 
 def write_fresh(bag: BagRecorder, d: DecisionRecord) -> None:
     """The same messages as ``write_decision``, each built and serialized afresh."""
-    bag.write(T.STATE, d.decided_ns, Messages.uint8_array(
-        np.ascontiguousarray(d.state, dtype=np.uint8), tuple(d.state_dims)))
+    bag.write(
+        T.STATE,
+        d.decided_ns,
+        Messages.uint8_array(np.ascontiguousarray(d.state, dtype=np.uint8), tuple(d.state_dims)),
+    )
     bag.write(T.EXPERT, d.decided_ns, Messages.string(d.expert))
     bag.write(T.LATENCY, d.decided_ns, Messages.float64(d.latency_s))
-    bag.write(T.EXPERT_COST, d.decided_ns,
-              Messages.float64_array([float(c) for c in d.expert_cost], d.cost_label))
+    bag.write(
+        T.EXPERT_COST,
+        d.decided_ns,
+        Messages.float64_array([float(c) for c in d.expert_cost], d.cost_label),
+    )
     bag.write(T.ACTION, d.action_ns, Messages.string(d.action))
-    bag.write(T.PERCEPTION, d.done_ns, Messages.uint8_array(
-        np.asarray(d.perceptions, dtype=np.uint8), [("perception", len(d.perceptions))]))
+    bag.write(
+        T.PERCEPTION,
+        d.done_ns,
+        Messages.uint8_array(
+            np.asarray(d.perceptions, dtype=np.uint8), [("perception", len(d.perceptions))]
+        ),
+    )
     bag.write(T.REWARD, d.done_ns, Messages.float64(d.reward))
     for datum in d.task_data:
-        bag.write(datum.topic, d.stamp_of(datum), build(datum.msgtype, datum.value,
-                                                        d.stamp_of(datum)), datum.msgtype)
+        bag.write(
+            datum.topic,
+            d.stamp_of(datum),
+            build(datum.msgtype, datum.value, d.stamp_of(datum)),
+            datum.msgtype,
+        )
     bag.write(T.CLOCK, d.done_ns, Messages.clock(d.done_ns))
 
 
@@ -109,16 +124,23 @@ def main() -> None:
         t_full = timed(lambda: read_run(paths["memo"]), args.repeat)
         t_part = timed(lambda: read_run(paths["memo"], topics=ANALYSED_TOPICS), args.repeat)
     n = len(records)
-    print(json.dumps({
-        "controller": args.controller, "decisions": n, "messages_per_decision": 10,
-        "write_s": {"fresh": round(t_fresh, 4), "memoized": round(t_memo, 4)},
-        "write_speedup": round(t_fresh / t_memo, 2),
-        "bags_byte_identical": identical,
-        "read_s": {"all_topics": round(t_full, 4), "analysis_topics": round(t_part, 4)},
-        "read_speedup": round(t_full / t_part, 2),
-        "write_us_per_decision": round(t_memo / n * 1e6, 1),
-        "read_us_per_decision": round(t_part / n * 1e6, 1),
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "controller": args.controller,
+                "decisions": n,
+                "messages_per_decision": 10,
+                "write_s": {"fresh": round(t_fresh, 4), "memoized": round(t_memo, 4)},
+                "write_speedup": round(t_fresh / t_memo, 2),
+                "bags_byte_identical": identical,
+                "read_s": {"all_topics": round(t_full, 4), "analysis_topics": round(t_part, 4)},
+                "read_speedup": round(t_full / t_part, 2),
+                "write_us_per_decision": round(t_memo / n * 1e6, 1),
+                "read_us_per_decision": round(t_part / n * 1e6, 1),
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -40,8 +40,10 @@ def compare(world, actions, shift_at):
         if s.perceptions == r.perceptions and abs(s.reward - r.reward) < 1e-9:
             same += 1
         else:
-            kinds[f"{NAMES[a]} bullet {s.perceptions} {s.reward:+.2f} vs reference "
-                  f"{r.perceptions} {r.reward:+.2f}"] += 1
+            kinds[
+                f"{NAMES[a]} bullet {s.perceptions} {s.reward:+.2f} vs reference "
+                f"{r.perceptions} {r.reward:+.2f}"
+            ] += 1
     return same / len(actions), dict(kinds), world.stats(), ref.stats()
 
 
@@ -54,9 +56,11 @@ def convergence(n: int) -> dict:
     for speed in (8.0, 13.2):
         cfg = ConveyorConfig(belt_speed=speed)
         for name in [*sequences, "random"]:
-            acts = ([int(a) for a in np.random.default_rng(1).integers(0, 3, n)]
-                    if name == "random" else
-                    [sequences[name][i % len(sequences[name])] for i in range(n)])
+            acts = (
+                [int(a) for a in np.random.default_rng(1).integers(0, 3, n)]
+                if name == "random"
+                else [sequences[name][i % len(sequences[name])] for i in range(n)]
+            )
             ref = ReferenceConveyor(cfg)
             row = {"reference": round(sum(ref.step(a).reward for a in acts), 2)}
             for hz in (240, 480, 960):
@@ -73,12 +77,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--decisions", type=int, default=2500)
     ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--convergence", type=int, default=0, metavar="N",
-                    help="rewards at 240/480/960 Hz of fixed sequences of N decisions")
+    ap.add_argument(
+        "--convergence",
+        type=int,
+        default=0,
+        metavar="N",
+        help="rewards at 240/480/960 Hz of fixed sequences of N decisions",
+    )
     args = ap.parse_args()
     if args.convergence:
-        print(json.dumps({"decisions": args.convergence,
-                          "runs": convergence(args.convergence)}, indent=1))
+        print(
+            json.dumps(
+                {"decisions": args.convergence, "runs": convergence(args.convergence)}, indent=1
+            )
+        )
         return
     from bullet_sim.conveyor_world import BulletConveyor
 
@@ -90,17 +102,31 @@ def main() -> None:
             for rot in range(len(cycle)):
                 c = cycle[rot:] + cycle[:rot]
                 acts = [c[i % len(c)] for i in range(n)]
-                runs[f"{case} cyclic {'-'.join(NAMES[a] for a in c)}"] = compare(
-                    world, acts, shift)
+                runs[f"{case} cyclic {'-'.join(NAMES[a] for a in c)}"] = compare(world, acts, shift)
         for seed in range(1, args.seeds + 1):
             acts = np.random.default_rng(seed).integers(0, 3, n)
             runs[f"{case} random seed {seed}"] = compare(world, acts, shift)
-    out = {name: {"agreement": round(rate, 4), "disagreements": kinds,
-                  "bullet_stats": ws, "reference_stats": rs}
-           for name, (rate, kinds, ws, rs) in runs.items()}
+    out = {
+        name: {
+            "agreement": round(rate, 4),
+            "disagreements": kinds,
+            "bullet_stats": ws,
+            "reference_stats": rs,
+        }
+        for name, (rate, kinds, ws, rs) in runs.items()
+    }
     rates = [v["agreement"] for v in out.values()]
-    print(json.dumps({"decisions": n, "min_agreement": min(rates),
-                      "mean_agreement": round(float(np.mean(rates)), 4), "runs": out}, indent=1))
+    print(
+        json.dumps(
+            {
+                "decisions": n,
+                "min_agreement": min(rates),
+                "mean_agreement": round(float(np.mean(rates)), 4),
+                "runs": out,
+            },
+            indent=1,
+        )
+    )
     world.close()
 
 

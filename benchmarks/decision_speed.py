@@ -51,15 +51,19 @@ def bench_mf(n_states: int = 300, calls: int = 20000, repeats: int = 5) -> float
 
 def synthetic_mb(n_states: int, seed: int = 0) -> FlexibleExpert:
     """A learned model of ``n_states`` states, 3 actions, 1-3 successors per state-action."""
-    prm = build_params(FlexibleParams, {"focus": False, "budget_s": 1e9, "max_sweeps": 10_000,
-                                        "warm_start": False}, "mb")
+    prm = build_params(
+        FlexibleParams,
+        {"focus": False, "budget_s": 1e9, "max_sweeps": 10_000, "warm_start": False},
+        "mb",
+    )
     mb = FlexibleExpert(3, prm, np.random.default_rng(seed), TimeModel())
     rng = np.random.default_rng(seed)
     for s in range(n_states):
         for a in range(3):
             for _ in range(int(rng.integers(1, 4))):
-                mb.learn(s, a, float(rng.choice([0.0, -0.03, 0.97])),
-                         int(rng.integers(0, n_states)))
+                mb.learn(
+                    s, a, float(rng.choice([0.0, -0.03, 0.97])), int(rng.integers(0, n_states))
+                )
     return mb
 
 
@@ -73,14 +77,16 @@ def bench_mb(sizes: list[int], repeats: int = 5) -> list[dict[str, float]]:
             plan = mb.plan(0)
             times.append((time.perf_counter_ns() - t0) / 1e6)
         ms = statistics.median(times)
-        out.append({
-            "states": n,
-            "edges": int(mb.edge_sa.n),
-            "sweeps": int(plan["sweeps"]),
-            "measured_ms": round(ms, 4),
-            "modelled_ms": round(plan["modelled_s"] * 1e3, 4),
-            "modelled_over_measured": round(plan["modelled_s"] * 1e3 / ms, 3),
-        })
+        out.append(
+            {
+                "states": n,
+                "edges": int(mb.edge_sa.n),
+                "sweeps": int(plan["sweeps"]),
+                "measured_ms": round(ms, 4),
+                "modelled_ms": round(plan["modelled_s"] * 1e3, 4),
+                "modelled_over_measured": round(plan["modelled_s"] * 1e3 / ms, 3),
+            }
+        )
     return out
 
 
@@ -90,9 +96,21 @@ def bench_run(repeats: int) -> float:
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            subprocess.run([*exe, "run", "--controller", "mf", "--decisions", "2500",
-                            "--out", str(Path(tmp) / "r"), "--no-progress"],
-                           check=True, capture_output=True)
+            subprocess.run(
+                [
+                    *exe,
+                    "run",
+                    "--controller",
+                    "mf",
+                    "--decisions",
+                    "2500",
+                    "--out",
+                    str(Path(tmp) / "r"),
+                    "--no-progress",
+                ],
+                check=True,
+                capture_output=True,
+            )
             times.append(time.perf_counter() - t0)
     return statistics.median(times)
 
@@ -103,8 +121,12 @@ def main() -> None:
     ap.add_argument("--sizes", default="10,100,1000,10000", help="MB model sizes (states)")
     args = ap.parse_args()
     result = {
-        "machine": {"cpu_count": os.cpu_count(), "python": platform.python_version(),
-                    "platform": platform.platform(), "affinity": len(os.sched_getaffinity(0))},
+        "machine": {
+            "cpu_count": os.cpu_count(),
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "affinity": len(os.sched_getaffinity(0)),
+        },
         "mf_decide_learn_us": round(bench_mf(repeats=args.repeats), 3),
         "mb_plan": bench_mb([int(s) for s in args.sizes.split(",")], repeats=args.repeats),
         "run_2500_s": round(bench_run(args.repeats), 3),

@@ -25,16 +25,29 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
     args = ap.parse_args()
-    proto = Protocol(seeds=args.seeds, decisions=args.decisions,
-                     shift_decision=args.decisions // 2, phases=("paper",))
-    out: dict = {"protocol": {"phases": ["paper"], "seeds": args.seeds,
-                              "decisions": args.decisions, "runs": 6 * args.seeds},
-                 "executor": args.executor, "cpus": os.cpu_count(), "wall_s": {}}
+    proto = Protocol(
+        seeds=args.seeds,
+        decisions=args.decisions,
+        shift_decision=args.decisions // 2,
+        phases=("paper",),
+    )
+    out: dict = {
+        "protocol": {
+            "phases": ["paper"],
+            "seeds": args.seeds,
+            "decisions": args.decisions,
+            "runs": 6 * args.seeds,
+        },
+        "executor": args.executor,
+        "cpus": os.cpu_count(),
+        "wall_s": {},
+    }
     with tempfile.TemporaryDirectory() as tmp:
         for jobs in args.jobs:
             t0 = time.perf_counter()
-            result = run_protocol(proto, Path(tmp) / f"jobs{jobs}", n_jobs=jobs,
-                                  executor=args.executor)
+            result = run_protocol(
+                proto, Path(tmp) / f"jobs{jobs}", n_jobs=jobs, executor=args.executor
+            )
             out["wall_s"][str(jobs)] = round(time.perf_counter() - t0, 3)
             assert result.computed == 6 * args.seeds and not result.failures
     w = out["wall_s"]

@@ -58,11 +58,16 @@ def ros_run(env: dict, controller: str, decisions: int, record: Path | None) -> 
     sim_cmd = [PY, "-m", "habitbench.cli", "ros", "sim", "--decisions", str(decisions)]
     if record is not None:
         sim_cmd += ["--record", str(record)]
-    sim = subprocess.Popen(sim_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
-    decide = subprocess.Popen([PY, "-m", "habitbench.cli", "ros", "decide", "--controller",
-                               controller], env=env, stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True)
+    sim = subprocess.Popen(
+        sim_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    decide = subprocess.Popen(
+        [PY, "-m", "habitbench.cli", "ros", "decide", "--controller", controller],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     out, err = sim.communicate(timeout=600)
     _, derr = decide.communicate(timeout=60)
     if sim.returncode or decide.returncode:
@@ -93,17 +98,25 @@ def main() -> None:
     uri = f"http://127.0.0.1:{port}"
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
-        env = {**os.environ, "ROS_MASTER_URI": uri, "ROS_IP": "127.0.0.1",
-               "ROS_HOME": str(tmp), "ROS_LOG_DIR": str(tmp)}
-        master = subprocess.Popen(["rosmaster", "--core", "-p", str(port)], env=env,
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        env = {
+            **os.environ,
+            "ROS_MASTER_URI": uri,
+            "ROS_IP": "127.0.0.1",
+            "ROS_HOME": str(tmp),
+            "ROS_LOG_DIR": str(tmp),
+        }
+        master = subprocess.Popen(
+            ["rosmaster", "--core", "-p", str(port)],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         try:
             wait_master(uri)
             results = {}
             for controller in args.controllers.split(","):
                 live = ros_run(env, controller, args.decisions, None)
-                recorded = ros_run(env, controller, args.decisions,
-                                   tmp / f"{controller}.bag")
+                recorded = ros_run(env, controller, args.decisions, tmp / f"{controller}.bag")
                 wall, ref = headless(controller, args.decisions, tmp)
                 results[controller] = {
                     "decisions": live["decisions"],
@@ -113,23 +126,32 @@ def main() -> None:
                     "decisions_per_s_with_record": round(recorded["decisions_per_s"], 1),
                     "headless_decisions_per_s": round(args.decisions / wall, 1),
                     "headless_note": "Run.execute in-process (bag included), start-up excluded",
-                    "ros_over_headless": round(live["decisions_per_s"] * wall
-                                               / args.decisions, 3),
-                    "same_cumulative_reward_as_headless":
-                        live["cumulative_reward"] == ref["cumulative_reward"],
+                    "ros_over_headless": round(live["decisions_per_s"] * wall / args.decisions, 3),
+                    "same_cumulative_reward_as_headless": live["cumulative_reward"]
+                    == ref["cumulative_reward"],
                 }
         finally:
             master.terminate()
             master.wait(10)
-    print(json.dumps({
-        "benchmark": "ros_bridge", "mode": "lockstep", "backend": "reference",
-        "transport": "TCPROS over loopback (127.0.0.1)",
-        "machine": {"cpu": platform.processor() or platform.machine(),
-                    "cores": os.cpu_count(), "python": platform.python_version(),
-                    "load_average_1min": round(os.getloadavg()[0], 2)},
-        "target_decisions_per_s": 500,
-        "results": results,
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "benchmark": "ros_bridge",
+                "mode": "lockstep",
+                "backend": "reference",
+                "transport": "TCPROS over loopback (127.0.0.1)",
+                "machine": {
+                    "cpu": platform.processor() or platform.machine(),
+                    "cores": os.cpu_count(),
+                    "python": platform.python_version(),
+                    "load_average_1min": round(os.getloadavg()[0], 2),
+                },
+                "target_decisions_per_s": 500,
+                "results": results,
+            },
+            indent=2,
+        )
+    )
 
 
 if __name__ == "__main__":

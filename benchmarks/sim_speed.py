@@ -74,9 +74,11 @@ def main() -> None:
             w = BulletConveyor(ConveyorConfig(), seed=0, fidelity=fid)
             steps0 = w.client.steps
             t_s, _, rew = drive(copy.deepcopy(layer), w, args.decisions)
-            fixes[name] = {"rtf_task": round(w.sim_time_ns / 1e9 / t_s, 1),
-                           "physics_steps": w.client.steps - steps0,
-                           "reward_per_decision": round(rew / args.decisions, 4)}
+            fixes[name] = {
+                "rtf_task": round(w.sim_time_ns / 1e9 / t_s, 1),
+                "physics_steps": w.client.steps - steps0,
+                "reward_per_decision": round(rew / args.decisions, 4),
+            }
             w.close()
         base = fixes["before (legacy)"]["rtf_task"]
         for v in fixes.values():
@@ -116,34 +118,41 @@ def main() -> None:
     frame_ms = (time.process_time() - t0) / args.frames * 1e3
 
     task_rtf = sim_s / task_s
-    print(json.dumps({
-        "machine": f"{platform.processor() or platform.machine()}, {platform.python_version()}",
-        "physics_hz": world.physics_hz,
-        "image_px": [world.camera.width, world.camera.height],
-        "train_decisions_reference": args.train,
-        "train_reward_per_decision": round(train_reward / args.train, 4),
-        "decisions": args.decisions,
-        "reward_per_decision": round(reward / args.decisions, 4),
-        "sim_s": round(sim_s, 3),
-        "task_cpu_s": round(task_s, 3),
-        "loop_cpu_s": round(loop_s, 3),
-        "rtf_task": round(task_rtf, 1),
-        "rtf_loop": round(sim_s / loop_s, 1),
-        "physics_steps": steps,
-        "physics_steps_per_sim_s": round(steps / sim_s, 1),
-        "camera_frames": looks,
-        "pushes": stats["pushes"],
-        "bare_step_us": round(step_s * 1e6, 2),
-        "rtf_bare_stepping": round(bare_rtf, 1),
-        "task_overhead_vs_bare": round(bare_rtf / task_rtf, 3),
-        "camera_ms_per_frame": round(frame_ms, 3),
-        "camera_ms_per_frame_in_task": round(camera_s[0] / max(looks, 1) * 1e3, 3),
-        "camera_share_of_task": round(camera_s[0] / task_s, 3),
-        "load_average_1min": round(os.getloadavg()[0], 2),
-        "cpus": os.cpu_count(),
-        "task_cpu_per_physics_step_us": round(task_s / max(steps, 1) * 1e6, 2),
-        "fixes": fixes,
-    }, indent=2))
+    print(
+        json.dumps(
+            {
+                "machine": (
+                    f"{platform.processor() or platform.machine()}, {platform.python_version()}"
+                ),
+                "physics_hz": world.physics_hz,
+                "image_px": [world.camera.width, world.camera.height],
+                "train_decisions_reference": args.train,
+                "train_reward_per_decision": round(train_reward / args.train, 4),
+                "decisions": args.decisions,
+                "reward_per_decision": round(reward / args.decisions, 4),
+                "sim_s": round(sim_s, 3),
+                "task_cpu_s": round(task_s, 3),
+                "loop_cpu_s": round(loop_s, 3),
+                "rtf_task": round(task_rtf, 1),
+                "rtf_loop": round(sim_s / loop_s, 1),
+                "physics_steps": steps,
+                "physics_steps_per_sim_s": round(steps / sim_s, 1),
+                "camera_frames": looks,
+                "pushes": stats["pushes"],
+                "bare_step_us": round(step_s * 1e6, 2),
+                "rtf_bare_stepping": round(bare_rtf, 1),
+                "task_overhead_vs_bare": round(bare_rtf / task_rtf, 3),
+                "camera_ms_per_frame": round(frame_ms, 3),
+                "camera_ms_per_frame_in_task": round(camera_s[0] / max(looks, 1) * 1e3, 3),
+                "camera_share_of_task": round(camera_s[0] / task_s, 3),
+                "load_average_1min": round(os.getloadavg()[0], 2),
+                "cpus": os.cpu_count(),
+                "task_cpu_per_physics_step_us": round(task_s / max(steps, 1) * 1e6, 2),
+                "fixes": fixes,
+            },
+            indent=2,
+        )
+    )
     world.close()
 
 

@@ -50,8 +50,9 @@ def step_gain(rate: float, dt_s: float) -> float:
     return 1.0 - math.exp(-rate * dt_s)
 
 
-def trapezoid(distance: float, v_max: float, accel: float, decel: float,
-              t: float) -> tuple[float, float]:
+def trapezoid(
+    distance: float, v_max: float, accel: float, decel: float, t: float
+) -> tuple[float, float]:
     """Position and velocity at ``t`` s of a rest-to-rest move over ``distance`` >= 0 at speed
     ``v_max``, accelerating at ``accel`` and braking at ``decel`` (a triangle when too short
     to reach ``v_max``)."""
@@ -76,8 +77,14 @@ def trapezoid(distance: float, v_max: float, accel: float, decel: float,
 class PusherArm:
     """Joint control and sensing of the arm; it never decides when to push."""
 
-    def __init__(self, client: PhysicsClient, urdf_file: str, push_x: float, *,
-                 enforce_velocity_limit: bool = True) -> None:
+    def __init__(
+        self,
+        client: PhysicsClient,
+        urdf_file: str,
+        push_x: float,
+        *,
+        enforce_velocity_limit: bool = True,
+    ) -> None:
         self.client = client
         b = client.bullet
         self.body = client.load_urdf(urdf_file, fixed=True)
@@ -114,9 +121,15 @@ class PusherArm:
         for j, q_seed in zip(self.joints, IK_SEED, strict=True):
             b.resetJointState(self.body, j, q_seed)
         target = (push_x, 0.0, scene.FLANGE_Z)
-        q = b.calculateInverseKinematics(self.body, self.flange_link, target, TOOL_DOWN,
-                                         restPoses=list(IK_SEED), maxNumIterations=1000,
-                                         residualThreshold=1e-10)
+        q = b.calculateInverseKinematics(
+            self.body,
+            self.flange_link,
+            target,
+            TOOL_DOWN,
+            restPoses=list(IK_SEED),
+            maxNumIterations=1000,
+            residualThreshold=1e-10,
+        )
         q = np.array([(v + math.pi) % (2 * math.pi) - math.pi for v in q[:6]])
         err = np.abs(forward_kinematics(q)[:3, 3] - np.array(target)).max()
         if err > 1e-4:
@@ -152,15 +165,25 @@ class PusherArm:
             return
         self._hold_dt = dt_s
         self.client.bullet.setJointMotorControlArray(
-            self.body, self.joints[1:], pybullet.POSITION_CONTROL,
+            self.body,
+            self.joints[1:],
+            pybullet.POSITION_CONTROL,
             targetPositions=[float(v) for v in self.centre_pose[1:]],
-            forces=list(EFFORT_LIMITS[1:]), positionGains=[step_gain(HOLD_RATE, dt_s)] * 5)
+            forces=list(EFFORT_LIMITS[1:]),
+            positionGains=[step_gain(HOLD_RATE, dt_s)] * 5,
+        )
 
     def _command_pan(self, target: float, max_velocity: float) -> None:
         self._pan_target = target
-        self.client.motor(self.body, self.joints[0], pybullet.POSITION_CONTROL,
-                          targetPosition=target, force=EFFORT_LIMITS[0],
-                          maxVelocity=max_velocity, positionGain=PAN_GAIN)
+        self.client.motor(
+            self.body,
+            self.joints[0],
+            pybullet.POSITION_CONTROL,
+            targetPosition=target,
+            force=EFFORT_LIMITS[0],
+            maxVelocity=max_velocity,
+            positionGain=PAN_GAIN,
+        )
 
     def start_sweep(self, omega: float, rest_offset: float, t_ns: int | None = None) -> None:
         """Sweep to the other side at up to ``omega`` rad/s; rest there ``rest_offset`` out.
@@ -207,10 +230,17 @@ class PusherArm:
         # PyBullet's position motor asks for the velocity v_target + kp (q_target - q) / dt
         # by the step's end: with kp = step_gain(TRACK_GAIN, dt) the error decays as
         # exp(-TRACK_GAIN t) whatever the step's length
-        self.client.motor(self.body, self.joints[0], pybullet.POSITION_CONTROL,
-                          targetPosition=q0 + sign * q_a, targetVelocity=sign * v_b,
-                          force=EFFORT_LIMITS[0], maxVelocity=VELOCITY_LIMIT,
-                          positionGain=step_gain(gain, dt), velocityGain=1.0)
+        self.client.motor(
+            self.body,
+            self.joints[0],
+            pybullet.POSITION_CONTROL,
+            targetPosition=q0 + sign * q_a,
+            targetVelocity=sign * v_b,
+            force=EFFORT_LIMITS[0],
+            maxVelocity=VELOCITY_LIMIT,
+            positionGain=step_gain(gain, dt),
+            velocityGain=1.0,
+        )
 
     def set_joint_state(self, q: tuple[float, ...], qd: tuple[float, ...]) -> None:
         """Set every joint's position and velocity (motor commands unchanged)."""
@@ -230,8 +260,7 @@ class PusherArm:
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
         states = self.client.joint_states(self.body, self.joints)
-        return (JOINT_NAMES, [s[0] for s in states], [s[1] for s in states],
-                [s[3] for s in states])
+        return (JOINT_NAMES, [s[0] for s in states], [s[1] for s in states], [s[3] for s in states])
 
     def settled(self, tol_rad: float = 1e-3, tol_rad_s: float = 1e-2) -> bool:
         """At rest in the rest pose: every joint within ``tol_rad`` of it (the pan of its

@@ -38,19 +38,27 @@ class Detection:
 class ZoneCamera:
     """Renders the camera zone on demand (only when an action looks)."""
 
-    def __init__(self, client: PhysicsClient, centre_x: float, half_span_m: float,
-                 width_px: int = 64, height_px: int = 32) -> None:
+    def __init__(
+        self,
+        client: PhysicsClient,
+        centre_x: float,
+        half_span_m: float,
+        width_px: int = 64,
+        height_px: int = 32,
+    ) -> None:
         self.client = client
         self.width, self.height = width_px, height_px
         self.centre_x = centre_x
         b = client.bullet
         eye_z = scene.BELT_TOP_Z + scene.CAMERA_HEIGHT
-        self.view = b.computeViewMatrix((centre_x, 0.0, eye_z), (centre_x, 0.0, scene.BELT_TOP_Z),
-                                        (0.0, 1.0, 0.0))
+        self.view = b.computeViewMatrix(
+            (centre_x, 0.0, eye_z), (centre_x, 0.0, scene.BELT_TOP_Z), (0.0, 1.0, 0.0)
+        )
         tan_h = half_span_m / scene.CAMERA_HEIGHT
         tan_v = tan_h * height_px / width_px
         self.projection = b.computeProjectionMatrixFOV(
-            math.degrees(2 * math.atan(tan_v)), width_px / height_px, 0.05, 2.0)
+            math.degrees(2 * math.atan(tan_v)), width_px / height_px, 0.05, 2.0
+        )
         self.fx = (width_px / 2) / tan_h
         self.fy = (height_px / 2) / tan_v
         self.top_depth = scene.CAMERA_HEIGHT - scene.CUBE_SIZE  # camera to the cubes' top face
@@ -69,8 +77,11 @@ class ZoneCamera:
         self._background, _ = self.capture()
         b = self.client.bullet
         for body, link in parts:
-            rgba = b.getVisualShapeData(body)[0][7] if link < 0 else next(
-                v[7] for v in b.getVisualShapeData(body) if v[1] == link)
+            rgba = (
+                b.getVisualShapeData(body)[0][7]
+                if link < 0
+                else next(v[7] for v in b.getVisualShapeData(body) if v[1] == link)
+            )
             self._hidden.append((body, link, tuple(rgba)))
             b.changeVisualShape(body, link, rgbaColor=(*rgba[:3], 0.0))
 
@@ -111,12 +122,18 @@ class ZoneCamera:
     def capture(self) -> tuple[np.ndarray, np.ndarray]:
         """(RGB uint8 (H, W, 3), segmentation mask (H, W) of body ids)."""
         b = self.client.bullet
-        _, _, rgba, _, seg = b.getCameraImage(self.width, self.height, self.view,
-                                              self.projection, shadow=0,
-                                              renderer=b.ER_TINY_RENDERER)
+        _, _, rgba, _, seg = b.getCameraImage(
+            self.width,
+            self.height,
+            self.view,
+            self.projection,
+            shadow=0,
+            renderer=b.ER_TINY_RENDERER,
+        )
         self.frames += 1
-        rgb = np.ascontiguousarray(np.reshape(rgba, (self.height, self.width, 4))[:, :, :3],
-                                   dtype=np.uint8)
+        rgb = np.ascontiguousarray(
+            np.reshape(rgba, (self.height, self.width, 4))[:, :, :3], dtype=np.uint8
+        )
         seg = np.reshape(seg, (self.height, self.width))
         if self._background is not None:
             empty = seg < 0
@@ -127,8 +144,13 @@ class ZoneCamera:
         """World x on the cubes' top plane of a column boundary (0 = left image border)."""
         return self.centre_x + (column_edge - self.width / 2) / self.fx * self.top_depth
 
-    def detect_rgb(self, rgb: np.ndarray, rng: np.random.Generator | None = None,
-                   edge_noise_px: float = 0.0, miss_probability: float = 0.0) -> list[float]:
+    def detect_rgb(
+        self,
+        rgb: np.ndarray,
+        rng: np.random.Generator | None = None,
+        edge_noise_px: float = 0.0,
+        miss_probability: float = 0.0,
+    ) -> list[float]:
         """World x of the centre of every cube fully inside the RGB image, left to right."""
         r = rgb[:, :, 0].astype(np.int16)
         cube = (r - np.maximum(rgb[:, :, 1], rgb[:, :, 2]).astype(np.int16)) > RED_MARGIN
@@ -146,8 +168,14 @@ class ZoneCamera:
                 start = None
         return out
 
-    def detect(self, seg: np.ndarray, bodies: Iterable[int], rng: np.random.Generator | None = None,
-               edge_noise_px: float = 0.0, miss_probability: float = 0.0) -> list[Detection]:
+    def detect(
+        self,
+        seg: np.ndarray,
+        bodies: Iterable[int],
+        rng: np.random.Generator | None = None,
+        edge_noise_px: float = 0.0,
+        miss_probability: float = 0.0,
+    ) -> list[Detection]:
         """Cubes (among ``bodies``) fully inside the image, with their centre's world x, from
         the segmentation mask (ground truth: the test oracle of :meth:`detect_rgb`)."""
         out = []
@@ -160,8 +188,14 @@ class ZoneCamera:
                 out.append(Detection(body, x))
         return out
 
-    def _centre(self, lo: int, hi: int, rng: np.random.Generator | None, edge_noise_px: float,
-                miss_probability: float) -> float | None:
+    def _centre(
+        self,
+        lo: int,
+        hi: int,
+        rng: np.random.Generator | None,
+        edge_noise_px: float,
+        miss_probability: float,
+    ) -> float | None:
         """A cube's centre from its silhouette's first and last columns (None if it is cut by
         the image border, or missed)."""
         half = scene.CUBE_SIZE / 2

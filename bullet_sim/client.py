@@ -62,19 +62,23 @@ class PhysicsClient:
     """One PyBullet client with the project's deterministic settings: headless (DIRECT) by
     default, or PyBullet's own window (``gui``, for people: the physics is the same)."""
 
-    def __init__(self, time_step_s: float, solver_iterations: int = 10,
-                 gui: bool = False) -> None:
+    def __init__(self, time_step_s: float, solver_iterations: int = 10, gui: bool = False) -> None:
         if gui and not os.environ.get("DISPLAY"):
-            raise WorldError("the PyBullet window needs a display (DISPLAY is not set); "
-                             "run under xvfb-run, or use render_mode='rgb_array'")
+            raise WorldError(
+                "the PyBullet window needs a display (DISPLAY is not set); "
+                "run under xvfb-run, or use render_mode='rgb_array'"
+            )
         with _quiet_stdout():
             self.bullet = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
         if gui:  # the scene only: no side panels over it
             self.bullet.configureDebugVisualizer(pybullet.COV_ENABLE_GUI, 0)
         self.time_step_s = time_step_s
         self.bullet.setPhysicsEngineParameter(
-            fixedTimeStep=time_step_s, numSubSteps=0, numSolverIterations=solver_iterations,
-            deterministicOverlappingPairs=1)
+            fixedTimeStep=time_step_s,
+            numSubSteps=0,
+            numSolverIterations=solver_iterations,
+            deterministicOverlappingPairs=1,
+        )
         self.bullet.setGravity(0.0, 0.0, GRAVITY)
         self.steps = 0  # stepSimulation calls, for benchmarks
         # hot-path calls bound to this client once (BulletClient re-binds on every access)
@@ -93,17 +97,28 @@ class PhysicsClient:
         self.link_state = partial(pybullet.getLinkState, physicsClientId=cid)
         self.change_dynamics = partial(pybullet.changeDynamics, physicsClientId=cid)
 
-    def load_urdf(self, path: str | Path, position: Sequence[float] = (0.0, 0.0, 0.0),
-                  orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0), *, fixed: bool = False,
-                  maximal: bool = False) -> int:
+    def load_urdf(
+        self,
+        path: str | Path,
+        position: Sequence[float] = (0.0, 0.0, 0.0),
+        orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+        *,
+        fixed: bool = False,
+        maximal: bool = False,
+    ) -> int:
         """Load a URDF (checked first) and return its body id."""
         path = check_urdf_file(path)
         flags = pybullet.URDF_USE_INERTIA_FROM_FILE
         try:
             with _quiet_stdout():
-                return self.bullet.loadURDF(str(path), list(position), list(orientation),
-                                            useFixedBase=fixed, useMaximalCoordinates=maximal,
-                                            flags=flags)
+                return self.bullet.loadURDF(
+                    str(path),
+                    list(position),
+                    list(orientation),
+                    useFixedBase=fixed,
+                    useMaximalCoordinates=maximal,
+                    flags=flags,
+                )
         except pybullet.error as exc:
             raise UrdfError(f"PyBullet cannot load URDF file {path}: {exc}") from None
 

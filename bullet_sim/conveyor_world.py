@@ -107,8 +107,7 @@ _FreeCube = FreeCube
 JOINT_STATE_HZ = 125.0
 
 #: a joint-state sample: (stamp ns, names, position, velocity, effort)
-JointSample = tuple[int, tuple[str, ...], tuple[float, ...], tuple[float, ...],
-                    tuple[float, ...]]
+JointSample = tuple[int, tuple[str, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]]
 
 
 @dataclass(frozen=True)
@@ -184,20 +183,30 @@ class BulletConveyor(Task):
     actions = ACTIONS
     modalities = MODALITIES
 
-    def __init__(self, cfg: ConveyorConfig | None = None, seed: int = 0, *,
-                 physics_hz: int = PHYSICS_HZ, contact_hz: int = CONTACT_HZ,
-                 image_size: tuple[int, int] = (128, 24),
-                 edge_noise_px: float = 0.0, miss_probability: float = 0.0,
-                 replay_approach: bool = True, paint_belt: bool = True,
-                 urdf_dir: str | None = None, fidelity: Fidelity | None = None,
-                 gui: bool = False) -> None:
+    def __init__(
+        self,
+        cfg: ConveyorConfig | None = None,
+        seed: int = 0,
+        *,
+        physics_hz: int = PHYSICS_HZ,
+        contact_hz: int = CONTACT_HZ,
+        image_size: tuple[int, int] = (128, 24),
+        edge_noise_px: float = 0.0,
+        miss_probability: float = 0.0,
+        replay_approach: bool = True,
+        paint_belt: bool = True,
+        urdf_dir: str | None = None,
+        fidelity: Fidelity | None = None,
+        gui: bool = False,
+    ) -> None:
         cfg = cfg or ConveyorConfig()
         self.gui = gui
         self.fidelity = fidelity = fidelity or Fidelity()
         if not fidelity.joint_state_hz >= 0:
             raise WorldError(f"joint_state_hz must be >= 0, got {fidelity.joint_state_hz}")
-        self._js_period_ns = (round(NS_PER_S / fidelity.joint_state_hz)
-                              if fidelity.joint_state_hz > 0 else 0)
+        self._js_period_ns = (
+            round(NS_PER_S / fidelity.joint_state_hz) if fidelity.joint_state_hz > 0 else 0
+        )
         cfg.validate()  # refuse BS <= 0, IBD <= 0, a camera zone downstream of the arm zone
         if not physics_hz > 0:
             raise WorldError(f"physics_hz must be > 0, got {physics_hz}")
@@ -243,16 +252,18 @@ class BulletConveyor(Task):
         arm_centre = (cfg.arm_zone[0] + cfg.arm_zone[1]) / 2
         # with the contact landing the paddle crosses C_a's centre and its face meets the cubes
         # at the PushArm's midpoint; before it, it crossed PUSH_LEAD_M upstream of it
-        push_x = self._x(arm_centre) - (0.0 if self.fidelity.contact_landing
-                                        else scene.PUSH_LEAD_M)
+        push_x = self._x(arm_centre) - (0.0 if self.fidelity.contact_landing else scene.PUSH_LEAD_M)
         arm_file = str(urdf_path(ARM, self._urdf_dir))
-        self.arm = PusherArm(c, arm_file, push_x,
-                             enforce_velocity_limit=self.fidelity.velocity_limit)
+        self.arm = PusherArm(
+            c, arm_file, push_x, enforce_velocity_limit=self.fidelity.velocity_limit
+        )
         cam_centre = (cfg.camera_zone[0] + cfg.camera_zone[1]) / 2
-        self.camera = ZoneCamera(c, self._x(cam_centre), cfg.space_length_m * 0.9,
-                                 *self._image_size)
-        self.cubes = CubeLedger(c, str(urdf_path(CUBE, self._urdf_dir)),
-                                self.fidelity.one_push_rule)
+        self.camera = ZoneCamera(
+            c, self._x(cam_centre), cfg.space_length_m * 0.9, *self._image_size
+        )
+        self.cubes = CubeLedger(
+            c, str(urdf_path(CUBE, self._urdf_dir)), self.fidelity.one_push_rule
+        )
         n = math.ceil(cfg.belt_length / cfg.inter_block_distance) + 6
         for _ in range(n):
             self.cubes.new_body()
@@ -263,16 +274,18 @@ class BulletConveyor(Task):
         # anything of the arm, and it must never touch the conveyor, which it clears by 3 mm.
         for link in range(-1, b.getNumJoints(self.arm.body)):
             b.setCollisionFilterGroupMask(self.arm.body, link, 0, 0)
-        b.setCollisionFilterGroupMask(self.arm.body, self.arm.pusher_link, GROUP_PUSHER,
-                                      GROUP_CUBES)
+        b.setCollisionFilterGroupMask(
+            self.arm.body, self.arm.pusher_link, GROUP_PUSHER, GROUP_CUBES
+        )
         b.setCollisionFilterGroupMask(self.belt_body, -1, 0, 0)
         b.setCollisionFilterGroupMask(self.belt_body, BELT_LINK, GROUP_BELT, GROUP_CUBES)
         for link in range(-1, b.getNumJoints(self.stand_body)):
             b.setCollisionFilterGroupMask(self.stand_body, link, GROUP_STAND, GROUP_CUBES)
         b.setCollisionFilterGroupMask(self.table_body, -1, GROUP_STAND, GROUP_CUBES)
         self.cubes.table = self.table_body
-        self.arm.place_at_rest(1, rest_offset(sweep_speed(cfg.belt_speed),
-                                              self.fidelity.planned_sweep))
+        self.arm.place_at_rest(
+            1, rest_offset(sweep_speed(cfg.belt_speed), self.fidelity.planned_sweep)
+        )
         if self._paint_belt:
             # the arm and the stand never enter the camera's view (the paddle works 3.5
             # spaces downstream), the table lies under the belt: not rasterizing them saves a
@@ -281,9 +294,13 @@ class BulletConveyor(Task):
             self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
             self.camera.cull_if_unseen(self.arm.body)
             self.camera.cull_if_unseen(self.stand_body)
-        self._planner = SweepPlanner(arm_file, self.arm.push_radius, self.dt_ns,
-                                     self.fidelity.velocity_limit,
-                                     self.fidelity.planned_sweep)
+        self._planner = SweepPlanner(
+            arm_file,
+            self.arm.push_radius,
+            self.dt_ns,
+            self.fidelity.velocity_limit,
+            self.fidelity.planned_sweep,
+        )
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
 
     # -- Task interface -------------------------------------------------------------
@@ -370,14 +387,18 @@ class BulletConveyor(Task):
                 arrival = sense + round((approach.arrival_x - x_mid) / belt_v * NS_PER_S)
                 sweep_start = max(action_start, arrival - approach.arrival_ns)
             else:
-                crossing = sense + crossing_delay_ns(False) + lead_correction_ns(
-                    plan.omega, self.arm.push_radius, belt_v)
+                crossing = (
+                    sense
+                    + crossing_delay_ns(False)
+                    + lead_correction_ns(plan.omega, self.arm.push_radius, belt_v)
+                )
                 sweep_start = max(action_start, crossing - approach.lead_ns)
             self._advance(sweep_start, exact=True)
             replay = self.replay_approach and not self._active() and self._at_rest(plan)
             self._sweep = (sweep_start, approach) if replay else None  # a free sweep so far
-            self.arm.start_sweep(plan.omega, plan.rest_offset,
-                                 sweep_start if self.fidelity.planned_sweep else None)
+            self.arm.start_sweep(
+                plan.omega, plan.rest_offset, sweep_start if self.fidelity.planned_sweep else None
+            )
             self._arm_moving = self._sweeping = True
             self._landed = not self.fidelity.contact_landing
             self._landings = 0
@@ -402,21 +423,35 @@ class BulletConveyor(Task):
         speed, variance = self.tracker.estimate
         signals["belt_speed_estimate"] = speed
         signals["belt_speed_std"] = math.sqrt(variance)
-        info.update({
-            "belt_speed": self.belt.speed,
-            "joint_state": self._arm_state(),
-            "joint_states": self._js_samples,
-            "belt_estimate": (speed, variance),
-            "signals": signals,
-        })
-        return StepResult(perceptions=(p_bs, p_bt), perceived=perceived, sense_time_ns=sense,
-                          reward=reward, start_ns=start, action_start_ns=action_start,
-                          end_ns=end, info=info)
+        info.update(
+            {
+                "belt_speed": self.belt.speed,
+                "joint_state": self._arm_state(),
+                "joint_states": self._js_samples,
+                "belt_estimate": (speed, variance),
+                "signals": signals,
+            }
+        )
+        return StepResult(
+            perceptions=(p_bs, p_bt),
+            perceived=perceived,
+            sense_time_ns=sense,
+            reward=reward,
+            start_ns=start,
+            action_start_ns=action_start,
+            end_ns=end,
+            info=info,
+        )
 
     def stats(self) -> dict[str, Any]:
         c, cubes = self.counters, self.cubes
-        return {"blocks_pushed": cubes.blocks_pushed, "blocks_missed": cubes.blocks_missed,
-                "looks": c.looks, "pushes": c.pushes, "empty_pushes": c.empty_pushes}
+        return {
+            "blocks_pushed": cubes.blocks_pushed,
+            "blocks_missed": cubes.blocks_missed,
+            "looks": c.looks,
+            "pushes": c.pushes,
+            "empty_pushes": c.empty_pushes,
+        }
 
     def set_parameter(self, name: str, value: float) -> None:
         if name != "belt_speed":
@@ -440,8 +475,12 @@ class BulletConveyor(Task):
         """Drive the belt surface's prismatic joint at belt speed (re-pinned every step)."""
         self._belt_v = self.belt.speed * self.config.space_length_m
         self.client.bullet.setJointMotorControl2(
-            self.belt_body, BELT_LINK, self.client.bullet.VELOCITY_CONTROL,
-            targetVelocity=self._belt_v, force=1000.0)
+            self.belt_body,
+            BELT_LINK,
+            self.client.bullet.VELOCITY_CONTROL,
+            targetVelocity=self._belt_v,
+            force=1000.0,
+        )
         self._pin_belt()
 
     def _pin_belt(self) -> None:
@@ -504,8 +543,7 @@ class BulletConveyor(Task):
                 # like any move once settled), or, with ``planned_sweep`` off, it is placed
                 # at its rest pose at once.
                 if not self.fidelity.planned_sweep:
-                    self.arm.place_at_rest(self.arm.side, self.arm.rest_offset,
-                                           command_hold=False)
+                    self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                     self._arm_moving = False
                 self._sweeping = False
                 cubes.dynamic_to_static()
@@ -550,10 +588,15 @@ class BulletConveyor(Task):
         tau = tuple(tau)
         while self._js_next < t_b:
             f = (self._js_next - t_a) / span
-            self._js_samples.append((
-                self._js_next, names,
-                tuple(x + f * (y - x) for x, y in zip(qa, qb, strict=True)),
-                tuple(x + f * (y - x) for x, y in zip(va, vb, strict=True)), tau))
+            self._js_samples.append(
+                (
+                    self._js_next,
+                    names,
+                    tuple(x + f * (y - x) for x, y in zip(qa, qb, strict=True)),
+                    tuple(x + f * (y - x) for x, y in zip(va, vb, strict=True)),
+                    tau,
+                )
+            )
             self._js_next += self._js_period_ns
 
     def _sample_replay(self, start_ns: int, states: tuple) -> None:
@@ -564,8 +607,9 @@ class BulletConveyor(Task):
         end = start_ns + (len(states) - 1) * dt
         while self._js_next < end:
             i = (self._js_next - start_ns) // dt
-            self._sample_between(start_ns + i * dt, start_ns + (i + 1) * dt, states[i],
-                                 states[i + 1])
+            self._sample_between(
+                start_ns + i * dt, start_ns + (i + 1) * dt, states[i], states[i + 1]
+            )
 
     def _plan_for(self, belt_speed: float) -> SweepPlan:
         """The sweep plan at ``belt_speed`` (see :class:`bullet_sim.sweep.SweepPlanner`)."""
@@ -602,8 +646,11 @@ class BulletConveyor(Task):
         cubes = self.cubes
         cubes.sync(self._t_phys)
         cubes.pin_carried(self._t_phys)  # where the lattice puts them now
-        gaps = [p[8] for body in cubes.carried.values()
-                for p in closest(arm.body, body, reach, arm.pusher_link, -1)]
+        gaps = [
+            p[8]
+            for body in cubes.carried.values()
+            for p in closest(arm.body, body, reach, arm.pusher_link, -1)
+        ]
         apart = [d for d in gaps if d > 0.0]
         if not apart or min(gaps) <= 0.0:
             return None  # nothing within a step, or a contact already found at this start
@@ -623,9 +670,10 @@ class BulletConveyor(Task):
             return
         states = self.client.joint_states(self.arm.body, self.arm.joints)
         q0, qd0, _ = approach.brake[0]
-        if (max(abs(s[0] - q) for s, q in zip(states, q0, strict=True)) <= BRAKE_MATCH_RAD
-                and max(abs(s[1] - v) for s, v in zip(states, qd0, strict=True))
-                <= 10 * BRAKE_MATCH_RAD):
+        if (
+            max(abs(s[0] - q) for s, q in zip(states, q0, strict=True)) <= BRAKE_MATCH_RAD
+            and max(abs(s[1] - v) for s, v in zip(states, qd0, strict=True)) <= 10 * BRAKE_MATCH_RAD
+        ):
             self._brake = (start, approach)
 
     def _replay_brake(self, t_target: int) -> None:
@@ -638,8 +686,9 @@ class BulletConveyor(Task):
         if self._js_period_ns:
             while self._js_next < upto:
                 i = (self._js_next - start) // dt - k0
-                self._sample_between(start + (k0 + i) * dt, start + (k0 + i + 1) * dt,
-                                     states[i], states[i + 1])
+                self._sample_between(
+                    start + (k0 + i) * dt, start + (k0 + i + 1) * dt, states[i], states[i + 1]
+                )
         if t_target >= end:
             self._t_phys = end
             self.arm.set_joint_state(*states[-1][:2])
@@ -671,8 +720,11 @@ class BulletConveyor(Task):
         if on != self._paddle_on:
             self._paddle_on = on
             self.client.bullet.setCollisionFilterGroupMask(
-                self.arm.body, self.arm.pusher_link, GROUP_PUSHER if on else 0,
-                GROUP_CUBES if on else 0)
+                self.arm.body,
+                self.arm.pusher_link,
+                GROUP_PUSHER if on else 0,
+                GROUP_CUBES if on else 0,
+            )
 
     def _edge_contact(self) -> bool:
         """A cube meets the paddle's edge or narrow side while its face crosses the cubes'

@@ -80,10 +80,12 @@ class CubeLedger:
         i = len(self.bodies)
         body = self.client.load_urdf(self.cube_file, (-1.0 - 0.1 * i, 0.0, PARK_Z), maximal=True)
         b = self.client.bullet
-        b.changeDynamics(body, -1, lateralFriction=CUBE_FRICTION, mass=0.0, linearDamping=0.0,
-                         angularDamping=0.0)  # parked: static
-        b.setCollisionFilterGroupMask(body, -1, GROUP_CUBES,
-                                      GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER)
+        b.changeDynamics(
+            body, -1, lateralFriction=CUBE_FRICTION, mass=0.0, linearDamping=0.0, angularDamping=0.0
+        )  # parked: static
+        b.setCollisionFilterGroupMask(
+            body, -1, GROUP_CUBES, GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER
+        )
         self.bodies.append(body)
         return body
 
@@ -155,8 +157,7 @@ class CubeLedger:
             self._park(body)
             self._resolve(j, pushed=False)  # into the bin
         ibd = self.inter_block_distance
-        ends = [j * ibd + self.belt_length - self.offsets.get(j, (0.0,))[0]
-                for j in self.carried]
+        ends = [j * ibd + self.belt_length - self.offsets.get(j, (0.0,))[0] for j in self.carried]
         self._sync_until = min([self._next_block * ibd, *ends])
 
     def pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
@@ -240,8 +241,12 @@ class CubeLedger:
                     else:  # it ran into the paddle's side: bumped, and not pushed this time
                         self.free[body] = FreeCube(j, bumped_in=self.push_count)
         for body, cube in self.free.items():
-            if (body not in self.touched and cube.bumped_in != self.push_count
-                    and self._open() and contact(body) == FACE):
+            if (
+                body not in self.touched
+                and cube.bumped_in != self.push_count
+                and self._open()
+                and contact(body) == FACE
+            ):
                 cube.touched_in = self.push_count
                 self.touched.add(body)
 
@@ -272,8 +277,11 @@ class CubeLedger:
     def check_free(self, t_ns: int, sweeping: bool) -> None:
         """Free cubes that left the belt without earning a reward are collected as missed;
         a bumped cube that rides the belt again is carried from where it is (at ``t_ns``)."""
-        for body in [b for b, f in self.free.items() if f.touched_in != self.push_count
-                     or not sweeping or not self._open()]:
+        for body in [
+            b
+            for b, f in self.free.items()
+            if f.touched_in != self.push_count or not sweeping or not self._open()
+        ]:
             if self._off_belt(body):
                 self._resolve(self.free.pop(body).block, pushed=False)
                 self._leave(body, not self._beyond_end(body))
@@ -326,9 +334,14 @@ class CubeLedger:
         (vx, vy, vz), w = c.get_velocity(body)
         v = self.belt.speed * self.space_length_m
         rest_z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
-        return (abs(vx - v) < RECAPTURE_SPEED_TOL and abs(vy) < RECAPTURE_SPEED_TOL
-                and abs(vz) < RECAPTURE_SPEED_TOL and max(map(abs, w)) < 0.05
-                and abs(z - rest_z) < 5e-4 and abs(y) < 1e-3)
+        return (
+            abs(vx - v) < RECAPTURE_SPEED_TOL
+            and abs(vy) < RECAPTURE_SPEED_TOL
+            and abs(vz) < RECAPTURE_SPEED_TOL
+            and max(map(abs, w)) < 0.05
+            and abs(z - rest_z) < 5e-4
+            and abs(y) < 1e-3
+        )
 
     def _recapture(self, body: int, t_ns: int) -> None:
         """Carry the cube kinematically again, from where it is (offset from its lattice
@@ -336,8 +349,10 @@ class CubeLedger:
         cube = self.free.pop(body)
         (x, _, _), orn = self.client.get_pose(body)
         lattice = self.belt.block_position(cube.block, t_ns)
-        self.offsets[cube.block] = ((x - scene.BELT_START_X) / self.space_length_m
-                                    - lattice, tuple(orn))
+        self.offsets[cube.block] = (
+            (x - scene.BELT_START_X) / self.space_length_m - lattice,
+            tuple(orn),
+        )
         self.carried[cube.block] = body
         self._sync_until = -math.inf
         self.client.change_dynamics(body, -1, mass=0.0)

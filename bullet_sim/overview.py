@@ -114,20 +114,28 @@ class OverviewCamera:
         view: where the camera looks from.
     """
 
-    def __init__(self, world: Any, width: int = DEFAULT_SIZE[0], height: int = DEFAULT_SIZE[1],
-                 view: View | None = None) -> None:
+    def __init__(
+        self,
+        world: Any,
+        width: int = DEFAULT_SIZE[0],
+        height: int = DEFAULT_SIZE[1],
+        view: View | None = None,
+    ) -> None:
         if int(width) < 16 or int(height) < 16:
-            raise ValueError(f"an overview frame needs at least 16 x 16 pixels, got "
-                             f"{width} x {height}")
+            raise ValueError(
+                f"an overview frame needs at least 16 x 16 pixels, got {width} x {height}"
+            )
         self.world = world
         self.width, self.height = int(width), int(height)
         self.view = view or View()
         b = world.client.bullet
         v = self.view
         self._view = b.computeViewMatrixFromYawPitchRoll(
-            list(v.target), v.distance_m, v.yaw_deg, v.pitch_deg, 0.0, 2)
-        self._projection = b.computeProjectionMatrixFOV(v.fov_deg, self.width / self.height,
-                                                        0.02, 5.0)
+            list(v.target), v.distance_m, v.yaw_deg, v.pitch_deg, 0.0, 2
+        )
+        self._projection = b.computeProjectionMatrixFOV(
+            v.fov_deg, self.width / self.height, 0.02, 5.0
+        )
         self.frames = 0
 
     def render(self) -> np.ndarray:
@@ -136,11 +144,18 @@ class OverviewCamera:
         world = self.world
         with _visible(world), posed(world):
             _, _, rgba, _, seg = b.getCameraImage(
-                self.width, self.height, self._view, self._projection, shadow=0,
-                lightDirection=[0.4, -0.6, 1.0], renderer=b.ER_TINY_RENDERER)
+                self.width,
+                self.height,
+                self._view,
+                self._projection,
+                shadow=0,
+                lightDirection=[0.4, -0.6, 1.0],
+                renderer=b.ER_TINY_RENDERER,
+            )
         self.frames += 1
         rgb = np.ascontiguousarray(
-            np.reshape(np.asarray(rgba, dtype=np.uint8), (self.height, self.width, 4))[:, :, :3])
+            np.reshape(np.asarray(rgba, dtype=np.uint8), (self.height, self.width, 4))[:, :, :3]
+        )
         seg = np.reshape(np.asarray(seg), (self.height, self.width))
         # the spare cubes parked off the belt are not part of the scene a person looks at
         shown = [*_bodies(world), *world.cubes.carried.values(), *world.cubes.free]

@@ -79,17 +79,28 @@ def sweep_speed(belt_speed: float) -> float:
 def rest_offset(omega: float, planned: bool = True) -> float:
     """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``."""
     allowance = PLANNED_ACCEL_ALLOWANCE if planned else REST_ACCEL_ALLOWANCE
-    return (scene.CUBE_SIZE / 2 + scene.PUSHER_THICKNESS / 2 + REST_CLEARANCE
-            + allowance * (omega / VELOCITY_LIMIT) ** 2)
+    return (
+        scene.CUBE_SIZE / 2
+        + scene.PUSHER_THICKNESS / 2
+        + REST_CLEARANCE
+        + allowance * (omega / VELOCITY_LIMIT) ** 2
+    )
 
 
 def _joint_tuple(states) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-    return (tuple(s[0] for s in states), tuple(s[1] for s in states),
-            tuple(s[3] for s in states))
+    return (tuple(s[0] for s in states), tuple(s[1] for s in states), tuple(s[3] for s in states))
 
 
-def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, side: int,
-              dt_ns: int, velocity_limit: bool = True, planned: bool = True) -> Approach:
+def calibrate(
+    arm_urdf: str,
+    push_radius: float,
+    omega: float,
+    offset: float,
+    side: int,
+    dt_ns: int,
+    velocity_limit: bool = True,
+    planned: bool = True,
+) -> Approach:
     """Integrate a sweep from rest on ``side`` in a private client holding only the arm
     (identical dynamics, nothing to disturb it); cached per process.
 
@@ -123,9 +134,23 @@ def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, si
             states = probe.joint_states(arm.body, arm.joints)
             trajectory.append(_joint_tuple(states))
             if arrival is None and y * side <= half:  # the face reached the strip in step k
-                arrival = (round((k - 1 + _crossing_fraction(
-                    y_prev * side - half, y * side - half, vy_prev * side, vy * side,
-                    dt_ns / NS_PER_S)) * dt_ns), x)
+                arrival = (
+                    round(
+                        (
+                            k
+                            - 1
+                            + _crossing_fraction(
+                                y_prev * side - half,
+                                y * side - half,
+                                vy_prev * side,
+                                vy * side,
+                                dt_ns / NS_PER_S,
+                            )
+                        )
+                        * dt_ns
+                    ),
+                    x,
+                )
             vy_prev = vy
             if y * side >= clear:
                 replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
@@ -154,9 +179,15 @@ def calibrate(arm_urdf: str, push_radius: float, omega: float, offset: float, si
     finally:
         probe.close()
     assert arrival is not None
-    approach = Approach(lead, *replay, states=tuple(trajectory[:replay[0] + 1]),
-                        brake_k=brake_k, brake=tuple(trajectory[brake_k:brake_end + 1]),
-                        arrival_ns=arrival[0], arrival_x=arrival[1])
+    approach = Approach(
+        lead,
+        *replay,
+        states=tuple(trajectory[: replay[0] + 1]),
+        brake_k=brake_k,
+        brake=tuple(trajectory[brake_k : brake_end + 1]),
+        arrival_ns=arrival[0],
+        arrival_x=arrival[1],
+    )
     _APPROACH_CACHE[key] = approach
     return approach
 
@@ -165,10 +196,12 @@ def _crossing_fraction(g0: float, g1: float, v0: float, v1: float, dt: float) ->
     """Where in a step a gap goes from ``g0`` > 0 to ``g1`` <= 0, as a fraction of it: the
     root of the cubic Hermite interpolant of the gap and its rate (``v0``, ``v1``), found by
     bisection. (Linear interpolation is off by a*dt^2/8 while the paddle still accelerates.)"""
+
     def gap(f: float) -> float:
         h00, h10 = 2 * f**3 - 3 * f**2 + 1, f**3 - 2 * f**2 + f
         h01, h11 = -2 * f**3 + 3 * f**2, f**3 - f**2
         return h00 * g0 + h10 * dt * v0 + h01 * g1 + h11 * dt * v1
+
     lo, hi = 0.0, 1.0
     for _ in range(40):
         mid = (lo + hi) / 2
@@ -205,8 +238,14 @@ class SweepPlanner:
         planned: sweeps follow a planned trapezoidal profile (:meth:`PusherArm.start_sweep`).
     """
 
-    def __init__(self, arm_urdf: str, push_radius: float, dt_ns: int,
-                 velocity_limit: bool = True, planned: bool = True) -> None:
+    def __init__(
+        self,
+        arm_urdf: str,
+        push_radius: float,
+        dt_ns: int,
+        velocity_limit: bool = True,
+        planned: bool = True,
+    ) -> None:
         self.arm_urdf = arm_urdf
         self.velocity_limit = velocity_limit
         self.planned = planned
@@ -222,15 +261,23 @@ class SweepPlanner:
             omega = sweep_speed(belt_speed)
             plan = SweepPlan(omega, rest_offset(omega, self.planned))
             for side in (1, -1):
-                plan.approach[side] = calibrate(self.arm_urdf, self.push_radius, plan.omega,
-                                                plan.rest_offset, side, self.dt_ns,
-                                                self.velocity_limit, self.planned)
+                plan.approach[side] = calibrate(
+                    self.arm_urdf,
+                    self.push_radius,
+                    plan.omega,
+                    plan.rest_offset,
+                    side,
+                    self.dt_ns,
+                    self.velocity_limit,
+                    self.planned,
+                )
             half = push_duration_ns // 2
             lead = max(a.lead_ns for a in plan.approach.values())
             if lead > half:
                 raise WorldError(
                     f"the arm needs {lead / 1e6:.1f} ms from rest to the "
                     f"belt centre at {omega:.2f} rad/s, more than half the PushArm duration "
-                    f"({half / 1e6:.1f} ms)")
+                    f"({half / 1e6:.1f} ms)"
+                )
             self._plans[belt_speed] = plan
         return plan

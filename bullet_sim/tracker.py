@@ -22,13 +22,18 @@ from filterpy.kalman import KalmanFilter
 class BeltTracker:
     """Estimate of the belt speed from (time, block, position) sightings."""
 
-    def __init__(self, position_std: float = 0.02, accel_std: float = 20.0,
-                 initial_speed: float = 0.0, initial_speed_std: float = 10.0,
-                 max_gap_s: float = 1.0) -> None:
-        self.position_var = position_std ** 2
-        self.accel_var = accel_std ** 2
+    def __init__(
+        self,
+        position_std: float = 0.02,
+        accel_std: float = 20.0,
+        initial_speed: float = 0.0,
+        initial_speed_std: float = 10.0,
+        max_gap_s: float = 1.0,
+    ) -> None:
+        self.position_var = position_std**2
+        self.accel_var = accel_std**2
         self.initial_speed = initial_speed
-        self.initial_speed_var = initial_speed_std ** 2
+        self.initial_speed_var = initial_speed_std**2
         self.max_gap_s = max_gap_s
         self.reset()
 
@@ -65,7 +70,7 @@ class BeltTracker:
             kf.update(seen[self.tracked])
             s = float(kf.S[0, 0])
             self.innovation = float(kf.y[0, 0]) / math.sqrt(s)
-            self.nis = self.innovation ** 2
+            self.nis = self.innovation**2
             self.last_t_s = t_s
             self.updates += 1
             return self.innovation

@@ -21,8 +21,24 @@ from decision.softmax import sample_index, softmax
 from decision.timing import TIME_MODELS, TimeModel
 
 __all__ = [
-    "TIME_MODELS", "Consult", "Decision", "DecisionError", "DecisionLayer", "Expert",
-    "MemoryPerception", "MetaController", "NoParams", "ParameterError", "PluginFault",
-    "PluginNotFound", "Proposal", "StateIndex", "TimeModel", "build_params",
-    "describe_params", "param", "sample_index", "softmax",
+    "TIME_MODELS",
+    "Consult",
+    "Decision",
+    "DecisionError",
+    "DecisionLayer",
+    "Expert",
+    "MemoryPerception",
+    "MetaController",
+    "NoParams",
+    "ParameterError",
+    "PluginFault",
+    "PluginNotFound",
+    "Proposal",
+    "StateIndex",
+    "TimeModel",
+    "build_params",
+    "describe_params",
+    "param",
+    "sample_index",
+    "softmax",
 ]

@@ -22,12 +22,25 @@ from decision.errors import ParameterError
 from decision.timing import TimeModel
 
 
-def param(default: Any, lo: float | None = None, hi: float | None = None, *,
-          lo_open: bool = False, hi_open: bool = False, choices: tuple | None = None,
-          doc: str = "") -> Any:
+def param(
+    default: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    choices: tuple | None = None,
+    doc: str = "",
+) -> Any:
     """A documented, range-checked plugin parameter (a dataclass field)."""
-    meta = {"lo": lo, "hi": hi, "lo_open": lo_open, "hi_open": hi_open, "choices": choices,
-            "doc": doc}
+    meta = {
+        "lo": lo,
+        "hi": hi,
+        "lo_open": lo_open,
+        "hi_open": hi_open,
+        "choices": choices,
+        "doc": doc,
+    }
     return field(default=default, metadata=meta)
 
 
@@ -147,8 +160,9 @@ class Expert(ABC):
     name: ClassVar[str] = ""
     Params: ClassVar[type] = NoParams
 
-    def __init__(self, n_actions: int, params: Any, rng: np.random.Generator,
-                 time_model: TimeModel) -> None:
+    def __init__(
+        self, n_actions: int, params: Any, rng: np.random.Generator, time_model: TimeModel
+    ) -> None:
         self.n_actions = n_actions
         self.params = params
         self.rng = rng
@@ -159,8 +173,9 @@ class Expert(ABC):
         """Values, probabilities and a sampled action for ``state``, with their cost."""
 
     @abstractmethod
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool = False) -> None:
+    def learn(
+        self, state: int, action: int, reward: float, next_state: int, terminal: bool = False
+    ) -> None:
         """Learn from one experienced transition."""
 
     def uncertainty(self, state: int) -> np.ndarray | None:
@@ -202,8 +217,9 @@ class MetaController(ABC):
     #: task-level signals of the last step (e.g. ``belt_innovation``), set before ``decide``
     signals: Mapping[str, float] = {}
 
-    def __init__(self, experts: Mapping[str, Expert], params: Any, rng: np.random.Generator,
-                 n_actions: int) -> None:
+    def __init__(
+        self, experts: Mapping[str, Expert], params: Any, rng: np.random.Generator, n_actions: int
+    ) -> None:
         self.experts = dict(experts)
         self.params = params
         self.rng = rng
@@ -213,8 +229,15 @@ class MetaController(ABC):
     def decide(self, state: int, consult: Consult) -> Decision:
         """Choose the action for ``state``."""
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,  # noqa: B027
-              terminal: bool, decision: Decision) -> None:
+    def learn(  # noqa: B027 - an optional hook, not abstract
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int,
+        terminal: bool,
+        decision: Decision,
+    ) -> None:
         """Optional: learn from the executed transition (e.g. a gating network)."""
 
     @staticmethod

@@ -33,9 +33,15 @@ def planning_time(decision: Decision) -> float:
 class DecisionLayer:
     """Holds the experts and the meta-controller, and charges decision time."""
 
-    def __init__(self, meta: MetaController, experts: Mapping[str, Expert],
-                 time_model: TimeModel, n_actions: int, timeout_s: float | None = None,
-                 labels: Mapping[str, str] | None = None) -> None:
+    def __init__(
+        self,
+        meta: MetaController,
+        experts: Mapping[str, Expert],
+        time_model: TimeModel,
+        n_actions: int,
+        timeout_s: float | None = None,
+        labels: Mapping[str, str] | None = None,
+    ) -> None:
         self.meta = meta
         self.experts = dict(experts)
         self.time_model = time_model
@@ -48,10 +54,15 @@ class DecisionLayer:
 
     # -- construction -----------------------------------------------------------------
     @classmethod
-    def build(cls, controller: str, n_actions: int, seed: int,
-              params: Mapping[str, Mapping[str, Any]] | None = None,
-              time_model: TimeModel | None = None, timeout_s: float | None = None
-              ) -> DecisionLayer:
+    def build(
+        cls,
+        controller: str,
+        n_actions: int,
+        seed: int,
+        params: Mapping[str, Mapping[str, Any]] | None = None,
+        time_model: TimeModel | None = None,
+        timeout_s: float | None = None,
+    ) -> DecisionLayer:
         """Build from registered names.
 
         Args:
@@ -95,8 +106,7 @@ class DecisionLayer:
     def state_id(self, key: Hashable) -> int:
         return self.states.id(key)
 
-    def decide(self, state_key: Hashable,
-               signals: Mapping[str, float] | None = None) -> Decision:
+    def decide(self, state_key: Hashable, signals: Mapping[str, float] | None = None) -> Decision:
         """Let the meta-controller choose, consulting experts; returns the charged decision.
 
         ``signals`` are optional task-level observations beyond the state (e.g. the belt
@@ -118,8 +128,7 @@ class DecisionLayer:
             ) from None
         except Exception as exc:  # a plugin's own bug: name it, keep the message
             raise PluginFault(
-                f"{self.labels.get('meta', 'meta-controller')} raised "
-                f"{type(exc).__name__}: {exc}"
+                f"{self.labels.get('meta', 'meta-controller')} raised {type(exc).__name__}: {exc}"
             ) from exc
         self._check_decision(decision)
         decision.info["consulted"] = {r: p.latency_s for r, p in self._consulted.items()}
@@ -152,8 +161,15 @@ class DecisionLayer:
         self._consulted[role] = proposal
         return proposal
 
-    def learn(self, state_key: Hashable, action: int, reward: float, next_key: Hashable,
-              terminal: bool = False, decision: Decision | None = None) -> None:
+    def learn(
+        self,
+        state_key: Hashable,
+        action: int,
+        reward: float,
+        next_key: Hashable,
+        terminal: bool = False,
+        decision: Decision | None = None,
+    ) -> None:
         """Every expert learns from the executed transition, whoever chose the action."""
         s = self.states.id(state_key)
         s2 = self.states.id(next_key)
@@ -195,8 +211,9 @@ class DecisionLayer:
             raise PluginFault(f"{label} returned {type(d).__name__}, not a Decision")
         if not _valid_action(d.action, self.n_actions):
             raise PluginFault(f"{label} chose invalid action {d.action!r}")
-        if not (isinstance(d.latency_s, int | float) and math.isfinite(d.latency_s)
-                and d.latency_s >= 0):
+        if not (
+            isinstance(d.latency_s, int | float) and math.isfinite(d.latency_s) and d.latency_s >= 0
+        ):
             raise PluginFault(f"{label} returned an invalid latency {d.latency_s!r}")
         if d.probs is not None and not np.all(np.isfinite(d.probs)):
             raise PluginFault(f"{label} returned non-finite probabilities {d.probs!r}")

@@ -25,8 +25,9 @@ import numpy as np
 class MemoryPerception:
     """Shifting binary memories for ``n_modalities`` senses."""
 
-    def __init__(self, n_modalities: int = 2, length: int = 8,
-                 max_duration_ns: int = 100_000_000) -> None:
+    def __init__(
+        self, n_modalities: int = 2, length: int = 8, max_duration_ns: int = 100_000_000
+    ) -> None:
         if n_modalities < 1 or length < 1:
             raise ValueError("need at least one modality and a memory length >= 1")
         if max_duration_ns <= 0:
@@ -65,8 +66,7 @@ class MemoryPerception:
             self.shifts += n
             self._last_shift_ns += n * self.max_duration_ns
 
-    def observe(self, perceived: int | None, datum: int, sense_ns: int | None,
-                end_ns: int) -> int:
+    def observe(self, perceived: int | None, datum: int, sense_ns: int | None, end_ns: int) -> int:
         """Update with one step's perception and return the new state.
 
         Args:
@@ -79,8 +79,10 @@ class MemoryPerception:
             assert sense_ns is not None
             self._advance_to(sense_ns, inclusive=False)
             d = 1 if datum else 0
-            self._mem = [((m << 1) & self._mask) | (d if k == perceived else 0)
-                         for k, m in enumerate(self._mem)]
+            self._mem = [
+                ((m << 1) & self._mask) | (d if k == perceived else 0)
+                for k, m in enumerate(self._mem)
+            ]
             self.shifts += 1
             self._last_shift_ns = sense_ns
         self._advance_to(end_ns, inclusive=True)

@@ -63,8 +63,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"habitbench: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except Interrupted as exc:
-        print(f"habitbench: {exc}: finished runs are kept; rerun the same command to "
-              "complete the missing ones", file=sys.stderr)
+        print(
+            f"habitbench: {exc}: finished runs are kept; rerun the same command to "
+            "complete the missing ones",
+            file=sys.stderr,
+        )
         return 128 + exc.signum
     except KeyboardInterrupt:
         print("habitbench: interrupted", file=sys.stderr)

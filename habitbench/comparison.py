@@ -25,8 +25,14 @@ import numpy as np
 if TYPE_CHECKING:
     from habitbench.analysis.runs import RunResult
 
-METRICS = ("slope_last15", "post_shift_250", "loss_at_shift", "deciding_share", "planning_s",
-           "mb_share")
+METRICS = (
+    "slope_last15",
+    "post_shift_250",
+    "loss_at_shift",
+    "deciding_share",
+    "planning_s",
+    "mb_share",
+)
 
 
 def comparison_row(result: RunResult) -> dict[str, float]:
@@ -75,14 +81,19 @@ def check_bar(table: dict[str, Any]) -> dict[str, dict[str, Any]]:
             v["regular_vs_best"] = reg[c]["slope_last15"] / best
         if "mb" in shift and c in shift:
             v["post_shift_vs_mb"] = shift[c]["post_shift_250"] / shift["mb"]["post_shift_250"]
-        ratios = [table[k][c]["planning_s"] / table[k]["mb"]["planning_s"]
-                  for k in table if c in table[k] and "mb" in table[k]
-                  and table[k]["mb"]["planning_s"] > 0]
+        ratios = [
+            table[k][c]["planning_s"] / table[k]["mb"]["planning_s"]
+            for k in table
+            if c in table[k] and "mb" in table[k] and table[k]["mb"]["planning_s"] > 0
+        ]
         if ratios:
             v["planning_vs_mb"] = max(ratios)
         if len(v) == 3:
-            v["meets_bar"] = bool(v["regular_vs_best"] >= 0.95 and v["post_shift_vs_mb"] >= 0.95
-                                  and v["planning_vs_mb"] <= 0.5)
+            v["meets_bar"] = bool(
+                v["regular_vs_best"] >= 0.95
+                and v["post_shift_vs_mb"] >= 0.95
+                and v["planning_vs_mb"] <= 0.5
+            )
         verdict[c] = v
     return verdict
 
@@ -96,10 +107,13 @@ def _fmt(mean: float, sd: float, digits: int = 3) -> str:
 def markdown(table: dict[str, Any], verdict: dict[str, dict[str, Any]], command: str) -> str:
     lines = [f"Command: `{command}`", ""]
     for case, ctrls in table.items():
-        lines += [f"### {case}", "",
-                  "| controller | runs | slope_last15 | post_shift_250 | loss_at_shift | "
-                  "deciding_share (%) | planning_s | mb_share |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"### {case}",
+            "",
+            "| controller | runs | slope_last15 | post_shift_250 | loss_at_shift | "
+            "deciding_share (%) | planning_s | mb_share |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for c, e in ctrls.items():
             lines.append(
                 f"| {c} | {e['runs']} | {_fmt(e['slope_last15'], e['slope_last15_sd'])} | "
@@ -107,19 +121,26 @@ def markdown(table: dict[str, Any], verdict: dict[str, dict[str, Any]], command:
                 f"{_fmt(e['loss_at_shift'], e['loss_at_shift_sd'])} | "
                 f"{_fmt(100 * e['deciding_share'], 100 * e['deciding_share_sd'], 4)} | "
                 f"{_fmt(e['planning_s'], e['planning_s_sd'])} | "
-                f"{_fmt(e['mb_share'], e['mb_share_sd'], 2)} |")
+                f"{_fmt(e['mb_share'], e['mb_share_sd'], 2)} |"
+            )
         lines.append("")
     if any("meets_bar" in v for v in verdict.values()):
-        lines += ["### The bar", "",
-                  "regular slope_last15 ≥ 95 % of the best single expert's; speed-shift "
-                  "post_shift_250 ≥ 95 % of MB's; planning_s ≤ 50 % of MB's in every case.", "",
-                  "| controller | regular / best | post-shift / MB | planning / MB | meets |",
-                  "|---|---|---|---|---|"]
+        lines += [
+            "### The bar",
+            "",
+            "regular slope_last15 ≥ 95 % of the best single expert's; speed-shift "
+            "post_shift_250 ≥ 95 % of MB's; planning_s ≤ 50 % of MB's in every case.",
+            "",
+            "| controller | regular / best | post-shift / MB | planning / MB | meets |",
+            "|---|---|---|---|---|",
+        ]
         for c, v in verdict.items():
             if "meets_bar" in v:
-                lines.append(f"| {c} | {v['regular_vs_best']:.2f} | {v['post_shift_vs_mb']:.2f}"
-                             f" | {v['planning_vs_mb']:.2f} | "
-                             f"{'yes' if v['meets_bar'] else 'no'} |")
+                lines.append(
+                    f"| {c} | {v['regular_vs_best']:.2f} | {v['post_shift_vs_mb']:.2f}"
+                    f" | {v['planning_vs_mb']:.2f} | "
+                    f"{'yes' if v['meets_bar'] else 'no'} |"
+                )
         lines.append("")
     return "\n".join(lines)
 
@@ -136,10 +157,22 @@ def figure(table: dict[str, Any], path: Path, title: str) -> None:
     fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False)
     for ax, (case, metric) in zip(axes[0], panels, strict=True):
         for c, e in table[case].items():
-            ax.errorbar(e["planning_s"], e[metric], xerr=e["planning_s_sd"],
-                        yerr=e[metric + "_sd"], fmt="o", capsize=3, label=c)
-            ax.annotate(c, (e["planning_s"], e[metric]), textcoords="offset points",
-                        xytext=(4, 4), fontsize=8)
+            ax.errorbar(
+                e["planning_s"],
+                e[metric],
+                xerr=e["planning_s_sd"],
+                yerr=e[metric + "_sd"],
+                fmt="o",
+                capsize=3,
+                label=c,
+            )
+            ax.annotate(
+                c,
+                (e["planning_s"], e[metric]),
+                textcoords="offset points",
+                xytext=(4, 4),
+                fontsize=8,
+            )
         ax.set_xlabel("total planning time (sim s, MB latencies)")
         ax.set_ylabel(metric.replace("_", " ") + " (reward / decision)")
         ax.set_title(f"{case}: {metric}")

@@ -41,8 +41,9 @@ def _param_names(cls: type[Expert] | type[MetaController]) -> set[str]:
     return {f.name for f in dataclasses.fields(cls.Params)}
 
 
-def resolve(controller: str, assignments: Mapping[str, Any]
-            ) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
+def resolve(
+    controller: str, assignments: Mapping[str, Any]
+) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
     """Split assignments into decision-layer params and task params, validating each.
 
     Returns:

@@ -68,9 +68,17 @@ class Episode:
         backend_options: passed to a registered backend's constructor (e.g. ``gui``).
     """
 
-    def __init__(self, task: str, backend: str, case: str, settings: Mapping[str, Any],
-                 seed: int, decisions: int | None = None, images: bool = True,
-                 backend_options: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        task: str,
+        backend: str,
+        case: str,
+        settings: Mapping[str, Any],
+        seed: int,
+        decisions: int | None = None,
+        images: bool = True,
+        backend_options: Mapping[str, Any] | None = None,
+    ) -> None:
         self.plugin = get_task(task)
         check_backend(task, backend)
         self.case = get_case(self.plugin, case)
@@ -82,8 +90,9 @@ class Episode:
         self.shift = min(self.schedule) if self.schedule else None
         self.seed = seed
         self.images = images
-        self.task = make_task(self.plugin, backend, self.config, seed,
-                              **dict(backend_options or {}))
+        self.task = make_task(
+            self.plugin, backend, self.config, seed, **dict(backend_options or {})
+        )
         self.perception = self.plugin.make_perception(self.task)
         self.actions: tuple[str, ...] = tuple(self.task.actions)
         self.index = 0  # decisions in this episode: the schedule counts these
@@ -118,28 +127,56 @@ class Episode:
         """The task's own per-decision topics for the step (its plugin's ``record``)."""
         return self.plugin.record(step.result, self.task)
 
-    def record(self, step: Step, expert: str, latency_s: float, expert_cost: Sequence[float],
-               cost_label: str, stamp: Callable[[int], int] = _same,
-               task_data: Sequence[TopicDatum] | None = None) -> DecisionRecord:
+    def record(
+        self,
+        step: Step,
+        expert: str,
+        latency_s: float,
+        expert_cost: Sequence[float],
+        cost_label: str,
+        stamp: Callable[[int], int] = _same,
+        task_data: Sequence[TopicDatum] | None = None,
+    ) -> DecisionRecord:
         """The step's per-decision record; ``stamp`` maps task time to published time."""
         r = step.result
         return DecisionRecord(
-            decided_ns=stamp(step.start_ns), action_ns=stamp(r.action_start_ns),
+            decided_ns=stamp(step.start_ns),
+            action_ns=stamp(r.action_start_ns),
             done_ns=stamp(r.end_ns),
             sensed_ns=stamp(r.sense_time_ns) if r.sense_time_ns else 0,
-            state=step.state, state_dims=self.perception.dims, expert=expert,
-            latency_s=latency_s, expert_cost=expert_cost, cost_label=cost_label,
-            action=self.actions[step.action], perceptions=r.perceptions, reward=r.reward,
+            state=step.state,
+            state_dims=self.perception.dims,
+            expert=expert,
+            latency_s=latency_s,
+            expert_cost=expert_cost,
+            cost_label=cost_label,
+            action=self.actions[step.action],
+            perceptions=r.perceptions,
+            reward=r.reward,
             task_data=self.task_data(step) if task_data is None else task_data,
-            images=self.images)
+            images=self.images,
+        )
 
-    def summary(self, rewards: Sequence[float], experts: Sequence[str],
-                latencies: Sequence[float], planning_s: float, sim_time_s: float,
-                extra: Mapping[str, Any]) -> dict[str, Any]:
+    def summary(
+        self,
+        rewards: Sequence[float],
+        experts: Sequence[str],
+        latencies: Sequence[float],
+        planning_s: float,
+        sim_time_s: float,
+        extra: Mapping[str, Any],
+    ) -> dict[str, Any]:
         """``summary.json``'s fields: the generic metrics, the task's extras, ``extra``."""
-        return summarize(np.asarray(rewards, dtype=float), list(experts),
-                         np.asarray(latencies, dtype=float), sim_time_s, None, self.shift,
-                         planning_s, extra={**self.plugin.summary_extras(self.task), **extra})
+        return summarize(
+            np.asarray(rewards, dtype=float),
+            list(experts),
+            np.asarray(latencies, dtype=float),
+            sim_time_s,
+            None,
+            self.shift,
+            planning_s,
+            extra={**self.plugin.summary_extras(self.task), **extra},
+        )
 
     def close(self) -> None:
         self.task.close()
@@ -156,12 +193,27 @@ class Agent:
         self.planning_s = 0.0
 
     @classmethod
-    def build(cls, controller: str, n_actions: int, seed: int,
-              params: Mapping[str, Mapping[str, Any]], time_model: str, time_scale: float,
-              timeout_s: float | None) -> Agent:
+    def build(
+        cls,
+        controller: str,
+        n_actions: int,
+        seed: int,
+        params: Mapping[str, Mapping[str, Any]],
+        time_model: str,
+        time_scale: float,
+        timeout_s: float | None,
+    ) -> Agent:
         try:
-            return cls(DecisionLayer.build(controller, n_actions, seed, params,
-                                           TimeModel(time_model, time_scale), timeout_s))
+            return cls(
+                DecisionLayer.build(
+                    controller,
+                    n_actions,
+                    seed,
+                    params,
+                    TimeModel(time_model, time_scale),
+                    timeout_s,
+                )
+            )
         except DecisionError as exc:
             raise ConfigError(str(exc)) from None
 
@@ -173,8 +225,15 @@ class Agent:
         consulted = decision.info.get("consulted", {})
         return [consulted.get(r, -1.0) for r in self.roles]
 
-    def learn(self, state: Hashable, decision: Decision, reward: float, next_state: Hashable,
-              terminal: bool, signals: Mapping[str, float] | None = None) -> None:
+    def learn(
+        self,
+        state: Hashable,
+        decision: Decision,
+        reward: float,
+        next_state: Hashable,
+        terminal: bool,
+        signals: Mapping[str, float] | None = None,
+    ) -> None:
         """Both experts learn from the transition; a terminal one ends the trial."""
         self.layer.learn(state, int(decision.action), reward, next_state, terminal, decision)
         self.planning_s += planning_time(decision)
@@ -189,8 +248,11 @@ def config_of(spec: Mapping[str, Any]) -> Any:
     settings the run's way (never a parse of its own)."""
     plugin = get_task(str(spec.get("task", "conveyor")))
     case = str(spec.get("case", next(iter(plugin.cases))))
-    settings = {k.split(".", 1)[1]: v for k, v in dict(spec.get("sets") or {}).items()
-                if k.startswith("task.")}
+    settings = {
+        k.split(".", 1)[1]: v
+        for k, v in dict(spec.get("sets") or {}).items()
+        if k.startswith("task.")
+    }
     return build_config(plugin, case, settings)
 
 

@@ -80,8 +80,9 @@ class FindingsMap:
         for name in ("durations_ms", "jitters", "latency_scales"):
             values = getattr(self, name)
             if not values or any(not (math.isfinite(v) and v >= 0) for v in values):
-                raise ConfigError(f"--{name.replace('_', '-')} needs finite values >= 0, "
-                                  f"got {values}")
+                raise ConfigError(
+                    f"--{name.replace('_', '-')} needs finite values >= 0, got {values}"
+                )
         if any(d <= 0 for d in self.durations_ms) or any(s <= 0 for s in self.latency_scales):
             raise ConfigError("action durations and latency scales must be > 0")
         if self.seeds < 2 or self.decisions < 20:
@@ -89,26 +90,42 @@ class FindingsMap:
 
     @property
     def cells(self) -> list[Cell]:
-        return [Cell(d, j, s) for d in self.durations_ms for j in self.jitters
-                for s in self.latency_scales]
+        return [
+            Cell(d, j, s)
+            for d in self.durations_ms
+            for j in self.jitters
+            for s in self.latency_scales
+        ]
 
     def protocol(self, cell: Cell) -> Protocol:
-        return Protocol(backend=self.backend, seeds=self.seeds, decisions=self.decisions,
-                        shift_decision=self.decisions // 2, phases=("paper",),
-                        sets={**cell.sets(), **self.sets})
+        return Protocol(
+            backend=self.backend,
+            seeds=self.seeds,
+            decisions=self.decisions,
+            shift_decision=self.decisions // 2,
+            phases=("paper",),
+            sets={**cell.sets(), **self.sets},
+        )
 
     def jobs(self, root: Path, cell: Cell) -> list[Job]:
         """The cell's evaluation runs (the protocol's paper phase at the cell's timing)."""
         out = []
-        for spec, run_dir in self.protocol(cell).eval_jobs(root / "cells" / cell.name, "paper",
-                                                           CONTROLLERS, PAPER_PARAMS):
+        for spec, run_dir in self.protocol(cell).eval_jobs(
+            root / "cells" / cell.name, "paper", CONTROLLERS, PAPER_PARAMS
+        ):
             out.append((replace(spec, time_scale=cell.latency_scale), run_dir))
         return out
 
     def as_dict(self) -> dict[str, Any]:
-        return {"durations_ms": list(self.durations_ms), "jitters": list(self.jitters),
-                "latency_scales": list(self.latency_scales), "seeds": self.seeds,
-                "decisions": self.decisions, "backend": self.backend, "sets": dict(self.sets)}
+        return {
+            "durations_ms": list(self.durations_ms),
+            "jitters": list(self.jitters),
+            "latency_scales": list(self.latency_scales),
+            "seeds": self.seeds,
+            "decisions": self.decisions,
+            "backend": self.backend,
+            "sets": dict(self.sets),
+        }
 
 
 @dataclass
@@ -127,9 +144,15 @@ def longest_first(jobs: Sequence[Job]) -> list[int]:
     return sorted(range(len(jobs)), key=lambda i: -weight.get(jobs[i][0].controller, 1))
 
 
-def run_map(spec: FindingsMap, out: str | Path, n_jobs: int = 1, executor: str = "local",
-            address: str | None = None, progress: bool = False,
-            command: str | None = None) -> list[CellResult]:
+def run_map(
+    spec: FindingsMap,
+    out: str | Path,
+    n_jobs: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = False,
+    command: str | None = None,
+) -> list[CellResult]:
     """Run (or complete) the map in ``out`` and return every cell's findings."""
     spec.validate()
     root = Path(out)
@@ -138,10 +161,13 @@ def run_map(spec: FindingsMap, out: str | Path, n_jobs: int = 1, executor: str =
     if marker.exists():
         old = json.loads(marker.read_text()).get("map")
         if old is not None and old != spec.as_dict():
-            raise ConfigError(f"{root} holds another map (see {marker}); choose a new --out "
-                              "or rerun with the same options")
-    marker.write_text(json.dumps({"map": spec.as_dict(), "command": command}, indent=2,
-                                 sort_keys=True) + "\n")
+            raise ConfigError(
+                f"{root} holds another map (see {marker}); choose a new --out "
+                "or rerun with the same options"
+            )
+    marker.write_text(
+        json.dumps({"map": spec.as_dict(), "command": command}, indent=2, sort_keys=True) + "\n"
+    )
     cells = spec.cells
     jobs: list[Job] = []
     owner: list[int] = []
@@ -150,8 +176,9 @@ def run_map(spec: FindingsMap, out: str | Path, n_jobs: int = 1, executor: str =
         jobs += cell_jobs
         owner += [k] * len(cell_jobs)
     order = longest_first(jobs)
-    outcomes_sorted = run_many([jobs[i] for i in order], n_jobs, progress, executor=executor,
-                               address=address, desc="map")
+    outcomes_sorted = run_many(
+        [jobs[i] for i in order], n_jobs, progress, executor=executor, address=address, desc="map"
+    )
     outcomes: list[Any] = [None] * len(jobs)
     for i, o in zip(order, outcomes_sorted, strict=True):
         outcomes[i] = o
@@ -165,9 +192,14 @@ def run_map(spec: FindingsMap, out: str | Path, n_jobs: int = 1, executor: str =
                 groups.setdefault((run_spec.controller, run_spec.case), []).append(o.result)
             else:
                 failed += 1
-        states = [r.summary.get("states_seen", math.nan)
-                  for r in groups.get(("mb", "regular"), [])]
-        results.append(CellResult(cell, evaluate_findings(groups),
-                                  float(np.nanmean(states)) if states else math.nan,
-                                  len(mine), failed))
+        states = [r.summary.get("states_seen", math.nan) for r in groups.get(("mb", "regular"), [])]
+        results.append(
+            CellResult(
+                cell,
+                evaluate_findings(groups),
+                float(np.nanmean(states)) if states else math.nan,
+                len(mine),
+                failed,
+            )
+        )
     return results

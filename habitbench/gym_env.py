@@ -66,7 +66,8 @@ _SCALARS = (bool, int, float, str, np.integer, np.floating, np.bool_)
 
 def _has_display() -> bool:
     return sys.platform in ("darwin", "win32") or bool(
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    )
 
 
 RENDER_MODES = ["rgb_array", "human"] if _has_display() else ["rgb_array"]
@@ -77,16 +78,20 @@ _FILE_BACKENDS = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
 def _check_window() -> None:
     """Refuse ``human`` rendering, with what to do, where no window can open."""
     if not _has_display():
-        raise RuntimeError("render_mode='human' needs a display (DISPLAY is not set); use "
-                           "render_mode='rgb_array' here, or run under xvfb-run")
+        raise RuntimeError(
+            "render_mode='human' needs a display (DISPLAY is not set); use "
+            "render_mode='rgb_array' here, or run under xvfb-run"
+        )
     import matplotlib
     import matplotlib.pyplot  # noqa: F401  (resolves the automatic backend)
 
     backend = matplotlib.get_backend().lower()
     if backend in _FILE_BACKENDS:
-        raise RuntimeError(f"render_mode='human' needs an interactive matplotlib backend, "
-                           f"got {backend!r} (install Debian's python3-tk for TkAgg, or set "
-                           "MPLBACKEND); render_mode='rgb_array' works without one")
+        raise RuntimeError(
+            f"render_mode='human' needs an interactive matplotlib backend, "
+            f"got {backend!r} (install Debian's python3-tk for TkAgg, or set "
+            "MPLBACKEND); render_mode='rgb_array' works without one"
+        )
 
 
 def env_id(task: str) -> str:
@@ -124,23 +129,33 @@ class TaskEnv(gym.Env):
     #: ``render_fps``: about one decision per frame at the conveyor's short action (0.1 s)
     metadata = {"render_modes": RENDER_MODES, "render_fps": 10}
 
-    def __init__(self, task: str = "conveyor", backend: str = "reference",
-                 case: str | None = None, max_decisions: int = 2500,
-                 decision_time_s: float = 0.0, render_mode: str | None = None,
-                 render_size: tuple[int, int] = (480, 320), **task_settings: Any) -> None:
+    def __init__(
+        self,
+        task: str = "conveyor",
+        backend: str = "reference",
+        case: str | None = None,
+        max_decisions: int = 2500,
+        decision_time_s: float = 0.0,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (480, 320),
+        **task_settings: Any,
+    ) -> None:
         from habitbench.episode import Episode
         from tasks.registry import get_task
 
         if render_mode is not None and render_mode not in ("rgb_array", "human"):
-            raise ValueError(f"unknown render_mode {render_mode!r}; choose rgb_array, human "
-                             "or None")
+            raise ValueError(
+                f"unknown render_mode {render_mode!r}; choose rgb_array, human or None"
+            )
         pybullet_window = render_mode == "human" and backend != "reference"
         if render_mode == "human" and not pybullet_window:
             _check_window()
         elif pybullet_window and not _has_display():
-            raise RuntimeError("render_mode='human' opens PyBullet's window, which needs a "
-                               "display (DISPLAY is not set); use render_mode='rgb_array' "
-                               "here, or run under xvfb-run")
+            raise RuntimeError(
+                "render_mode='human' opens PyBullet's window, which needs a "
+                "display (DISPLAY is not set); use render_mode='rgb_array' "
+                "here, or run under xvfb-run"
+            )
         self._pybullet_window = pybullet_window
         self.render_mode = render_mode
         self._render_size = (int(render_size[0]), int(render_size[1]))
@@ -148,15 +163,25 @@ class TaskEnv(gym.Env):
         self._window: Any = None
         self._last_action: int | None = None
 
-        if isinstance(max_decisions, bool) or not int(max_decisions) == max_decisions \
-                or max_decisions < 1:
+        if (
+            isinstance(max_decisions, bool)
+            or not int(max_decisions) == max_decisions
+            or max_decisions < 1
+        ):
             raise ValueError(f"max_decisions must be a positive integer, got {max_decisions!r}")
         if not decision_time_s >= 0.0:
             raise ValueError(f"decision_time_s must be >= 0, got {decision_time_s!r}")
         case = next(iter(get_task(task).cases)) if case is None else case
-        self.episode = Episode(task, backend, case, task_settings, seed=0,
-                               decisions=int(max_decisions), images=False,
-                               backend_options={"gui": True} if pybullet_window else None)
+        self.episode = Episode(
+            task,
+            backend,
+            case,
+            task_settings,
+            seed=0,
+            decisions=int(max_decisions),
+            images=False,
+            backend_options={"gui": True} if pybullet_window else None,
+        )
         self.task = self.episode.task
         self.perception = self.episode.perception
         self.max_decisions = int(max_decisions)
@@ -171,16 +196,20 @@ class TaskEnv(gym.Env):
         state = np.asarray(self.perception.state_array())
         return state.reshape(self._shape).astype(self.observation_space.dtype)
 
-    def reset(self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: Mapping[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         options = dict(options or {})
-        if options.pop("next_trial", False) and self._terminal and not self.episode.finished \
-                and seed is None:
+        if (
+            options.pop("next_trial", False)
+            and self._terminal
+            and not self.episode.finished
+            and seed is None
+        ):
             self.episode.next_trial()
         else:
-            self.episode.seed = int(seed if seed is not None
-                                    else self.np_random.integers(2 ** 31))
+            self.episode.seed = int(seed if seed is not None else self.np_random.integers(2**31))
             self.episode.begin()
         if options:
             raise ValueError(f"unknown reset option(s) {sorted(options)}; known: next_trial")
@@ -214,8 +243,10 @@ class TaskEnv(gym.Env):
         """The frame now (``rgb_array``), or draw it in the window (``human``); None without a
         render mode (Gymnasium warns)."""
         if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; give one to "
-                            "gymnasium.make(..., render_mode='rgb_array')")
+            gym.logger.warn(
+                "render() called without a render_mode; give one to "
+                "gymnasium.make(..., render_mode='rgb_array')"
+            )
             return None
         if self._pybullet_window:  # the world draws itself; pace it for the eye
             import time
@@ -253,8 +284,6 @@ class TaskEnv(gym.Env):
         self.episode.close()
 
 
-
-
 def register_envs() -> list[str]:
     """Register ``habitbench/ConveyorPush-v0`` and ``habitbench/<task>-v0`` for every task
     registered now (entry points scanned afresh, so a package installed since is found);
@@ -267,4 +296,3 @@ def register_envs() -> list[str]:
             gym.register(id=gym_id, entry_point=ENTRY_POINT, kwargs={"task": task})
             added.append(gym_id)
     return added
-

@@ -25,9 +25,11 @@ def main(argv: list[str] | None = None) -> int:
     from habitbench.runner import RunSpec
     from recording import read_run
 
-    p = argparse.ArgumentParser(prog="python -m habitbench.lever_press_study",
-                                description="Run a controller on both lever-press cases and "
-                                "report p(press), the control shift and devaluation.")
+    p = argparse.ArgumentParser(
+        prog="python -m habitbench.lever_press_study",
+        description="Run a controller on both lever-press cases and "
+        "report p(press), the control shift and devaluation.",
+    )
     p.add_argument("--controller", default="keramati")
     p.add_argument("--seeds", type=int, default=20)
     p.add_argument("--jobs", type=int, default=1)
@@ -36,9 +38,14 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     out = Path(args.out)
     sets = parse_assignments(args.sets)
-    jobs = [(RunSpec(controller=args.controller, task="lever-press", case=case, seed=s,
-                     sets=sets), out / case / f"seed{s}")
-            for case in CASES for s in range(args.seeds)]
+    jobs = [
+        (
+            RunSpec(controller=args.controller, task="lever-press", case=case, seed=s, sets=sets),
+            out / case / f"seed{s}",
+        )
+        for case in CASES
+        for s in range(args.seeds)
+    ]
     outcomes = run_many(jobs, args.jobs)
     failed = [o.error for o in outcomes if not o.ok]
     if failed:
@@ -54,11 +61,13 @@ def main(argv: list[str] | None = None) -> int:
             tables.append(trial_table(rec.actions, rec.experts, rule))
         report[case] = devaluation_report(tables, case_params["devaluation_trial"])
         n = min(t.trials for t in tables)
-        curves[case] = (np.array([t.first_action[:n] == PL for t in tables]).mean(0),
-                        np.array([[e == "mb" for e in t.first_expert[:n]]
-                                  for t in tables]).mean(0))
-    (out / "lever_press.json").write_text(json.dumps({"sets": sets, "report": report},
-                                                     indent=2) + "\n")
+        curves[case] = (
+            np.array([t.first_action[:n] == PL for t in tables]).mean(0),
+            np.array([[e == "mb" for e in t.first_expert[:n]] for t in tables]).mean(0),
+        )
+    (out / "lever_press.json").write_text(
+        json.dumps({"sets": sets, "report": report}, indent=2) + "\n"
+    )
     _figure(curves, out / "lever_press.png", f"{args.controller} {sets}")
     print(json.dumps(report, indent=2))
     return 0
@@ -77,8 +86,7 @@ def _figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Any, title: 
         smooth = np.ones(k) / k
         ax.plot(x, np.convolve(pl, smooth, "valid"), label="p(press) at trial start")
         ax.plot(x, np.convolve(mb, smooth, "valid"), label="goal-directed share")
-        ax.axvline(CASES[case]["devaluation_trial"], color="k", ls="--", lw=1,
-                   label="devaluation")
+        ax.axvline(CASES[case]["devaluation_trial"], color="k", ls="--", lw=1, label="devaluation")
         ax.set_ylim(0, 1.05)
         ax.set_xlabel("trial")
         ax.set_title(case)

@@ -11,8 +11,11 @@ import numpy as np
 from habitbench.findings_map import CellResult, FindingsMap
 
 #: a verdict's letter in the tables and its colour in the heat maps
-VERDICTS = {"reproduced": ("R", "#2e7d32"), "not reproduced": ("n", "#bdbdbd"),
-            "contradicted": ("C", "#c62828")}
+VERDICTS = {
+    "reproduced": ("R", "#2e7d32"),
+    "not reproduced": ("n", "#bdbdbd"),
+    "contradicted": ("C", "#c62828"),
+}
 
 
 def _rows(spec: FindingsMap) -> list[tuple[float, float]]:
@@ -25,19 +28,26 @@ def _fmt_p(p: float) -> str:
     return f"{p:.0e}" if p < 1e-3 else f"{p:.3f}"
 
 
-def markdown(spec: FindingsMap, results: Sequence[CellResult], command: str | None,
-             wall_s: float | None = None) -> str:
+def markdown(
+    spec: FindingsMap,
+    results: Sequence[CellResult],
+    command: str | None,
+    wall_s: float | None = None,
+) -> str:
     by = {(r.cell.duration_ms, r.cell.jitter, r.cell.latency_scale): r for r in results}
     lines = ["# The map of the findings", ""]
     if command:
         lines += [f"Command: `{command}`", ""]
-    lines += [f"{len(results)} cells × {CONTROLS * spec.seeds} "
-              f"runs ({spec.seeds} seeds, {spec.decisions} decisions, {spec.backend} backend). "
-              "A cell is one reading of the timing the paper does not state: every action's "
-              "duration (columns, ms), the ROS timing jitter as a multiple of the `paper` "
-              "preset's, and the scale of every decision's charged time (rows). "
-              "R reproduced, n not reproduced, C contradicted (a claim significant in the "
-              "opposite direction); p is the finding's intersection-union p-value.", ""]
+    lines += [
+        f"{len(results)} cells × {CONTROLS * spec.seeds} "
+        f"runs ({spec.seeds} seeds, {spec.decisions} decisions, {spec.backend} backend). "
+        "A cell is one reading of the timing the paper does not state: every action's "
+        "duration (columns, ms), the ROS timing jitter as a multiple of the `paper` "
+        "preset's, and the scale of every decision's charged time (rows). "
+        "R reproduced, n not reproduced, C contradicted (a claim significant in the "
+        "opposite direction); p is the finding's intersection-union p-value.",
+        "",
+    ]
     if wall_s is not None:
         lines += [f"Wall time of this invocation: {wall_s:.0f} s.", ""]
     n_findings = len(results[0].findings) if results else 0
@@ -46,11 +56,17 @@ def markdown(spec: FindingsMap, results: Sequence[CellResult], command: str | No
         counts = {v: 0 for v in VERDICTS}
         for r in results:
             counts[r.findings[k].verdict] += 1
-        lines += [f"## Finding {f0.number}", "", f0.text, "",
-                  f"Reproduced in {counts['reproduced']} of {len(results)} cells, "
-                  f"contradicted in {counts['contradicted']}.", "",
-                  "| jitter × | latency × | " + " | ".join(f"{d:g}" for d in spec.durations_ms)
-                  + " |", "|---|---|" + "---|" * len(spec.durations_ms)]
+        lines += [
+            f"## Finding {f0.number}",
+            "",
+            f0.text,
+            "",
+            f"Reproduced in {counts['reproduced']} of {len(results)} cells, "
+            f"contradicted in {counts['contradicted']}.",
+            "",
+            "| jitter × | latency × | " + " | ".join(f"{d:g}" for d in spec.durations_ms) + " |",
+            "|---|---|" + "---|" * len(spec.durations_ms),
+        ]
         for j, s in _rows(spec):
             cells = []
             for d in spec.durations_ms:
@@ -62,16 +78,21 @@ def markdown(spec: FindingsMap, results: Sequence[CellResult], command: str | No
                 cells.append(f"{VERDICTS[f.verdict][0]} {_fmt_p(f.p_value)}")
             lines.append(f"| {j:g} | {s:g} | " + " | ".join(cells) + " |")
         lines.append("")
-    lines += ["## States MB knows at the end (mean over its Regular runs)", "",
-              "The paper: \"several hundreds of states\".", "",
-              "| jitter × | latency × | " + " | ".join(f"{d:g}" for d in spec.durations_ms)
-              + " |", "|---|---|" + "---|" * len(spec.durations_ms)]
+    lines += [
+        "## States MB knows at the end (mean over its Regular runs)",
+        "",
+        'The paper: "several hundreds of states".',
+        "",
+        "| jitter × | latency × | " + " | ".join(f"{d:g}" for d in spec.durations_ms) + " |",
+        "|---|---|" + "---|" * len(spec.durations_ms),
+    ]
     for j, s in _rows(spec):
         vals = []
         for d in spec.durations_ms:
             here = by.get((d, j, s))
-            vals.append("" if here is None or math.isnan(here.mb_states)
-                        else f"{here.mb_states:.0f}")
+            vals.append(
+                "" if here is None or math.isnan(here.mb_states) else f"{here.mb_states:.0f}"
+            )
         lines.append(f"| {j:g} | {s:g} | " + " | ".join(vals) + " |")
     failed = sum(r.failed for r in results)
     lines += ["", f"Runs failed: {failed}."]
@@ -98,8 +119,7 @@ def heat_maps(spec: FindingsMap, results: Sequence[CellResult], out_dir: Path) -
     n_findings = len(results[0].findings) if results else 0
     for k in range(n_findings):
         grid = np.full((len(rows), len(spec.durations_ms)), np.nan)
-        fig, ax = plt.subplots(figsize=(3.2 + 0.75 * len(spec.durations_ms),
-                                        1.8 + 0.4 * len(rows)))
+        fig, ax = plt.subplots(figsize=(3.2 + 0.75 * len(spec.durations_ms), 1.8 + 0.4 * len(rows)))
         for i, (j, s) in enumerate(rows):
             for c, d in enumerate(spec.durations_ms):
                 r = by.get((d, j, s))
@@ -115,8 +135,13 @@ def heat_maps(spec: FindingsMap, results: Sequence[CellResult], out_dir: Path) -
         from matplotlib.patches import Patch
 
         ax.set_title(f"Finding {results[0].findings[k].number} (p in each cell)", fontsize=9)
-        ax.legend(handles=[Patch(color=VERDICTS[v][1], label=v) for v in names],
-                  loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
+        ax.legend(
+            handles=[Patch(color=VERDICTS[v][1], label=v) for v in names],
+            loc="center left",
+            bbox_to_anchor=(1.01, 0.5),
+            fontsize=7,
+            frameon=False,
+        )
         fig.tight_layout()
         path = out_dir / f"map_finding{results[0].findings[k].number}.png"
         fig.savefig(path, dpi=110)

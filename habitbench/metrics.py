@@ -35,10 +35,16 @@ def cr_slope(cumulative: np.ndarray, start: int, stop: int) -> float:
     return float((xm * (y - y.mean())).sum() / (xm * xm).sum())
 
 
-def summarize(rewards: np.ndarray, experts: Sequence[str], latencies: np.ndarray,
-              sim_time_s: float, blocks: tuple[int, int] | None,
-              shift_decision: int | None, planning_time_s: float,
-              extra: dict[str, Any] | None = None) -> dict[str, Any]:
+def summarize(
+    rewards: np.ndarray,
+    experts: Sequence[str],
+    latencies: np.ndarray,
+    sim_time_s: float,
+    blocks: tuple[int, int] | None,
+    shift_decision: int | None,
+    planning_time_s: float,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """The ``summary.json`` fields of a run (see the README's table)."""
     n = len(rewards)
     cr = np.cumsum(rewards)
@@ -73,5 +79,4 @@ def slope_over_time(rewards: np.ndarray, every: int = 70) -> tuple[np.ndarray, n
     """Fig. 4b: CR slope in consecutive windows of ``every`` decisions (centre, slope)."""
     cr = np.cumsum(rewards)
     starts = np.arange(0, len(cr) - every + 1, every)
-    return starts + every / 2, np.array([cr_slope(cr, int(s), int(s) + every)
-                                          for s in starts])
+    return starts + every / 2, np.array([cr_slope(cr, int(s), int(s) + every) for s in starts])

@@ -68,8 +68,12 @@ def finished_summary(run_dir: Path) -> dict[str, Any] | None:
 def _record_failure(run_dir: Path, spec: RunSpec, error: str) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     tmp = run_dir / (FAILED_NAME + ".tmp")
-    tmp.write_text(json.dumps({"status": "failed", "error": error, "spec": spec.as_dict()},
-                              indent=2, sort_keys=True) + "\n")
+    tmp.write_text(
+        json.dumps(
+            {"status": "failed", "error": error, "spec": spec.as_dict()}, indent=2, sort_keys=True
+        )
+        + "\n"
+    )
     os.replace(tmp, run_dir / FAILED_NAME)
 
 
@@ -136,9 +140,15 @@ def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
     return tqdm(total=total, desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True)
 
 
-def run_many(jobs: Sequence[Job], n_jobs: int = 1, progress: bool = False,
-             executor: str = "local", address: str | None = None, desc: str = "runs",
-             on_outcome: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+def run_many(
+    jobs: Sequence[Job],
+    n_jobs: int = 1,
+    progress: bool = False,
+    executor: str = "local",
+    address: str | None = None,
+    desc: str = "runs",
+    on_outcome: Callable[[Outcome], None] | None = None,
+) -> list[Outcome]:
     """Complete every job; outcomes in job order.
 
     Args:
@@ -206,16 +216,20 @@ def _run_pool(jobs: Sequence[Job], n_jobs: int, done: Callable[[int, Outcome], N
     pool.shutdown(wait=True)
 
 
-def _run_ray(jobs: Sequence[Job], n_jobs: int, address: str | None,
-             done: Callable[[int, Outcome], None]) -> None:
+def _run_ray(
+    jobs: Sequence[Job], n_jobs: int, address: str | None, done: Callable[[int, Outcome], None]
+) -> None:
     try:
         import ray
     except ImportError:
         raise HabitbenchError("--executor ray needs ray: pip install 'habitbench[ray]'") from None
     started = False
     if not ray.is_initialized():
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False,
-                                  "configure_logging": False}
+        kwargs: dict[str, Any] = {
+            "include_dashboard": False,
+            "log_to_driver": False,
+            "configure_logging": False,
+        }
         if address:
             ray.init(address=address, **kwargs)
         else:
@@ -235,8 +249,9 @@ def _run_ray(jobs: Sequence[Job], n_jobs: int, address: str | None,
                 try:
                     outcome = ray.get(ref)
                 except Exception as exc:  # noqa: BLE001 - a lost worker fails one run only
-                    outcome = Outcome(str(jobs[i][1]), "failed",
-                                      error=f"ray: {type(exc).__name__}: {exc}")
+                    outcome = Outcome(
+                        str(jobs[i][1]), "failed", error=f"ray: {type(exc).__name__}: {exc}"
+                    )
                 done(i, outcome)
     except BaseException:
         for ref in index:

@@ -24,8 +24,14 @@ if TYPE_CHECKING:
     from matplotlib.typing import RcKeyType
 
 RC: dict[RcKeyType, Any] = {
-    "figure.dpi": 100, "savefig.dpi": 100, "font.family": "DejaVu Sans", "font.size": 9,
-    "axes.grid": True, "grid.alpha": 0.3, "lines.linewidth": 1.4, "path.simplify": False,
+    "figure.dpi": 100,
+    "savefig.dpi": 100,
+    "font.family": "DejaVu Sans",
+    "font.size": 9,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "lines.linewidth": 1.4,
+    "path.simplify": False,
     "svg.hashsalt": "habitbench",
 }
 COLORS = {"MF": "#1f77b4", "MB": "#d62728", "MB+MF": "#2ca02c"}
@@ -44,13 +50,18 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
-def fig4a(groups: Mapping[str, Sequence[RunResult]], path: Path,
-          title: str = "Fig. 4a: CR slope over the last 15 % (Regular)") -> Path:
+def fig4a(
+    groups: Mapping[str, Sequence[RunResult]],
+    path: Path,
+    title: str = "Fig. 4a: CR slope over the last 15 % (Regular)",
+) -> Path:
     """Histogram of ``slope_last15`` per expert; solid line = mean, dashed = mean ± sd."""
     with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=(6, 3.6))
-        all_slopes = np.concatenate([[r.summary["slope_last15"] for r in runs]
-                                     for runs in groups.values() if runs] or [[0.0]])
+        all_slopes = np.concatenate(
+            [[r.summary["slope_last15"] for r in runs] for runs in groups.values() if runs]
+            or [[0.0]]
+        )
         lo, hi = float(np.nanmin(all_slopes)), float(np.nanmax(all_slopes))
         bins = np.linspace(lo - 0.005, hi + 0.005, 31)
         for i, (label, runs) in enumerate(groups.items()):
@@ -59,8 +70,13 @@ def fig4a(groups: Mapping[str, Sequence[RunResult]], path: Path,
                 continue
             c = _color(label, i)
             # matplotlib's stub narrows bins to Sequence[float]; hist takes any array-like
-            ax.hist(s, bins=bins, color=c, alpha=0.45,  # type: ignore[arg-type]
-                    label=f"{label} (n={len(s)})")
+            ax.hist(
+                s,
+                bins=bins,  # type: ignore[arg-type]
+                color=c,
+                alpha=0.45,
+                label=f"{label} (n={len(s)})",
+            )
             m, sd = float(np.mean(s)), float(np.std(s, ddof=1)) if len(s) > 1 else 0.0
             ax.axvline(m, color=c, linestyle="-")
             for x in (m - sd, m + sd):
@@ -73,10 +89,12 @@ def fig4a(groups: Mapping[str, Sequence[RunResult]], path: Path,
         return _save(fig, path)
 
 
-def fig4b(groups: Mapping[str, Sequence[RunResult]], path: Path,
-          shift_decision: int | None = None,
-          title: str = f"Fig. 4b: mean CR slope over time (every {SLOPE_EVERY} decisions)"
-          ) -> Path:
+def fig4b(
+    groups: Mapping[str, Sequence[RunResult]],
+    path: Path,
+    shift_decision: int | None = None,
+    title: str = f"Fig. 4b: mean CR slope over time (every {SLOPE_EVERY} decisions)",
+) -> Path:
     """Mean CR slope per window of 70 decisions; one line per group (expert and case)."""
     with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=(7, 3.6))
@@ -100,8 +118,12 @@ def fig4b(groups: Mapping[str, Sequence[RunResult]], path: Path,
         return _save(fig, path)
 
 
-def fig5(groups: Mapping[str, Sequence[RunResult]], path: Path, title: str,
-         shift_decision: int | None = None) -> Path:
+def fig5(
+    groups: Mapping[str, Sequence[RunResult]],
+    path: Path,
+    title: str,
+    shift_decision: int | None = None,
+) -> Path:
     """Mean cumulative reward over decisions with its 95 % CI band, one line per group."""
     with plt.rc_context(RC):
         fig, ax = plt.subplots(figsize=(6, 3.8))
@@ -111,8 +133,13 @@ def fig5(groups: Mapping[str, Sequence[RunResult]], path: Path, title: str,
             mean, low, high = mean_curve([r.cumulative for r in runs])
             x = np.arange(1, len(mean) + 1)
             c = _color(label, i)
-            ax.plot(x, mean, color=c, label=f"{label} (n={len(runs)})",
-                    linewidth=2.0 if label == "MB+MF" else 1.2)
+            ax.plot(
+                x,
+                mean,
+                color=c,
+                label=f"{label} (n={len(runs)})",
+                linewidth=2.0 if label == "MB+MF" else 1.2,
+            )
             ax.fill_between(x, low, high, color=c, alpha=0.2, linewidth=0)
         if shift_decision:
             ax.axvline(shift_decision, color="k", linewidth=0.8, linestyle=":")
@@ -124,23 +151,34 @@ def fig5(groups: Mapping[str, Sequence[RunResult]], path: Path, title: str,
         return _save(fig, path)
 
 
-def paper_figures(by_controller_case: Mapping[tuple[str, str], Sequence[RunResult]],
-                  out_dir: Path, shift_decision: int | None) -> list[Path]:
+def paper_figures(
+    by_controller_case: Mapping[tuple[str, str], Sequence[RunResult]],
+    out_dir: Path,
+    shift_decision: int | None,
+) -> list[Path]:
     """Figs. 4a, 4b, 5a, 5b from runs grouped by ``(controller, case)``."""
     g = by_controller_case
     paths = []
     reg = {LABELS[c]: g[(c, "regular")] for c in ("mf", "mb") if g.get((c, "regular"))}
     if reg:
         paths.append(fig4a(reg, out_dir / "fig4a_slope_histogram.png"))
-    over_time = {f"{LABELS[c]} {case}": g[(c, case)] for c in ("mf", "mb")
-                 for case in ("regular", "speed-shift") if g.get((c, case))}
+    over_time = {
+        f"{LABELS[c]} {case}": g[(c, case)]
+        for c in ("mf", "mb")
+        for case in ("regular", "speed-shift")
+        if g.get((c, case))
+    }
     if over_time:
         paths.append(fig4b(over_time, out_dir / "fig4b_slope_over_time.png", shift_decision))
-    for case, name, title in (("regular", "fig5a_cr_regular.png", "Fig. 5a: Regular case"),
-                              ("speed-shift", "fig5b_cr_speed_shift.png",
-                               "Fig. 5b: Speed Shift case")):
+    for case, name, title in (
+        ("regular", "fig5a_cr_regular.png", "Fig. 5a: Regular case"),
+        ("speed-shift", "fig5b_cr_speed_shift.png", "Fig. 5b: Speed Shift case"),
+    ):
         groups = {LABELS[c]: g[(c, case)] for c in ("mf", "mb", "random") if g.get((c, case))}
         if groups:
-            paths.append(fig5(groups, out_dir / name, title,
-                              shift_decision if case == "speed-shift" else None))
+            paths.append(
+                fig5(
+                    groups, out_dir / name, title, shift_decision if case == "speed-shift" else None
+                )
+            )
     return paths

@@ -45,10 +45,16 @@ PAPER_PARAMS: dict[str, dict[str, float]] = {
 
 #: the paper's search grid (§4.3): τ_MB also takes 0.01
 PAPER_GRID: dict[str, dict[str, tuple[float, ...]]] = {
-    "mf": {"alpha": (0.01, 0.05, 0.1, 0.5, 0.9), "gamma": (0.5, 0.98, 0.9999),
-           "tau": (0.05, 0.1, 0.5, 0.9)},
-    "mb": {"alpha": (0.01, 0.05, 0.1, 0.5, 0.9), "gamma": (0.5, 0.98, 0.9999),
-           "tau": (0.01, 0.05, 0.1, 0.5, 0.9)},
+    "mf": {
+        "alpha": (0.01, 0.05, 0.1, 0.5, 0.9),
+        "gamma": (0.5, 0.98, 0.9999),
+        "tau": (0.05, 0.1, 0.5, 0.9),
+    },
+    "mb": {
+        "alpha": (0.01, 0.05, 0.1, 0.5, 0.9),
+        "gamma": (0.5, 0.98, 0.9999),
+        "tau": (0.01, 0.05, 0.1, 0.5, 0.9),
+    },
 }
 
 #: --quick: a corner of the grid that still holds the paper's points
@@ -76,8 +82,9 @@ def point_name(point: Mapping[str, Any]) -> str:
 def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict[str, Any]]:
     """Every combination of the grid's values, in a fixed order."""
     keys = sorted(grid)
-    return [dict(zip(keys, combo, strict=True))
-            for combo in itertools.product(*(grid[k] for k in keys))]
+    return [
+        dict(zip(keys, combo, strict=True)) for combo in itertools.product(*(grid[k] for k in keys))
+    ]
 
 
 #: the paper's two cases of the conveyor task
@@ -95,8 +102,7 @@ class Protocol:
     shift_decision: int = 1250
     shift_speed: float = 13.2
     time_model: str = "modelled"
-    grid: Mapping[str, Mapping[str, Sequence[float]]] = field(
-        default_factory=lambda: PAPER_GRID)
+    grid: Mapping[str, Mapping[str, Sequence[float]]] = field(default_factory=lambda: PAPER_GRID)
     sets: Mapping[str, str] = field(default_factory=dict)  # extra --set for every run
     phases: tuple[str, ...] = PHASES
     camera_images: bool = False
@@ -105,8 +111,9 @@ class Protocol:
     @classmethod
     def quick_version(cls, **changes: Any) -> Protocol:
         """The smoke version: 3 seeds, 400 decisions, a corner of the grid."""
-        base = cls(seeds=3, decisions=400, search_seeds=2, shift_decision=200,
-                   grid=QUICK_GRID, quick=True)
+        base = cls(
+            seeds=3, decisions=400, search_seeds=2, shift_decision=200, grid=QUICK_GRID, quick=True
+        )
         return replace(base, **changes)
 
     def validate(self) -> None:
@@ -115,8 +122,10 @@ class Protocol:
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {v!r}")
         if not 0 < self.shift_decision < self.decisions:
-            raise ConfigError(f"shift decision {self.shift_decision} must lie within the "
-                              f"{self.decisions} decisions")
+            raise ConfigError(
+                f"shift decision {self.shift_decision} must lie within the "
+                f"{self.decisions} decisions"
+            )
         bad = [p for p in self.phases if p not in PHASES]
         if bad or not self.phases:
             raise ConfigError(f"unknown phase(s) {bad}; choose from {', '.join(PHASES)}")
@@ -131,23 +140,37 @@ class Protocol:
         return d
 
     # -- jobs -------------------------------------------------------------------------
-    def spec(self, controller: str, case: str, seed: int, params: Mapping[str, Mapping[str, Any]]
-             ) -> RunSpec:
+    def spec(
+        self, controller: str, case: str, seed: int, params: Mapping[str, Mapping[str, Any]]
+    ) -> RunSpec:
         """A run of ``controller`` with per-role ``params`` (plus the protocol's extra sets)."""
         roles = ("mf", "mb") if controller == "random" else (controller,)
-        sets = {f"{role}.{k}": fmt_value(v)
-                for role in roles for k, v in sorted(params.get(role, {}).items())}
+        sets = {
+            f"{role}.{k}": fmt_value(v)
+            for role in roles
+            for k, v in sorted(params.get(role, {}).items())
+        }
         for key, value in self.sets.items():
             role = key.split(".", 1)[0] if "." in key else None
             if role in ("mf", "mb") and role not in roles:
                 continue  # an MB setting does not apply to an MF-only run
             sets[key] = value
         if case == "speed-shift":  # the protocol places the conveyor's shift
-            sets = {"task.shift_decision": str(self.shift_decision),
-                    "task.shift_speed": fmt_value(self.shift_speed), **sets}
-        return RunSpec(controller=controller, backend=self.backend, case=case,
-                       decisions=self.decisions, seed=seed, sets=sets,
-                       time_model=self.time_model, camera_images=self.camera_images)
+            sets = {
+                "task.shift_decision": str(self.shift_decision),
+                "task.shift_speed": fmt_value(self.shift_speed),
+                **sets,
+            }
+        return RunSpec(
+            controller=controller,
+            backend=self.backend,
+            case=case,
+            decisions=self.decisions,
+            seed=seed,
+            sets=sets,
+            time_model=self.time_model,
+            camera_images=self.camera_images,
+        )
 
     def search_jobs(self, root: Path) -> list[tuple[str, dict[str, Any], Job]]:
         out = []
@@ -160,8 +183,13 @@ class Protocol:
                     out.append((expert, point, (spec, d)))
         return out
 
-    def eval_jobs(self, root: Path, phase: str, controllers: Sequence[str],
-                  params: Mapping[str, Mapping[str, Any]]) -> list[Job]:
+    def eval_jobs(
+        self,
+        root: Path,
+        phase: str,
+        controllers: Sequence[str],
+        params: Mapping[str, Mapping[str, Any]],
+    ) -> list[Job]:
         jobs = []
         for controller in controllers:
             for case in CASES:
@@ -189,8 +217,13 @@ def rank_search(rows: Sequence[SearchRow]) -> dict[str, list[SearchRow]]:
     for r in rows:
         out.setdefault(r.expert, []).append(r)
     for rs in out.values():
-        rs.sort(key=lambda r: (-_finite(r.cr_mean, -math.inf), _finite(r.cr_sd, math.inf),
-                               point_name(r.point)))
+        rs.sort(
+            key=lambda r: (
+                -_finite(r.cr_mean, -math.inf),
+                _finite(r.cr_sd, math.inf),
+                point_name(r.point),
+            )
+        )
     return out
 
 
@@ -244,8 +277,10 @@ def write_protocol_file(protocol: Protocol, root: Path, command: str | None) -> 
         except ValueError:
             old = None
         if old is not None and old != new:
-            raise ConfigError(f"{root} holds runs of a different protocol (see {path}); "
-                              "choose a new --out or rerun with the same options")
+            raise ConfigError(
+                f"{root} holds runs of a different protocol (see {path}); "
+                "choose a new --out or rerun with the same options"
+            )
     data = {"protocol": new, "command": command}
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
@@ -261,23 +296,36 @@ class _RunOptions(TypedDict):
     progress: bool
 
 
-def run_protocol(protocol: Protocol, out: str | Path, n_jobs: int = 1, executor: str = "local",
-                 address: str | None = None, progress: bool = False,
-                 command: str | None = None) -> ProtocolResult:
+def run_protocol(
+    protocol: Protocol,
+    out: str | Path,
+    n_jobs: int = 1,
+    executor: str = "local",
+    address: str | None = None,
+    progress: bool = False,
+    command: str | None = None,
+) -> ProtocolResult:
     """Run (or complete) the protocol in ``out``; finished runs are reused."""
     protocol.validate()
     root = Path(out)
     write_protocol_file(protocol, root, command)
     result = ProtocolResult(protocol, root)
-    kw: _RunOptions = {"n_jobs": n_jobs, "executor": executor, "address": address,
-                       "progress": progress}
+    kw: _RunOptions = {
+        "n_jobs": n_jobs,
+        "executor": executor,
+        "address": address,
+        "progress": progress,
+    }
     search = protocol.search_jobs(root) if "search" in protocol.phases else []
-    paper = (protocol.eval_jobs(root, "paper", CONTROLLERS, PAPER_PARAMS)
-             if "paper" in protocol.phases else [])
+    paper = (
+        protocol.eval_jobs(root, "paper", CONTROLLERS, PAPER_PARAMS)
+        if "paper" in protocol.phases
+        else []
+    )
     # phases 1 and 2 are independent: one batch keeps every worker busy
     first = [job for _, _, job in search] + paper
     outcomes = run_many(first, desc="search+paper" if search else "paper", **kw)
-    search_outcomes, paper_outcomes = outcomes[: len(search)], outcomes[len(search):]
+    search_outcomes, paper_outcomes = outcomes[: len(search)], outcomes[len(search) :]
     if search:
         rows = []
         by_point: dict[tuple[str, str], list[RunResult]] = {}
@@ -296,18 +344,21 @@ def run_protocol(protocol: Protocol, out: str | Path, n_jobs: int = 1, executor:
             sl = describe(metric(runs, "slope_last15"))
             rows.append(SearchRow(key[0], points[key], cr.mean, cr.sd, sl.mean, cr.n))
         result.search = rank_search(rows)
-        result.best_params = {e: dict(rs[0].point) for e, rs in result.search.items()
-                              if rs and rs[0].runs}
+        result.best_params = {
+            e: dict(rs[0].point) for e, rs in result.search.items() if rs and rs[0].runs
+        }
     if paper:
         result.phases["paper"] = _collect(paper_outcomes, result)
     if "best" in protocol.phases and result.best_params:
-        best = protocol.eval_jobs(root, "best", [e for e in EXPERTS if e in result.best_params],
-                                  result.best_params)
+        best = protocol.eval_jobs(
+            root, "best", [e for e in EXPERTS if e in result.best_params], result.best_params
+        )
         result.phases["best"] = _collect(run_many(best, desc="best", **kw), result)
     failures = root / "failures.json"
     if result.failures:
-        failures.write_text(json.dumps([{"run": d, "error": e} for d, e in result.failures],
-                                       indent=2) + "\n")
+        failures.write_text(
+            json.dumps([{"run": d, "error": e} for d, e in result.failures], indent=2) + "\n"
+        )
     elif failures.exists():
         failures.unlink()
     return result

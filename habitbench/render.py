@@ -26,8 +26,14 @@ _BELT = np.array((40, 40, 44), np.uint8)
 _CUBE = np.array((200, 30, 30), np.uint8)
 _CAMERA_ZONE = np.array((70, 130, 200), np.uint8)
 _ARM_ZONE = np.array((230, 140, 40), np.uint8)
-_ACTION_COLOURS = ((150, 150, 150), (70, 130, 200), (230, 140, 40), (120, 180, 90),
-                   (170, 110, 190), (90, 170, 170))
+_ACTION_COLOURS = (
+    (150, 150, 150),
+    (70, 130, 200),
+    (230, 140, 40),
+    (120, 180, 90),
+    (170, 110, 190),
+    (90, 170, 170),
+)
 
 
 def is_bullet(task: Any) -> bool:
@@ -38,7 +44,8 @@ def is_bullet(task: Any) -> bool:
 def _is_conveyor(task: Any) -> bool:
     cfg = getattr(task, "config", None)
     return hasattr(task, "blocks_on_belt") and all(
-        hasattr(cfg, a) for a in ("belt_length", "camera_zone", "arm_zone"))
+        hasattr(cfg, a) for a in ("belt_length", "camera_zone", "arm_zone")
+    )
 
 
 class Renderer:
@@ -66,8 +73,9 @@ class Renderer:
             return self._camera.render()
         if _is_conveyor(self.task):
             return draw_conveyor(self.task, self.width, self.height, action)
-        return draw_actions(self._history, len(getattr(self.task, "actions", ())) or 1,
-                            self.width, self.height)
+        return draw_actions(
+            self._history, len(getattr(self.task, "actions", ())) or 1, self.width, self.height
+        )
 
     def reset(self) -> None:
         self._history = []
@@ -91,29 +99,32 @@ def draw_conveyor(task: Any, width: int, height: int, action: int | None) -> np.
     def px(position: float) -> int:
         return int(round(margin + position * scale))
 
-    img[top:bottom, px(0.0):px(cfg.belt_length)] = _BELT
+    img[top:bottom, px(0.0) : px(cfg.belt_length)] = _BELT
     names = tuple(getattr(task, "actions", ()))
     acted = names[action] if action is not None and action < len(names) else None
-    for zone, colour, name in ((cfg.camera_zone, _CAMERA_ZONE, "LC"),
-                               (cfg.arm_zone, _ARM_ZONE, "PA")):
+    for zone, colour, name in (
+        (cfg.camera_zone, _CAMERA_ZONE, "LC"),
+        (cfg.arm_zone, _ARM_ZONE, "PA"),
+    ):
         lo, hi = px(zone[0]), px(zone[1])
         strong = acted == name
         band = slice(top - max(3, height // 16), top) if not strong else slice(0, top)
         img[band, lo:hi] = colour if strong else (colour // 2 + _BG // 2)
-        img[bottom:bottom + max(3, height // 16), lo:hi] = colour
+        img[bottom : bottom + max(3, height // 16), lo:hi] = colour
     half = max(2, int(scale * 0.25))
     mid = (top + bottom) // 2
     for _, position in task.blocks_on_belt():
         x = px(position)
-        img[max(mid - half, 0):mid + half, max(x - half, 0):x + half] = _CUBE
+        img[max(mid - half, 0) : mid + half, max(x - half, 0) : x + half] = _CUBE
     if acted == "PA":  # the paddle across the belt at C_a's centre
         x = px(sum(cfg.arm_zone) / 2)
-        img[top - 4:bottom + 4, max(x - 1, 0):x + 2] = _ARM_ZONE
+        img[top - 4 : bottom + 4, max(x - 1, 0) : x + 2] = _ARM_ZONE
     return img
 
 
-def draw_actions(history: Sequence[int], n_actions: int, width: int, height: int,
-                 cells: int = 40) -> np.ndarray:
+def draw_actions(
+    history: Sequence[int], n_actions: int, width: int, height: int, cells: int = 40
+) -> np.ndarray:
     """Any task: its last ``cells`` actions as coloured cells, one row per action."""
     img = np.empty((height, width, 3), np.uint8)
     img[:] = _BG
@@ -121,7 +132,7 @@ def draw_actions(history: Sequence[int], n_actions: int, width: int, height: int
     cell_w = max(1, width // cells)
     for k, a in enumerate(history[-cells:]):
         colour = _ACTION_COLOURS[a % len(_ACTION_COLOURS)]
-        img[a * row_h + 1:(a + 1) * row_h - 1, k * cell_w:(k + 1) * cell_w - 1] = colour
+        img[a * row_h + 1 : (a + 1) * row_h - 1, k * cell_w : (k + 1) * cell_w - 1] = colour
     return img
 
 
@@ -158,10 +169,15 @@ def scene_of(task: Any) -> Scene | None:
     else:
         z = S.BELT_TOP_Z + S.CUBE_SIZE / 2
         cubes = tuple((x(p), 0.0, z, 0.0, 0.0, 0.0, 1.0) for _, p in task.blocks_on_belt())
-    return Scene(cubes=cubes, camera_zone=(x(cfg.camera_zone[0]), x(cfg.camera_zone[1])),
-                 arm_zone=(x(cfg.arm_zone[0]), x(cfg.arm_zone[1])),
-                 belt=(x(0.0), x(cfg.belt_length)), belt_width=S.BELT_WIDTH,
-                 belt_top=S.BELT_TOP_Z, cube_size=S.CUBE_SIZE)
+    return Scene(
+        cubes=cubes,
+        camera_zone=(x(cfg.camera_zone[0]), x(cfg.camera_zone[1])),
+        arm_zone=(x(cfg.arm_zone[0]), x(cfg.arm_zone[1])),
+        belt=(x(0.0), x(cfg.belt_length)),
+        belt_width=S.BELT_WIDTH,
+        belt_top=S.BELT_TOP_Z,
+        cube_size=S.CUBE_SIZE,
+    )
 
 
 def robot_description(task: Any) -> str | None:

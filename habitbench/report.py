@@ -76,25 +76,34 @@ def metrics_table(groups: Mapping[str, Sequence[RunResult]]) -> list[str]:
         cells = []
         for key, _ in COLUMNS:
             d = describe(metric(runs, key))
-            digits = (1 if key in ("blocks_pushed", "states_seen")
-                      else 5 if key == "deciding_share" else 3)
+            digits = (
+                1
+                if key in ("blocks_pushed", "states_seen")
+                else 5
+                if key == "deciding_share"
+                else 3
+            )
             cells.append(d.cell(digits))
-        lines.append(f"| {label} | {len(runs)} | " + " | ".join(cells)
-                     + f" | {share_cell(runs)} |")
+        lines.append(f"| {label} | {len(runs)} | " + " | ".join(cells) + f" | {share_cell(runs)} |")
     return lines
 
 
 def findings_section(findings: Sequence[Finding]) -> list[str]:
     lines = []
     for f in findings:
-        lines += [f"### Finding {f.number}: **{f.verdict}** "
-                  f"(intersection-union p = {_p(f.p_value)})",
-                  "", f"> {f.text}", "",
-                  "| claim | source | test | statistic | p | p (opposite) | observed | verdict |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"### Finding {f.number}: **{f.verdict}** (intersection-union p = {_p(f.p_value)})",
+            "",
+            f"> {f.text}",
+            "",
+            "| claim | source | test | statistic | p | p (opposite) | observed | verdict |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for c in f.claims:
-            lines.append(f"| {c.text} | {c.source} | {c.test} | {_num(c.statistic)} | "
-                         f"{_p(c.p_value)} | {_p(c.p_opposite)} | {c.detail} | {c.verdict} |")
+            lines.append(
+                f"| {c.text} | {c.source} | {c.test} | {_num(c.statistic)} | "
+                f"{_p(c.p_value)} | {_p(c.p_opposite)} | {c.detail} | {c.verdict} |"
+            )
         lines.append("")
     return lines
 
@@ -111,34 +120,45 @@ def differing_parameters(protocol: Protocol) -> list[str]:
     """The report's list of every setting that is not the paper's, with its reason."""
     lines = ["| parameter | value here | paper | reason |", "|---|---|---|---|"]
     for key, value in sorted(getattr(protocol, "sets", {}).items()):
-        lines.append(f"| `{key}` | {value} | (paper default) | set for this protocol "
-                     "(`--set`): an investigation, not the paper's setting |")
+        lines.append(
+            f"| `{key}` | {value} | (paper default) | set for this protocol "
+            "(`--set`): an investigation, not the paper's setting |"
+        )
     defaults = {f.name: f.default for f in dataclasses.fields(FlexibleParams)}
     for name, why in UNSTATED_MB.items():
         lines.append(f"| `mb.{name}` | {defaults[name]} | not given | {why} |")
     if getattr(protocol, "time_model", "modelled") != "none":
-        lines.append(f"| time model | {protocol.time_model} | real time (ROS) | decision time "
-                     "charged to sim time (`decision/timing.py`); the paper's machine is "
-                     "unknown |")
+        lines.append(
+            f"| time model | {protocol.time_model} | real time (ROS) | decision time "
+            "charged to sim time (`decision/timing.py`); the paper's machine is "
+            "unknown |"
+        )
     if getattr(protocol, "decisions", 2500) != 2500 or getattr(protocol, "quick", False):
         lines.append(f"| decisions | {protocol.decisions} | 2500 | --quick smoke protocol |")
     sets = dict(getattr(protocol, "sets", {}))
     cfg = config_of({"task": "conveyor", "case": "regular", "sets": sets})
     ms = "/".join(f"{d * 1e-6:g}" for d in cfg.action_durations_ns)
-    reading = sets.get("task.timing", "paper" if cfg == config_of(
-        {"task": "conveyor", "case": "regular", "sets": {"task.timing": "paper"}}) else "custom")
-    lines.append(f"| action durations (DN/LC/PA), jitter | {ms} ms; transport "
-                 f"{cfg.latency_jitter_ns * 1e-6:g} ms, late end "
-                 f"{cfg.action_jitter_ns * 1e-6:g} ms on average (timing `{reading}`) | "
-                 "State Max Duration 0.1 s; durations not given; ROS | docs/paper.md, "
-                 "\"Reading of time\" |")
-    lines.append("| zones | C_c [1.5, 2.5), C_a [5.5, 6.5) | one space each | "
-                 "tasks/conveyor.py |")
+    reading = sets.get(
+        "task.timing",
+        "paper"
+        if cfg
+        == config_of({"task": "conveyor", "case": "regular", "sets": {"task.timing": "paper"}})
+        else "custom",
+    )
+    lines.append(
+        f"| action durations (DN/LC/PA), jitter | {ms} ms; transport "
+        f"{cfg.latency_jitter_ns * 1e-6:g} ms, late end "
+        f"{cfg.action_jitter_ns * 1e-6:g} ms on average (timing `{reading}`) | "
+        "State Max Duration 0.1 s; durations not given; ROS | docs/paper.md, "
+        '"Reading of time" |'
+    )
+    lines.append("| zones | C_c [1.5, 2.5), C_a [5.5, 6.5) | one space each | tasks/conveyor.py |")
     return lines
 
 
-def write_report(result: ProtocolResult, path: Path, command: str | None,
-                 figures: Sequence[Path] = ()) -> Path:
+def write_report(
+    result: ProtocolResult, path: Path, command: str | None, figures: Sequence[Path] = ()
+) -> Path:
     """Write ``report.md`` for a :class:`habitbench.protocol.ProtocolResult`."""
     p = result.protocol
     paper_runs = result.phases.get("paper", [])
@@ -146,64 +166,90 @@ def write_report(result: ProtocolResult, path: Path, command: str | None,
     lines = ["# habitbench: reproduction of Renaudo et al. (2014)", ""]
     if command:
         lines += ["Made by:", "", "```", command, "```", ""]
-    lines += [f"Backend `{p.backend}`, time model `{p.time_model}`, {p.seeds} seeds per "
-              f"evaluation group, {p.decisions} decisions per run, speed shift at decision "
-              f"{p.shift_decision} to BS = {p.shift_speed}; search: {p.search_seeds} seeds per "
-              f"grid point." + (" **Quick smoke protocol.**" if p.quick else ""), "",
-              f"Runs: {result.computed + result.reused} finished, {len(result.failures)} "
-              "failed.", ""]
+    lines += [
+        f"Backend `{p.backend}`, time model `{p.time_model}`, {p.seeds} seeds per "
+        f"evaluation group, {p.decisions} decisions per run, speed shift at decision "
+        f"{p.shift_decision} to BS = {p.shift_speed}; search: {p.search_seeds} seeds per "
+        f"grid point." + (" **Quick smoke protocol.**" if p.quick else ""),
+        "",
+        f"Runs: {result.computed + result.reused} finished, {len(result.failures)} failed.",
+        "",
+    ]
     if result.warnings:
         lines += ["## Warnings", ""] + [f"- {w}" for w in result.warnings] + [""]
     if result.failures:
         lines += ["## Failed runs", ""] + [f"- `{d}`: {e}" for d, e in result.failures] + [""]
-    lines += ["## The paper's findings", "",
-              "Tests on the `paper`-parameter runs, level 0.05: Welch t-tests one-sided in the "
-              "claimed direction; spread by the Brown-Forsythe test, one-sided by the mean "
-              "deviation from the median it compares; \"alike\" by two one-sided tests with a "
-              f"margin of ±{ALIKE_MARGIN} reward per decision; \"hardly affected\" by paired "
-              "two one-sided tests on the slope as a fraction of the optimum (the best rate "
-              "the belt allows, which rises with its speed), just after vs just before the "
-              f"shift, margin ±{HARDLY_MARGIN}. A claim is *reproduced* when its test is "
-              "significant, *contradicted* when the test of the opposite is, else *not "
-              "reproduced*. Only the paper's own statements (source `paper`) decide a "
-              "finding: reproduced when all are, contradicted when one is; claims we add "
-              "(source `added`) are shown beside them. `loss_at_shift` = slope of CR over the "
-              "15 % window just before the shift minus the slope over the same length just "
-              "after it.", ""]
+    lines += [
+        "## The paper's findings",
+        "",
+        "Tests on the `paper`-parameter runs, level 0.05: Welch t-tests one-sided in the "
+        "claimed direction; spread by the Brown-Forsythe test, one-sided by the mean "
+        'deviation from the median it compares; "alike" by two one-sided tests with a '
+        f'margin of ±{ALIKE_MARGIN} reward per decision; "hardly affected" by paired '
+        "two one-sided tests on the slope as a fraction of the optimum (the best rate "
+        "the belt allows, which rises with its speed), just after vs just before the "
+        f"shift, margin ±{HARDLY_MARGIN}. A claim is *reproduced* when its test is "
+        "significant, *contradicted* when the test of the opposite is, else *not "
+        "reproduced*. Only the paper's own statements (source `paper`) decide a "
+        "finding: reproduced when all are, contradicted when one is; claims we add "
+        "(source `added`) are shown beside them. `loss_at_shift` = slope of CR over the "
+        "15 % window just before the shift minus the slope over the same length just "
+        "after it.",
+        "",
+    ]
     lines += findings_section(evaluate_findings(groups))
-    lines += ["## Runs with the paper's parameters", "",
-              "MF: α=0.1, γ=0.9999, τ=0.05; MB: α=0.5, γ=0.5, τ=0.1; MB+MF: both, random "
-              "meta-controller (p_MB = 0.5). Cells: mean ± sd [95 % CI of the mean].", ""]
+    lines += [
+        "## Runs with the paper's parameters",
+        "",
+        "MF: α=0.1, γ=0.9999, τ=0.05; MB: α=0.5, γ=0.5, τ=0.1; MB+MF: both, random "
+        "meta-controller (p_MB = 0.5). Cells: mean ± sd [95 % CI of the mean].",
+        "",
+    ]
     lines += metrics_table(labelled(groups)) + [""]
     best_runs = result.phases.get("best", [])
     if best_runs:
         lines += ["## Runs with the best parameters of the search", ""]
         for e, point in sorted(result.best_params.items()):
-            lines.append(f"- {LABELS.get(e, e)}: " + ", ".join(
-                f"{k}={v}" for k, v in sorted(point.items())))
+            lines.append(
+                f"- {LABELS.get(e, e)}: " + ", ".join(f"{k}={v}" for k, v in sorted(point.items()))
+            )
         best_groups = by_controller_case(best_runs)
         lines += [""] + metrics_table(labelled(best_groups)) + [""]
-        lines += ["Findings 1 and 2 on these runs (finding 3 needs MB+MF, which the paper "
-                  "ran with its own parameters only):", ""]
-        lines += [line.replace("### Finding", "#### Best parameters: finding")
-                  for line in findings_section(evaluate_findings(best_groups)[:2])]
+        lines += [
+            "Findings 1 and 2 on these runs (finding 3 needs MB+MF, which the paper "
+            "ran with its own parameters only):",
+            "",
+        ]
+        lines += [
+            line.replace("### Finding", "#### Best parameters: finding")
+            for line in findings_section(evaluate_findings(best_groups)[:2])
+        ]
     if result.search:
-        lines += ["## Parameter search (Regular case)", "",
-                  "Ranked by mean cumulative reward, then by its sd (lower first); top 5 and "
-                  "the paper's point.", ""]
+        lines += [
+            "## Parameter search (Regular case)",
+            "",
+            "Ranked by mean cumulative reward, then by its sd (lower first); top 5 and "
+            "the paper's point.",
+            "",
+        ]
         from habitbench.protocol import PAPER_PARAMS, point_name
 
         for expert, rows in sorted(result.search.items()):
             paper_name = point_name(PAPER_PARAMS[expert]) if expert in PAPER_PARAMS else ""
-            lines += [f"### {LABELS.get(expert, expert)} ({len(rows)} points)", "",
-                      "| rank | parameters | runs | CR mean | CR sd | slope_last15 |",
-                      "|---|---|---|---|---|---|"]
+            lines += [
+                f"### {LABELS.get(expert, expert)} ({len(rows)} points)",
+                "",
+                "| rank | parameters | runs | CR mean | CR sd | slope_last15 |",
+                "|---|---|---|---|---|---|",
+            ]
             for rank, row in enumerate(rows, 1):
                 name = point_name(row.point)
                 if rank <= 5 or name == paper_name:
                     mark = " (paper)" if name == paper_name else ""
-                    lines.append(f"| {rank} | {name}{mark} | {row.runs} | {_num(row.cr_mean, 2)} "
-                                 f"| {_num(row.cr_sd, 2)} | {_num(row.slope_mean, 4)} |")
+                    lines.append(
+                        f"| {rank} | {name}{mark} | {row.runs} | {_num(row.cr_mean, 2)} "
+                        f"| {_num(row.cr_sd, 2)} | {_num(row.slope_mean, 4)} |"
+                    )
             lines.append("")
     lines += ["## Settings that differ from the paper or that it does not give", ""]
     lines += differing_parameters(p) + [""]

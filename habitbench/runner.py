@@ -105,12 +105,25 @@ class Run:
         spec.validate()
         self.spec = spec
         self.params, task_settings = resolve(spec.controller, spec.sets)
-        self.episode = Episode(spec.task, spec.backend, spec.case, task_settings, spec.seed,
-                               spec.decisions, spec.camera_images)
+        self.episode = Episode(
+            spec.task,
+            spec.backend,
+            spec.case,
+            task_settings,
+            spec.seed,
+            spec.decisions,
+            spec.camera_images,
+        )
         try:
-            self.agent = Agent.build(spec.controller, len(self.episode.actions), spec.seed,
-                                     self.params, spec.time_model, spec.time_scale,
-                                     spec.decision_timeout_s)
+            self.agent = Agent.build(
+                spec.controller,
+                len(self.episode.actions),
+                spec.seed,
+                self.params,
+                spec.time_model,
+                spec.time_scale,
+                spec.decision_timeout_s,
+            )
         except BaseException:
             self.episode.close()
             raise
@@ -152,13 +165,26 @@ class Run:
                     decision = agent.decide(state)
                     step = episode.step(decision.action, decision.latency_s)
                     result = step.result
-                    agent.learn(state, decision, result.reward, step.next_state,
-                                result.terminal, step.signals)
+                    agent.learn(
+                        state,
+                        decision,
+                        result.reward,
+                        step.next_state,
+                        result.terminal,
+                        step.signals,
+                    )
                     rewards[i] = result.reward
                     latencies[i] = decision.latency_s
                     experts.append(decision.expert)
-                    bag.write_decision(episode.record(step, decision.expert, decision.latency_s,
-                                                      agent.costs(decision), agent.cost_label))
+                    bag.write_decision(
+                        episode.record(
+                            step,
+                            decision.expert,
+                            decision.latency_s,
+                            agent.costs(decision),
+                            agent.cost_label,
+                        )
+                    )
                     state = episode.next_trial() if result.terminal else step.next_state
                     done = i + 1
                     if bar is not None:
@@ -171,13 +197,23 @@ class Run:
                 if bar is not None:
                     bar.close()
         extra = {**status, "spec": spec.as_dict(), "task_stats": episode.task.stats()}
-        summary = episode.summary(rewards[:done].tolist(), experts, latencies[:done].tolist(),
-                                  agent.planning_s, episode.task.sim_time_ns * 1e-9, extra) \
-            if done else {**status, "decisions": 0, "spec": spec.as_dict()}
+        summary = (
+            episode.summary(
+                rewards[:done].tolist(),
+                experts,
+                latencies[:done].tolist(),
+                agent.planning_s,
+                episode.task.sim_time_ns * 1e-9,
+                extra,
+            )
+            if done
+            else {**status, "decisions": 0, "spec": spec.as_dict()}
+        )
         _write_json_atomic(out_dir / SUMMARY_NAME, summary)
         if status["status"] != "ok":
-            raise RunFailed(f"run stopped at decision {done}: {status['error']} "
-                            f"(bag so far: {bag_path})")
+            raise RunFailed(
+                f"run stopped at decision {done}: {status['error']} (bag so far: {bag_path})"
+            )
         return summary
 
 

@@ -79,8 +79,9 @@ class Replay:
         self.record = rec = read_run(bag_of(bag), topics=(T.ACTION, T.EXPERT, T.LATENCY))
         spec = dict(rec.info.get("spec") or {})
         if not spec:
-            raise ConfigError(f"{rec.path}: the bag holds no run spec ({T.RUN_INFO}); "
-                              "it cannot be replayed")
+            raise ConfigError(
+                f"{rec.path}: the bag holds no run spec ({T.RUN_INFO}); it cannot be replayed"
+            )
         self.spec = spec
         self.size = size
         self.decisions = rec.decisions
@@ -95,13 +96,24 @@ class Replay:
         rec, spec = self.record, self.spec
         stop = self.decisions if stop is None else stop
         if not 0 <= start < stop <= self.decisions:
-            raise ConfigError(f"decision window [{start}, {stop}) is not within the run's "
-                              f"{self.decisions} decisions")
-        settings = {k.split(".", 1)[1]: v for k, v in dict(spec.get("sets") or {}).items()
-                    if k.startswith("task.")}
-        episode = Episode(str(spec.get("task", "conveyor")), str(spec.get("backend",
-                          "reference")), str(spec.get("case", "regular")), settings,
-                          int(spec.get("seed", 0)), None, images=False)
+            raise ConfigError(
+                f"decision window [{start}, {stop}) is not within the run's "
+                f"{self.decisions} decisions"
+            )
+        settings = {
+            k.split(".", 1)[1]: v
+            for k, v in dict(spec.get("sets") or {}).items()
+            if k.startswith("task.")
+        }
+        episode = Episode(
+            str(spec.get("task", "conveyor")),
+            str(spec.get("backend", "reference")),
+            str(spec.get("case", "regular")),
+            settings,
+            int(spec.get("seed", 0)),
+            None,
+            images=False,
+        )
         try:
             episode.begin()
             renderer = Renderer(episode.task, self.size)
@@ -111,28 +123,37 @@ class Replay:
                 try:
                     action = names.index(rec.actions[i])
                 except ValueError:
-                    raise ReplayDiverged(f"decision {i}: the bag's action {rec.actions[i]!r} "
-                                         f"is not one of the task's {names}") from None
+                    raise ReplayDiverged(
+                        f"decision {i}: the bag's action {rec.actions[i]!r} "
+                        f"is not one of the task's {names}"
+                    ) from None
                 step = episode.step(action, float(rec.latencies[i]))
                 reward = float(step.result.reward)
                 if abs(reward - rec.rewards[i]) > REWARD_TOLERANCE:
                     raise ReplayDiverged(
                         f"decision {i}: the rebuilt world gave reward {reward:g}, the bag "
                         f"recorded {rec.rewards[i]:g}; this habitbench does not reproduce "
-                        "the run")
+                        "the run"
+                    )
                 total += reward
                 if step.result.terminal:
                     episode.next_trial()
                 if i >= start:
                     image = renderer.frame(action)
-                    yield Frame(i, overlay(image, i, rec.experts[i], rec.actions[i], total),
-                                rec.actions[i], rec.experts[i], total)
+                    yield Frame(
+                        i,
+                        overlay(image, i, rec.experts[i], rec.actions[i], total),
+                        rec.actions[i],
+                        rec.experts[i],
+                        total,
+                    )
         finally:
             episode.close()
 
 
-def overlay(image: np.ndarray, index: int, expert: str, action: str,
-            cumulative_reward: float) -> np.ndarray:
+def overlay(
+    image: np.ndarray, index: int, expert: str, action: str, cumulative_reward: float
+) -> np.ndarray:
     """The frame with a caption bar: decision, expert, action, cumulative reward."""
     from PIL import Image, ImageDraw, ImageFont
 
@@ -143,14 +164,17 @@ def overlay(image: np.ndarray, index: int, expert: str, action: str,
     font = ImageFont.load_default(size=size)
     bar = size + 8
     draw.rectangle((0, 0, w, bar), fill=(20, 20, 24))
-    text = (f"decision {index}   expert {expert or '?'}   action {action}   "
-            f"reward {cumulative_reward:+.2f}")
+    text = (
+        f"decision {index}   expert {expert or '?'}   action {action}   "
+        f"reward {cumulative_reward:+.2f}"
+    )
     draw.text((6, 4), text, fill=(245, 245, 245), font=font)
     return np.asarray(pil)
 
 
-def write_video(frames: Iterator[Frame], out: str | Path, fps: float, total: int,
-                progress: bool = False) -> int:
+def write_video(
+    frames: Iterator[Frame], out: str | Path, fps: float, total: int, progress: bool = False
+) -> int:
     """Encode ``frames`` into ``out`` (GIF by Pillow, MP4 by ffmpeg); returns the frame
     count. A failed render leaves no partial file behind."""
     import imageio.v2 as iio
@@ -160,9 +184,16 @@ def write_video(frames: Iterator[Frame], out: str | Path, fps: float, total: int
     if out.suffix.lower() == ".gif":
         writer = iio.get_writer(tmp, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
     else:
-        writer = iio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                pixelformat="yuv420p", macro_block_size=16,
-                                ffmpeg_log_level="error")
+        writer = iio.get_writer(
+            tmp,
+            format="FFMPEG",
+            mode="I",
+            fps=fps,
+            codec="libx264",
+            pixelformat="yuv420p",
+            macro_block_size=16,
+            ffmpeg_log_level="error",
+        )
     bar = _progress(total, progress)
     n = 0
     try:
@@ -191,16 +222,24 @@ def _progress(total: int, enabled: bool) -> Any:
     return tqdm(total=total, desc="render", unit="frame", file=sys.stderr, leave=False)
 
 
-def render_run(bag: str | Path, out: str | Path, start: int = 0, stop: int | None = None,
-               size: tuple[int, int] = (480, 320), fps: float = 10.0,
-               progress: bool = False) -> int:
+def render_run(
+    bag: str | Path,
+    out: str | Path,
+    start: int = 0,
+    stop: int | None = None,
+    size: tuple[int, int] = (480, 320),
+    fps: float = 10.0,
+    progress: bool = False,
+) -> int:
     """Replay the run in ``bag`` and write decisions ``[start, stop)`` to ``out``; returns
     the number of frames written (one per decision)."""
     out = check_output(out)
     replay = Replay(bag, size)
     stop = replay.decisions if stop is None else stop
     if not 0 <= start < stop <= replay.decisions:
-        raise ConfigError(f"decision window --from {start} --to {stop} is not within the "
-                          f"run's {replay.decisions} decisions")
+        raise ConfigError(
+            f"decision window --from {start} --to {stop} is not within the "
+            f"run's {replay.decisions} decisions"
+        )
     frames = replay.frames(start, stop)
     return write_video(frames, out, fps, stop - start, progress)

@@ -9,5 +9,14 @@ from recording.messages import Messages, deserialize, serialize
 from recording.reader import RECORD_TOPICS, RunRecord, read_run
 from recording.writer import BagRecorder, DecisionRecord
 
-__all__ = ["RECORD_TOPICS", "BagError", "BagRecorder", "DecisionRecord", "Messages",
-           "RunRecord", "deserialize", "read_run", "serialize"]
+__all__ = [
+    "RECORD_TOPICS",
+    "BagError",
+    "BagRecorder",
+    "DecisionRecord",
+    "Messages",
+    "RunRecord",
+    "deserialize",
+    "read_run",
+    "serialize",
+]

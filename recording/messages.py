@@ -18,8 +18,9 @@ _M = _STORE.types
 
 
 def _time(t_ns: int) -> Any:
-    return _M["builtin_interfaces/msg/Time"](sec=t_ns // 1_000_000_000,
-                                            nanosec=t_ns % 1_000_000_000)
+    return _M["builtin_interfaces/msg/Time"](
+        sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000
+    )
 
 
 def _layout(labels_sizes: Sequence[tuple[str, int]]) -> Any:
@@ -53,7 +54,8 @@ class Messages:
     @staticmethod
     def uint8_array(data: np.ndarray, dims: Sequence[tuple[str, int]]) -> Any:
         return _M["std_msgs/msg/UInt8MultiArray"](
-            layout=_layout(dims), data=np.ascontiguousarray(data, dtype=np.uint8).ravel())
+            layout=_layout(dims), data=np.ascontiguousarray(data, dtype=np.uint8).ravel()
+        )
 
     @staticmethod
     def uint32_array(data: Sequence[int], label: str) -> Any:
@@ -66,42 +68,70 @@ class Messages:
         return _M["std_msgs/msg/Float64MultiArray"](layout=_layout([(label, len(arr))]), data=arr)
 
     @staticmethod
-    def joint_state(t_ns: int, names: Sequence[str], position: Sequence[float],
-                    velocity: Sequence[float], effort: Sequence[float]) -> Any:
+    def joint_state(
+        t_ns: int,
+        names: Sequence[str],
+        position: Sequence[float],
+        velocity: Sequence[float],
+        effort: Sequence[float],
+    ) -> Any:
         return _M["sensor_msgs/msg/JointState"](
-            header=Messages.header(t_ns, "base_link"), name=list(names),
+            header=Messages.header(t_ns, "base_link"),
+            name=list(names),
             position=np.asarray(position, dtype=np.float64),
             velocity=np.asarray(velocity, dtype=np.float64),
-            effort=np.asarray(effort, dtype=np.float64))
+            effort=np.asarray(effort, dtype=np.float64),
+        )
 
     @staticmethod
     def image(t_ns: int, rgb: np.ndarray, frame_id: str = "camera") -> Any:
         h, w = rgb.shape[:2]
         return _M["sensor_msgs/msg/Image"](
-            header=Messages.header(t_ns, frame_id), height=h, width=w, encoding="rgb8",
-            is_bigendian=0, step=3 * w, data=np.ascontiguousarray(rgb[..., :3],
-                                                                  dtype=np.uint8).ravel())
+            header=Messages.header(t_ns, frame_id),
+            height=h,
+            width=w,
+            encoding="rgb8",
+            is_bigendian=0,
+            step=3 * w,
+            data=np.ascontiguousarray(rgb[..., :3], dtype=np.uint8).ravel(),
+        )
 
     @staticmethod
-    def camera_info(t_ns: int, width: int, height: int, k: Sequence[float],
-                    frame_id: str = "camera") -> Any:
+    def camera_info(
+        t_ns: int, width: int, height: int, k: Sequence[float], frame_id: str = "camera"
+    ) -> Any:
         fx, fy, cx, cy = k
         kmat = np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1], dtype=np.float64)
         pmat = np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0], dtype=np.float64)
-        roi = _M["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                     do_rectify=False)
+        roi = _M["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        )
         return _M["sensor_msgs/msg/CameraInfo"](
-            header=Messages.header(t_ns, frame_id), height=height, width=width,
-            distortion_model="plumb_bob", D=np.zeros(5), K=kmat,
-            R=np.eye(3).ravel(), P=pmat, binning_x=0, binning_y=0, roi=roi)
-
-
+            header=Messages.header(t_ns, frame_id),
+            height=height,
+            width=width,
+            distortion_model="plumb_bob",
+            D=np.zeros(5),
+            K=kmat,
+            R=np.eye(3).ravel(),
+            P=pmat,
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+        )
 
 
 #: message types without a header: equal contents serialize to equal bytes (memoizable)
-HEADERLESS = frozenset({"std_msgs/msg/String", "std_msgs/msg/Float64",
-                        "std_msgs/msg/UInt8MultiArray", "std_msgs/msg/UInt32MultiArray",
-                        "std_msgs/msg/Float64MultiArray", "rosgraph_msgs/msg/Clock"})
+HEADERLESS = frozenset(
+    {
+        "std_msgs/msg/String",
+        "std_msgs/msg/Float64",
+        "std_msgs/msg/UInt8MultiArray",
+        "std_msgs/msg/UInt32MultiArray",
+        "std_msgs/msg/Float64MultiArray",
+        "rosgraph_msgs/msg/Clock",
+    }
+)
 
 
 def build(msgtype: str, value: Any, t_ns: int) -> Any:

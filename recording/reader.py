@@ -71,8 +71,7 @@ def _merge_controller(info: dict[str, Any], controller: dict[str, Any]) -> dict[
 
 
 #: the per-decision topics a :class:`RunRecord` holds (state and perception it does not)
-RECORD_TOPICS = (T.REWARD, T.ACTION, T.EXPERT, T.LATENCY, T.BLOCKS, T.BELT_SPEED,
-                 T.EXPERT_COST)
+RECORD_TOPICS = (T.REWARD, T.ACTION, T.EXPERT, T.LATENCY, T.BLOCKS, T.BELT_SPEED, T.EXPERT_COST)
 
 
 def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
@@ -120,8 +119,9 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
     if msgs.get(T.EXPERT_COST):
         dims = msgs[T.EXPERT_COST][0][1].layout.dim
         cost_roles = dims[0].label.split(",") if dims and dims[0].label else []
-    costs = col(T.EXPERT_COST, lambda m: np.asarray(m.data, dtype=float),
-                np.full(len(cost_roles), -1.0))
+    costs = col(
+        T.EXPERT_COST, lambda m: np.asarray(m.data, dtype=float), np.full(len(cost_roles), -1.0)
+    )
     blocks = col(T.BLOCKS, lambda m: list(m.data[:2]), [0, 0])
     return RunRecord(
         path=path,
@@ -136,11 +136,17 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
         cost_roles=cost_roles,
         # the clock's content, not the bag's receive stamps: a live `rosbag record` stamps
         # messages with its own (wall) time, a runner's bag with sim time; both carry sim time
-        clock_ns=np.array([m.clock.sec * 1_000_000_000 + m.clock.nanosec
-                           for _, m in msgs[T.CLOCK]], dtype=np.int64),
+        clock_ns=np.array(
+            [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in msgs[T.CLOCK]],
+            dtype=np.int64,
+        ),
         decision_times_ns=np.array([t for t, _ in msgs[T.REWARD]], dtype=np.int64),
-        states=[bytes(np.asarray(m.data, dtype=np.uint8)) for m in col(T.STATE, lambda m: m, None)
-                if m is not None],
-        extra_topics={k: v for k, v in counts.items()
-                      if k not in wanted and k not in T.PER_DECISION},
+        states=[
+            bytes(np.asarray(m.data, dtype=np.uint8))
+            for m in col(T.STATE, lambda m: m, None)
+            if m is not None
+        ],
+        extra_topics={
+            k: v for k, v in counts.items() if k not in wanted and k not in T.PER_DECISION
+        },
     )

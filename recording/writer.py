@@ -57,8 +57,7 @@ class BagRecorder:
         if conn is None:
             header: dict[str, Any] = {}
             if ours:
-                header = {"callerid": "/habitbench",
-                          "latching": 1 if topic == T.RUN_INFO else None}
+                header = {"callerid": "/habitbench", "latching": 1 if topic == T.RUN_INFO else None}
             conn = self._writer.add_connection(topic, msgtype, typestore=_STORE, **header)
             self._conns[topic] = conn
         return conn
@@ -69,8 +68,14 @@ class BagRecorder:
         self._writer.write(self._connection(topic, msgtype), int(t_ns), serialize(msg, msgtype))
         self.count += 1
 
-    def write_memo(self, topic: str, t_ns: int, key: Hashable, build: Callable[[], Any],
-                   msgtype: str | None = None) -> None:
+    def write_memo(
+        self,
+        topic: str,
+        t_ns: int,
+        key: Hashable,
+        build: Callable[[], Any],
+        msgtype: str | None = None,
+    ) -> None:
         """Write the message ``build()``, whose content ``key`` determines, serializing each
         distinct content once per topic.
 
@@ -96,28 +101,43 @@ class BagRecorder:
         """Write a task's per-decision datum; header-less contents are memoized."""
         if datum.msgtype in HEADERLESS:
             key = _hashable(datum.value)
-            self.write_memo(datum.topic, t_ns, key,
-                            lambda: build(datum.msgtype, datum.value, t_ns), datum.msgtype)
+            self.write_memo(
+                datum.topic,
+                t_ns,
+                key,
+                lambda: build(datum.msgtype, datum.value, t_ns),
+                datum.msgtype,
+            )
         else:
-            self.write(datum.topic, t_ns, build(datum.msgtype, datum.value, t_ns),
-                       datum.msgtype)
+            self.write(datum.topic, t_ns, build(datum.msgtype, datum.value, t_ns), datum.msgtype)
 
     def write_decision(self, d: DecisionRecord) -> None:
         """Write one decision's topics: the generic ones, then the task's, then ``/clock``."""
         state = np.ascontiguousarray(d.state, dtype=np.uint8)
         dims = tuple(d.state_dims)
-        self.write_memo(T.STATE, d.decided_ns, (state.tobytes(), dims),
-                        lambda: Messages.uint8_array(state, dims))
+        self.write_memo(
+            T.STATE,
+            d.decided_ns,
+            (state.tobytes(), dims),
+            lambda: Messages.uint8_array(state, dims),
+        )
         self.write_memo(T.EXPERT, d.decided_ns, d.expert, lambda: Messages.string(d.expert))
         latency = float(d.latency_s)
         self.write_memo(T.LATENCY, d.decided_ns, latency, lambda: Messages.float64(latency))
         cost = tuple(float(c) for c in d.expert_cost)
-        self.write_memo(T.EXPERT_COST, d.decided_ns, cost,
-                        lambda: Messages.float64_array(cost, d.cost_label))
+        self.write_memo(
+            T.EXPERT_COST, d.decided_ns, cost, lambda: Messages.float64_array(cost, d.cost_label)
+        )
         self.write_memo(T.ACTION, d.action_ns, d.action, lambda: Messages.string(d.action))
         perceptions = tuple(int(x) for x in d.perceptions)
-        self.write_memo(T.PERCEPTION, d.done_ns, perceptions, lambda: Messages.uint8_array(
-            np.asarray(perceptions, dtype=np.uint8), [("perception", len(perceptions))]))
+        self.write_memo(
+            T.PERCEPTION,
+            d.done_ns,
+            perceptions,
+            lambda: Messages.uint8_array(
+                np.asarray(perceptions, dtype=np.uint8), [("perception", len(perceptions))]
+            ),
+        )
         reward = float(d.reward)
         self.write_memo(T.REWARD, d.done_ns, reward, lambda: Messages.float64(reward))
         for datum in d.task_data:

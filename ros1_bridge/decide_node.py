@@ -43,19 +43,23 @@ class DecideOptions:
     def validate(self) -> dict[str, dict[str, Any]]:
         """Check everything that can be checked without ROS; returns the layer's params."""
         if self.time_model not in TIME_MODELS:
-            raise ConfigError(f"unknown time model {self.time_model!r}; "
-                              f"choose {', '.join(TIME_MODELS)}")
+            raise ConfigError(
+                f"unknown time model {self.time_model!r}; choose {', '.join(TIME_MODELS)}"
+            )
         if self.decisions < 0:
             raise ConfigError(f"--decisions must be >= 0, got {self.decisions}")
         params, task_params = resolve(self.controller, self.sets)
         if task_params:
-            raise ConfigError(f"task.{sorted(task_params)[0]} is a setting of the sim node "
-                              "(`habitbench ros sim --set task....`), not of the controller")
+            raise ConfigError(
+                f"task.{sorted(task_params)[0]} is a setting of the sim node "
+                "(`habitbench ros sim --set task....`), not of the controller"
+            )
         if self.record:
             path = Path(self.record)
             if path.exists():
-                raise ConfigError(f"--record {path} exists; choose a new file "
-                                  "(nothing overwritten)")
+                raise ConfigError(
+                    f"--record {path} exists; choose a new file (nothing overwritten)"
+                )
             if not path.parent.is_dir():
                 raise ConfigError(f"--record {path}: no directory {path.parent}")
         return params
@@ -121,8 +125,9 @@ class DecideNode:
                 try:
                     msg = self.L.as_class(msg, cls)
                     if kind == "step":
-                        self.assembler.add_marker(msg.data, msg.layout.dim[0].label
-                                                  if msg.layout.dim else "")
+                        self.assembler.add_marker(
+                            msg.data, msg.layout.dim[0].label if msg.layout.dim else ""
+                        )
                     elif kind == "state":
                         self.assembler.add_state(bytes(msg.data))
                     else:
@@ -131,6 +136,7 @@ class DecideNode:
                     self.log(f"ignored a malformed {kind} message: {exc}")
                     return
                 self._cond.notify_all()
+
         return cb
 
     # -- run --------------------------------------------------------------------------
@@ -145,20 +151,28 @@ class DecideNode:
 
         self.L = L
         me = rospy.get_name()
-        self.log(f"node {me} bound to {address or 'all interfaces'}, master {master_uri()}, "
-                 f"controller {self.opts.controller}")
-        watch = MasterWatch(rospy, lambda: [], self.log, self.opts.master_timeout_s,
-                            lambda: self.request_stop("ROS master gone"))
+        self.log(
+            f"node {me} bound to {address or 'all interfaces'}, master {master_uri()}, "
+            f"controller {self.opts.controller}"
+        )
+        watch = MasterWatch(
+            rospy,
+            lambda: [],
+            self.log,
+            self.opts.master_timeout_s,
+            lambda: self.request_stop("ROS master gone"),
+        )
         watch.start()
         pubs = {t: L.publisher(t) for t in (T.EXPERT, T.LATENCY, T.EXPERT_COST, T.ACTION_CMD)}
         pubs[T.CONTROLLER_INFO] = L.publisher(T.CONTROLLER_INFO, latch=True)
         rospy.Subscriber(T.RUN_INFO, String, self._on_info, tcp_nodelay=True)
-        self.sub_step = rospy.Subscriber(T.STEP, L.msg_class(T.STEP), self._feed("step"),
-                                         tcp_nodelay=True)
-        self.sub_state = rospy.Subscriber(T.STATE, L.msg_class(T.STATE), self._feed("state"),
-                                          tcp_nodelay=True)
-        rospy.Subscriber(T.REWARD, L.msg_class(T.REWARD), self._feed("reward"),
-                         tcp_nodelay=True)
+        self.sub_step = rospy.Subscriber(
+            T.STEP, L.msg_class(T.STEP), self._feed("step"), tcp_nodelay=True
+        )
+        self.sub_state = rospy.Subscriber(
+            T.STATE, L.msg_class(T.STATE), self._feed("state"), tcp_nodelay=True
+        )
+        rospy.Subscriber(T.REWARD, L.msg_class(T.REWARD), self._feed("reward"), tcp_nodelay=True)
         self.pubs = pubs
         recorder = None
         if self.opts.record:
@@ -177,9 +191,12 @@ class DecideNode:
                 n = recorder.close()
                 self.log(f"bag closed: {self.opts.record} ({n} messages)")
             rospy.signal_shutdown("habitbench decide done")
-        return {"decisions": self.decisions, "controller": self.opts.controller,
-                "status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
-                "end": self.finished or self.stop_reason}
+        return {
+            "decisions": self.decisions,
+            "controller": self.opts.controller,
+            "status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
+            "end": self.finished or self.stop_reason,
+        }
 
     def _wait(self, predicate: Any, timeout_s: float) -> bool:
         deadline = time.monotonic() + timeout_s
@@ -195,28 +212,51 @@ class DecideNode:
         """Wait for a sim node, build the layer, and connect to everyone who listens."""
         self.log(f"waiting for a sim node on {T.RUN_INFO}")
         if not self._wait(lambda: self.run_info is not None, self.opts.connect_timeout_s):
-            raise RunFailed(f"no sim node answered on {T.RUN_INFO} within "
-                            f"{self.opts.connect_timeout_s:g} s (is `habitbench ros sim` "
-                            "running on this ROS_MASTER_URI?)")
+            raise RunFailed(
+                f"no sim node answered on {T.RUN_INFO} within "
+                f"{self.opts.connect_timeout_s:g} s (is `habitbench ros sim` "
+                "running on this ROS_MASTER_URI?)"
+            )
         info = self.run_info
         assert info is not None  # _wait saw it set, and run_info is never set back to None
         self.mode = info.get("mode", "lockstep")
         actions = info.get("actions")  # the task's: no default, the sim knows its task
-        if not isinstance(actions, list) or not actions \
-                or not all(isinstance(a, str) for a in actions):
+        if (
+            not isinstance(actions, list)
+            or not actions
+            or not all(isinstance(a, str) for a in actions)
+        ):
             raise RunFailed(f"the sim announced invalid actions {quote(actions)}")
         self.actions = tuple(actions)
         #: the decide half of the one loop (habitbench.episode)
-        self.agent = Agent.build(self.opts.controller, len(self.actions), self.opts.seed,
-                                 self.params, self.opts.time_model, self.opts.time_scale,
-                                 self.opts.decision_timeout_s)
+        self.agent = Agent.build(
+            self.opts.controller,
+            len(self.actions),
+            self.opts.seed,
+            self.params,
+            self.opts.time_model,
+            self.opts.time_scale,
+            self.opts.decision_timeout_s,
+        )
         self.layer = self.agent.layer
         self.roles = self.agent.roles
-        self.pubs[T.CONTROLLER_INFO].publish(self.L.String(data=json.dumps({
-            "habitbench": habitbench.__version__, "node": "decide",
-            "controller": self.opts.controller, "seed": self.opts.seed,
-            "sets": dict(self.opts.sets), "time_model": self.opts.time_model,
-            "roles": self.roles, "mode": self.mode}, sort_keys=True)))
+        self.pubs[T.CONTROLLER_INFO].publish(
+            self.L.String(
+                data=json.dumps(
+                    {
+                        "habitbench": habitbench.__version__,
+                        "node": "decide",
+                        "controller": self.opts.controller,
+                        "seed": self.opts.seed,
+                        "sets": dict(self.opts.sets),
+                        "time_model": self.opts.time_model,
+                        "roles": self.roles,
+                        "mode": self.mode,
+                    },
+                    sort_keys=True,
+                )
+            )
+        )
         # every node that subscribes to our topics must be connected before we publish:
         # ROS 1 drops messages sent before a subscriber's connection is up
         deadline = time.monotonic() + self.opts.connect_timeout_s
@@ -228,12 +268,15 @@ class DecideNode:
                 if pub.get_num_connections() >= want:
                     break
                 if time.monotonic() > deadline or self._stop.is_set():
-                    raise RunFailed(f"{topic}: {pub.get_num_connections()} of {want} "
-                                    "subscribers connected in time")
+                    raise RunFailed(
+                        f"{topic}: {pub.get_num_connections()} of {want} "
+                        "subscribers connected in time"
+                    )
                 time.sleep(0.02)
         self._wait(lambda: self.sub_state.get_num_connections() > 0, 5.0)
         if self.recorder is not None and not self.recorder.wait_connected(
-                self.opts.connect_timeout_s):
+            self.opts.connect_timeout_s
+        ):
             self.log("--record: not every publisher connected in time; recording anyway")
         with self._cond:
             self.assembler.use_markers = self.sub_step.get_num_connections() > 0
@@ -247,14 +290,16 @@ class DecideNode:
                     return tr
                 info = self.run_info or {}
                 if info.get("status") in ("finished", "stopped"):
-                    self.request_stop(f"the sim {info['status']}",
-                                      ok=info["status"] == "finished")
+                    self.request_stop(f"the sim {info['status']}", ok=info["status"] == "finished")
                     return None
                 connected = self.sub_state.get_num_connections() > 0
                 if connected != self._sim_connected:
                     self._sim_connected = connected
-                    self.log(f"a sim publishes on {T.STATE} again" if connected else
-                             f"no sim publishes on {T.STATE} any more: waiting for one")
+                    self.log(
+                        f"a sim publishes on {T.STATE} again"
+                        if connected
+                        else f"no sim publishes on {T.STATE} any more: waiting for one"
+                    )
                 self._cond.wait(0.2)
         return None
 
@@ -282,8 +327,7 @@ class DecideNode:
             latency = decision.latency_s if self.mode == "lockstep" else real_s
             pubs[T.EXPERT].publish(L.String(data=decision.expert))
             pubs[T.LATENCY].publish(L.Float64(data=float(latency)))
-            pubs[T.EXPERT_COST].publish(L.float64_array(agent.costs(decision),
-                                                        agent.cost_label))
+            pubs[T.EXPERT_COST].publish(L.float64_array(agent.costs(decision), agent.cost_label))
             action = int(decision.action)
             pubs[T.ACTION_CMD].publish(L.String(data=self.actions[action]))
             pending = (tr.state, decision)

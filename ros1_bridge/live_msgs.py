@@ -29,8 +29,7 @@ from recording import topics as T
 
 # Publishers are synchronous on purpose (queue_size=None): a message is on the socket when
 # publish() returns, so per-topic order holds and nothing is lost when a node exits.
-warnings.filterwarnings("ignore", message="The publisher should be created",
-                        category=SyntaxWarning)
+warnings.filterwarnings("ignore", message="The publisher should be created", category=SyntaxWarning)
 
 CLASSES: dict[str, Any] = {
     "rosgraph_msgs/msg/Clock": Clock,
@@ -106,8 +105,9 @@ def layout(dims: Sequence[tuple[str, int]]) -> Any:
 
 
 def uint8_array(data: np.ndarray, dims: Sequence[tuple[str, int]]) -> Any:
-    return UInt8MultiArray(layout=layout(dims),
-                           data=np.ascontiguousarray(data, dtype=np.uint8).tobytes())
+    return UInt8MultiArray(
+        layout=layout(dims), data=np.ascontiguousarray(data, dtype=np.uint8).tobytes()
+    )
 
 
 def uint32_array(data: Sequence[int], label: str) -> Any:
@@ -115,36 +115,58 @@ def uint32_array(data: Sequence[int], label: str) -> Any:
 
 
 def float64_array(data: Sequence[float], label: str) -> Any:
-    return Float64MultiArray(layout=layout([(label, len(data))]),
-                             data=[float(x) for x in data])
+    return Float64MultiArray(layout=layout([(label, len(data))]), data=[float(x) for x in data])
 
 
 def header(t_ns: int, frame_id: str) -> Any:
     return Header(stamp=stamp(t_ns), frame_id=frame_id)
 
 
-def joint_state(t_ns: int, names: Sequence[str], position: Sequence[float],
-                velocity: Sequence[float], effort: Sequence[float]) -> Any:
-    return JointState(header=header(t_ns, "base_link"), name=list(names),
-                      position=[float(x) for x in position],
-                      velocity=[float(x) for x in velocity], effort=[float(x) for x in effort])
+def joint_state(
+    t_ns: int,
+    names: Sequence[str],
+    position: Sequence[float],
+    velocity: Sequence[float],
+    effort: Sequence[float],
+) -> Any:
+    return JointState(
+        header=header(t_ns, "base_link"),
+        name=list(names),
+        position=[float(x) for x in position],
+        velocity=[float(x) for x in velocity],
+        effort=[float(x) for x in effort],
+    )
 
 
 def image(t_ns: int, rgb: np.ndarray, frame_id: str = "camera") -> Any:
     h, w = rgb.shape[:2]
     data = np.ascontiguousarray(rgb[..., :3], dtype=np.uint8).tobytes()
-    return Image(header=header(t_ns, frame_id), height=h, width=w, encoding="rgb8",
-                 is_bigendian=0, step=3 * w, data=data)
+    return Image(
+        header=header(t_ns, frame_id),
+        height=h,
+        width=w,
+        encoding="rgb8",
+        is_bigendian=0,
+        step=3 * w,
+        data=data,
+    )
 
 
-def camera_info(t_ns: int, width: int, height: int, k: Sequence[float],
-                frame_id: str = "camera") -> Any:
+def camera_info(
+    t_ns: int, width: int, height: int, k: Sequence[float], frame_id: str = "camera"
+) -> Any:
     fx, fy, cx, cy = (float(x) for x in k)
-    return CameraInfo(header=header(t_ns, frame_id), height=height, width=width,
-                      distortion_model="plumb_bob", D=[0.0] * 5,
-                      K=[fx, 0, cx, 0, fy, cy, 0, 0, 1], R=[1.0, 0, 0, 0, 1, 0, 0, 0, 1],
-                      P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0],
-                      roi=RegionOfInterest(do_rectify=False))
+    return CameraInfo(
+        header=header(t_ns, frame_id),
+        height=height,
+        width=width,
+        distortion_model="plumb_bob",
+        D=[0.0] * 5,
+        K=[fx, 0, cx, 0, fy, cy, 0, 0, 1],
+        R=[1.0, 0, 0, 0, 1, 0, 0, 0, 1],
+        P=[fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1, 0],
+        roi=RegionOfInterest(do_rectify=False),
+    )
 
 
 def as_class(msg: Any, cls: Any) -> Any:
@@ -191,8 +213,12 @@ def subscribers_known_to_master(topic: str, me: str) -> set[str]:
 
 #: the frame markers are drawn in: the arm's base, which is the world frame of the scene
 SCENE_FRAME = "base_link"
-_RGBA = {"cube": (0.8, 0.12, 0.12, 1.0), "belt": (0.16, 0.16, 0.18, 1.0),
-         "camera_zone": (0.27, 0.51, 0.78, 0.45), "arm_zone": (0.9, 0.55, 0.16, 0.45)}
+_RGBA = {
+    "cube": (0.8, 0.12, 0.12, 1.0),
+    "belt": (0.16, 0.16, 0.18, 1.0),
+    "camera_zone": (0.27, 0.51, 0.78, 0.45),
+    "arm_zone": (0.9, 0.55, 0.16, 0.45),
+}
 
 
 def marker_array(scene: Any) -> Any:
@@ -206,22 +232,51 @@ def marker_array(scene: Any) -> Any:
 
     hdr = Header(stamp=rospy.Time(0), frame_id=SCENE_FRAME)
 
-    def box(ns: str, i: int, centre: Sequence[float], size: Sequence[float],
-            colour: str, orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0)) -> Any:
-        return Marker(header=hdr, ns=ns, id=i, type=Marker.CUBE, action=Marker.ADD,
-                      pose=Pose(position=Point(*centre), orientation=Quaternion(*orientation)),
-                      scale=Vector3(*size), color=ColorRGBA(*_RGBA[colour]), frame_locked=True)
+    def box(
+        ns: str,
+        i: int,
+        centre: Sequence[float],
+        size: Sequence[float],
+        colour: str,
+        orientation: Sequence[float] = (0.0, 0.0, 0.0, 1.0),
+    ) -> Any:
+        return Marker(
+            header=hdr,
+            ns=ns,
+            id=i,
+            type=Marker.CUBE,
+            action=Marker.ADD,
+            pose=Pose(position=Point(*centre), orientation=Quaternion(*orientation)),
+            scale=Vector3(*size),
+            color=ColorRGBA(*_RGBA[colour]),
+            frame_locked=True,
+        )
 
     s = scene
     thin = 0.002
     belt_len = s.belt[1] - s.belt[0]
-    out = [Marker(header=hdr, action=Marker.DELETEALL),
-           box("belt", 0, ((s.belt[0] + s.belt[1]) / 2, 0.0, s.belt_top - thin / 2),
-               (belt_len, s.belt_width, thin), "belt")]
-    for i, (name, (lo, hi)) in enumerate((("camera_zone", s.camera_zone),
-                                          ("arm_zone", s.arm_zone))):
-        out.append(box("zones", i, ((lo + hi) / 2, 0.0, s.belt_top + thin / 2),
-                       (hi - lo, s.belt_width * 1.6, thin), name))
+    out = [
+        Marker(header=hdr, action=Marker.DELETEALL),
+        box(
+            "belt",
+            0,
+            ((s.belt[0] + s.belt[1]) / 2, 0.0, s.belt_top - thin / 2),
+            (belt_len, s.belt_width, thin),
+            "belt",
+        ),
+    ]
+    for i, (name, (lo, hi)) in enumerate(
+        (("camera_zone", s.camera_zone), ("arm_zone", s.arm_zone))
+    ):
+        out.append(
+            box(
+                "zones",
+                i,
+                ((lo + hi) / 2, 0.0, s.belt_top + thin / 2),
+                (hi - lo, s.belt_width * 1.6, thin),
+                name,
+            )
+        )
     for i, cube in enumerate(s.cubes):
         out.append(box("cubes", i, cube[:3], (s.cube_size,) * 3, "cube", cube[3:7]))
     return MarkerArray(markers=out)

@@ -36,8 +36,11 @@ class LiveRecorder:
         self.bag.open()
         self._open = True
         for topic in T.TYPES:
-            self._subs.append(self._rospy.Subscriber(topic, self._rospy.AnyMsg,
-                                                     self._callback(topic), tcp_nodelay=True))
+            self._subs.append(
+                self._rospy.Subscriber(
+                    topic, self._rospy.AnyMsg, self._callback(topic), tcp_nodelay=True
+                )
+            )
 
     def _callback(self, topic: str) -> Any:
         expected = T.TYPES[topic]
@@ -55,6 +58,7 @@ class LiveRecorder:
                     c = deserialize(raw, msgtype).clock
                     self._clock_ns = max(self._clock_ns, c.sec * 1_000_000_000 + c.nanosec)
                 self.bag.write_raw(topic, msgtype, self._clock_ns, raw)
+
         return cb
 
     def wait_connected(self, timeout_s: float) -> bool:
@@ -69,8 +73,7 @@ class LiveRecorder:
         while True:
             pubs, _, _ = rosgraph.Master(me).getSystemState()
             known = {t: len([n for n in nodes if n != me]) for t, nodes in pubs}
-            if all(s.get_num_connections() >= known.get(s.resolved_name, 0)
-                   for s in self._subs):
+            if all(s.get_num_connections() >= known.get(s.resolved_name, 0) for s in self._subs):
                 return True
             if time.monotonic() > deadline:
                 return False

@@ -27,8 +27,14 @@ class MasterWatch:
     """A thread that checks the master, logs loss and return, re-registers, and gives up
     after ``give_up_s`` of absence (calling ``on_give_up``)."""
 
-    def __init__(self, rospy: Any, services: Callable[[], list[Any]], log: Callable[[str], None],
-                 give_up_s: float, on_give_up: Callable[[], None]) -> None:
+    def __init__(
+        self,
+        rospy: Any,
+        services: Callable[[], list[Any]],
+        log: Callable[[str], None],
+        give_up_s: float,
+        on_give_up: Callable[[], None],
+    ) -> None:
         import rosgraph
 
         self._rospy = rospy
@@ -66,20 +72,27 @@ class MasterWatch:
             alive = self._alive()
             if not alive and self.lost_since is None:
                 self.lost_since = time.monotonic()
-                self._log(f"lost the ROS master at {uri}: connected nodes keep talking; "
-                          f"waiting up to {self._give_up_s:g} s for it to return")
+                self._log(
+                    f"lost the ROS master at {uri}: connected nodes keep talking; "
+                    f"waiting up to {self._give_up_s:g} s for it to return"
+                )
             elif alive and self.lost_since is not None:
                 try:
                     n = self.register_again()
                 except Exception as exc:
-                    self._log(f"ROS master back at {uri} but registering failed "
-                              f"({type(exc).__name__}: {exc}); retrying")
+                    self._log(
+                        f"ROS master back at {uri} but registering failed "
+                        f"({type(exc).__name__}: {exc}); retrying"
+                    )
                     continue
                 self.lost_since = None
                 self.reconnections += 1
                 self._log(f"ROS master back at {uri}: re-registered {n} topics and services")
-            elif not alive and self.lost_since is not None \
-                    and time.monotonic() - self.lost_since > self._give_up_s:
+            elif (
+                not alive
+                and self.lost_since is not None
+                and time.monotonic() - self.lost_since > self._give_up_s
+            ):
                 self._log(f"ROS master gone for more than {self._give_up_s:g} s: stopping")
                 self._stop.set()
                 self._on_give_up()

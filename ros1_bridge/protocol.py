@@ -83,8 +83,7 @@ class ActionQueue:
             self._events.append((kind, payload))
             self._cond.notify_all()
 
-    def take(self, timeout_s: float, accept_actions: bool = True
-             ) -> tuple[str, Any] | None:
+    def take(self, timeout_s: float, accept_actions: bool = True) -> tuple[str, Any] | None:
         """Next control event, else next action (when accepted); None after ``timeout_s``."""
         deadline = time.monotonic() + timeout_s
         with self._cond:
@@ -162,8 +161,9 @@ class Transition:
         return self.reward is None
 
 
-def encode_step(kind: float, episode: int, decision: int, terminal: bool,
-                signals: dict[str, float]) -> tuple[list[float], str]:
+def encode_step(
+    kind: float, episode: int, decision: int, terminal: bool, signals: dict[str, float]
+) -> tuple[list[float], str]:
     """Data and layout label of a /habitbench/step message."""
     names = sorted(signals)
     data = [kind, float(episode), float(decision), 1.0 if terminal else 0.0]
@@ -171,18 +171,24 @@ def encode_step(kind: float, episode: int, decision: int, terminal: bool,
     return data, ",".join([*STEP_FIELDS, *names])
 
 
-def decode_step(data: Sequence[float], label: str) -> tuple[float, int, int, bool,
-                                                            dict[str, float]]:
+def decode_step(
+    data: Sequence[float], label: str
+) -> tuple[float, int, int, bool, dict[str, float]]:
     """Inverse of :func:`encode_step`; raises ValueError on a message of another shape."""
     names = label.split(",") if label else []
-    if len(data) < len(STEP_FIELDS) or len(names) != len(data) \
-            or tuple(names[: len(STEP_FIELDS)]) != STEP_FIELDS:
+    if (
+        len(data) < len(STEP_FIELDS)
+        or len(names) != len(data)
+        or tuple(names[: len(STEP_FIELDS)]) != STEP_FIELDS
+    ):
         raise ValueError(f"not a habitbench step marker (label {quote(label)})")
     kind, episode, decision, terminal = data[: len(STEP_FIELDS)]
     if kind not in (STEP_KIND_RESET, STEP_KIND_STEP):
         raise ValueError(f"unknown step kind {kind!r}")
-    signals = {n: float(v) for n, v in zip(names[len(STEP_FIELDS):],
-                                             data[len(STEP_FIELDS):], strict=True)}
+    signals = {
+        n: float(v)
+        for n, v in zip(names[len(STEP_FIELDS) :], data[len(STEP_FIELDS) :], strict=True)
+    }
     return kind, int(episode), int(decision), bool(terminal), signals
 
 
@@ -238,8 +244,9 @@ class TransitionAssembler:
         if not self._rewards:
             return None
         self._markers.popleft()
-        return Transition(self._states.popleft(), self._rewards.popleft(), terminal, episode,
-                          decision, signals)
+        return Transition(
+            self._states.popleft(), self._rewards.popleft(), terminal, episode, decision, signals
+        )
 
     def pending(self) -> tuple[int, int, int]:
         """Queued markers, states and rewards (for diagnostics)."""

@@ -12,9 +12,17 @@ from typing import Any
 from habitbench.errors import HabitbenchError
 
 #: Debian (bookworm) packages the live bridge and its tests need
-DEBIAN_PACKAGES = ("ros-core", "python3-rospy", "python3-rosbag", "python3-rostopic",
-                   "python3-rosservice", "python3-std-msgs", "python3-sensor-msgs",
-                   "python3-rosgraph-msgs", "python3-std-srvs")
+DEBIAN_PACKAGES = (
+    "ros-core",
+    "python3-rospy",
+    "python3-rosbag",
+    "python3-rostopic",
+    "python3-rosservice",
+    "python3-std-msgs",
+    "python3-sensor-msgs",
+    "python3-rosgraph-msgs",
+    "python3-std-srvs",
+)
 INSTALL_HINT = "apt-get install " + " ".join(DEBIAN_PACKAGES)
 LOOPBACK = "127.0.0.1"
 
@@ -24,8 +32,14 @@ class RosUnavailable(HabitbenchError):
 
 
 #: modules the live nodes need, rospy first so that a missing ROS is named as such
-REQUIRED_MODULES = ("rospy", "rosgraph", "std_msgs.msg", "sensor_msgs.msg",
-                    "rosgraph_msgs.msg", "std_srvs.srv")
+REQUIRED_MODULES = (
+    "rospy",
+    "rosgraph",
+    "std_msgs.msg",
+    "sensor_msgs.msg",
+    "rosgraph_msgs.msg",
+    "std_srvs.srv",
+)
 
 
 def require_ros() -> Any:
@@ -75,8 +89,10 @@ def wait_for_master(timeout_s: float, log: Any) -> None:
         except OSError:
             pass
         if time.monotonic() > deadline:
-            raise RunFailed(f"no ROS master at {uri} after {timeout_s:g} s (start one with "
-                            "`roscore`, or set ROS_MASTER_URI)")
+            raise RunFailed(
+                f"no ROS master at {uri} after {timeout_s:g} s (start one with "
+                "`roscore`, or set ROS_MASTER_URI)"
+            )
         if not said:
             log(f"waiting up to {timeout_s:g} s for a ROS master at {uri}")
             said = True

@@ -26,8 +26,14 @@ class RealtimeClock:
         publish: publishes (and records) a tick at a published instant in ns.
     """
 
-    def __init__(self, rate: float, clock_hz: float, clock: MonotonicClock,
-                 task_time_ns: Callable[[], int], publish: Callable[[int], None]) -> None:
+    def __init__(
+        self,
+        rate: float,
+        clock_hz: float,
+        clock: MonotonicClock,
+        task_time_ns: Callable[[], int],
+        publish: Callable[[int], None],
+    ) -> None:
         self.rate = rate
         self.tick_s = 1.0 / clock_hz
         self.clock = clock

@@ -36,9 +36,18 @@ class EpisodeControl:
         log: writes a log line.
     """
 
-    def __init__(self, world: Episode, mode: str, paused: bool, clock: MonotonicClock,
-                 realtime_clock: RealtimeClock, wiring: SimWiring, queue: ActionQueue,
-                 publish_info: Callable[[str], None], log: Callable[[str], None]) -> None:
+    def __init__(
+        self,
+        world: Episode,
+        mode: str,
+        paused: bool,
+        clock: MonotonicClock,
+        realtime_clock: RealtimeClock,
+        wiring: SimWiring,
+        queue: ActionQueue,
+        publish_info: Callable[[str], None],
+        log: Callable[[str], None],
+    ) -> None:
         self.world = world
         self.mode = mode
         self.paused = paused
@@ -71,12 +80,16 @@ class EpisodeControl:
             return
         if n == 0:
             if self.mode == "lockstep":
-                self.log(f"no controller publishes on {T.ACTION_CMD} any more: lockstep, "
-                         f"waiting for the next action (clock held at "
-                         f"{self.clock.last_ns * 1e-9:.3f} s)")
+                self.log(
+                    f"no controller publishes on {T.ACTION_CMD} any more: lockstep, "
+                    f"waiting for the next action (clock held at "
+                    f"{self.clock.last_ns * 1e-9:.3f} s)"
+                )
             else:
-                self.log(f"no controller publishes on {T.ACTION_CMD} any more: realtime, the "
-                         "belt and the clock keep running (blocks will be missed)")
+                self.log(
+                    f"no controller publishes on {T.ACTION_CMD} any more: realtime, the "
+                    "belt and the clock keep running (blocks will be missed)"
+                )
         elif self._controllers == 0:
             self.log(f"{n} publisher(s) connected on {T.ACTION_CMD}")
         self._controllers = n
@@ -109,8 +122,12 @@ class EpisodeControl:
 
     def controller_driving(self) -> bool:
         """A controller node (one that publishes latencies) is connected and acting."""
-        return (self.wiring.action_publishers() > 0 and self.wiring.knows_controller()
-                and not self.paused and not self.marker_pending)
+        return (
+            self.wiring.action_publishers() > 0
+            and self.wiring.knows_controller()
+            and not self.paused
+            and not self.marker_pending
+        )
 
     def request_reset(self, reply: Request) -> None:
         """Reset at once, or, while a controller drives, at its next action (dropped: it was
@@ -129,7 +146,8 @@ class EpisodeControl:
     def reset_due(self) -> bool:
         """A reset waits and should not wait any longer (too long, or no controller drives)."""
         return self.reset_request is not None and (
-            time.monotonic() > self._reset_deadline or not self.controller_driving())
+            time.monotonic() > self._reset_deadline or not self.controller_driving()
+        )
 
     def drop_stale(self, action: int, caller: str, arrived: float) -> None:
         """The action a reset waited for: drop it (it was for the old episode) and reset.
@@ -168,10 +186,11 @@ class EpisodeControl:
         reply.ok = True
         stale = self._dropped_stale
         self._dropped_stale = 0
-        reply.message = (f"episode {self.episode} started at sim time {t * 1e-9:.6f} s"
-                         + (f"; {dropped} queued action(s) dropped" if dropped else "")
-                         + ("; the controller's action for the old episode was dropped"
-                            if stale else ""))
+        reply.message = (
+            f"episode {self.episode} started at sim time {t * 1e-9:.6f} s"
+            + (f"; {dropped} queued action(s) dropped" if dropped else "")
+            + ("; the controller's action for the old episode was dropped" if stale else "")
+        )
         self.log(reply.message)
         reply.done.set()
 

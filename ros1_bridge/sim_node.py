@@ -65,8 +65,15 @@ class SimNode:
         self.opts = opts
         settings = {k.split(".", 1)[1]: v for k, v in opts.sets.items()}
         #: the world half of the one loop (habitbench.episode)
-        self.world = Episode(opts.task, opts.backend, opts.case, settings, opts.seed,
-                             opts.decisions or None, opts.camera_images)
+        self.world = Episode(
+            opts.task,
+            opts.backend,
+            opts.case,
+            settings,
+            opts.seed,
+            opts.decisions or None,
+            opts.camera_images,
+        )
         self.task = self.world.task
         self.perception = self.world.perception
         self.actions = self.world.actions
@@ -88,12 +95,21 @@ class SimNode:
         self._last_wall = 0.0  # ... and of the last one published
         self._cost_label = ""
         self._controller_info_written: str | None = None
-        self.realtime_clock = RealtimeClock(opts.rate, opts.clock_hz, self.clock,
-                                            lambda: self.task.sim_time_ns, self._publish_tick)
+        self.realtime_clock = RealtimeClock(
+            opts.rate, opts.clock_hz, self.clock, lambda: self.task.sim_time_ns, self._publish_tick
+        )
         #: episodes, reset and pause (applied by the main loop)
-        self.control = EpisodeControl(self.world, opts.mode, opts.start_paused, self.clock,
-                                      self.realtime_clock, self.wiring, self.queue,
-                                      self._publish_info, self.log)
+        self.control = EpisodeControl(
+            self.world,
+            opts.mode,
+            opts.start_paused,
+            self.clock,
+            self.realtime_clock,
+            self.wiring,
+            self.queue,
+            self._publish_info,
+            self.log,
+        )
         self.queued_max = 0  # most actions seen waiting behind the one taken
 
     # -- logging ----------------------------------------------------------------------
@@ -116,18 +132,25 @@ class SimNode:
         rospy, address = start_node("habitbench_sim", False, self.opts.master_timeout_s, self.log)
         self.wiring.connect(rospy, self.world.plugin.topics)
         self._connect_scene(rospy)
-        self.log(f"node {rospy.get_name()} bound to {address or 'all interfaces'}, master "
-                 f"{master_uri()}, {self.opts.mode} mode")
-        self.watch = MasterWatch(rospy, lambda: self.wiring.services, self.log,
-                                 self.opts.master_timeout_s,
-                                 lambda: self.request_stop("ROS master gone"))
+        self.log(
+            f"node {rospy.get_name()} bound to {address or 'all interfaces'}, master "
+            f"{master_uri()}, {self.opts.mode} mode"
+        )
+        self.watch = MasterWatch(
+            rospy,
+            lambda: self.wiring.services,
+            self.log,
+            self.opts.master_timeout_s,
+            lambda: self.request_stop("ROS master gone"),
+        )
         self.watch.start()
         bag = BagRecorder(self.opts.record) if self.opts.record else None
         try:
             if bag is not None:
                 bag.open()
-                bag.write(T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(),
-                                                                    sort_keys=True)))
+                bag.write(
+                    T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True))
+                )
                 bag.write(T.CLOCK, 0, Messages.clock(0))
             self.bag = bag
             self.looping = True
@@ -168,9 +191,16 @@ class SimNode:
         """What runs: version, options, mode, actions and progress (bag and topic)."""
         spec = asdict(self.opts)
         spec["sets"] = dict(self.opts.sets)
-        return {"habitbench": habitbench.__version__, "node": "sim", "spec": spec,
-                "mode": self.opts.mode, "rate": self.opts.rate, "actions": list(self.actions),
-                "episode": self.control.episode, "decisions_done": self.total}
+        return {
+            "habitbench": habitbench.__version__,
+            "node": "sim",
+            "spec": spec,
+            "mode": self.opts.mode,
+            "rate": self.opts.rate,
+            "actions": list(self.actions),
+            "episode": self.control.episode,
+            "decisions_done": self.total,
+        }
 
     def _publish_info(self, status: str) -> None:
         info = {**self.run_info(), "status": status}
@@ -236,8 +266,10 @@ class SimNode:
             try:
                 self._markers = self.wiring.L.marker_publisher(T.MARKERS)
             except ImportError as exc:  # the bridge runs on without the markers
-                self.log(f"no {T.MARKERS} ({exc.name} missing: apt-get install "
-                         "python3-visualization-msgs python3-geometry-msgs)")
+                self.log(
+                    f"no {T.MARKERS} ({exc.name} missing: apt-get install "
+                    "python3-visualization-msgs python3-geometry-msgs)"
+                )
                 return
             self.publish_scene(always=True)
 
@@ -253,8 +285,9 @@ class SimNode:
         if pub is None:
             return
         now = time.monotonic()
-        if not always and (not pub.get_num_connections()
-                           or now - self._scene_wall < 1.0 / self.MARKER_HZ):
+        if not always and (
+            not pub.get_num_connections() or now - self._scene_wall < 1.0 / self.MARKER_HZ
+        ):
             return
         self._scene_wall = now
         scene = self._scene_of(self.task)
@@ -287,8 +320,11 @@ class SimNode:
         t0, t1 = self.clock.peek(t0_task), self.clock.peek(result.end_ns)
         roles = cost.layout.dim[0].label if cost is not None and cost.layout.dim else ""
         self._cost_label = roles or self._cost_label
-        cost_data = list(cost.data) if cost is not None else \
-            [-1.0] * (len(self._cost_label.split(",")) if self._cost_label else 0)
+        cost_data = (
+            list(cost.data)
+            if cost is not None
+            else [-1.0] * (len(self._cost_label.split(",")) if self._cost_label else 0)
+        )
         if cost is not None and PLANNING_ROLE in roles.split(","):
             planned = cost_data[roles.split(",").index(PLANNING_ROLE)]
             self.planning_s += max(planned, 0.0)
@@ -299,14 +335,25 @@ class SimNode:
                 self.bag.write(T.CONTROLLER_INFO, t0, Messages.string(info_text))
                 self._controller_info_written = info_text
             # the runner's per-decision record, stamped in published time
-            self.bag.write_decision(self.world.record(step, expert, decision_s, cost_data,
-                                                      self._cost_label, self.clock.peek,
-                                                      task_data))
+            self.bag.write_decision(
+                self.world.record(
+                    step,
+                    expert,
+                    decision_s,
+                    cost_data,
+                    self._cost_label,
+                    self.clock.peek,
+                    task_data,
+                )
+            )
         # publish: outcome first, then clock, then marker and state (what a controller waits
         # for)
         pub[T.ACTION].publish(L.String(data=self.actions[action]))
-        pub[T.PERCEPTION].publish(L.uint8_array(np.asarray(result.perceptions, np.uint8),
-                                                [("perception", len(result.perceptions))]))
+        pub[T.PERCEPTION].publish(
+            L.uint8_array(
+                np.asarray(result.perceptions, np.uint8), [("perception", len(result.perceptions))]
+            )
+        )
         pub[T.REWARD].publish(L.Float64(data=float(result.reward)))
         self._publish_task_data(step, task_data, t1)
         pub[T.CLOCK].publish(L.Clock(clock=L.stamp(self.clock.at(result.end_ns))))
@@ -315,8 +362,13 @@ class SimNode:
         self.charged_s.append(decision_s)
         self.total += 1
         control.state = step.next_state
-        data, label = encode_step(STEP_KIND_STEP, control.episode, self.world.index,
-                                  result.terminal, dict(result.info.get("signals", {})))
+        data, label = encode_step(
+            STEP_KIND_STEP,
+            control.episode,
+            self.world.index,
+            result.terminal,
+            dict(result.info.get("signals", {})),
+        )
         pub[T.STEP].publish(L.float64_array(data, label))
         self.publish_scene()
         control.publish_state()
@@ -351,23 +403,32 @@ class SimNode:
         stats = self.task.stats()
         rt = np.asarray(self.round_trip_s[1:] or [0.0]) * 1e3  # first waits for start-up
         wall = self._last_wall - self._first_wall if self._first_wall is not None else 0.0
-        extra = {"status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
-                 "mode": self.opts.mode, "episodes": self.control.episode + 1,
-                 "queued_max": self.queued_max,
-                 "task_stats": stats,
-                 "wall_s": wall,
-                 # the first action waits for the controller to start: not counted
-                 "decisions_per_s": (n - 1) / wall if n > 1 and wall > 0 else 0.0,
-                 "execute_ms": {"mean": float(np.mean(self.execute_s or [0.0])) * 1e3,
-                                "median": float(np.median(self.execute_s or [0.0])) * 1e3},
-                 "round_trip_ms": {"mean": float(np.mean(rt)), "median": float(np.median(rt)),
-                                   "p99": float(np.percentile(rt, 99)),
-                                   "max": float(rt.max())}}
+        extra = {
+            "status": "stopped: " + self.stop_reason if self.stop_reason else "ok",
+            "mode": self.opts.mode,
+            "episodes": self.control.episode + 1,
+            "queued_max": self.queued_max,
+            "task_stats": stats,
+            "wall_s": wall,
+            # the first action waits for the controller to start: not counted
+            "decisions_per_s": (n - 1) / wall if n > 1 and wall > 0 else 0.0,
+            "execute_ms": {
+                "mean": float(np.mean(self.execute_s or [0.0])) * 1e3,
+                "median": float(np.median(self.execute_s or [0.0])) * 1e3,
+            },
+            "round_trip_ms": {
+                "mean": float(np.mean(rt)),
+                "median": float(np.median(rt)),
+                "p99": float(np.percentile(rt, 99)),
+                "max": float(rt.max()),
+            },
+        }
         sim_s = self.clock.last_ns * 1e-9
         if not n:
             return {"decisions": 0, **extra}
-        return self.world.summary(self.rewards, self.expert_names, self.charged_s,
-                                  self.planning_s, sim_s, extra)
+        return self.world.summary(
+            self.rewards, self.expert_names, self.charged_s, self.planning_s, sim_s, extra
+        )
 
     def close(self) -> None:
         """Release the world (its backend may hold a physics server)."""

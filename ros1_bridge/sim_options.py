@@ -56,12 +56,15 @@ class SimOptions:
             raise ConfigError(f"--queue must be >= 1, got {self.queue}")
         bad = sorted(k for k in self.sets if not k.startswith("task."))
         if bad:
-            raise ConfigError(f"the sim node takes only task.* settings, not {bad[0]!r} "
-                              "(controller settings go to `habitbench ros decide`)")
+            raise ConfigError(
+                f"the sim node takes only task.* settings, not {bad[0]!r} "
+                "(controller settings go to `habitbench ros decide`)"
+            )
         if self.record:
             path = Path(self.record)
             if path.exists():
-                raise ConfigError(f"--record {path} exists; choose a new file "
-                                  "(nothing overwritten)")
+                raise ConfigError(
+                    f"--record {path} exists; choose a new file (nothing overwritten)"
+                )
             if not path.parent.is_dir():
                 raise ConfigError(f"--record {path}: no directory {path.parent}")

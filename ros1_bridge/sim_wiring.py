@@ -42,8 +42,13 @@ class SimWiring:
         log: writes a log line.
     """
 
-    def __init__(self, actions: Sequence[str], queue: ActionQueue, queue_size: int,
-                 log: Callable[[str], None]) -> None:
+    def __init__(
+        self,
+        actions: Sequence[str],
+        queue: ActionQueue,
+        queue_size: int,
+        log: Callable[[str], None],
+    ) -> None:
         self.actions = actions
         self.queue = queue
         self.queue_size = queue_size
@@ -74,14 +79,18 @@ class SimWiring:
             self.pub[topic] = L.publisher(topic, msgtype=msgtype)
         for t in (T.STATE, T.STEP, T.RUN_INFO):
             self.pub[t] = L.publisher(t, latch=True)
-        self.sub_action = rospy.Subscriber(T.ACTION_CMD, rospy.AnyMsg, self._on_action,
-                                           tcp_nodelay=True)
-        self.sub_latency = rospy.Subscriber(T.LATENCY, L.msg_class(T.LATENCY),
-                                            self._fifo_cb(self.latencies), tcp_nodelay=True)
-        rospy.Subscriber(T.EXPERT, L.msg_class(T.EXPERT), self._fifo_cb(self.experts),
-                         tcp_nodelay=True)
-        rospy.Subscriber(T.EXPERT_COST, L.msg_class(T.EXPERT_COST), self._fifo_cb(self.costs),
-                         tcp_nodelay=True)
+        self.sub_action = rospy.Subscriber(
+            T.ACTION_CMD, rospy.AnyMsg, self._on_action, tcp_nodelay=True
+        )
+        self.sub_latency = rospy.Subscriber(
+            T.LATENCY, L.msg_class(T.LATENCY), self._fifo_cb(self.latencies), tcp_nodelay=True
+        )
+        rospy.Subscriber(
+            T.EXPERT, L.msg_class(T.EXPERT), self._fifo_cb(self.experts), tcp_nodelay=True
+        )
+        rospy.Subscriber(
+            T.EXPERT_COST, L.msg_class(T.EXPERT_COST), self._fifo_cb(self.costs), tcp_nodelay=True
+        )
         rospy.Subscriber(T.CONTROLLER_INFO, L.String, self._on_controller_info)
 
         def reset(_req: Any) -> Any:
@@ -92,8 +101,10 @@ class SimWiring:
             r = self.ask("pause", bool(req.data))
             return SetBoolResponse(success=r.ok, message=r.message)
 
-        self.services = [rospy.Service(T.RESET_SERVICE, Trigger, reset),
-                         rospy.Service(T.PAUSE_SERVICE, SetBool, pause)]
+        self.services = [
+            rospy.Service(T.RESET_SERVICE, Trigger, reset),
+            rospy.Service(T.PAUSE_SERVICE, SetBool, pause),
+        ]
 
     def ask(self, kind: str, arg: Any = None) -> Request:
         """Hand a service request to the main loop and wait (10 s at most) for its answer.
@@ -126,6 +137,7 @@ class SimWiring:
     def _fifo_cb(self, fifo: PerCallerFifo) -> Any:
         def cb(msg: Any) -> None:
             fifo.put(self.L.caller_of(msg), msg)
+
         return cb
 
     def _on_action(self, msg: Any) -> None:
@@ -133,25 +145,32 @@ class SimWiring:
         caller = self.L.caller_of(msg)
         msgtype = (getattr(msg, "_connection_header", None) or {}).get("type", "?")
         if msgtype != "std_msgs/String":
-            self.log(f"refused a {quote(msgtype)} message on {T.ACTION_CMD} from {caller}: "
-                     f"expected std_msgs/String with {' or '.join(self.actions)}")
+            self.log(
+                f"refused a {quote(msgtype)} message on {T.ACTION_CMD} from {caller}: "
+                f"expected std_msgs/String with {' or '.join(self.actions)}"
+            )
             return
         try:
             from std_msgs.msg import String
 
             text = String().deserialize(msg._buff).data
         except Exception as exc:
-            self.log(f"refused a malformed std_msgs/String on {T.ACTION_CMD} from {caller} "
-                     f"({type(exc).__name__})")
+            self.log(
+                f"refused a malformed std_msgs/String on {T.ACTION_CMD} from {caller} "
+                f"({type(exc).__name__})"
+            )
             return
         action = parse_action(text, self.actions)
         if action is None:
-            self.log(f"refused action {quote(text)} from {caller}: expected one of "
-                     f"{', '.join(self.actions)}")
+            self.log(
+                f"refused action {quote(text)} from {caller}: expected one of "
+                f"{', '.join(self.actions)}"
+            )
             return
         if not self.queue.offer(action, caller):
-            self.log(f"refused action {text} from {caller}: {self.queue_size} actions already "
-                     "queued")
+            self.log(
+                f"refused action {text} from {caller}: {self.queue_size} actions already queued"
+            )
 
     def paired(self, caller: str) -> tuple[float | None, str, Any]:
         """The latency, expert and cost the controller ``caller`` published for this action.
@@ -172,8 +191,9 @@ class SimWiring:
         latency = self.latencies.take(caller, PAIR_TIMEOUT_S if known else FIRST_PAIR_TIMEOUT_S)
         if latency is None:
             if known:
-                self.log(f"no latency from {caller} for its action within {PAIR_TIMEOUT_S} s; "
-                         "charging 0")
+                self.log(
+                    f"no latency from {caller} for its action within {PAIR_TIMEOUT_S} s; charging 0"
+                )
             else:
                 self.callers[caller] = False
             return None, "external", None

@@ -220,7 +220,8 @@ class TaskPlugin(ABC):
                 raise ConfigError(
                     f"case {case.name!r} changes {change.parameter} at decision "
                     f"{change.decision}, outside the run's {decisions} decisions "
-                    "(set the decision with --set task.… or run more decisions)")
+                    "(set the decision with --set task.… or run more decisions)"
+                )
 
 
 class Perception(Protocol):

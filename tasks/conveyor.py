@@ -136,9 +136,7 @@ class ConveyorConfig:
             if not lo < hi:
                 raise ConfigError(f"{name} must be (start, end) with start < end, got {(lo, hi)}")
             if lo < 0 or hi > self.belt_length:
-                raise ConfigError(
-                    f"{name} {(lo, hi)} must lie on the belt [0, {self.belt_length}]"
-                )
+                raise ConfigError(f"{name} {(lo, hi)} must lie on the belt [0, {self.belt_length}]")
         if self.camera_zone[1] > self.arm_zone[0]:
             raise ConfigError(
                 f"camera_zone {self.camera_zone} must lie upstream of arm_zone {self.arm_zone}: "
@@ -222,8 +220,13 @@ class TimingJitter:
         return self._draw(self.action_ns)
 
 
-def action_timing(cfg: ConveyorConfig, start_ns: int, action: int, decision_time_s: float,
-                  jitter: TimingJitter | None = None) -> ActionTiming:
+def action_timing(
+    cfg: ConveyorConfig,
+    start_ns: int,
+    action: int,
+    decision_time_s: float,
+    jitter: TimingJitter | None = None,
+) -> ActionTiming:
     """Validate a step's inputs and place its instants: latency first (the decision's, then
     the transport's), then the action, whose perception is at its nominal midpoint and whose
     end may run late (``jitter``)."""
@@ -235,8 +238,9 @@ def action_timing(cfg: ConveyorConfig, start_ns: int, action: int, decision_time
     late_end = jitter.after_action() if jitter is not None else 0
     action_start = start_ns + seconds_to_ns(decision_time_s) + late_start
     duration = cfg.action_durations_ns[action]
-    return ActionTiming(start_ns, action_start, action_start + duration // 2,
-                        action_start + duration + late_end)
+    return ActionTiming(
+        start_ns, action_start, action_start + duration // 2, action_start + duration + late_end
+    )
 
 
 @dataclass
@@ -437,13 +441,17 @@ _CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
 #: bundle of task settings: ``--timing NAME`` (``--set task.timing=NAME``) applies one.
 TIMING_PRESETS: dict[str, dict[str, Any]] = {
     # the default: every action lasts State Max Duration, with a ROS system's timing jitter
-    "paper": {"action_durations_ns": (STATE_MAX_DURATION_NS,) * 3,
-              "action_jitter_ns": PAPER_ACTION_JITTER_NS,
-              "latency_jitter_ns": PAPER_LATENCY_JITTER_NS},
+    "paper": {
+        "action_durations_ns": (STATE_MAX_DURATION_NS,) * 3,
+        "action_jitter_ns": PAPER_ACTION_JITTER_NS,
+        "latency_jitter_ns": PAPER_LATENCY_JITTER_NS,
+    },
     # the earlier reading: durations solved so that both optimal cycles phase-lock; no jitter
-    "phase-locked": {"action_durations_ns": (SHORT_ACTION_NS, SHORT_ACTION_NS,
-                                             PUSH_ACTION_NS),
-                     "action_jitter_ns": 0, "latency_jitter_ns": 0},
+    "phase-locked": {
+        "action_durations_ns": (SHORT_ACTION_NS, SHORT_ACTION_NS, PUSH_ACTION_NS),
+        "action_jitter_ns": 0,
+        "latency_jitter_ns": 0,
+    },
 }
 
 
@@ -459,13 +467,21 @@ class ConveyorTask(TaskPlugin):
     Config = ConveyorConfig
     cases = {
         "regular": Case("regular", "the belt keeps its speed"),
-        "speed-shift": Case("speed-shift", "the belt speed changes to task.shift_speed "
-                            "(13.2) at decision task.shift_decision (1250)",
-                            schedule=_speed_shift),
+        "speed-shift": Case(
+            "speed-shift",
+            "the belt speed changes to task.shift_speed "
+            "(13.2) at decision task.shift_decision (1250)",
+            schedule=_speed_shift,
+        ),
     }
-    topics = {BLOCKS_TOPIC: _UINT32S, BELT_SPEED_TOPIC: _FLOAT64, JOINT_STATES_TOPIC: _JOINTS,
-              IMAGE_TOPIC: _IMAGE, CAMERA_INFO_TOPIC: _CAMERA_INFO,
-              BELT_ESTIMATE_TOPIC: _FLOAT64S}
+    topics = {
+        BLOCKS_TOPIC: _UINT32S,
+        BELT_SPEED_TOPIC: _FLOAT64,
+        JOINT_STATES_TOPIC: _JOINTS,
+        IMAGE_TOPIC: _IMAGE,
+        CAMERA_INFO_TOPIC: _CAMERA_INFO,
+        BELT_ESTIMATE_TOPIC: _FLOAT64S,
+    }
 
     def make_reference(self, config: ConveyorConfig, seed: int) -> Task:
         return ReferenceConveyor(config, seed)
@@ -479,8 +495,9 @@ class ConveyorTask(TaskPlugin):
         try:
             preset = TIMING_PRESETS[str(name)]
         except KeyError:
-            raise ConfigError(f"unknown timing {name!r}; choose "
-                              f"{', '.join(TIMING_PRESETS)}") from None
+            raise ConfigError(
+                f"unknown timing {name!r}; choose {', '.join(TIMING_PRESETS)}"
+            ) from None
         return {**preset, **values}
 
     def make_perception(self, task: Task) -> Perception:
@@ -501,25 +518,38 @@ class ConveyorTask(TaskPlugin):
         f = speed / config.inter_block_distance
         dn, _, pa = (d * 1e-9 for d in config.action_durations_ns)
         pushes = min(f, 1.0 / pa)  # a PA at most every π seconds
-        return pushes * (config.push_reward - config.action_cost) / (
-            pushes + max(0.0, 1.0 - pushes * pa) / dn)
+        return (
+            pushes
+            * (config.push_reward - config.action_cost)
+            / (pushes + max(0.0, 1.0 - pushes * pa) / dn)
+        )
 
     def summary_extras(self, task: Task) -> dict[str, Any]:
         stats = task.stats()
-        return {"blocks_pushed": int(stats["blocks_pushed"]),
-                "blocks_missed": int(stats["blocks_missed"])}
+        return {
+            "blocks_pushed": int(stats["blocks_pushed"]),
+            "blocks_missed": int(stats["blocks_missed"]),
+        }
 
     def record(self, result: StepResult, task: Task) -> tuple[TopicDatum, ...]:
         stats = task.stats()
         info = result.info
-        out = [TopicDatum(BLOCKS_TOPIC, _UINT32S,
-                          ((int(stats["blocks_pushed"]), int(stats["blocks_missed"])),
-                           "pushed,missed")),
-               TopicDatum(BELT_SPEED_TOPIC, _FLOAT64, float(info.get("belt_speed", 0.0)))]
+        out = [
+            TopicDatum(
+                BLOCKS_TOPIC,
+                _UINT32S,
+                ((int(stats["blocks_pushed"]), int(stats["blocks_missed"])), "pushed,missed"),
+            ),
+            TopicDatum(BELT_SPEED_TOPIC, _FLOAT64, float(info.get("belt_speed", 0.0))),
+        ]
         samples = info.get("joint_states")  # (t_ns, names, position, velocity, effort) each
         if samples:  # every sample at the driver's rate, stamped at its own instant
-            out.extend(TopicDatum(JOINT_STATES_TOPIC, _JOINTS, tuple(sample[1:]),
-                                  int(sample[0]) - result.end_ns) for sample in samples)
+            out.extend(
+                TopicDatum(
+                    JOINT_STATES_TOPIC, _JOINTS, tuple(sample[1:]), int(sample[0]) - result.end_ns
+                )
+                for sample in samples
+            )
         else:
             joints = info.get("joint_state")  # (names, position, velocity, effort)
             if joints is not None:
@@ -530,11 +560,16 @@ class ConveyorTask(TaskPlugin):
             intrinsics = info.get("camera_intrinsics")  # (fx, fy, cx, cy)
             if intrinsics is not None:
                 h, w = image.shape[:2]
-                out.append(TopicDatum(CAMERA_INFO_TOPIC, _CAMERA_INFO,
-                                      (w, h, tuple(intrinsics)), "sensed"))
+                out.append(
+                    TopicDatum(CAMERA_INFO_TOPIC, _CAMERA_INFO, (w, h, tuple(intrinsics)), "sensed")
+                )
         estimate = info.get("belt_estimate")  # (speed, variance) of the belt tracker
         if estimate is not None:
-            out.append(TopicDatum(BELT_ESTIMATE_TOPIC, _FLOAT64S,
-                                  ((float(estimate[0]), float(estimate[1])),
-                                   "speed,variance")))
+            out.append(
+                TopicDatum(
+                    BELT_ESTIMATE_TOPIC,
+                    _FLOAT64S,
+                    ((float(estimate[0]), float(estimate[1])), "speed,variance"),
+                )
+            )
         return tuple(out)

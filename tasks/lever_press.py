@@ -137,14 +137,24 @@ class LeverPress(Task):
             self.trial += 1
             self.state = S0
         return StepResult(
-            perceptions=(self.state,), perceived=0, sense_time_ns=end, reward=reward,
-            start_ns=start, action_start_ns=act_start, end_ns=end, terminal=terminal,
+            perceptions=(self.state,),
+            perceived=0,
+            sense_time_ns=end,
+            reward=reward,
+            start_ns=start,
+            action_start_ns=act_start,
+            end_ns=end,
+            terminal=terminal,
             info={"trial": self.trial, "devalued": self.devalued},
         )
 
     def stats(self) -> dict[str, Any]:
-        return {"trials_completed": self.trial, "presses": self.presses,
-                "rewards_delivered": self.rewards_delivered, "config": asdict(self.config)}
+        return {
+            "trials_completed": self.trial,
+            "presses": self.presses,
+            "rewards_delivered": self.rewards_delivered,
+            "config": asdict(self.config),
+        }
 
 
 @dataclass
@@ -160,8 +170,9 @@ class TrialTable:
         return len(self.first_action)
 
 
-def trial_table(actions: list[str], experts: list[str],
-                empty_magazine_ends_trial: bool = True) -> TrialTable:
+def trial_table(
+    actions: list[str], experts: list[str], empty_magazine_ends_trial: bool = True
+) -> TrialTable:
     """Split a lever-press run (per-decision action names and experts) into trials.
 
     The task is deterministic, so the states follow from the actions: a trial starts in S0,
@@ -186,21 +197,21 @@ def trial_table(actions: list[str], experts: list[str],
     return TrialTable(np.array(first_action, dtype=int), first_expert, s1_expert)
 
 
-def control_shift_trial(tables: list[TrialTable], role: str = "mb",
-                        window: int = 10) -> int | None:
+def control_shift_trial(tables: list[TrialTable], role: str = "mb", window: int = 10) -> int | None:
     """First trial from which, over ``window`` trials, fewer than half of the runs' trial
     starts were under ``role`` control (the population's shift to habit), or ``None``."""
     n = min(t.trials for t in tables)
     goal = np.array([[e == role for e in t.first_expert[:n]] for t in tables], dtype=float)
     share = goal.mean(axis=0)
     for k in range(0, n - window + 1):
-        if share[k:k + window].mean() < 0.5:
+        if share[k : k + window].mean() < 0.5:
             return k
     return None
 
 
-def devaluation_report(tables: list[TrialTable], devaluation_trial: int,
-                       window: int = 20, settle: int = 5) -> dict[str, float | int | None]:
+def devaluation_report(
+    tables: list[TrialTable], devaluation_trial: int, window: int = 20, settle: int = 5
+) -> dict[str, float | int | None]:
     """The published readouts over runs of one case.
 
     ``p_pl_before``: share of trials started with a press over the ``window`` trials before
@@ -215,12 +226,11 @@ def devaluation_report(tables: list[TrialTable], devaluation_trial: int,
     d = devaluation_trial
     return {
         "runs": len(tables),
-        "p_pl_before": float(pl[:, max(0, d - window):d].mean()),
-        "p_pl_after": float(pl[:, d + settle:d + settle + window].mean()),
-        "mb_at_devaluation": float(goal[:, max(0, d - 5):d + 5].mean()),
+        "p_pl_before": float(pl[:, max(0, d - window) : d].mean()),
+        "p_pl_after": float(pl[:, d + settle : d + settle + window].mean()),
+        "mb_at_devaluation": float(goal[:, max(0, d - 5) : d + 5].mean()),
         "shift_trial": control_shift_trial(tables),
     }
-
 
 
 class LeverPressTask(TaskPlugin):
@@ -229,8 +239,13 @@ class LeverPressTask(TaskPlugin):
     name = "lever-press"
     description = "press a lever, then collect food at the magazine; the food is devalued"
     Config = LeverPressConfig
-    cases = {name: Case(name, f"{p['trials']} trials, devaluation from trial "
-                        f"{p['devaluation_trial']}", params=p) for name, p in CASES.items()}
+    cases = {
+        name: Case(
+            name, f"{p['trials']} trials, devaluation from trial {p['devaluation_trial']}", params=p
+        )
+        for name, p in CASES.items()
+    }
+
     def make_reference(self, config: LeverPressConfig, seed: int) -> Task:
         return LeverPress(config)
 

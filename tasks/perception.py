@@ -16,8 +16,12 @@ MEMORY_LENGTH = 8
 class MemoryStates:
     """The conveyor's Perception Module: one 8-element memory per modality (SPEC §5)."""
 
-    def __init__(self, modalities: tuple[str, ...], length: int = MEMORY_LENGTH,
-                 max_duration_ns: int = 100_000_000) -> None:
+    def __init__(
+        self,
+        modalities: tuple[str, ...],
+        length: int = MEMORY_LENGTH,
+        max_duration_ns: int = 100_000_000,
+    ) -> None:
         self.memory = MemoryPerception(len(modalities), length, max_duration_ns)
         self.dims = [("modality:" + ",".join(modalities), len(modalities)), ("memory", length)]
 

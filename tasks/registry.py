@@ -49,7 +49,7 @@ def get_task(name: str) -> TaskPlugin:
 def backends(name: str) -> tuple[str, ...]:
     """The backends of a task: its reference, then those registered for it."""
     prefix = name + "."
-    extra = sorted(k[len(prefix):] for k in available(BACKEND_GROUP) if k.startswith(prefix))
+    extra = sorted(k[len(prefix) :] for k in available(BACKEND_GROUP) if k.startswith(prefix))
     return (REFERENCE, *extra)
 
 
@@ -57,8 +57,9 @@ def get_case(plugin: TaskPlugin, case: str) -> Case:
     try:
         return plugin.cases[case]
     except KeyError:
-        raise ConfigError(f"task {plugin.name!r} has no case {case!r}; "
-                          f"choose {', '.join(plugin.cases)}") from None
+        raise ConfigError(
+            f"task {plugin.name!r} has no case {case!r}; choose {', '.join(plugin.cases)}"
+        ) from None
 
 
 def build_config(plugin: TaskPlugin, case: str, settings: Mapping[str, Any]) -> Any:
@@ -74,8 +75,7 @@ def check_backend(name: str, backend: str) -> None:
         raise ConfigError(f"task {name!r} has no backend {backend!r}; choose {', '.join(names)}")
 
 
-def make_task(plugin: TaskPlugin, backend: str, config: Any, seed: int,
-              **options: Any) -> Task:
+def make_task(plugin: TaskPlugin, backend: str, config: Any, seed: int, **options: Any) -> Task:
     """Build the task on a backend; ``options`` go to a registered backend's constructor
     (e.g. the PyBullet world's ``gui``), never to the reference."""
     check_backend(plugin.name, backend)

@@ -48,8 +48,9 @@ def free_port() -> int:
     return port
 
 
-def wait_for(predicate: Callable[[], bool], timeout_s: float, what: str,
-             poll_s: float = 0.02) -> None:
+def wait_for(
+    predicate: Callable[[], bool], timeout_s: float, what: str, poll_s: float = 0.02
+) -> None:
     """Poll until ``predicate()`` holds; fail the test naming ``what`` after the deadline."""
     deadline = time.monotonic() + timeout_s
     while not predicate():
@@ -72,8 +73,7 @@ KILL_SEQUENCE = ((signal.SIGKILL, 10.0),)  # a crash: no SIGINT or SIGTERM first
 
 def popen_group(args: Sequence[str], **kwargs) -> subprocess.Popen:
     """``Popen`` in a new session (its pid is the group id), SIGINT at its default."""
-    return subprocess.Popen(list(args), start_new_session=True, preexec_fn=_interruptible,
-                            **kwargs)
+    return subprocess.Popen(list(args), start_new_session=True, preexec_fn=_interruptible, **kwargs)
 
 
 def group_members(pgid: int) -> list[int]:
@@ -87,7 +87,7 @@ def group_members(pgid: int) -> list[int]:
         except OSError:
             continue
         # "pid (comm) state ppid pgrp ...": comm may hold spaces or parentheses
-        fields = stat[stat.rindex(")") + 2:].split()
+        fields = stat[stat.rindex(")") + 2 :].split()
         if fields[0] != "Z" and int(fields[2]) == pgid:
             out.append(int(entry.name))
     return out
@@ -100,8 +100,7 @@ def signal_group(pgid: int, sig: int) -> None:
         pass
 
 
-def stop_group(p: subprocess.Popen,
-               sequence: Sequence[tuple[int, float]] = STOP_SEQUENCE) -> None:
+def stop_group(p: subprocess.Popen, sequence: Sequence[tuple[int, float]] = STOP_SEQUENCE) -> None:
     """Stop ``p``'s whole process group: SIGINT, SIGTERM, SIGKILL, each followed by a bounded
     wait until no member is left (the leader reaped, no grandchild alive). Raises if one
     survives the last signal."""
@@ -145,9 +144,12 @@ class Proc:
     def wait_log(self, text: str, timeout_s: float = 20.0, stream: str = "stderr") -> None:
         def seen() -> bool:
             if self.p.poll() is not None and text not in getattr(self, stream):
-                raise AssertionError(f"{self.name} exited ({self.p.returncode}) before "
-                                     f"logging {text!r}:\n{self.stderr[-3000:]}")
+                raise AssertionError(
+                    f"{self.name} exited ({self.p.returncode}) before "
+                    f"logging {text!r}:\n{self.stderr[-3000:]}"
+                )
             return text in getattr(self, stream)
+
         wait_for(seen, timeout_s, f"{self.name} to log {text!r}")
 
     def wait(self, timeout_s: float = 60.0) -> int:
@@ -155,8 +157,9 @@ class Proc:
             return self.p.wait(timeout_s)
         except subprocess.TimeoutExpired:
             self.kill()
-            raise AssertionError(f"{self.name} still running after {timeout_s} s:\n"
-                                 f"{self.stderr[-3000:]}") from None
+            raise AssertionError(
+                f"{self.name} still running after {timeout_s} s:\n{self.stderr[-3000:]}"
+            ) from None
 
     def interrupt(self) -> None:
         """SIGINT to the whole group, as Ctrl-C in a terminal sends it."""
@@ -183,9 +186,14 @@ class RosMaster:
         self.port = free_port()
         self.uri = f"http://127.0.0.1:{self.port}"
         (tmp / "ros_home").mkdir(exist_ok=True)
-        self.env = {**os.environ, "ROS_MASTER_URI": self.uri, "ROS_IP": "127.0.0.1",
-                    "ROS_HOME": str(tmp / "ros_home"), "ROS_LOG_DIR": str(tmp / "ros_home"),
-                    "PYTHONUNBUFFERED": "1"}
+        self.env = {
+            **os.environ,
+            "ROS_MASTER_URI": self.uri,
+            "ROS_IP": "127.0.0.1",
+            "ROS_HOME": str(tmp / "ros_home"),
+            "ROS_LOG_DIR": str(tmp / "ros_home"),
+            "PYTHONUNBUFFERED": "1",
+        }
         self.env.pop("ROS_HOSTNAME", None)
         self.proc: subprocess.Popen | None = None
         self._masters: list[subprocess.Popen] = []  # every start, restarts included
@@ -193,8 +201,12 @@ class RosMaster:
         self._n = 0
 
     def start(self) -> None:
-        self.proc = popen_group(["rosmaster", "--core", "-p", str(self.port)], env=self.env,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        self.proc = popen_group(
+            ["rosmaster", "--core", "-p", str(self.port)],
+            env=self.env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         self._masters.append(self.proc)
         wait_for(self.online, 20.0, f"rosmaster on port {self.port}", poll_s=0.05)
 
@@ -236,8 +248,9 @@ class RosMaster:
     def habitbench(self, *args: str, name: str | None = None) -> Proc:
         return self.spawn([PYTHON, "-m", "habitbench.cli", *args], name)
 
-    def run(self, args: Sequence[str], timeout_s: float = 60.0,
-            python: str | None = None) -> subprocess.CompletedProcess:
+    def run(
+        self, args: Sequence[str], timeout_s: float = 60.0, python: str | None = None
+    ) -> subprocess.CompletedProcess:
         """Run a short command (``rostopic pub -1``, ``rosservice call``) in a group of its
         own until it exits; then whatever it left in its group is stopped too (on timeout
         before the error). Output goes to files, so a leftover holding it cannot block."""
@@ -280,4 +293,3 @@ class RosMaster:
 
     def publishers(self, topic: str) -> list[str]:
         return next((nodes for t, nodes in self.system_state()[0] if t == topic), [])
-

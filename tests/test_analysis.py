@@ -29,8 +29,13 @@ from recording import read_run
 def fake(controller: str, case: str, **summary: float) -> RunResult:
     """A result with the given summary fields (no bag needed for the statistics)."""
     rewards = np.full(140, summary.get("slope_last15", 0.1))
-    return RunResult("x.bag", {"controller": controller, "case": case}, dict(summary),
-                     np.cumsum(rewards), np.full(2, summary.get("slope_last15", 0.1)))
+    return RunResult(
+        "x.bag",
+        {"controller": controller, "case": case},
+        dict(summary),
+        np.cumsum(rewards),
+        np.full(2, summary.get("slope_last15", 0.1)),
+    )
 
 
 def test_describe_matches_hand_computed_t_interval():
@@ -67,13 +72,26 @@ def test_findings_reproduced_on_runs_that_behave_like_the_paper():
             fake("mf", "regular", slope_last15=0.18 + 0.02 * e[0]),
             fake("mb", "regular", slope_last15=0.12 + 0.004 * e[1]),
             fake("random", "regular", slope_last15=0.15 + 0.004 * e[2]),
-            fake("mf", "speed-shift", slope_last15=0.15 + 0.002 * e[3],
-                 loss_at_shift=0.08 + 0.005 * e[0]),
-            fake("mb", "speed-shift", slope_last15=0.15 + 0.002 * e[2],
-                 loss_at_shift=0.01 + 0.005 * e[1]),
-            fake("random", "speed-shift", slope_last15=0.17, loss_at_shift=0.0 + 0.002 * e[3],
-                 fraction_before_shift=0.8 + 0.01 * e[1],
-                 fraction_after_shift=0.8 + 0.01 * e[1] + 0.005 * e[2]),
+            fake(
+                "mf",
+                "speed-shift",
+                slope_last15=0.15 + 0.002 * e[3],
+                loss_at_shift=0.08 + 0.005 * e[0],
+            ),
+            fake(
+                "mb",
+                "speed-shift",
+                slope_last15=0.15 + 0.002 * e[2],
+                loss_at_shift=0.01 + 0.005 * e[1],
+            ),
+            fake(
+                "random",
+                "speed-shift",
+                slope_last15=0.17,
+                loss_at_shift=0.0 + 0.002 * e[3],
+                fraction_before_shift=0.8 + 0.01 * e[1],
+                fraction_after_shift=0.8 + 0.01 * e[1] + 0.005 * e[2],
+            ),
         ]
     groups: dict = {}
     for r in runs:
@@ -82,8 +100,10 @@ def test_findings_reproduced_on_runs_that_behave_like_the_paper():
     assert [f.reproduced for f in findings] == [True, True, True]
     assert all(f.p_value < 0.05 for f in findings)
     # swap MF and MB in the Regular case: finding 1 fails, finding 3 fails too
-    groups[("mf", "regular")], groups[("mb", "regular")] = (groups[("mb", "regular")],
-                                                            groups[("mf", "regular")])
+    groups[("mf", "regular")], groups[("mb", "regular")] = (
+        groups[("mb", "regular")],
+        groups[("mf", "regular")],
+    )
     f1, _, f3 = evaluate_findings(groups)
     assert not f1.reproduced and not f3.reproduced and f1.p_value > 0.5
     assert f1.verdict == "contradicted"  # MF significantly *below* MB: the reverse
@@ -120,9 +140,12 @@ def test_a_reversed_effect_is_contradicted_not_merely_not_reproduced():
 
 
 def test_search_ranking_by_mean_then_sd():
-    rows = [SearchRow("mf", {"a": 1}, 10.0, 2.0, 0.1, 5), SearchRow("mf", {"a": 2}, 12.0, 9.0,
-            0.1, 5), SearchRow("mf", {"a": 3}, 12.0, 1.0, 0.1, 5),
-            SearchRow("mf", {"a": 4}, math.nan, math.nan, math.nan, 0)]
+    rows = [
+        SearchRow("mf", {"a": 1}, 10.0, 2.0, 0.1, 5),
+        SearchRow("mf", {"a": 2}, 12.0, 9.0, 0.1, 5),
+        SearchRow("mf", {"a": 3}, 12.0, 1.0, 0.1, 5),
+        SearchRow("mf", {"a": 4}, math.nan, math.nan, math.nan, 0),
+    ]
     assert [r.point["a"] for r in rank_search(rows)["mf"]] == [3, 2, 1, 4]
     assert grid_points({"b": [1, 2], "a": [0.5]}) == [{"a": 0.5, "b": 1}, {"a": 0.5, "b": 2}]
     assert point_name({"tau": 0.05, "alpha": 0.1}) == "alpha=0.1,tau=0.05"
@@ -139,8 +162,13 @@ def test_mean_curve_band():
 @pytest.fixture(scope="module")
 def shift_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("an") / "run"
-    spec = RunSpec(controller="random", case="speed-shift", decisions=160, seed=3,
-                   sets={"task.shift_decision": "80"})
+    spec = RunSpec(
+        controller="random",
+        case="speed-shift",
+        decisions=160,
+        seed=3,
+        sets={"task.shift_decision": "80"},
+    )
     run(spec, out)
     return out
 
@@ -148,9 +176,20 @@ def shift_run(tmp_path_factory):
 def test_metrics_from_the_bag_equal_the_runners_summary(shift_run):
     summary = json.loads((shift_run / "summary.json").read_text())
     rec = read_record(shift_run)
-    for key in ("decisions", "cumulative_reward", "slope_last15", "blocks_pushed",
-                "blocks_missed", "slope_before_shift", "slope_after_shift", "loss_at_shift",
-                "deciding_time_s", "planning_time_s", "expert_share", "sim_time_s"):
+    for key in (
+        "decisions",
+        "cumulative_reward",
+        "slope_last15",
+        "blocks_pushed",
+        "blocks_missed",
+        "slope_before_shift",
+        "slope_after_shift",
+        "loss_at_shift",
+        "deciding_time_s",
+        "planning_time_s",
+        "expert_share",
+        "sim_time_s",
+    ):
         assert rec.summary[key] == pytest.approx(summary[key]), key
     assert rec.controller == "random" and rec.case == "speed-shift"
     assert len(rec.cumulative) == 160 and len(rec.slopes) == 160 // 70
@@ -159,17 +198,29 @@ def test_metrics_from_the_bag_equal_the_runners_summary(shift_run):
 def test_comparison_columns_are_the_runs_metrics_from_the_bag(shift_run):
     rec = read_record(shift_run)
     bag = read_run(shift_run / "run.bag")
-    post = float(bag.rewards[80:80 + 250].mean())  # the shift is at 80, the run ends at 160
+    post = float(bag.rewards[80 : 80 + 250].mean())  # the shift is at 80, the run ends at 160
     assert rec.summary["post_shift_250"] == post
     row = comparison_row(rec)
-    assert row == {"slope_last15": rec.summary["slope_last15"],
-                   "deciding_share": rec.summary["deciding_share"],
-                   "planning_s": rec.summary["planning_time_s"],
-                   "mb_share": float(np.mean([e == "mb" for e in bag.experts])),
-                   "post_shift_250": post, "loss_at_shift": rec.summary["loss_at_shift"]}
-    regular = RunResult("r.bag", {"case": "regular"}, {
-        "slope_last15": 0.1, "deciding_share": 0.0, "planning_time_s": 0.0,
-        "expert_share": {"mf": 1.0}}, np.zeros(1), np.zeros(0))
+    assert row == {
+        "slope_last15": rec.summary["slope_last15"],
+        "deciding_share": rec.summary["deciding_share"],
+        "planning_s": rec.summary["planning_time_s"],
+        "mb_share": float(np.mean([e == "mb" for e in bag.experts])),
+        "post_shift_250": post,
+        "loss_at_shift": rec.summary["loss_at_shift"],
+    }
+    regular = RunResult(
+        "r.bag",
+        {"case": "regular"},
+        {
+            "slope_last15": 0.1,
+            "deciding_share": 0.0,
+            "planning_time_s": 0.0,
+            "expert_share": {"mf": 1.0},
+        },
+        np.zeros(1),
+        np.zeros(0),
+    )
     row = comparison_row(regular)
     assert row["mb_share"] == 0.0
     assert math.isnan(row["post_shift_250"]) and math.isnan(row["loss_at_shift"])
@@ -190,12 +241,19 @@ def test_unreadable_bags_are_warnings_naming_the_file(shift_run, tmp_path):
 
 def test_figures_are_byte_identical_for_identical_runs(shift_run, tmp_path):
     rec = read_record(shift_run)
-    groups = {("mf", "regular"): [rec, rec], ("mb", "regular"): [rec],
-              ("random", "speed-shift"): [rec, rec]}
+    groups = {
+        ("mf", "regular"): [rec, rec],
+        ("mb", "regular"): [rec],
+        ("random", "speed-shift"): [rec, rec],
+    }
     a = plots.paper_figures(groups, tmp_path / "a", 80)
     b = plots.paper_figures(groups, tmp_path / "b", 80)
-    assert [p.name for p in a] == ["fig4a_slope_histogram.png", "fig4b_slope_over_time.png",
-                                   "fig5a_cr_regular.png", "fig5b_cr_speed_shift.png"]
+    assert [p.name for p in a] == [
+        "fig4a_slope_histogram.png",
+        "fig4b_slope_over_time.png",
+        "fig5a_cr_regular.png",
+        "fig5b_cr_speed_shift.png",
+    ]
     for pa, pb in zip(a, b, strict=True):
         assert pa.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert pa.read_bytes() == pb.read_bytes()

@@ -19,8 +19,9 @@ from decision.timing import TimeModel
 # -- VPI ------------------------------------------------------------------------------
 
 
-def _vpi_monte_carlo(mu: np.ndarray, var: np.ndarray, rng: np.random.Generator,
-                     n: int) -> np.ndarray:
+def _vpi_monte_carlo(
+    mu: np.ndarray, var: np.ndarray, rng: np.random.Generator, n: int
+) -> np.ndarray:
     """E[max(μ_a2 − Q_a1, 0)] and E[max(Q_ai − μ_a1, 0)] by sampling each Q."""
     order = np.argsort(-mu, kind="stable")
     a1, a2 = order[0], order[1]
@@ -73,9 +74,18 @@ def _expert(**params: object) -> KalmanQExpert:
     return KalmanQExpert(2, KalmanParams(**params), np.random.default_rng(0), TimeModel())
 
 
-def _ktd_reference(q: np.ndarray, cov: np.ndarray, sa: int, nxt: list[int] | None, r: float,
-                   gamma: float, eta: float, p_n: float, kappa: float, weights: str
-                   ) -> tuple[np.ndarray, np.ndarray]:
+def _ktd_reference(
+    q: np.ndarray,
+    cov: np.ndarray,
+    sa: int,
+    nxt: list[int] | None,
+    r: float,
+    gamma: float,
+    eta: float,
+    p_n: float,
+    kappa: float,
+    weights: str,
+) -> tuple[np.ndarray, np.ndarray]:
     """ARBITRATION.md §2, sigma point by sigma point, with filterpy's sigma points.
 
     The parameters are relabelled observed-first ((s,a), then (s',·), then the rest), the
@@ -90,8 +100,7 @@ def _ktd_reference(q: np.ndarray, cov: np.ndarray, sa: int, nxt: list[int] | Non
     points[:, perm] = JulierSigmaPoints(n, kappa).sigma_points(q[perm], cov[np.ix_(perm, perm)])
     w0, wj = sigma_weights(n, kappa, weights)
     w = np.array([w0] + [wj] * (2 * n))
-    r_hat = np.array([p[sa] - (gamma * max(p[j] for j in nxt) if nxt else 0.0)
-                      for p in points])
+    r_hat = np.array([p[sa] - (gamma * max(p[j] for j in nxt) if nxt else 0.0) for p in points])
     r_bar = float(w @ r_hat)
     p_theta_r = sum(w[j] * (points[j] - q) * (r_hat[j] - r_bar) for j in range(2 * n + 1))
     p_r = float(sum(w[j] * (r_hat[j] - r_bar) ** 2 for j in range(2 * n + 1))) + p_n
@@ -106,8 +115,9 @@ def test_ktd_linear_case_by_hand():
     sigma-point spread cancels (w_j·2(n+κ) = 1 under the standard weights).
     """
     gamma, eta, p_n = 0.9, 0.01, 0.05
-    e = KalmanQExpert(1, KalmanParams(gamma=gamma, eta=eta, obs_noise=p_n),
-                      np.random.default_rng(0), TimeModel())
+    e = KalmanQExpert(
+        1, KalmanParams(gamma=gamma, eta=eta, obs_noise=p_n), np.random.default_rng(0), TimeModel()
+    )
     e.learn(0, 0, 1.0, 1)
     p_r = (1 + eta) * (1 + gamma**2) + p_n
     k = (1 + eta) * np.array([1.0, -gamma]) / p_r
@@ -286,8 +296,9 @@ def test_gating_learns_q_over_state_and_expert():
 
 
 def test_change_aware_hands_over_on_surprise_and_innovation():
-    layer = _layer("change-aware", start_with_mb=False, min_hold=3, fast_rate=0.5,
-                   slow_rate=0.1, floor=0.01)
+    layer = _layer(
+        "change-aware", start_with_mb=False, min_hold=3, fast_rate=0.5, slow_rate=0.1, floor=0.01
+    )
     meta = layer.meta
     _stub(layer, "mf", [1.0, 0.0], 4e-6)
     _stub(layer, "mb", [1.0, 0.0], 1e-3)

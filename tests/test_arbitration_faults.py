@@ -15,7 +15,7 @@ import pytest
 
 from recording import read_run
 
-FAULTY = textwrap.dedent('''
+FAULTY = textwrap.dedent("""
     import numpy as np
     from decision.base import Decision, MetaController
     from decision.experts.habitual import HabitualExpert
@@ -55,7 +55,7 @@ FAULTY = textwrap.dedent('''
             if self.calls > FAIL_AT:
                 p.values = np.full(len(p.values), np.nan)
             return p
-''')
+""")
 
 
 @pytest.fixture(scope="module")
@@ -69,25 +69,54 @@ def _run(plugin_dir: Path, out: Path, *args: str) -> subprocess.CompletedProcess
     path = os.pathsep.join(p for p in (str(plugin_dir), os.environ.get("PYTHONPATH")) if p)
     env = {**os.environ, "PYTHONPATH": path}
     return subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", "run", "--decisions", "200", "--no-progress",
-         "--out", str(out), *args],
-        capture_output=True, text=True, env=env, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "habitbench.cli",
+            "run",
+            "--decisions",
+            "200",
+            "--no-progress",
+            "--out",
+            str(out),
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
     )
 
 
-@pytest.mark.parametrize(("args", "names", "fault"), [
-    (["--controller", "faulty_plugins:Raising"], "meta-controller 'faulty_plugins:Raising'",
-     "raised ValueError: lost track of the belt"),
-    (["--controller", "faulty_plugins:InvalidAction"],
-     "meta-controller 'faulty_plugins:InvalidAction'", "chose invalid action 7"),
-    (["--controller", "faulty_plugins:Hanging", "--decision-timeout", "0.5"],
-     "meta-controller 'faulty_plugins:Hanging'", "exceeded the decision timeout of 0.5 s"),
-    (["--controller", "mf", "--set", "roles.mf=faulty_plugins:NaNExpert"],
-     "expert 'mf' (faulty_plugins:NaNExpert)", "returned non-finite action values"),
-], ids=["raises", "invalid-action", "timeout", "nan-values"])
-def test_a_faulty_plugin_stops_the_run_with_one_clear_line(plugin_dir: Path, tmp_path: Path,
-                                                           args: list[str], names: str,
-                                                           fault: str) -> None:
+@pytest.mark.parametrize(
+    ("args", "names", "fault"),
+    [
+        (
+            ["--controller", "faulty_plugins:Raising"],
+            "meta-controller 'faulty_plugins:Raising'",
+            "raised ValueError: lost track of the belt",
+        ),
+        (
+            ["--controller", "faulty_plugins:InvalidAction"],
+            "meta-controller 'faulty_plugins:InvalidAction'",
+            "chose invalid action 7",
+        ),
+        (
+            ["--controller", "faulty_plugins:Hanging", "--decision-timeout", "0.5"],
+            "meta-controller 'faulty_plugins:Hanging'",
+            "exceeded the decision timeout of 0.5 s",
+        ),
+        (
+            ["--controller", "mf", "--set", "roles.mf=faulty_plugins:NaNExpert"],
+            "expert 'mf' (faulty_plugins:NaNExpert)",
+            "returned non-finite action values",
+        ),
+    ],
+    ids=["raises", "invalid-action", "timeout", "nan-values"],
+)
+def test_a_faulty_plugin_stops_the_run_with_one_clear_line(
+    plugin_dir: Path, tmp_path: Path, args: list[str], names: str, fault: str
+) -> None:
     out = tmp_path / "run"
     proc = _run(plugin_dir, out, *args)
     assert proc.returncode == 1

@@ -17,16 +17,31 @@ from tasks.base import TopicDatum
 
 def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionRecord:
     return DecisionRecord(
-        decided_ns=10 * i, action_ns=10 * i + 3, done_ns=10 * i + 9, sensed_ns=0,
-        state=np.array(state, dtype=np.uint8), state_dims=[("state", len(state))],
-        expert=expert, latency_s=1e-4 * (i % 2), expert_cost=[1e-4 * (i % 2), -1.0],
-        cost_label="mf,mb", action=("DN", "LC", "PA")[i % 3], perceptions=(i % 2, 0),
-        reward=reward, task_data=(
-            TopicDatum(T.BLOCKS, "std_msgs/msg/UInt32MultiArray",
-                       ((i // 2, i // 3), "pushed,missed")),
+        decided_ns=10 * i,
+        action_ns=10 * i + 3,
+        done_ns=10 * i + 9,
+        sensed_ns=0,
+        state=np.array(state, dtype=np.uint8),
+        state_dims=[("state", len(state))],
+        expert=expert,
+        latency_s=1e-4 * (i % 2),
+        expert_cost=[1e-4 * (i % 2), -1.0],
+        cost_label="mf,mb",
+        action=("DN", "LC", "PA")[i % 3],
+        perceptions=(i % 2, 0),
+        reward=reward,
+        task_data=(
+            TopicDatum(
+                T.BLOCKS, "std_msgs/msg/UInt32MultiArray", ((i // 2, i // 3), "pushed,missed")
+            ),
             TopicDatum(T.BELT_SPEED, "std_msgs/msg/Float64", 8.0 + (i > 3)),
-            TopicDatum(T.BELT_ESTIMATE, "std_msgs/msg/Float64MultiArray",
-                       ((8.0, 0.5 ** (i // 4)), "speed,variance"))))
+            TopicDatum(
+                T.BELT_ESTIMATE,
+                "std_msgs/msg/Float64MultiArray",
+                ((8.0, 0.5 ** (i // 4)), "speed,variance"),
+            ),
+        ),
+    )
 
 
 def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
@@ -37,8 +52,11 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
         (T.LATENCY, d.decided_ns, Messages.float64(d.latency_s)),
         (T.EXPERT_COST, d.decided_ns, Messages.float64_array(d.expert_cost, d.cost_label)),
         (T.ACTION, d.action_ns, Messages.string(d.action)),
-        (T.PERCEPTION, d.done_ns, Messages.uint8_array(np.array(d.perceptions, np.uint8),
-                                                       [("perception", 2)])),
+        (
+            T.PERCEPTION,
+            d.done_ns,
+            Messages.uint8_array(np.array(d.perceptions, np.uint8), [("perception", 2)]),
+        ),
         (T.REWARD, d.done_ns, Messages.float64(d.reward)),
         (T.BLOCKS, d.done_ns, Messages.uint32_array(*d.task_data[0].value)),
         (T.BELT_SPEED, d.done_ns, Messages.float64(d.task_data[1].value)),
@@ -50,10 +68,13 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
 
 @pytest.mark.parametrize("memo_limit", [4096, 2])
 def test_memoized_decisions_are_the_messages_serialized_afresh(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, memo_limit: int) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, memo_limit: int
+) -> None:
     monkeypatch.setattr(bag_module, "_MEMO_LIMIT", memo_limit)  # 2: the memo keeps restarting
-    decisions = [_decision(i, ("mf", "mb")[i % 2], (0.0, 0.97, -0.03)[i % 3],
-                           [i % 2, (i // 2) % 3]) for i in range(12)]
+    decisions = [
+        _decision(i, ("mf", "mb")[i % 2], (0.0, 0.97, -0.03)[i % 3], [i % 2, (i // 2) % 3])
+        for i in range(12)
+    ]
     with BagRecorder(tmp_path / "a.bag") as bag:
         for d in decisions:
             bag.write_decision(d)

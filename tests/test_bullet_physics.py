@@ -32,10 +32,12 @@ def audited():
             seen["ghost_contacts"] += p[2] not in simulated
         # every riding cube is where the lattice says whenever the paddle can meet it; while
         # the paddle brakes away from the belt it is out of the cubes' collision group
-        for j, body in (world.cubes.carried.items() if world._paddle_on else ()):
+        for j, body in world.cubes.carried.items() if world._paddle_on else ():
             x = b.getBasePositionAndOrientation(body)[0][0]
-            lattice = (scene.BELT_START_X + world.cubes.riding_position(j, world._t_phys)
-                       * world.config.space_length_m)
+            lattice = (
+                scene.BELT_START_X
+                + world.cubes.riding_position(j, world._t_phys) * world.config.space_length_m
+            )
             # pinned at the step's start: at most one step of belt travel (2.8 mm at 13.2)
             seen["stale_cubes"] += abs(x - lattice) > 0.004
         qd = [s[1] for s in c.joint_states(world.arm.body, world.arm.joints)]
@@ -113,8 +115,11 @@ def test_rewards_converge_as_the_physics_step_shrinks(belt_speed):
     """The same action sequences earn the same rewards (within 1 %) at 240, 480 and 960 Hz:
     the contact is found where the boxes first touch, not where a step happens to end."""
     n = 1500
-    sequences = {"DN-DN-PA": [0, 0, 2] * (n // 3), "DNx4-PA": [0, 0, 0, 0, 2] * (n // 5),
-                 "random": [int(a) for a in np.random.default_rng(1).integers(0, 3, n)]}
+    sequences = {
+        "DN-DN-PA": [0, 0, 2] * (n // 3),
+        "DNx4-PA": [0, 0, 0, 0, 2] * (n // 5),
+        "random": [int(a) for a in np.random.default_rng(1).integers(0, 3, n)],
+    }
     # the phase-locked timing (no jitter): fixed instants, so only the step size differs;
     # under the paper's jitter one sequence of six (DNx4-PA) differs by one block in 66
     cfg = ConveyorConfig(belt_speed=belt_speed, **TIMING_PRESETS["phase-locked"])
@@ -142,8 +147,20 @@ def test_recorded_joint_states_are_continuous_at_the_driver_rate(tmp_path, durat
     from recording import topics as T
 
     out = tmp_path / "run"
-    args = ["run", "--backend", "bullet", "--controller", "random", "--decisions", "300",
-            "--seed", "2", "--out", str(out), "--no-progress"]
+    args = [
+        "run",
+        "--backend",
+        "bullet",
+        "--controller",
+        "random",
+        "--decisions",
+        "300",
+        "--seed",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     if durations:
         args += ["--set", f"task.action_durations_ns={durations}"]
     assert main(args) == 0
@@ -182,8 +199,12 @@ def test_replayed_braking_follows_the_integrated_one():
             steps = [world.step(a) for a in actions]
         finally:
             world.close()
-        runs.append(([s.reward for s in steps],
-                     np.array([x[2] for s in steps for x in s.info["joint_states"]])))
+        runs.append(
+            (
+                [s.reward for s in steps],
+                np.array([x[2] for s in steps for x in s.info["joint_states"]]),
+            )
+        )
     (r_replay, q_replay), (r_full, q_full) = runs
     assert sum(a == b for a, b in zip(r_replay, r_full, strict=True)) >= len(actions) - 3
     assert q_replay.shape == q_full.shape

@@ -29,7 +29,7 @@ def test_first_update_by_hand():
     tracker.observe(0.0, [(7, 1.0)])
     z = tracker.observe(0.1, [(7, 1.8)])
     # S = P_xx = 0.01^2 (acquired x) + 0.1^2 * 100 + R 0.01^2 = 1.0002; y = 0.8
-    assert z == pytest.approx(0.8 / 1.0002 ** 0.5)
+    assert z == pytest.approx(0.8 / 1.0002**0.5)
     # K_v = 0.1 * 100 / 1.0002; v = 0 + K_v * 0.8
     assert tracker.estimate[0] == pytest.approx(10.0 / 1.0002 * 0.8)
 

@@ -64,8 +64,9 @@ def test_empty_push_earns_minus_003_and_senses_no_contact(world):
     assert world.stats()["empty_pushes"] == 1 and not world._free
 
 
-@pytest.mark.parametrize("x, pushed", [(5.45, False), (5.53, True), (6.0, True), (6.42, True),
-                                       (6.55, False)])
+@pytest.mark.parametrize(
+    "x, pushed", [(5.45, False), (5.53, True), (6.0, True), (6.42, True), (6.55, False)]
+)
 def test_contact_window_is_c_a(world, x, pushed):
     result = _pa_with_block_at(world, x)
     assert result.perceptions[1] == int(pushed)
@@ -150,8 +151,14 @@ def test_same_seed_bitwise_identical_and_reset_restores(world):
         out = []
         for a in actions:
             s = w.step(int(a))
-            out.append((s.perceptions, s.reward, tuple(s.info["joint_state"][1]),
-                        tuple(s.info["joint_state"][2])))
+            out.append(
+                (
+                    s.perceptions,
+                    s.reward,
+                    tuple(s.info["joint_state"][1]),
+                    tuple(s.info["joint_state"][2]),
+                )
+            )
         return out, w.stats()
 
     first = trace(world)
@@ -176,10 +183,14 @@ def test_step_info_for_the_bag(world):
     assert world.step(0).info.get("image") is None
 
 
-@pytest.mark.parametrize("params, word", [({"belt_speed": "0"}, "belt_speed"),
-                                          ({"inter_block_distance": "-1"}, "inter_block_distance"),
-                                          ({"camera_zone": "5.5,6.5",
-                                            "arm_zone": "1.5,2.5"}, "upstream")])
+@pytest.mark.parametrize(
+    "params, word",
+    [
+        ({"belt_speed": "0"}, "belt_speed"),
+        ({"inter_block_distance": "-1"}, "inter_block_distance"),
+        ({"camera_zone": "5.5,6.5", "arm_zone": "1.5,2.5"}, "upstream"),
+    ],
+)
 def test_bad_belt_parameters_refused_on_the_bullet_path(params, word):
     with pytest.raises(ConfigError, match=word):
         plugin = get_task("conveyor")
@@ -211,8 +222,22 @@ def test_cli_run_with_bullet_backend(tmp_path, capsys):
     from recording import topics as T
 
     out = tmp_path / "run"
-    code = main(["run", "--backend", "bullet", "--controller", "random", "--decisions", "60",
-                 "--seed", "3", "--out", str(out), "--no-progress"])
+    code = main(
+        [
+            "run",
+            "--backend",
+            "bullet",
+            "--controller",
+            "random",
+            "--decisions",
+            "60",
+            "--seed",
+            "3",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["decisions"] == 60 and "blocks_pushed" in summary

@@ -25,8 +25,9 @@ PHASE_LOCKED = TIMING_PRESETS["phase-locked"]
 OPTIMAL_RATE = 0.97 / 5  # one pushed block (1 − 0.03) every 5 decisions
 
 
-def mean_reward(cycle: tuple[int, ...], belt_speed: float = 8.0, warmup: int = 40,
-                window: int = 2000) -> float:
+def mean_reward(
+    cycle: tuple[int, ...], belt_speed: float = 8.0, warmup: int = 40, window: int = 2000
+) -> float:
     """Mean reward per decision of a cyclic policy, after a warm-up of whole cycles."""
     task = ReferenceConveyor(ConveyorConfig(belt_speed=belt_speed, **PHASE_LOCKED))
     k = len(cycle)
@@ -69,8 +70,11 @@ def test_no_cyclic_policy_up_to_length_8_beats_dn4_pa() -> None:
     assert rates[best] == pytest.approx(OPTIMAL_RATE, abs=1e-9)
     assert set(best) == {DN, PA} and best.count(PA) * 5 == len(best)
     # every cycle that is not a DN4-PA arrangement is strictly worse
-    others = [r for c, r in rates.items() if sorted(c) != sorted((DN,) * 4 * (len(c) // 5)
-                                                                   + (PA,) * (len(c) // 5))]
+    others = [
+        r
+        for c, r in rates.items()
+        if sorted(c) != sorted((DN,) * 4 * (len(c) // 5) + (PA,) * (len(c) // 5))
+    ]
     assert max(others) < OPTIMAL_RATE - 0.005
 
 
@@ -91,8 +95,10 @@ def test_look_cam_only_costs_so_it_never_helps_a_cyclic_policy() -> None:
 
 
 def test_dn_dn_pa_is_the_best_cycle_of_length_3_at_bs_13_2() -> None:
-    rates = {c: mean_reward(c, belt_speed=13.2, window=3000)
-             for c in itertools.product((DN, LC, PA), repeat=3)}
+    rates = {
+        c: mean_reward(c, belt_speed=13.2, window=3000)
+        for c in itertools.product((DN, LC, PA), repeat=3)
+    }
     best = max(rates, key=rates.get)
     assert sorted(best) == [DN, DN, PA]
     assert rates[best] == pytest.approx(0.97 / 3, abs=2e-3)
@@ -151,17 +157,21 @@ def test_speed_change_keeps_the_belt_continuous() -> None:
     d0 = task.belt.displacement(task.sim_time_ns)
     task.set_parameter("belt_speed", 13.2)
     r = task.step(DN)
-    assert task.belt.displacement(r.end_ns) == pytest.approx(d0 + 13.2 * (r.end_ns - r.start_ns)
-                                                            * 1e-9)
+    assert task.belt.displacement(r.end_ns) == pytest.approx(
+        d0 + 13.2 * (r.end_ns - r.start_ns) * 1e-9
+    )
 
 
-@pytest.mark.parametrize("changes, word", [
-    ({"belt_speed": 0.0}, "belt_speed"),
-    ({"belt_speed": -8.0}, "belt_speed"),
-    ({"inter_block_distance": 0.0}, "inter_block_distance"),
-    ({"camera_zone": (6.0, 7.0)}, "upstream"),
-    ({"arm_zone": (7.5, 9.0)}, "arm_zone"),
-])
+@pytest.mark.parametrize(
+    "changes, word",
+    [
+        ({"belt_speed": 0.0}, "belt_speed"),
+        ({"belt_speed": -8.0}, "belt_speed"),
+        ({"inter_block_distance": 0.0}, "inter_block_distance"),
+        ({"camera_zone": (6.0, 7.0)}, "upstream"),
+        ({"arm_zone": (7.5, 9.0)}, "arm_zone"),
+    ],
+)
 def test_impossible_worlds_are_refused_by_name(changes: dict, word: str) -> None:
     with pytest.raises(ConfigError, match=word):
         ConveyorConfig(**changes)

@@ -70,8 +70,16 @@ def test_mb_transition_and_reward_updates_eq5() -> None:
 
 def _cycle_model(backup: str) -> FlexibleExpert:
     """3 states; action 0 cycles 0→1→2→0 with reward 1 on leaving 2; action 1 stays put."""
-    mb = make_mb(n_actions=2, alpha=1.0, gamma=0.5, backup=backup, focus=False,
-                 budget_s=10.0, tolerance=1e-13, max_sweeps=10_000)
+    mb = make_mb(
+        n_actions=2,
+        alpha=1.0,
+        gamma=0.5,
+        backup=backup,
+        focus=False,
+        budget_s=10.0,
+        tolerance=1e-13,
+        max_sweeps=10_000,
+    )
     for s in range(3):
         mb.learn(s, 0, 1.0 if s == 2 else 0.0, (s + 1) % 3)
         mb.learn(s, 1, 0.0, s)
@@ -102,8 +110,15 @@ def test_mb_planning_stops_at_budget_and_keeps_approximate_values() -> None:
     # room for exactly one sweep of the 6 state-actions and 6 edges, from the cost constants
     one_sweep = T.MB_SWEEP_S + 6 * T.MB_BACKUP_S + 6 * T.MB_EDGE_S
     budget = T.MB_DECISION_S + 3 * T.MB_FOCUS_PER_STATE_S + 1.5 * one_sweep
-    tight = make_mb(n_actions=2, alpha=1.0, gamma=0.5, backup="standard", focus=False,
-                    budget_s=budget, tolerance=1e-13)
+    tight = make_mb(
+        n_actions=2,
+        alpha=1.0,
+        gamma=0.5,
+        backup="standard",
+        focus=False,
+        budget_s=budget,
+        tolerance=1e-13,
+    )
     for s in range(3):
         tight.learn(s, 0, 1.0 if s == 2 else 0.0, (s + 1) % 3)
         tight.learn(s, 1, 0.0, s)
@@ -168,7 +183,8 @@ def test_mb_kept_sub_model_plans_exactly_as_one_rebuilt_every_decision() -> None
         rebuilt._sub_key = None  # forget the structure: rebuilt from scratch
         plans = kept.plan(s2), rebuilt.plan(s2)
         assert plans[0] == plans[1]
-        np.testing.assert_array_equal(kept.q.data[: kept.n_states],
-                                      rebuilt.q.data[: rebuilt.n_states])
+        np.testing.assert_array_equal(
+            kept.q.data[: kept.n_states], rebuilt.q.data[: rebuilt.n_states]
+        )
         s = s2
     assert kept.n_states == 30 and kept.edge_sa.n > 200  # the model really grew

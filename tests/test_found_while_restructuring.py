@@ -29,21 +29,33 @@ def test_a_reset_after_a_speed_shift_restarts_at_the_configured_speed() -> None:
 
 
 @pytest.mark.parametrize("text", ["ture", "2", "flase", ""])
-def test_a_task_boolean_that_is_not_true_or_false_is_refused(text: str, tmp_path: Path,
-                                                              capsys) -> None:
-    code = main(["run", "--task", "lever-press", "--case", "moderate", "--controller", "mf",
-                 "--set", f"task.empty_magazine_ends_trial={text}",
-                 "--out", str(tmp_path / "r"), "--no-progress"])
+def test_a_task_boolean_that_is_not_true_or_false_is_refused(
+    text: str, tmp_path: Path, capsys
+) -> None:
+    code = main(
+        [
+            "run",
+            "--task",
+            "lever-press",
+            "--case",
+            "moderate",
+            "--controller",
+            "mf",
+            "--set",
+            f"task.empty_magazine_ends_trial={text}",
+            "--out",
+            str(tmp_path / "r"),
+            "--no-progress",
+        ]
+    )
     assert code == 2
     assert "empty_magazine_ends_trial" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 
-@pytest.mark.parametrize("text, value", [("yes", True), ("on", True), ("0", False),
-                                         ("no", False)])
+@pytest.mark.parametrize("text, value", [("yes", True), ("on", True), ("0", False), ("no", False)])
 def test_task_booleans_read_as_expert_parameters_do(text: str, value: bool) -> None:
-    ep = Episode("lever-press", "reference", "moderate",
-                 {"empty_magazine_ends_trial": text}, 0)
+    ep = Episode("lever-press", "reference", "moderate", {"empty_magazine_ends_trial": text}, 0)
     assert ep.config.empty_magazine_ends_trial is value
 
 
@@ -55,14 +67,26 @@ def test_the_lever_press_study_reads_the_trial_rule_the_run_used(tmp_path: Path)
     reports = {}
     for text in ("true", "yes"):
         out = tmp_path / text
-        assert study(["--seeds", "1", "--set", f"task.empty_magazine_ends_trial={text}",
-                      "--out", str(out)]) == 0
+        assert (
+            study(
+                [
+                    "--seeds",
+                    "1",
+                    "--set",
+                    f"task.empty_magazine_ends_trial={text}",
+                    "--out",
+                    str(out),
+                ]
+            )
+            == 0
+        )
         reports[text] = json.loads((out / "lever_press.json").read_text())["report"]
     assert reports["yes"] == reports["true"]
 
 
-def test_a_task_that_raises_mid_run_is_still_closed(tmp_path: Path,
-                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_task_that_raises_mid_run_is_still_closed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     closed: list[bool] = []
     calls = {"n": 0}
     original = ReferenceConveyor.step

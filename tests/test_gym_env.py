@@ -54,8 +54,7 @@ def test_every_registered_task_has_an_env_id():
 
 
 def test_conveyor_id_is_the_same_env_as_conveyor_push():
-    a, b = gym.make(ENV_ID, max_decisions=30), gym.make("habitbench/conveyor-v0",
-                                                        max_decisions=30)
+    a, b = gym.make(ENV_ID, max_decisions=30), gym.make("habitbench/conveyor-v0", max_decisions=30)
     assert a.observation_space == b.observation_space and a.action_space == b.action_space
     oa, _ = a.reset(seed=0)
     ob, _ = b.reset(seed=0)
@@ -124,12 +123,15 @@ def test_lever_press_session_ends_terminated_after_its_last_trial_devalued():
     assert len(food) == 100 and food[:40] == [1.0] * 40 and food[40:] == [0.0] * 60
 
 
-@pytest.mark.parametrize(("shape", "high", "space"), [
-    ((16,), 1, gym.spaces.MultiBinary(16)),
-    ((2, 8), 1, gym.spaces.MultiBinary((2, 8))),
-    ((3,), 4, gym.spaces.MultiDiscrete([5, 5, 5], dtype=np.uint8)),
-    ((1,), 0, gym.spaces.MultiDiscrete([1], dtype=np.uint8)),
-])
+@pytest.mark.parametrize(
+    ("shape", "high", "space"),
+    [
+        ((16,), 1, gym.spaces.MultiBinary(16)),
+        ((2, 8), 1, gym.spaces.MultiBinary((2, 8))),
+        ((3,), 4, gym.spaces.MultiDiscrete([5, 5, 5], dtype=np.uint8)),
+        ((1,), 0, gym.spaces.MultiDiscrete([1], dtype=np.uint8)),
+    ],
+)
 def test_observation_spec_to_space(shape, high, space):
     from habitbench.gym_env import observation_space
     from tasks.base import ObservationSpec

@@ -60,23 +60,61 @@ class Layer:
 LAYERS: tuple[Layer, ...] = (
     Layer(0, "decision", ("decision",), frozenset({"numpy", "scipy"})),
     Layer(1, "tasks", ("tasks",), frozenset({"numpy"})),
-    Layer(2, "physics", ("bullet_sim", "urdf"),
-          frozenset({"numpy", "pybullet", "pybullet_utils", "filterpy"})),
+    Layer(
+        2,
+        "physics",
+        ("bullet_sim", "urdf"),
+        frozenset({"numpy", "pybullet", "pybullet_utils", "filterpy"}),
+    ),
     Layer(3, "recording", ("recording",), frozenset({"numpy", "rosbags"})),
-    Layer(4, "orchestration", ("habitbench",),
-          frozenset({"numpy", "scipy", "matplotlib", "tqdm", "gymnasium", "ray", "rosbags",
-                     "PIL", "imageio"})),
+    Layer(
+        4,
+        "orchestration",
+        ("habitbench",),
+        frozenset(
+            {
+                "numpy",
+                "scipy",
+                "matplotlib",
+                "tqdm",
+                "gymnasium",
+                "ray",
+                "rosbags",
+                "PIL",
+                "imageio",
+            }
+        ),
+    ),
     Layer(5, "live ROS nodes", ("ros1_bridge",), frozenset({"numpy", ROS})),
     # the command line: the standard library (argparse, shlex, importlib...) and the layers below
     Layer(6, "command line", ("habitbench.cli", "habitbench.commands"), frozenset()),
 )
 
 #: top-level packages of ROS 1 besides the ``*_msgs`` / ``*_srvs`` message packages
-ROS_PACKAGES = frozenset({
-    "rospy", "rosgraph", "roslib", "rosbag", "genpy", "genmsg", "rospkg", "roscpp", "rosmaster",
-    "rosnode", "rostopic", "rosservice", "rosparam", "roslaunch", "rosout", "message_filters",
-    "actionlib", "tf", "tf2_ros", "dynamic_reconfigure",
-})
+ROS_PACKAGES = frozenset(
+    {
+        "rospy",
+        "rosgraph",
+        "roslib",
+        "rosbag",
+        "genpy",
+        "genmsg",
+        "rospkg",
+        "roscpp",
+        "rosmaster",
+        "rosnode",
+        "rostopic",
+        "rosservice",
+        "rosparam",
+        "roslaunch",
+        "rosout",
+        "message_filters",
+        "actionlib",
+        "tf",
+        "tf2_ros",
+        "dynamic_reconfigure",
+    }
+)
 
 #: the one module allowed to import ROS 1 at module level
 ROS_DESIGNATED = frozenset({"ros1_bridge.live_msgs"})
@@ -159,7 +197,8 @@ class Tree:
 
 def _is_type_checking(test: ast.expr) -> bool:
     return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 class _Collector(ast.NodeVisitor):
@@ -210,9 +249,13 @@ class _Collector(ast.NodeVisitor):
     def visit_Call(self, node: ast.Call) -> None:
         func = node.func
         name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", None)
-        if (name in ("import_module", "__import__") and node.args
-                and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)
-                and not node.args[0].value.startswith(".")):
+        if (
+            name in ("import_module", "__import__")
+            and node.args
+            and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)
+            and not node.args[0].value.startswith(".")
+        ):
             self._add(node.args[0].value, node)
         self.generic_visit(node)
 
@@ -246,8 +289,9 @@ def scan(root: Path, packages: Iterable[str]) -> Tree:
 
 def discover_packages(root: Path) -> list[str]:
     """Top-level packages of the repository root (directories with an ``__init__.py``)."""
-    return sorted(p.parent.name for p in root.glob("*/__init__.py")
-                  if p.parent.name not in NOT_PROJECT)
+    return sorted(
+        p.parent.name for p in root.glob("*/__init__.py") if p.parent.name not in NOT_PROJECT
+    )
 
 
 def layer_of(name: str, layers: Iterable[Layer] = LAYERS) -> Layer | None:
@@ -271,9 +315,11 @@ def _excused(module: str, imp: Import, exceptions: frozenset[tuple[str, str]]) -
 # -- the checks -------------------------------------------------------------------------------
 
 
-def layer_violations(tree: Tree, layers: Iterable[Layer] = LAYERS,
-                     exceptions: frozenset[tuple[str, str]] = TYPE_CHECKING_EXCEPTIONS
-                     ) -> list[str]:
+def layer_violations(
+    tree: Tree,
+    layers: Iterable[Layer] = LAYERS,
+    exceptions: frozenset[tuple[str, str]] = TYPE_CHECKING_EXCEPTIONS,
+) -> list[str]:
     """(a) imports running up the layers, and third-party packages a layer may not use."""
     layers = tuple(layers)
     out = []
@@ -288,12 +334,16 @@ def layer_violations(tree: Tree, layers: Iterable[Layer] = LAYERS,
             if tree.is_project(imp.target):
                 theirs = layer_of(imp.target, layers)
                 if theirs is not None and theirs.rank > mine.rank:
-                    out.append(f"{name} -> {imp.target} (layer {mine.rank} {mine.name} -> "
-                               f"layer {theirs.rank} {theirs.name}) {imp.where(module.path)}")
+                    out.append(
+                        f"{name} -> {imp.target} (layer {mine.rank} {mine.name} -> "
+                        f"layer {theirs.rank} {theirs.name}) {imp.where(module.path)}"
+                    )
             elif top not in sys.stdlib_module_names and not _third_party_allowed(mine, top):
-                out.append(f"{name} -> {imp.target} (layer {mine.rank} {mine.name} -> "
-                           f"third-party {top}, not allowed in this layer) "
-                           f"{imp.where(module.path)}")
+                out.append(
+                    f"{name} -> {imp.target} (layer {mine.rank} {mine.name} -> "
+                    f"third-party {top}, not allowed in this layer) "
+                    f"{imp.where(module.path)}"
+                )
     return out
 
 
@@ -334,10 +384,13 @@ def _first(chains: dict[str, list[str]], match: Callable[[str], bool]) -> list[s
     return min(hits, key=lambda c: (len(c), -len(c[-1]), c[-1])) if hits else None
 
 
-def never_violations(tree: Tree, rules: Iterable[Never] = NEVER,
-                     exceptions: frozenset[tuple[str, str]] = TYPE_CHECKING_EXCEPTIONS,
-                     designated: frozenset[str] = ROS_DESIGNATED,
-                     ros_at_import: frozenset[str] = ROS_AT_IMPORT) -> list[str]:
+def never_violations(
+    tree: Tree,
+    rules: Iterable[Never] = NEVER,
+    exceptions: frozenset[tuple[str, str]] = TYPE_CHECKING_EXCEPTIONS,
+    designated: frozenset[str] = ROS_DESIGNATED,
+    ros_at_import: frozenset[str] = ROS_AT_IMPORT,
+) -> list[str]:
     """(b) the never-imports rules, the ROS 1 module-level rule, and import-time ROS."""
     rules = tuple(rules)
     out = []
@@ -348,10 +401,17 @@ def never_violations(tree: Tree, rules: Iterable[Never] = NEVER,
             for rule in rules:
                 if rule.importer(name) and rule.imported(imp.target):
                     out.append(f"{name} -> {imp.target} ({rule.why}) {imp.where(module.path)}")
-            if (is_ros(imp.target) and not imp.lazy and not imp.type_checking
-                    and under("ros1_bridge")(name) and name not in designated):
-                out.append(f"{name} -> {imp.target} (ROS 1 at module level only in "
-                           f"{', '.join(sorted(designated))}) {imp.where(module.path)}")
+            if (
+                is_ros(imp.target)
+                and not imp.lazy
+                and not imp.type_checking
+                and under("ros1_bridge")(name)
+                and name not in designated
+            ):
+                out.append(
+                    f"{name} -> {imp.target} (ROS 1 at module level only in "
+                    f"{', '.join(sorted(designated))}) {imp.where(module.path)}"
+                )
         # what importing the module loads, beyond its own imports (reported above)
         direct = {p for imp in module.imports for p in _parents(imp.target)}
         chains = {t: c for t, c in loaded_on_import(tree, name).items() if t not in direct}
@@ -359,8 +419,9 @@ def never_violations(tree: Tree, rules: Iterable[Never] = NEVER,
             if rule.importer(name):
                 hit = _first(chains, rule.imported)
                 if hit:
-                    out.append(f"{name} -> {hit[-1]} ({rule.why}, on import via "
-                               f"{' -> '.join(hit)})")
+                    out.append(
+                        f"{name} -> {hit[-1]} ({rule.why}, on import via {' -> '.join(hit)})"
+                    )
         hit = _first(chains, is_ros)
         if hit and name not in ros_at_import:
             out.append(f"{name} -> {hit[-1]} (needs ROS 1 on import, via {' -> '.join(hit)})")
@@ -370,13 +431,17 @@ def never_violations(tree: Tree, rules: Iterable[Never] = NEVER,
 def unassigned_modules(tree: Tree, layers: Iterable[Layer] = LAYERS) -> list[str]:
     """(c) modules no layer covers, and imports of project modules that do not exist."""
     layers = tuple(layers)
-    out = [f"{name} ({module.path}) is in no layer of LAYERS"
-           for name, module in sorted(tree.modules.items()) if layer_of(name, layers) is None]
+    out = [
+        f"{name} ({module.path}) is in no layer of LAYERS"
+        for name, module in sorted(tree.modules.items())
+        if layer_of(name, layers) is None
+    ]
     for name, module in sorted(tree.modules.items()):
         for imp in module.imports:
             if tree.is_project(imp.target) and imp.target not in tree.modules:
-                out.append(f"{name} -> {imp.target} (no such project module) "
-                           f"{imp.where(module.path)}")
+                out.append(
+                    f"{name} -> {imp.target} (no such project module) {imp.where(module.path)}"
+                )
     return out
 
 
@@ -407,15 +472,23 @@ def test_never_imports():
 
 
 def test_every_module_is_in_a_layer():
-    problems = [f"top-level package {p} is not in LAYERS"
-                for p in discover_packages(ROOT) if p not in table_packages()]
-    problems += [f"LAYERS names {p}, which is not a package of the repository root"
-                 for p in sorted(table_packages()) if not (ROOT / p / "__init__.py").is_file()]
+    problems = [
+        f"top-level package {p} is not in LAYERS"
+        for p in discover_packages(ROOT)
+        if p not in table_packages()
+    ]
+    problems += [
+        f"LAYERS names {p}, which is not a package of the repository root"
+        for p in sorted(table_packages())
+        if not (ROOT / p / "__init__.py").is_file()
+    ]
     setup = configparser.ConfigParser()
     setup.read(ROOT / "setup.cfg")
     listed = setup.get("options.packages.find", "include", fallback="").split()
-    problems += [f"setup.cfg packages {p}, which is not in LAYERS"
-                 for p in sorted({p.split(".")[0] for p in listed} - table_packages())]
+    problems += [
+        f"setup.cfg packages {p}, which is not in LAYERS"
+        for p in sorted({p.split(".")[0] for p in listed} - table_packages())
+    ]
     for group, lines in setup.items("options.entry_points"):  # imported by name at run time
         for line in lines.split("\n"):
             target = line.partition("=")[2].strip().partition(":")[0]
@@ -427,8 +500,12 @@ def test_every_module_is_in_a_layer():
 
 def test_type_checking_exceptions_are_current():
     tree = project()
-    present = {(name, imp.target) for name, module in tree.modules.items()
-               for imp in module.imports if imp.type_checking}
+    present = {
+        (name, imp.target)
+        for name, module in tree.modules.items()
+        for imp in module.imports
+        if imp.type_checking
+    }
     stale = sorted(TYPE_CHECKING_EXCEPTIONS - present)
     assert not stale, f"TYPE_CHECKING_EXCEPTIONS lists imports that are gone: {stale}"
 
@@ -438,8 +515,9 @@ def test_the_scan_sees_the_project():
     assert len(tree.modules) > 50
     runner = {imp.target for imp in tree.modules["habitbench.runner"].imports}
     assert {"decision.faults", "recording.topics", "tqdm", "numpy"} <= runner
-    assert any(imp.lazy and imp.target == "rospy"
-               for imp in tree.modules["ros1_bridge.ros_env"].imports)
+    assert any(
+        imp.lazy and imp.target == "rospy" for imp in tree.modules["ros1_bridge.ros_env"].imports
+    )
 
 
 # -- (d) the checker catches violations -------------------------------------------------------
@@ -453,27 +531,34 @@ def _write(root: Path, files: dict[str, str]) -> None:
 
 
 def test_checker_reports_a_violation(tmp_path):
-    _write(tmp_path, {
-        "decision/__init__.py": "",
-        "decision/core.py": "import numpy\n\n\ndef later():\n    from habitbench import runner\n",
-        "decision/sub/__init__.py": "from ..core import later\n",
-        "decision/typed.py": ("from typing import TYPE_CHECKING\n"
-                              "if TYPE_CHECKING:\n    from habitbench.runner import Run\n"
-                              "    from habitbench.plots import Plot\n"),
-        "decision/ok.py": "import math\nfrom . import core\n",
-        "habitbench/__init__.py": "",
-        "habitbench/runner.py": "from decision.core import later\nimport pybullet\n",
-        "habitbench/plots.py": "",
-        "habitbench/commands/__init__.py": "",
-        "habitbench/commands/run.py": "import rospy\nimport habitbench.runner\n",
-        "bullet_sim/__init__.py": "from bullet_sim import world\n",
-        "bullet_sim/world.py": "from habitbench.gone import x\nimport habitbench.runner\n",
-        "ros1_bridge/__init__.py": "",
-        "ros1_bridge/node.py": "import importlib\nimportlib.import_module('std_msgs.msg')\n",
-        "ros1_bridge/msgs.py": "import rospy\n",
-        "ros1_bridge/eager.py": "from ros1_bridge import msgs\n",
-        "newpkg/__init__.py": "",
-    })
+    _write(
+        tmp_path,
+        {
+            "decision/__init__.py": "",
+            "decision/core.py": (
+                "import numpy\n\n\ndef later():\n    from habitbench import runner\n"
+            ),
+            "decision/sub/__init__.py": "from ..core import later\n",
+            "decision/typed.py": (
+                "from typing import TYPE_CHECKING\n"
+                "if TYPE_CHECKING:\n    from habitbench.runner import Run\n"
+                "    from habitbench.plots import Plot\n"
+            ),
+            "decision/ok.py": "import math\nfrom . import core\n",
+            "habitbench/__init__.py": "",
+            "habitbench/runner.py": "from decision.core import later\nimport pybullet\n",
+            "habitbench/plots.py": "",
+            "habitbench/commands/__init__.py": "",
+            "habitbench/commands/run.py": "import rospy\nimport habitbench.runner\n",
+            "bullet_sim/__init__.py": "from bullet_sim import world\n",
+            "bullet_sim/world.py": "from habitbench.gone import x\nimport habitbench.runner\n",
+            "ros1_bridge/__init__.py": "",
+            "ros1_bridge/node.py": "import importlib\nimportlib.import_module('std_msgs.msg')\n",
+            "ros1_bridge/msgs.py": "import rospy\n",
+            "ros1_bridge/eager.py": "from ros1_bridge import msgs\n",
+            "newpkg/__init__.py": "",
+        },
+    )
     layers = LAYERS[:2] + (Layer(2, "physics", ("bullet_sim",), frozenset()),) + LAYERS[3:]
     tree = scan(tmp_path, ["decision", "habitbench", "bullet_sim", "ros1_bridge", "newpkg"])
     assert tree.modules["decision.sub"].imports[0].target == "decision.core"
@@ -481,10 +566,14 @@ def test_checker_reports_a_violation(tmp_path):
     exceptions = frozenset({("decision.typed", "habitbench.plots")})
 
     up = layer_violations(tree, layers, exceptions)
-    assert ("decision.core -> habitbench.runner (layer 0 decision -> layer 4 orchestration) "
-            "[decision/core.py:5, lazy]") in up
-    assert ("decision.typed -> habitbench.runner (layer 0 decision -> layer 4 orchestration) "
-            "[decision/typed.py:3, TYPE_CHECKING]") in up
+    assert (
+        "decision.core -> habitbench.runner (layer 0 decision -> layer 4 orchestration) "
+        "[decision/core.py:5, lazy]"
+    ) in up
+    assert (
+        "decision.typed -> habitbench.runner (layer 0 decision -> layer 4 orchestration) "
+        "[decision/typed.py:3, TYPE_CHECKING]"
+    ) in up
     assert not any("habitbench.plots" in v for v in up)  # the explicit exception
     assert any(v.startswith("habitbench.runner -> pybullet (layer 4") for v in up)
     assert any(v.startswith("habitbench.commands.run -> rospy (layer 6") for v in up)
@@ -494,17 +583,25 @@ def test_checker_reports_a_violation(tmp_path):
     never = never_violations(tree, NEVER, exceptions, frozenset(), frozenset())
     assert any(v.startswith("habitbench.runner -> pybullet (pybullet only inside") for v in never)
     assert any(v.startswith("habitbench.commands.run -> rospy (ROS 1 only inside") for v in never)
-    assert any(v.startswith("ros1_bridge.node -> std_msgs.msg (ROS 1 at module level")
-               for v in never)
+    assert any(
+        v.startswith("ros1_bridge.node -> std_msgs.msg (ROS 1 at module level") for v in never
+    )
     # bullet_sim reaches decision only through habitbench.runner, at import time
-    assert ("bullet_sim.world -> decision.core (bullet_sim never imports decision, on import via "
-            "bullet_sim.world -> habitbench.runner -> decision.core)") in never
-    assert ("bullet_sim -> decision.core (bullet_sim never imports decision, on import via "
-            "bullet_sim -> bullet_sim.world -> habitbench.runner -> decision.core)") in never
-    assert ("ros1_bridge.msgs -> rospy (ROS 1 at module level only in ) "
-            "[ros1_bridge/msgs.py:1]") in never
-    assert ("ros1_bridge.eager -> rospy (needs ROS 1 on import, via "
-            "ros1_bridge.eager -> ros1_bridge.msgs -> rospy)") in never
+    assert (
+        "bullet_sim.world -> decision.core (bullet_sim never imports decision, on import via "
+        "bullet_sim.world -> habitbench.runner -> decision.core)"
+    ) in never
+    assert (
+        "bullet_sim -> decision.core (bullet_sim never imports decision, on import via "
+        "bullet_sim -> bullet_sim.world -> habitbench.runner -> decision.core)"
+    ) in never
+    assert (
+        "ros1_bridge.msgs -> rospy (ROS 1 at module level only in ) [ros1_bridge/msgs.py:1]"
+    ) in never
+    assert (
+        "ros1_bridge.eager -> rospy (needs ROS 1 on import, via "
+        "ros1_bridge.eager -> ros1_bridge.msgs -> rospy)"
+    ) in never
     designated = frozenset({"ros1_bridge.msgs"})
     relaxed = never_violations(tree, NEVER, exceptions, designated, designated)
     assert not any(v.startswith("ros1_bridge.msgs") for v in relaxed)

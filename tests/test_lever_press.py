@@ -70,10 +70,26 @@ def test_trial_table_from_actions() -> None:
 
 
 def test_cli_runs_keramati_on_lever_press_until_the_last_trial(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "lp"
-    assert main(["run", "--task", "lever-press", "--controller", "keramati", "--case",
-                 "moderate", "--out", str(out), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "--task",
+                "lever-press",
+                "--controller",
+                "keramati",
+                "--case",
+                "moderate",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["task_stats"]["trials_completed"] == 100
     assert summary["decisions"] < 2500  # stopped by the task, not by --decisions
@@ -87,8 +103,9 @@ def _report(tmp_path: Path, case: str, sets: dict[str, str], seeds: int) -> dict
     tables = []
     for seed in range(seeds):
         out = tmp_path / f"{case}-{seed}"
-        run(RunSpec(controller="keramati", task="lever-press", case=case, seed=seed,
-                    sets=sets), out)
+        run(
+            RunSpec(controller="keramati", task="lever-press", case=case, seed=seed, sets=sets), out
+        )
         rec = read_run(out / "run.bag")
         tables.append(trial_table(rec.actions, rec.experts))
     return devaluation_report(tables, CASES[case]["devaluation_trial"])

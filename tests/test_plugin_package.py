@@ -36,8 +36,13 @@ def _clean_env() -> dict[str, str]:
 
 
 def _pip(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "pip", *args], capture_output=True, text=True,
-                          timeout=300, env=_clean_env())
+    return subprocess.run(
+        [sys.executable, "-m", "pip", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=_clean_env(),
+    )
 
 
 def _venv_distributions() -> set[str]:
@@ -54,8 +59,16 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     for name, body in guide_files().items():
         (pkg / name).write_text(body)
     target = tmp_path_factory.mktemp("site")
-    proc = _pip("install", "-q", "--disable-pip-version-check", "--target", str(target),
-                "--no-deps", "--no-build-isolation", str(pkg))
+    proc = _pip(
+        "install",
+        "-q",
+        "--disable-pip-version-check",
+        "--target",
+        str(target),
+        "--no-deps",
+        "--no-build-isolation",
+        str(pkg),
+    )
     assert proc.returncode == 0, proc.stderr
     assert list(target.glob("habitbench_unsure-*.dist-info/entry_points.txt"))
     yield target
@@ -68,8 +81,14 @@ def _cli(*args: str, cwd: Path, site: Path | None = None) -> subprocess.Complete
     # is this tree's even when the venv's editable install points at another worktree.
     env = _clean_env()
     env["PYTHONPATH"] = os.pathsep.join([*([str(site)] if site else []), str(REPO)])
-    return subprocess.run([sys.executable, "-m", "habitbench.cli", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "habitbench.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=600,
+        env=env,
+    )
 
 
 def test_the_guide_plugin_is_under_30_lines() -> None:
@@ -79,20 +98,47 @@ def test_the_guide_plugin_is_under_30_lines() -> None:
     assert 'mb-if-unsure = "habitbench_unsure:MBIfUnsure"' in files["pyproject.toml"]
 
 
-def test_installed_plugin_runs_by_name_and_appears_in_compare(installed: Path,
-                                                              tmp_path: Path) -> None:
-    proc = _cli("run", "--controller", "mb-if-unsure", "--set", "meta.confidence=0.95",
-                "--decisions", "300", "--seed", "2", "--no-progress",
-                "--out", str(tmp_path / "run"), cwd=tmp_path, site=installed)
+def test_installed_plugin_runs_by_name_and_appears_in_compare(
+    installed: Path, tmp_path: Path
+) -> None:
+    proc = _cli(
+        "run",
+        "--controller",
+        "mb-if-unsure",
+        "--set",
+        "meta.confidence=0.95",
+        "--decisions",
+        "300",
+        "--seed",
+        "2",
+        "--no-progress",
+        "--out",
+        str(tmp_path / "run"),
+        cwd=tmp_path,
+        site=installed,
+    )
     assert proc.returncode == 0, proc.stderr
     rec = read_run(tmp_path / "run" / "run.bag")
     assert rec.decisions == 300 and set(rec.experts) == {"mf", "mb"}  # both really acted
     assert rec.info["spec"]["controller"] == "mb-if-unsure"
 
     out = tmp_path / "cmp"
-    proc = _cli("compare", "--controllers", "mf,mb-if-unsure", "--case", "regular",
-                "--seeds", "2", "--decisions", "300", "--no-progress", "--out", str(out),
-                cwd=tmp_path, site=installed)
+    proc = _cli(
+        "compare",
+        "--controllers",
+        "mf,mb-if-unsure",
+        "--case",
+        "regular",
+        "--seeds",
+        "2",
+        "--decisions",
+        "300",
+        "--no-progress",
+        "--out",
+        str(out),
+        cwd=tmp_path,
+        site=installed,
+    )
     assert proc.returncode == 0, proc.stderr
     table = json.loads((out / "compare.json").read_text())["table"]["regular"]
     assert table["mb-if-unsure"]["runs"] == 2
@@ -103,8 +149,16 @@ def test_installed_plugin_runs_by_name_and_appears_in_compare(installed: Path,
 
 
 def test_unknown_controller_in_compare_is_one_line(tmp_path: Path) -> None:
-    proc = _cli("compare", "--controllers", "mf,no-such-criterion", "--seeds", "1",
-                "--out", str(tmp_path / "cmp"), cwd=tmp_path)
+    proc = _cli(
+        "compare",
+        "--controllers",
+        "mf,no-such-criterion",
+        "--seeds",
+        "1",
+        "--out",
+        str(tmp_path / "cmp"),
+        cwd=tmp_path,
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0
     assert "unknown meta-controller 'no-such-criterion'" in proc.stderr

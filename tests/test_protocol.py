@@ -18,8 +18,10 @@ from habitbench.protocol import Protocol, run_protocol
 from habitbench.report import write_report
 from habitbench.runner import RunSpec
 
-TINY_GRID = {"mf": {"alpha": (0.1,), "gamma": (0.9999,), "tau": (0.05, 0.5)},
-             "mb": {"alpha": (0.5,), "gamma": (0.5,), "tau": (0.1,)}}
+TINY_GRID = {
+    "mf": {"alpha": (0.1,), "gamma": (0.9999,), "tau": (0.05, 0.5)},
+    "mb": {"alpha": (0.5,), "gamma": (0.5,), "tau": (0.1,)},
+}
 HABITBENCH = [sys.executable, "-m", "habitbench.cli"]
 
 
@@ -47,7 +49,8 @@ def test_layout_and_resume_without_recomputing(tmp_path):
     assert {p: p.stat().st_mtime_ns for p in out.rglob("summary.json")} == before
     paper = again.phases["paper"]
     assert sorted({(r.controller, r.case) for r in paper}) == [
-        (c, k) for c in ("mb", "mf", "random") for k in ("regular", "speed-shift")]
+        (c, k) for c in ("mb", "mf", "random") for k in ("regular", "speed-shift")
+    ]
 
 
 def test_a_different_protocol_in_the_same_dir_is_refused(tmp_path):
@@ -77,9 +80,11 @@ def test_corrupt_and_truncated_bags_are_named_and_rerun(tmp_path):
 
 
 def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path):
-    jobs = [(RunSpec(decisions=40, seed=0), tmp_path / "ok"),
-            (RunSpec(decisions=40, seed=0, sets={"mf.alpha": "2"}), tmp_path / "bad"),
-            (RunSpec(decisions=40, seed=1), tmp_path / "ok2")]
+    jobs = [
+        (RunSpec(decisions=40, seed=0), tmp_path / "ok"),
+        (RunSpec(decisions=40, seed=0, sets={"mf.alpha": "2"}), tmp_path / "bad"),
+        (RunSpec(decisions=40, seed=1), tmp_path / "ok2"),
+    ]
     outcomes = run_many(jobs, n_jobs=2)
     assert [o.status for o in outcomes] == ["ok", "failed", "ok"]
     assert "alpha" in outcomes[1].error
@@ -117,8 +122,10 @@ def test_an_interrupted_pool_stops_even_a_worker_that_ignores_sigterm(tmp_path, 
 
     (tmp_path / "stubborn.py").write_text(STUBBORN)
     monkeypatch.syspath_prepend(str(tmp_path))  # the forked workers import it too
-    jobs = [(RunSpec(decisions=2000), tmp_path / "quick"),  # the long run is deciding by then
-            (RunSpec(controller="stubborn:IgnoresSigterm", decisions=10**7), tmp_path / "long")]
+    jobs = [
+        (RunSpec(decisions=2000), tmp_path / "quick"),  # the long run is deciding by then
+        (RunSpec(controller="stubborn:IgnoresSigterm", decisions=10**7), tmp_path / "long"),
+    ]
 
     def interrupt(outcome):  # as the parent's SIGTERM handler does, once the quick run is in
         raise Interrupted("interrupted by SIGTERM", signal.SIGTERM)
@@ -144,8 +151,14 @@ def test_complete_job_reuses_a_finished_run(tmp_path):
 
 def test_ray_gives_the_same_results_as_local_processes(tmp_path):
     pytest.importorskip("ray")
-    jobs = lambda root: [(RunSpec(controller=c, decisions=50, seed=s), root / f"{c}{s}")  # noqa: E731
-                         for c in ("mf", "random") for s in (0, 1)]
+
+    def jobs(root):
+        return [
+            (RunSpec(controller=c, decisions=50, seed=s), root / f"{c}{s}")
+            for c in ("mf", "random")
+            for s in (0, 1)
+        ]
+
     local = run_many(jobs(tmp_path / "local"), n_jobs=2)
     ray_ = run_many(jobs(tmp_path / "ray"), n_jobs=2, executor="ray")
     assert [o.status for o in ray_] == ["ok"] * 4
@@ -165,8 +178,7 @@ def _wait_for(predicate, timeout_s: float, proc: subprocess.Popen) -> None:
 
 
 def _paper(cwd: Path, *extra: str) -> list[str]:
-    return [*HABITBENCH, "paper", "--quick", "--jobs", "2", "--no-progress", "--out", "run",
-            *extra]
+    return [*HABITBENCH, "paper", "--quick", "--jobs", "2", "--no-progress", "--out", "run", *extra]
 
 
 def _env() -> dict[str, str]:
@@ -183,9 +195,16 @@ def fresh_quick(tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_signal_mid_protocol_keeps_finished_runs_and_rerun_completes_bit_for_bit(
-        tmp_path, signum, fresh_quick):
-    proc = subprocess.Popen(_paper(tmp_path), cwd=tmp_path, env=_env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    tmp_path, signum, fresh_quick
+):
+    proc = subprocess.Popen(
+        _paper(tmp_path),
+        cwd=tmp_path,
+        env=_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     out = tmp_path / "run"
     _wait_for(lambda: len(list(out.rglob("summary.json"))) >= 6, 120, proc)
     proc.send_signal(signum)
@@ -198,8 +217,9 @@ def test_signal_mid_protocol_keeps_finished_runs_and_rerun_completes_bit_for_bit
         assert json.loads(s.read_text())["status"] == "ok"
         assert read_record(s.parent).summary["decisions"] == 400
     mtimes = {p: p.stat().st_mtime_ns for p in finished}
-    done = subprocess.run(_paper(tmp_path), cwd=tmp_path, env=_env(), capture_output=True,
-                          text=True, timeout=300)
+    done = subprocess.run(
+        _paper(tmp_path), cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, done.stderr
     assert f"{46 - len(finished)} runs computed, {len(finished)} reused" in done.stderr
     assert {p: p.stat().st_mtime_ns for p in finished} == mtimes  # not recomputed
@@ -214,8 +234,9 @@ def test_sigterm_in_a_single_process_protocol_is_an_interrupt_not_a_failed_run(t
     """With --jobs 1 the runs go in the signalled process itself: wherever the signal lands
     (in a plugin's decide, too) it stops the protocol; no run is recorded as failed."""
     cmd = [*HABITBENCH, "paper", "--quick", "--jobs", "1", "--no-progress", "--out", "run"]
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     out = tmp_path / "run"
     _wait_for(lambda: len(list(out.rglob("summary.json"))) >= 3, 120, proc)
     proc.send_signal(signal.SIGTERM)
@@ -239,10 +260,16 @@ def test_quick_report_content(fresh_quick):
 
 
 def test_bad_protocol_options_are_one_line_errors(tmp_path):
-    res = subprocess.run([*HABITBENCH, "paper", "--phases", "best", "--out", str(tmp_path)],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [*HABITBENCH, "paper", "--phases", "best", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 2 and res.stderr.count("\n") == 1
     assert "phase 'best' needs phase 'search'" in res.stderr
-    res = subprocess.run([*HABITBENCH, "sweep", "--grid", "alpha", "--out", str(tmp_path)],
-                         capture_output=True, text=True)
+    res = subprocess.run(
+        [*HABITBENCH, "sweep", "--grid", "alpha", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 2 and "--grid expects KEY=V1,V2" in res.stderr

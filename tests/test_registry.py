@@ -12,7 +12,8 @@ from decision.errors import PluginNotFound
 
 
 def test_a_plugin_registered_after_the_first_scan_is_still_found(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     group = registry.META_GROUP
     installed = [EntryPoint("mf", "decision.meta.fixed:OnlyHabitual", group)]
     scans = []
@@ -29,6 +30,7 @@ def test_a_plugin_registered_after_the_first_scan_is_still_found(
     installed.append(EntryPoint("late", "decision.meta.random_choice:RandomChoice", group))
     assert registry.load(group, "late").__name__ == "RandomChoice"  # rescanned on a miss
     assert registry.load(group, "mf") is first
-    with pytest.raises(PluginNotFound, match="unknown meta-controller 'nope'; registered: "
-                       "late, mf"):
+    with pytest.raises(
+        PluginNotFound, match="unknown meta-controller 'nope'; registered: late, mf"
+    ):
         registry.load(group, "nope")

@@ -48,8 +48,9 @@ def test_rendering_does_not_change_the_run():
     actions = [DN, DN, LC, DN, PA, DN, LC, PA, DN, DN, PA, LC] * 4
 
     def run(render: bool) -> list:
-        env = TaskEnv(backend="bullet", render_mode="rgb_array" if render else None,
-                      render_size=(64, 48))
+        env = TaskEnv(
+            backend="bullet", render_mode="rgb_array" if render else None, render_size=(64, 48)
+        )
         out = []
         try:
             obs, _ = env.reset(seed=5)
@@ -57,8 +58,15 @@ def test_rendering_does_not_change_the_run():
                 obs, reward, *_, info = env.step(a)
                 if render:
                     env.render()
-                out.append((obs.tobytes(), reward, info["sim_time_s"], info["blocks_pushed"],
-                            info["blocks_missed"]))
+                out.append(
+                    (
+                        obs.tobytes(),
+                        reward,
+                        info["sim_time_s"],
+                        info["blocks_pushed"],
+                        info["blocks_missed"],
+                    )
+                )
         finally:
             env.close()
         return out
@@ -114,12 +122,29 @@ def test_human_mode_without_a_window_backend_is_refused_clearly(monkeypatch):
 
 def test_render_of_a_300_decision_bullet_run_has_one_frame_per_decision(tmp_path, capsys):
     run = tmp_path / "run"
-    assert cli(["run", "--backend", "bullet", "--decisions", "300", "--seed", "1",
-                "--out", str(run)]) == 0
+    assert (
+        cli(["run", "--backend", "bullet", "--decisions", "300", "--seed", "1", "--out", str(run)])
+        == 0
+    )
     gif, mp4 = tmp_path / "all.gif", tmp_path / "shift.mp4"
     assert cli(["render", str(run), "--out", str(gif), "--size", "96x64"]) == 0
-    assert cli(["render", str(run / "run.bag"), "--out", str(mp4), "--from", "125",
-                "--to", "175", "--size", "96x64"]) == 0
+    assert (
+        cli(
+            [
+                "render",
+                str(run / "run.bag"),
+                "--out",
+                str(mp4),
+                "--from",
+                "125",
+                "--to",
+                "175",
+                "--size",
+                "96x64",
+            ]
+        )
+        == 0
+    )
     frames = iio.imread(gif, index=None)
     assert gif.stat().st_size > 0 and frames.shape[0] == 300
     assert frames.shape[1:3] == (64, 96)
@@ -129,8 +154,10 @@ def test_render_of_a_300_decision_bullet_run_has_one_frame_per_decision(tmp_path
     capsys.readouterr()
     assert cli(["render", str(run), "--out", str(gif)]) == 2
     assert "exists" in capsys.readouterr().err
-    assert cli(["render", str(run), "--out", str(tmp_path / "x.gif"), "--from", "290",
-                "--to", "301"]) == 2
+    assert (
+        cli(["render", str(run), "--out", str(tmp_path / "x.gif"), "--from", "290", "--to", "301"])
+        == 2
+    )
     assert "not within" in capsys.readouterr().err
     assert cli(["render", str(run), "--out", str(tmp_path / "x.avi")]) == 2
 
@@ -153,10 +180,13 @@ def _xvfb() -> tuple[subprocess.Popen, str]:
     if xvfb is None:
         pytest.skip("Xvfb is not installed (Debian xvfb)")
     read, write = os.pipe()
-    proc = subprocess.Popen([xvfb, "-displayfd", str(write), "-screen", "0", "800x600x24",
-                             "-nolisten", "tcp"], pass_fds=(write,),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [xvfb, "-displayfd", str(write), "-screen", "0", "800x600x24", "-nolisten", "tcp"],
+        pass_fds=(write,),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     os.close(write)
     with os.fdopen(read) as f:
         number = f.readline().strip()  # written when the server accepts connections
@@ -180,10 +210,17 @@ def test_human_mode_on_the_pybullet_backend_opens_pybullet_s_window(tmp_path):
         "    rewards = [env.step(a)[1] for a in [0, 0, 2] * 4]\n"
         "    out[str(mode)] = {'gui': method == pybullet.GUI, 'rewards': rewards}\n"
         "    env.close()\n"
-        "print(json.dumps(out))\n")
+        "print(json.dumps(out))\n"
+    )
     try:
-        r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                           timeout=300, env={**os.environ, "DISPLAY": display}, cwd=tmp_path)
+        r = subprocess.run(
+            [sys.executable, "-c", code],
+            capture_output=True,
+            text=True,
+            timeout=300,
+            env={**os.environ, "DISPLAY": display},
+            cwd=tmp_path,
+        )
     finally:
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(30)

@@ -22,18 +22,39 @@ def last_json(text: str) -> dict:
 def echo_n(m, topic: str, n: int, name: str):
     """`rostopic echo -n N TOPIC`, started and connected (returns the process)."""
     p = m.spawn(["rostopic", "echo", "-n", str(n), topic], name=name)
-    wait_for(lambda: any("rostopic" in s for s in m.connected_subscribers(topic)), 20.0,
-             f"rostopic echo to connect to {topic}")
+    wait_for(
+        lambda: any("rostopic" in s for s in m.connected_subscribers(topic)),
+        20.0,
+        f"rostopic echo to connect to {topic}",
+    )
     return p
 
 
 def test_realtime_reset_keeps_clock_monotonic_and_charges_real_time(ros_master, tmp_path):
     m = ros_master
-    sim = m.habitbench("ros", "sim", "--mode", "realtime", "--rate", "4", "--decisions", "200",
-                       "--record", str(tmp_path / "sim.bag"), name="sim")
+    sim = m.habitbench(
+        "ros",
+        "sim",
+        "--mode",
+        "realtime",
+        "--rate",
+        "4",
+        "--decisions",
+        "200",
+        "--record",
+        str(tmp_path / "sim.bag"),
+        name="sim",
+    )
     sim.wait_log("realtime mode")
-    decide = m.habitbench("ros", "decide", "--controller", "mf", "--record",
-                          str(tmp_path / "decide.bag"), name="decide")
+    decide = m.habitbench(
+        "ros",
+        "decide",
+        "--controller",
+        "mf",
+        "--record",
+        str(tmp_path / "decide.bag"),
+        name="decide",
+    )
     decide.wait_log("deciding")
     progress = echo_n(m, T.REWARD, 2, "echo_reward")
     assert progress.wait(30) == 0  # the run is under way
@@ -58,8 +79,19 @@ def test_realtime_reset_keeps_clock_monotonic_and_charges_real_time(ros_master, 
 
 def test_master_killed_and_restarted_mid_run(ros_master, tmp_path):
     m = ros_master
-    sim = m.habitbench("ros", "sim", "--mode", "realtime", "--rate", "2", "--decisions", "100",
-                       "--record", str(tmp_path / "sim.bag"), name="sim")
+    sim = m.habitbench(
+        "ros",
+        "sim",
+        "--mode",
+        "realtime",
+        "--rate",
+        "2",
+        "--decisions",
+        "100",
+        "--record",
+        str(tmp_path / "sim.bag"),
+        name="sim",
+    )
     sim.wait_log("realtime mode")
     decide = m.habitbench("ros", "decide", "--controller", "mf", name="decide")
     decide.wait_log("deciding")
@@ -104,8 +136,7 @@ def test_controller_dies_lockstep_sim_waits_then_continues(ros_master, tmp_path)
     sim.wait_log("waiting for the next action")
     held = re.search(r"clock held at ([0-9.]+) s", sim.stderr)
     assert held and float(held.group(1)) > 0
-    again = m.habitbench("ros", "decide", "--controller", "mf", "--decisions", "20",
-                         name="decide2")
+    again = m.habitbench("ros", "decide", "--controller", "mf", "--decisions", "20", name="decide2")
     assert again.wait(60) == 0, again.stderr
     sim.interrupt()
     assert sim.wait(30) == 0, sim.stderr
@@ -114,8 +145,17 @@ def test_controller_dies_lockstep_sim_waits_then_continues(ros_master, tmp_path)
 
 def test_controller_dies_realtime_clock_keeps_running(ros_master, tmp_path):
     m = ros_master
-    sim = m.habitbench("ros", "sim", "--mode", "realtime", "--rate", "2",
-                       "--record", str(tmp_path / "sim.bag"), name="sim")
+    sim = m.habitbench(
+        "ros",
+        "sim",
+        "--mode",
+        "realtime",
+        "--rate",
+        "2",
+        "--record",
+        str(tmp_path / "sim.bag"),
+        name="sim",
+    )
     sim.wait_log("realtime mode")
     decide = m.habitbench("ros", "decide", "--controller", "mf", name="decide")
     decide.wait_log("deciding")
@@ -124,8 +164,10 @@ def test_controller_dies_realtime_clock_keeps_running(ros_master, tmp_path):
     sim.wait_log("the belt and the clock keep running")
     clock = echo_n(m, T.CLOCK, 3, "echo_clock")
     assert clock.wait(30) == 0
-    stamps = [(int(a), int(b)) for a, b in
-              re.findall(r"^\s*secs:\s*(\d+)\s*\n\s*nsecs:\s*(\d+)", clock.stdout, re.M)]
+    stamps = [
+        (int(a), int(b))
+        for a, b in re.findall(r"^\s*secs:\s*(\d+)\s*\n\s*nsecs:\s*(\d+)", clock.stdout, re.M)
+    ]
     assert len(stamps) == 3 and stamps == sorted(stamps) and stamps[0] < stamps[-1]
     sim.interrupt()
     assert sim.wait(30) == 0

@@ -19,9 +19,17 @@ from recording import topics as T
 
 pytestmark = [pytest.mark.ros, requires_ros]
 
-SUMMARY_KEYS = ("decisions", "cumulative_reward", "slope_last15", "sim_time_s",
-                "deciding_time_s", "planning_time_s", "expert_share", "blocks_pushed",
-                "blocks_missed")
+SUMMARY_KEYS = (
+    "decisions",
+    "cumulative_reward",
+    "slope_last15",
+    "sim_time_s",
+    "deciding_time_s",
+    "planning_time_s",
+    "expert_share",
+    "blocks_pushed",
+    "blocks_missed",
+)
 
 
 def summary_of(rec: RunRecord) -> dict:
@@ -30,27 +38,74 @@ def summary_of(rec: RunRecord) -> dict:
     if "mb" in rec.cost_roles:
         col = rec.expert_cost[:, rec.cost_roles.index("mb")]
         planning = float(col[col > 0].sum())
-    s = summarize(rec.rewards, rec.experts, rec.latencies, float(rec.clock_ns.max()) * 1e-9,
-                  tuple(rec.blocks[-1]), None, planning)
+    s = summarize(
+        rec.rewards,
+        rec.experts,
+        rec.latencies,
+        float(rec.clock_ns.max()) * 1e-9,
+        tuple(rec.blocks[-1]),
+        None,
+        planning,
+    )
     return {k: s[k] for k in SUMMARY_KEYS}
 
 
 def headless(tmp: Path, controller: str, decisions: int, seed: int) -> tuple[dict, Path]:
     out = tmp / f"headless_{controller}"
-    r = subprocess.run([PYTHON, "-m", "habitbench.cli", "run", "--controller", controller,
-                        "--decisions", str(decisions), "--seed", str(seed), "--out", str(out)],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            PYTHON,
+            "-m",
+            "habitbench.cli",
+            "run",
+            "--controller",
+            controller,
+            "--decisions",
+            str(decisions),
+            "--seed",
+            str(seed),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     return json.loads((out / "summary.json").read_text()), out / "run.bag"
 
 
-def start_lockstep_pair(m: RosMaster, tmp: Path, controller: str, decisions: int, seed: int,
-                        *sim_args: str, decide_args: tuple[str, ...] = ()):
-    sim = m.habitbench("ros", "sim", "--decisions", str(decisions), "--seed", str(seed),
-                       "--start-paused", *sim_args, name="sim")
+def start_lockstep_pair(
+    m: RosMaster,
+    tmp: Path,
+    controller: str,
+    decisions: int,
+    seed: int,
+    *sim_args: str,
+    decide_args: tuple[str, ...] = (),
+):
+    sim = m.habitbench(
+        "ros",
+        "sim",
+        "--decisions",
+        str(decisions),
+        "--seed",
+        str(seed),
+        "--start-paused",
+        *sim_args,
+        name="sim",
+    )
     sim.wait_log("lockstep mode")
-    decide = m.habitbench("ros", "decide", "--controller", controller, "--seed", str(seed),
-                          *decide_args, name="decide")
+    decide = m.habitbench(
+        "ros",
+        "decide",
+        "--controller",
+        controller,
+        "--seed",
+        str(seed),
+        *decide_args,
+        name="decide",
+    )
     decide.wait_log("deciding")
     return sim, decide
 
@@ -60,22 +115,47 @@ def resume(m: RosMaster) -> None:
     assert r.returncode == 0 and "resumed" in r.stdout, r.stdout + r.stderr
 
 
-def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(ros_master,
-                                                                                tmp_path):
+def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(
+    ros_master, tmp_path
+):
     """Sim + decide nodes complete an episode; the cumulative reward equals `habitbench run`
     (same seed and controller), and the runner's bag, the sim's bag, the decide node's bag
     and a `rosbag record -a` of the run all give the same summary."""
     m, n, seed, controller = ros_master, 250, 3, "random"
-    sim, decide = start_lockstep_pair(m, tmp_path, controller, n, seed, "--record",
-                                      str(tmp_path / "sim.bag"),
-                                      decide_args=("--record", str(tmp_path / "decide.bag")))
+    sim, decide = start_lockstep_pair(
+        m,
+        tmp_path,
+        controller,
+        n,
+        seed,
+        "--record",
+        str(tmp_path / "sim.bag"),
+        decide_args=("--record", str(tmp_path / "decide.bag")),
+    )
     live = tmp_path / "live.bag"
     rec = m.spawn(["rosbag", "record", "-a", "-O", str(live)], name="rosbag_record")
     # rosbag record subscribes to topics as it discovers them: wait until it has them all
-    topics = [T.STATE, T.STEP, T.REWARD, T.ACTION, T.BLOCKS, T.BELT_SPEED, T.CLOCK, T.EXPERT,
-              T.LATENCY, T.EXPERT_COST, T.PERCEPTION, T.RUN_INFO]
-    wait_for(lambda: all(any(s.startswith("/record") for s in m.connected_subscribers(t))
-                         for t in topics), 20.0, "rosbag record to connect to every topic")
+    topics = [
+        T.STATE,
+        T.STEP,
+        T.REWARD,
+        T.ACTION,
+        T.BLOCKS,
+        T.BELT_SPEED,
+        T.CLOCK,
+        T.EXPERT,
+        T.LATENCY,
+        T.EXPERT_COST,
+        T.PERCEPTION,
+        T.RUN_INFO,
+    ]
+    wait_for(
+        lambda: all(
+            any(s.startswith("/record") for s in m.connected_subscribers(t)) for t in topics
+        ),
+        20.0,
+        "rosbag record to connect to every topic",
+    )
     resume(m)
     assert sim.wait(120) == 0, sim.stderr
     assert decide.wait(30) == 0, decide.stderr
@@ -106,8 +186,9 @@ def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(r
     want = analysis.read_record(runner_bag)
     for bag in (tmp_path / "sim.bag", live):
         got = analysis.read_record(bag)
-        assert {k: got.summary[k] for k in SUMMARY_KEYS} == \
-            {k: want.summary[k] for k in SUMMARY_KEYS}
+        assert {k: got.summary[k] for k in SUMMARY_KEYS} == {
+            k: want.summary[k] for k in SUMMARY_KEYS
+        }
         assert (got.spec["controller"], got.spec["case"]) == (controller, "regular")
 
 
@@ -119,14 +200,23 @@ def test_rostopic_pub_pa_pushes_and_rostopic_echo_shows_reward(ros_master, tmp_p
     sim.wait_log("lockstep mode")
     echo_reward = m.spawn(["rostopic", "echo", "-n", "1", T.REWARD], name="echo_reward")
     echo_blocks = m.spawn(["rostopic", "echo", "-n", "1", T.BLOCKS], name="echo_blocks")
-    wait_for(lambda: len([s for s in m.subscribers(T.REWARD) if "rostopic" in s]) == 1
-             and len([s for s in m.subscribers(T.BLOCKS) if "rostopic" in s]) == 1,
-             20.0, "rostopic echo to subscribe")
-    bad = {"refused action 'rm -rf /'": ["std_msgs/String", "rm -rf /"],
-           "refused action 'pa'": ["std_msgs/String", "pa"],
-           "refused a 'std_msgs/Int32' message": ["std_msgs/Int32", "2"]}
-    pubs = [m.spawn(["rostopic", "pub", "-1", T.ACTION_CMD, *args], name=f"bad{i}")
-            for i, args in enumerate(bad.values())]  # in parallel: each takes ~3 s
+    wait_for(
+        lambda: (
+            len([s for s in m.subscribers(T.REWARD) if "rostopic" in s]) == 1
+            and len([s for s in m.subscribers(T.BLOCKS) if "rostopic" in s]) == 1
+        ),
+        20.0,
+        "rostopic echo to subscribe",
+    )
+    bad = {
+        "refused action 'rm -rf /'": ["std_msgs/String", "rm -rf /"],
+        "refused action 'pa'": ["std_msgs/String", "pa"],
+        "refused a 'std_msgs/Int32' message": ["std_msgs/Int32", "2"],
+    }
+    pubs = [
+        m.spawn(["rostopic", "pub", "-1", T.ACTION_CMD, *args], name=f"bad{i}")
+        for i, args in enumerate(bad.values())
+    ]  # in parallel: each takes ~3 s
     for log in bad:
         sim.wait_log(log)
     assert all(p.wait(30) == 0 for p in pubs)
@@ -173,10 +263,13 @@ def listening_addresses(pid: int) -> list[str]:
             if f[3] == "0A" and f[9] in inodes:  # LISTEN
                 hexaddr = f[1].split(":")[0]
                 if width == 8:
-                    out.append(".".join(str(int(hexaddr[i:i + 2], 16)) for i in (6, 4, 2, 0)))
+                    out.append(".".join(str(int(hexaddr[i : i + 2], 16)) for i in (6, 4, 2, 0)))
                 else:
-                    out.append("::1" if hexaddr.endswith("01000000") and
-                               hexaddr.startswith("0" * 24) else hexaddr)
+                    out.append(
+                        "::1"
+                        if hexaddr.endswith("01000000") and hexaddr.startswith("0" * 24)
+                        else hexaddr
+                    )
     return out
 
 
@@ -185,8 +278,7 @@ def test_official_rosbag_reads_runner_bags(tmp_path, tool):
     """`rosbag info` and Debian's `rosbag` Python API read `habitbench run` bags."""
     _, bag = headless(tmp_path, "mf", 40, 0)
     if tool == "rosbag info":
-        r = subprocess.run(["rosbag", "info", str(bag)], capture_output=True, text=True,
-                           timeout=60)
+        r = subprocess.run(["rosbag", "info", str(bag)], capture_output=True, text=True, timeout=60)
         assert r.returncode == 0, r.stderr
         assert "std_msgs/Float64" in r.stdout and T.REWARD in r.stdout
         assert "40 msgs" in r.stdout
@@ -197,9 +289,11 @@ def test_official_rosbag_reads_runner_bags(tmp_path, tool):
         "info = b.get_type_and_topic_info().topics\n"
         "rewards = [m.data for _, m, _ in b.read_messages(topics=[sys.argv[2]])]\n"
         "print(json.dumps({'file': rosbag.__file__, 'n': len(rewards), 'sum': sum(rewards),"
-        " 'type': info[sys.argv[2]].msg_type}))\n")
-    r = subprocess.run([DEBIAN_PYTHON, "-c", code, str(bag), T.REWARD], capture_output=True,
-                       text=True, timeout=60)
+        " 'type': info[sys.argv[2]].msg_type}))\n"
+    )
+    r = subprocess.run(
+        [DEBIAN_PYTHON, "-c", code, str(bag), T.REWARD], capture_output=True, text=True, timeout=60
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["file"].startswith("/usr/lib/python3/dist-packages/rosbag")
@@ -215,14 +309,29 @@ def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tm
     m, n = ros_master, 40
     sim = m.habitbench("ros", "sim", "--backend", "bullet", "--decisions", str(n), name="sim")
     sim.wait_log("lockstep mode")
-    decide = m.habitbench("ros", "decide", "--controller", "mf", "--record",
-                          str(tmp_path / "wire.bag"), name="decide")
+    decide = m.habitbench(
+        "ros", "decide", "--controller", "mf", "--record", str(tmp_path / "wire.bag"), name="decide"
+    )
     assert sim.wait(120) == 0, sim.stderr
     assert decide.wait(30) == 0, decide.stderr
     out = tmp_path / "headless"
-    r = subprocess.run([PYTHON, "-m", "habitbench.cli", "run", "--backend", "bullet",
-                        "--decisions", str(n), "--out", str(out)],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            PYTHON,
+            "-m",
+            "habitbench.cli",
+            "run",
+            "--backend",
+            "bullet",
+            "--decisions",
+            str(n),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     ref = read_run(out / "run.bag")
     wire = read_run(tmp_path / "wire.bag")
@@ -241,17 +350,44 @@ def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path):
     """Lever pressing ends trials (terminal steps): the sim marks them, the decide node learns
     them as terminal and starts afresh, exactly as the headless runner does."""
     m, n = ros_master, 400
-    sim = m.habitbench("ros", "sim", "--task", "lever-press", "--case", "extensive",
-                       "--decisions", str(n), name="sim")
+    sim = m.habitbench(
+        "ros",
+        "sim",
+        "--task",
+        "lever-press",
+        "--case",
+        "extensive",
+        "--decisions",
+        str(n),
+        name="sim",
+    )
     sim.wait_log("lockstep mode")
     decide = m.habitbench("ros", "decide", "--controller", "random", name="decide")
     assert sim.wait(120) == 0, sim.stderr
     assert decide.wait(30) == 0, decide.stderr
     live = json.loads(sim.stdout.strip().splitlines()[-1])
     out = tmp_path / "headless"
-    r = subprocess.run([PYTHON, "-m", "habitbench.cli", "run", "--task", "lever-press",
-                        "--case", "extensive", "--controller", "random", "--decisions", str(n),
-                        "--out", str(out)], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            PYTHON,
+            "-m",
+            "habitbench.cli",
+            "run",
+            "--task",
+            "lever-press",
+            "--case",
+            "extensive",
+            "--controller",
+            "random",
+            "--decisions",
+            str(n),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     ref = json.loads((out / "summary.json").read_text())
     assert live["cumulative_reward"] == ref["cumulative_reward"] > 0
@@ -265,12 +401,14 @@ def test_rostopic_pub_pa_makes_the_pybullet_arm_push(ros_master, tmp_path):
     sim = m.habitbench("ros", "sim", "--backend", "bullet", name="sim")
     sim.wait_log("lockstep mode")
     echo_reward = m.spawn(["rostopic", "echo", "-n", "8", T.REWARD], name="echo_reward")
-    wait_for(lambda: any("rostopic" in s for s in m.subscribers(T.REWARD)), 20.0,
-             "rostopic echo to subscribe")
+    wait_for(
+        lambda: any("rostopic" in s for s in m.subscribers(T.REWARD)),
+        20.0,
+        "rostopic echo to subscribe",
+    )
     # 7 × 98.48 ms of DN: block 0 is at 5.94 spaces (inside C_a) at the next PA's midpoint
     for action in ["DN"] * 7 + ["PA"]:
-        r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, "std_msgs/String", action],
-                  timeout_s=30)
+        r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, "std_msgs/String", action], timeout_s=30)
         assert r.returncode == 0, r.stderr
     assert echo_reward.wait(30) == 0
     assert echo_reward.stdout.count("data: 0.0") == 7

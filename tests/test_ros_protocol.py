@@ -28,8 +28,22 @@ def test_the_three_actions_are_accepted(text, expected):
     assert parse_action(text) == expected
 
 
-@pytest.mark.parametrize("text", ["pa", " PA", "PA\n", "2", "", "PA; rm -rf /",
-                                  "__import__('os')", "../../etc/passwd", None, 2, b"PA"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "pa",
+        " PA",
+        "PA\n",
+        "2",
+        "",
+        "PA; rm -rf /",
+        "__import__('os')",
+        "../../etc/passwd",
+        None,
+        2,
+        b"PA",
+    ],
+)
 def test_anything_else_is_refused(text):
     assert parse_action(text) is None
 
@@ -151,16 +165,25 @@ def test_without_ros_the_bridge_imports_and_the_nodes_say_what_to_install(tmp_pa
         "import sys\n"
         "for name in ('rospy', 'rosgraph', 'rosgraph_msgs', 'std_msgs', 'sensor_msgs',"
         " 'std_srvs', 'rosbag'):\n"
-        "    sys.modules[name] = None\n")
+        "    sys.modules[name] = None\n"
+    )
     env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
-    code = ("import ros1_bridge, recording, ros1_bridge.protocol, recording.topics, "
-            "habitbench.commands.ros, habitbench.runner; print('ok')")
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                       timeout=60)
+    code = (
+        "import ros1_bridge, recording, ros1_bridge.protocol, recording.topics, "
+        "habitbench.commands.ros, habitbench.runner; print('ok')"
+    )
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60
+    )
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
     for node in (["sim"], ["decide", "--controller", "mf"]):
-        r = subprocess.run([sys.executable, "-m", "habitbench.cli", "ros", *node],
-                           capture_output=True, text=True, env=env, timeout=60)
+        r = subprocess.run(
+            [sys.executable, "-m", "habitbench.cli", "ros", *node],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=60,
+        )
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1, r.stderr
@@ -169,19 +192,28 @@ def test_without_ros_the_bridge_imports_and_the_nodes_say_what_to_install(tmp_pa
         assert "ros-core" in lines[0]
 
 
-@pytest.mark.parametrize("args, words", [
-    (["sim", "--set", "mf.alpha=0.1"], "only task.* settings"),
-    (["sim", "--set", "task.belt_speed=-1"], "belt_speed"),
-    (["sim", "--record", "/nonexistent/dir/x.bag"], "no directory"),
-    (["sim", "--case", "nope"], "no case 'nope'"),
-    (["decide", "--controller", "nope"], "nope"),
-    (["decide", "--set", "task.belt_speed=9"], "setting of the sim node"),
-    (["decide", "--set", "alpha=2"], "alpha"),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["sim", "--set", "mf.alpha=0.1"], "only task.* settings"),
+        (["sim", "--set", "task.belt_speed=-1"], "belt_speed"),
+        (["sim", "--record", "/nonexistent/dir/x.bag"], "no directory"),
+        (["sim", "--case", "nope"], "no case 'nope'"),
+        (["decide", "--controller", "nope"], "nope"),
+        (["decide", "--set", "task.belt_speed=9"], "setting of the sim node"),
+        (["decide", "--set", "alpha=2"], "alpha"),
+    ],
+)
 def test_bad_node_options_are_one_line_errors_before_any_ros(args, words, tmp_path):
     env = {"PATH": "/usr/bin:/bin", "ROS_MASTER_URI": "http://127.0.0.1:9"}  # no master
-    r = subprocess.run([sys.executable, "-m", "habitbench.cli", "ros", *args],
-                       capture_output=True, text=True, env=env, timeout=60, cwd=tmp_path)
+    r = subprocess.run(
+        [sys.executable, "-m", "habitbench.cli", "ros", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=tmp_path,
+    )
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("habitbench: error:"), r.stderr
@@ -191,7 +223,11 @@ def test_bad_node_options_are_one_line_errors_before_any_ros(args, words, tmp_pa
 def test_existing_record_file_is_never_overwritten(tmp_path):
     bag = tmp_path / "old.bag"
     bag.write_bytes(b"precious")
-    r = subprocess.run([sys.executable, "-m", "habitbench.cli", "ros", "sim", "--record",
-                        str(bag)], capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "habitbench.cli", "ros", "sim", "--record", str(bag)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "exists" in r.stderr
     assert bag.read_bytes() == b"precious"

@@ -18,15 +18,24 @@ from habitbench.render import scene_of
 from recording import read_run
 from recording import topics as T
 
-RSP = shutil.which("robot_state_publisher") or "/usr/lib/robot_state_publisher/" \
-    "robot_state_publisher"
-MOVING_LINKS = {"shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
-                "wrist_2_link", "wrist_3_link"}
+RSP = (
+    shutil.which("robot_state_publisher") or "/usr/lib/robot_state_publisher/robot_state_publisher"
+)
+MOVING_LINKS = {
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+}
 FIXED_LINKS = {"tool0", "pusher"}
 
-pytestmark = [pytest.mark.ros, requires_ros,
-              pytest.mark.skipif(not shutil.which(RSP),
-                                 reason="Debian ros-robot-state-publisher missing")]
+pytestmark = [
+    pytest.mark.ros,
+    requires_ros,
+    pytest.mark.skipif(not shutil.which(RSP), reason="Debian ros-robot-state-publisher missing"),
+]
 
 
 def _docs(text: str) -> list[dict]:
@@ -37,21 +46,42 @@ def _docs(text: str) -> list[dict]:
 def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tmp_path):
     m, n, seed = ros_master, 40, 3
     bag = tmp_path / "sim.bag"
-    sim = m.habitbench("ros", "sim", "--backend", "bullet", "--decisions", str(n), "--seed",
-                       str(seed), "--start-paused", "--record", str(bag), name="sim")
+    sim = m.habitbench(
+        "ros",
+        "sim",
+        "--backend",
+        "bullet",
+        "--decisions",
+        str(n),
+        "--seed",
+        str(seed),
+        "--start-paused",
+        "--record",
+        str(bag),
+        name="sim",
+    )
     sim.wait_log("set /robot_description", timeout_s=60)
     sim.wait_log("lockstep mode", timeout_s=60)
     rsp = m.spawn([RSP], name="robot_state_publisher")
-    wait_for(lambda: "/robot_state_publisher" in m.subscribers(T.JOINT_STATES), 20.0,
-             "robot_state_publisher to subscribe to /joint_states")
+    wait_for(
+        lambda: "/robot_state_publisher" in m.subscribers(T.JOINT_STATES),
+        20.0,
+        "robot_state_publisher to subscribe to /joint_states",
+    )
     echo_tf = m.spawn(["rostopic", "echo", "-n", "1", "/tf"], name="echo_tf")
     echo_static = m.spawn(["rostopic", "echo", "-n", "1", "/tf_static"], name="echo_static")
     echo_markers = m.spawn(["rostopic", "echo", T.MARKERS], name="echo_markers")
-    wait_for(lambda: any("rostopic" in s for s in m.connected_subscribers("/tf"))
-             and any("rostopic" in s for s in m.connected_subscribers(T.MARKERS)), 20.0,
-             "rostopic echo to connect to /tf and the markers")
-    decide = m.habitbench("ros", "decide", "--controller", "random", "--seed", str(seed),
-                          name="decide")
+    wait_for(
+        lambda: (
+            any("rostopic" in s for s in m.connected_subscribers("/tf"))
+            and any("rostopic" in s for s in m.connected_subscribers(T.MARKERS))
+        ),
+        20.0,
+        "rostopic echo to connect to /tf and the markers",
+    )
+    decide = m.habitbench(
+        "ros", "decide", "--controller", "random", "--seed", str(seed), name="decide"
+    )
     decide.wait_log("deciding", timeout_s=60)
     r = m.run(["rosservice", "call", T.PAUSE_SERVICE, "data: false"], timeout_s=30)
     assert r.returncode == 0, r.stdout + r.stderr

@@ -41,30 +41,65 @@ def test_bag_has_the_documented_topics_one_message_per_decision(tmp_path: Path) 
     assert rec.info["spec"]["controller"] == "random"
     assert np.all(np.diff(rec.clock_ns) > 0)  # sim time only moves forward
     # the summary recomputed from the bag alone equals the runner's
-    again = summarize(rec.rewards, rec.experts, rec.latencies, rec.clock_ns[-1] * 1e-9,
-                      tuple(rec.blocks[-1]), None,
-                      float(rec.expert_cost[:, rec.cost_roles.index("mb")].clip(0).sum()))
-    for key in ("cumulative_reward", "slope_last15", "blocks_pushed", "blocks_missed",
-                "expert_share", "sim_time_s", "deciding_time_s", "planning_time_s"):
+    again = summarize(
+        rec.rewards,
+        rec.experts,
+        rec.latencies,
+        rec.clock_ns[-1] * 1e-9,
+        tuple(rec.blocks[-1]),
+        None,
+        float(rec.expert_cost[:, rec.cost_roles.index("mb")].clip(0).sum()),
+    )
+    for key in (
+        "cumulative_reward",
+        "slope_last15",
+        "blocks_pushed",
+        "blocks_missed",
+        "expert_share",
+        "sim_time_s",
+        "deciding_time_s",
+        "planning_time_s",
+    ):
         assert again[key] == pytest.approx(summary[key], rel=1e-12), key
 
 
 @pytest.mark.parametrize("controller", ["mf", "mb", "random"])
 def test_same_seed_same_bits_other_seed_other_run(tmp_path: Path, controller: str) -> None:
-    spec = RunSpec(controller=controller, decisions=400, seed=11, case="speed-shift",
-                   sets={"task.shift_decision": "200"})
+    spec = RunSpec(
+        controller=controller,
+        decisions=400,
+        seed=11,
+        case="speed-shift",
+        sets={"task.shift_decision": "200"},
+    )
     run(spec, tmp_path / "a")
     run(spec, tmp_path / "b")
     assert (tmp_path / "a/summary.json").read_bytes() == (tmp_path / "b/summary.json").read_bytes()
     assert raw_messages(tmp_path / "a/run.bag") == raw_messages(tmp_path / "b/run.bag")
-    run(RunSpec(controller=controller, decisions=400, seed=12, case="speed-shift",
-                sets={"task.shift_decision": "200"}), tmp_path / "c")
+    run(
+        RunSpec(
+            controller=controller,
+            decisions=400,
+            seed=12,
+            case="speed-shift",
+            sets={"task.shift_decision": "200"},
+        ),
+        tmp_path / "c",
+    )
     assert raw_messages(tmp_path / "a/run.bag") != raw_messages(tmp_path / "c/run.bag")
 
 
 def test_speed_shift_summary_fields(tmp_path: Path) -> None:
-    s = run(RunSpec(controller="mf", decisions=1000, seed=0, case="speed-shift",
-                    sets={"task.shift_decision": "500"}), tmp_path / "r")
+    s = run(
+        RunSpec(
+            controller="mf",
+            decisions=1000,
+            seed=0,
+            case="speed-shift",
+            sets={"task.shift_decision": "500"},
+        ),
+        tmp_path / "r",
+    )
     assert s["shift_decision"] == 500
     assert s["loss_at_shift"] == pytest.approx(s["slope_before_shift"] - s["slope_after_shift"])
     rec = read_run(tmp_path / "r/run.bag")
@@ -72,8 +107,9 @@ def test_speed_shift_summary_fields(tmp_path: Path) -> None:
 
 
 def test_mf_learns_the_task_over_10_seeds(tmp_path: Path) -> None:
-    slopes = [run(RunSpec(controller="mf", seed=s), tmp_path / f"s{s}")["slope_last15"]
-              for s in range(10)]
+    slopes = [
+        run(RunSpec(controller="mf", seed=s), tmp_path / f"s{s}")["slope_last15"] for s in range(10)
+    ]
     assert np.mean(slopes) >= 0.8 * OPTIMAL_SLOPE, slopes
 
 
@@ -82,18 +118,22 @@ def _cli(args: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]
     return code, capsys.readouterr().err
 
 
-@pytest.mark.parametrize("args, needle", [
-    (["--decisions", "-5"], "--decisions"),
-    (["--decisions", "2.5"], "--decisions"),
-    (["--controller", "no-such"], "unknown meta-controller 'no-such'"),
-    (["--set", "alpha=2"], "mf.alpha=2.0 is out of range"),
-    (["--set", "mb.alpha=0.5"], "unknown component 'mb'"),
-    (["--set", "nonsense"], "KEY=VALUE"),
-    (["--set", "task.belt_speed=-1"], "belt_speed"),
-    (["--time-model", "fast"], "--time-model"),
-])
-def test_bad_options_give_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str],
-                                              args: list[str], needle: str) -> None:
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--decisions", "-5"], "--decisions"),
+        (["--decisions", "2.5"], "--decisions"),
+        (["--controller", "no-such"], "unknown meta-controller 'no-such'"),
+        (["--set", "alpha=2"], "mf.alpha=2.0 is out of range"),
+        (["--set", "mb.alpha=0.5"], "unknown component 'mb'"),
+        (["--set", "nonsense"], "KEY=VALUE"),
+        (["--set", "task.belt_speed=-1"], "belt_speed"),
+        (["--time-model", "fast"], "--time-model"),
+    ],
+)
+def test_bad_options_give_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], args: list[str], needle: str
+) -> None:
     out = tmp_path / "out"
     try:
         code, err = _cli(["run", "--out", str(out), *args], capsys)
@@ -106,7 +146,8 @@ def test_bad_options_give_one_line_and_exit_2(tmp_path: Path, capsys: pytest.Cap
 
 
 def test_used_or_unwritable_out_is_refused_and_left_untouched(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     used = tmp_path / "used"
     used.mkdir()
     (used / "run.bag").write_bytes(b"precious")
@@ -121,21 +162,58 @@ def test_used_or_unwritable_out_is_refused_and_left_untouched(
 
 
 def test_console_script_help_describes_every_option() -> None:
-    out = subprocess.run([sys.executable, "-m", "habitbench.cli", "run", "--help"],
-                         capture_output=True, text=True, check=True).stdout
-    for option in ("--controller", "--backend", "--case", "--decisions", "--seed", "--out",
-                   "--set", "--time-model", "task.shift_decision", "task.shift_speed"):
+    out = subprocess.run(
+        [sys.executable, "-m", "habitbench.cli", "run", "--help"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    for option in (
+        "--controller",
+        "--backend",
+        "--case",
+        "--decisions",
+        "--seed",
+        "--out",
+        "--set",
+        "--time-model",
+        "task.shift_decision",
+        "task.shift_speed",
+    ):
         assert option in out
 
 
 def test_cli_run_writes_bag_and_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code = main(["run", "--controller", "random", "--case", "speed-shift", "--decisions", "300",
-                 "--set", "task.shift_decision=150", "--out", str(tmp_path / "r"), "--no-progress"])
+    code = main(
+        [
+            "run",
+            "--controller",
+            "random",
+            "--case",
+            "speed-shift",
+            "--decisions",
+            "300",
+            "--set",
+            "task.shift_decision=150",
+            "--out",
+            str(tmp_path / "r"),
+            "--no-progress",
+        ]
+    )
     assert code == 0
     shown = json.loads(capsys.readouterr().out)
     summary = json.loads((tmp_path / "r/summary.json").read_text())
     assert shown["cumulative_reward"] == summary["cumulative_reward"]
     assert summary["status"] == "ok" and summary["decisions"] == 300
-    for key in ("cumulative_reward", "slope_last15", "decisions", "sim_time_s", "blocks_pushed",
-                "blocks_missed", "expert_share", "slope_before_shift", "loss_at_shift"):
+    for key in (
+        "cumulative_reward",
+        "slope_last15",
+        "decisions",
+        "sim_time_s",
+        "blocks_pushed",
+        "blocks_missed",
+        "expert_share",
+        "slope_before_shift",
+        "loss_at_shift",
+    ):
         assert key in summary

@@ -37,10 +37,25 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     pkg = tmp_path_factory.mktemp("pkg") / "habitbench_bandit"
     shutil.copytree(PACKAGE, pkg)  # the build's leftovers (build/, *.egg-info) stay there
     target = tmp_path_factory.mktemp("site")
-    proc = subprocess.run([sys.executable, "-m", "pip", "install", "-q",
-                           "--disable-pip-version-check", "--target", str(target), "--no-deps",
-                           "--no-build-isolation", str(pkg)],
-                          capture_output=True, text=True, timeout=300, env=_clean_env())
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "--disable-pip-version-check",
+            "--target",
+            str(target),
+            "--no-deps",
+            "--no-build-isolation",
+            str(pkg),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=_clean_env(),
+    )
     assert proc.returncode == 0, proc.stderr
     eps = list(target.glob("habitbench_bandit-*.dist-info/entry_points.txt"))
     assert eps and "bandit = habitbench_bandit:BanditTask" in eps[0].read_text()
@@ -49,23 +64,50 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
 
 def _python(*args: str, cwd: Path, site: Path | None) -> subprocess.CompletedProcess[str]:
     env = {**_clean_env(), "PYTHONPATH": _path(site)}
-    return subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=cwd,
-                          timeout=300, env=env)
+    return subprocess.run(
+        [sys.executable, *args], capture_output=True, text=True, cwd=cwd, timeout=300, env=env
+    )
 
 
-def _run(site: Path, out: Path, decisions: int, seed: int, controller: str = "mf"
-         ) -> dict:
-    proc = _python("-m", "habitbench.cli", "run", "--task", "bandit", "--case", "reversal",
-                   "--controller", controller, "--decisions", str(decisions),
-                   "--seed", str(seed), "--no-progress", "--out", str(out),
-                   cwd=out.parent, site=site)
+def _run(site: Path, out: Path, decisions: int, seed: int, controller: str = "mf") -> dict:
+    proc = _python(
+        "-m",
+        "habitbench.cli",
+        "run",
+        "--task",
+        "bandit",
+        "--case",
+        "reversal",
+        "--controller",
+        controller,
+        "--decisions",
+        str(decisions),
+        "--seed",
+        str(seed),
+        "--no-progress",
+        "--out",
+        str(out),
+        cwd=out.parent,
+        site=site,
+    )
     assert proc.returncode == 0, proc.stderr
     return json.loads((out / "summary.json").read_text())
 
 
 def test_the_bandit_is_unknown_without_its_package(tmp_path: Path) -> None:
-    proc = _python("-m", "habitbench.cli", "run", "--task", "bandit", "--decisions", "10",
-                   "--out", str(tmp_path / "run"), cwd=tmp_path, site=None)
+    proc = _python(
+        "-m",
+        "habitbench.cli",
+        "run",
+        "--task",
+        "bandit",
+        "--decisions",
+        "10",
+        "--out",
+        str(tmp_path / "run"),
+        cwd=tmp_path,
+        site=None,
+    )
     assert proc.returncode == 2 and "unknown task 'bandit'" in proc.stderr, proc.stderr
 
 
@@ -127,7 +169,8 @@ gym.make("habitbench/bandit-v0").reset(seed=0)
 
 
 def test_a_task_installed_after_import_habitbench_is_added_by_register_envs(
-        site: Path, tmp_path: Path) -> None:
+    site: Path, tmp_path: Path
+) -> None:
     proc = _python("-c", LATE, str(site), cwd=tmp_path, site=None)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "['habitbench/bandit-v0']"
@@ -135,22 +178,37 @@ def test_a_task_installed_after_import_habitbench_is_added_by_register_envs(
 
 @pytest.mark.ros
 @requires_ros
-def test_ros_lockstep_sim_and_decide_equal_the_headless_run(site: Path, ros_master: RosMaster,
-                                                            tmp_path: Path) -> None:
+def test_ros_lockstep_sim_and_decide_equal_the_headless_run(
+    site: Path, ros_master: RosMaster, tmp_path: Path
+) -> None:
     m, n, seed = ros_master, 200, 5
     m.env["PYTHONPATH"] = _path(site)
-    sim = m.habitbench("ros", "sim", "--task", "bandit", "--case", "reversal", "--mode",
-                       "lockstep", "--decisions", str(n), "--seed", str(seed), name="sim")
+    sim = m.habitbench(
+        "ros",
+        "sim",
+        "--task",
+        "bandit",
+        "--case",
+        "reversal",
+        "--mode",
+        "lockstep",
+        "--decisions",
+        str(n),
+        "--seed",
+        str(seed),
+        name="sim",
+    )
     sim.wait_log("lockstep mode")
     # the sim parses the bandit's action names, not the conveyor's (refused: no step taken)
-    pubs = [m.spawn(["rostopic", "pub", "-1", T.ACTION_CMD, *args], name=f"bad{i}")
-            for i, args in enumerate([("std_msgs/String", "PA"), ("std_msgs/Int32", "0")])]
+    pubs = [
+        m.spawn(["rostopic", "pub", "-1", T.ACTION_CMD, *args], name=f"bad{i}")
+        for i, args in enumerate([("std_msgs/String", "PA"), ("std_msgs/Int32", "0")])
+    ]
     sim.wait_log("refused action 'PA'")
     sim.wait_log("expected std_msgs/String with left or right")  # the Int32's refusal
     assert "expected one of left, right" in sim.stderr
     assert all(p.wait(30) == 0 for p in pubs)
-    decide = m.habitbench("ros", "decide", "--controller", "mf", "--seed", str(seed),
-                          name="decide")
+    decide = m.habitbench("ros", "decide", "--controller", "mf", "--seed", str(seed), name="decide")
     assert sim.wait(120) == 0, sim.stderr
     assert decide.wait(30) == 0, decide.stderr
     live = json.loads(sim.stdout.strip().splitlines()[-1])

@@ -20,8 +20,10 @@ def test_all_scene_urdfs_exist():
     assert set(URDFS) == set(generate.all_urdfs())
 
 
-@pytest.mark.skipif(shutil.which("check_urdf") is None,
-                    reason="check_urdf (Debian liburdfdom-tools) is not installed")
+@pytest.mark.skipif(
+    shutil.which("check_urdf") is None,
+    reason="check_urdf (Debian liburdfdom-tools) is not installed",
+)
 @pytest.mark.parametrize("name", URDFS)
 def test_check_urdf_accepts(name):
     out = subprocess.run(["check_urdf", str(urdf_path(name))], capture_output=True, text=True)
@@ -42,10 +44,19 @@ def test_ur5_joints_limits_and_masses():
         limit = joints[name].find("limit")
         assert float(limit.get("effort")) == effort
         assert float(limit.get("velocity")) == pytest.approx(math.pi)
-    masses = {link.get("name"): float(link.find("inertial/mass").get("value"))
-              for link in root.findall("link")}
-    arm = ["base_link", "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link",
-           "wrist_2_link", "wrist_3_link"]
+    masses = {
+        link.get("name"): float(link.find("inertial/mass").get("value"))
+        for link in root.findall("link")
+    }
+    arm = [
+        "base_link",
+        "shoulder_link",
+        "upper_arm_link",
+        "forearm_link",
+        "wrist_1_link",
+        "wrist_2_link",
+        "wrist_3_link",
+    ]
     assert [masses[n] for n in arm] == list(LINK_MASSES)
 
 
@@ -69,7 +80,8 @@ def test_solid_cylinder_inertia_by_hand():
 
 def test_dh_fk_known_poses():
     assert forward_kinematics([0] * 6)[:3, 3] == pytest.approx(
-        [-0.81725, -0.19145, -0.00549], abs=1e-5)
+        [-0.81725, -0.19145, -0.00549], abs=1e-5
+    )
     q = (0, -math.pi / 2, 0, -math.pi / 2, 0, 0)
     assert forward_kinematics(q)[:3, 3] == pytest.approx([0, -0.19145, 1.00106], abs=1e-5)
 
@@ -83,7 +95,8 @@ def test_pybullet_flange_matches_dh():
     try:
         arm = c.loadURDF(str(urdf_path("ur5_pusher.urdf")), useFixedBase=True)
         tool = [c.getJointInfo(arm, j)[12].decode() for j in range(c.getNumJoints(arm))].index(
-            "tool0")
+            "tool0"
+        )
 
         def flange(q):
             for j, v in enumerate(q):
@@ -92,7 +105,8 @@ def test_pybullet_flange_matches_dh():
 
         assert flange([0] * 6) == pytest.approx([-0.81725, -0.19145, -0.00549], abs=1e-5)
         assert flange([0, -math.pi / 2, 0, -math.pi / 2, 0, 0]) == pytest.approx(
-            [0, -0.19145, 1.00106], abs=1e-5)
+            [0, -0.19145, 1.00106], abs=1e-5
+        )
         rng = np.random.default_rng(3)
         for _ in range(20):
             q = rng.uniform(-math.pi, math.pi, 6)

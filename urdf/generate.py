@@ -25,8 +25,15 @@ from urdf.ur5 import (
 )
 
 HERE = Path(__file__).resolve().parent
-LINK_NAMES = ("base_link", "shoulder_link", "upper_arm_link", "forearm_link",
-              "wrist_1_link", "wrist_2_link", "wrist_3_link")
+LINK_NAMES = (
+    "base_link",
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+)
 #: cylinder radius of each arm link's body, m
 LINK_RADII = (0.075, 0.06, 0.054, 0.04, 0.035, 0.035, 0.035)
 
@@ -50,19 +57,32 @@ def box_inertia(m: float, x: float, y: float, z: float) -> tuple[float, float, f
     return m * (y * y + z * z) / 12, m * (x * x + z * z) / 12, m * (x * x + y * y) / 12
 
 
-def _inertial(m: float, xyz: tuple[float, float, float], rpy: tuple[float, float, float],
-              diag: tuple[float, float, float]) -> str:
-    return (f'    <inertial>\n      <origin xyz="{_xyz(xyz)}" rpy="{_xyz(rpy)}"/>\n'
-            f'      <mass value="{_f(m)}"/>\n'
-            f'      <inertia ixx="{_f(diag[0])}" ixy="0" ixz="0" iyy="{_f(diag[1])}" iyz="0" '
-            f'izz="{_f(diag[2])}"/>\n    </inertial>\n')
+def _inertial(
+    m: float,
+    xyz: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+    diag: tuple[float, float, float],
+) -> str:
+    return (
+        f'    <inertial>\n      <origin xyz="{_xyz(xyz)}" rpy="{_xyz(rpy)}"/>\n'
+        f'      <mass value="{_f(m)}"/>\n'
+        f'      <inertia ixx="{_f(diag[0])}" ixy="0" ixz="0" iyy="{_f(diag[1])}" iyz="0" '
+        f'izz="{_f(diag[2])}"/>\n    </inertial>\n'
+    )
 
 
-def _shape(kind: str, geometry: str, xyz: tuple[float, float, float],
-           rpy: tuple[float, float, float], material: str | None = None) -> str:
+def _shape(
+    kind: str,
+    geometry: str,
+    xyz: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+    material: str | None = None,
+) -> str:
     mat = f'\n      <material name="{material}"/>' if material and kind == "visual" else ""
-    return (f'    <{kind}>\n      <origin xyz="{_xyz(xyz)}" rpy="{_xyz(rpy)}"/>\n'
-            f'      <geometry>{geometry}</geometry>{mat}\n    </{kind}>\n')
+    return (
+        f'    <{kind}>\n      <origin xyz="{_xyz(xyz)}" rpy="{_xyz(rpy)}"/>\n'
+        f"      <geometry>{geometry}</geometry>{mat}\n    </{kind}>\n"
+    )
 
 
 def _link(name: str, body: str = "") -> str:
@@ -70,12 +90,15 @@ def _link(name: str, body: str = "") -> str:
 
 
 def _materials(colours: dict[str, tuple[float, float, float, float]]) -> str:
-    return "".join(f'  <material name="{n}"><color rgba="{_xyz(c[:3])} {_f(c[3])}"/></material>\n'
-                   for n, c in colours.items())
+    return "".join(
+        f'  <material name="{n}"><color rgba="{_xyz(c[:3])} {_f(c[3])}"/></material>\n'
+        for n, c in colours.items()
+    )
 
 
-def _segment_link(name: str, mass: float, radius: float, end: tuple[float, float, float],
-                  start_z: float = 0.0) -> str:
+def _segment_link(
+    name: str, mass: float, radius: float, end: tuple[float, float, float], start_z: float = 0.0
+) -> str:
     """A cylinder from (0, 0, start_z) to ``end`` (which lies on the x or the z axis)."""
     if abs(end[0]) > 0:  # along x
         length = abs(end[0])
@@ -86,29 +109,44 @@ def _segment_link(name: str, mass: float, radius: float, end: tuple[float, float
         centre = (0.0, 0.0, start_z + length / 2)
         rpy = (0.0, 0.0, 0.0)
     geom = f'<cylinder radius="{_f(radius)}" length="{_f(length)}"/>'
-    body = (_inertial(mass, centre, rpy, cylinder_inertia(mass, radius, length))
-            + _shape("visual", geom, centre, rpy, "ur_grey")
-            + _shape("collision", geom, centre, rpy))
+    body = (
+        _inertial(mass, centre, rpy, cylinder_inertia(mass, radius, length))
+        + _shape("visual", geom, centre, rpy, "ur_grey")
+        + _shape("collision", geom, centre, rpy)
+    )
     return _link(name, body)
 
 
-def _joint(name: str, kind: str, parent: str, child: str, xyz: tuple[float, float, float],
-           rpy: tuple[float, float, float], effort: float | None = None) -> str:
-    out = (f'  <joint name="{name}" type="{kind}">\n    <parent link="{parent}"/>\n'
-           f'    <child link="{child}"/>\n    <origin xyz="{_xyz(xyz)}" rpy="{_xyz(rpy)}"/>\n')
+def _joint(
+    name: str,
+    kind: str,
+    parent: str,
+    child: str,
+    xyz: tuple[float, float, float],
+    rpy: tuple[float, float, float],
+    effort: float | None = None,
+) -> str:
+    out = (
+        f'  <joint name="{name}" type="{kind}">\n    <parent link="{parent}"/>\n'
+        f'    <child link="{child}"/>\n    <origin xyz="{_xyz(xyz)}" rpy="{_xyz(rpy)}"/>\n'
+    )
     if kind == "revolute":
-        out += ('    <axis xyz="0 0 1"/>\n'
-                f'    <limit lower="{_f(-2 * math.pi)}" upper="{_f(2 * math.pi)}" '
-                f'effort="{_f(effort or 0.0)}" velocity="{_f(VELOCITY_LIMIT)}"/>\n'
-                '    <dynamics damping="0.0" friction="0.0"/>\n')
+        out += (
+            '    <axis xyz="0 0 1"/>\n'
+            f'    <limit lower="{_f(-2 * math.pi)}" upper="{_f(2 * math.pi)}" '
+            f'effort="{_f(effort or 0.0)}" velocity="{_f(VELOCITY_LIMIT)}"/>\n'
+            '    <dynamics damping="0.0" friction="0.0"/>\n'
+        )
     return out + "  </joint>\n"
 
 
 def ur5_pusher_urdf() -> str:
     """The UR5 (DH link frames) with the pusher paddle on its flange."""
-    out = ['<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n',
-           '<robot name="ur5_pusher">\n',
-           _materials({"ur_grey": (0.7, 0.7, 0.7, 1.0), "pusher_orange": (1.0, 0.5, 0.1, 1.0)})]
+    out = [
+        '<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n',
+        '<robot name="ur5_pusher">\n',
+        _materials({"ur_grey": (0.7, 0.7, 0.7, 1.0), "pusher_orange": (1.0, 0.5, 0.1, 1.0)}),
+    ]
     # base: a cylinder below the shoulder, frame = DH base frame
     out.append(_segment_link(LINK_NAMES[0], LINK_MASSES[0], LINK_RADII[0], (0.0, 0.0, 0.05)))
     # link i (i = 1..6) has its frame at DH frame i-1 rotated by q_i; its body runs along
@@ -117,39 +155,74 @@ def ur5_pusher_urdf() -> str:
         d, a = DH_D[i], DH_A[i]
         end = (a, 0.0, 0.0) if a else (0.0, 0.0, d)
         start_z = 0.05 if i == 0 else 0.0
-        out.append(_segment_link(LINK_NAMES[i + 1], LINK_MASSES[i + 1], LINK_RADII[i + 1], end,
-                                 start_z))
-    out.append(_joint(JOINT_NAMES[0], "revolute", LINK_NAMES[0], LINK_NAMES[1], (0, 0, 0),
-                      (0, 0, 0), EFFORT_LIMITS[0]))
+        out.append(
+            _segment_link(LINK_NAMES[i + 1], LINK_MASSES[i + 1], LINK_RADII[i + 1], end, start_z)
+        )
+    out.append(
+        _joint(
+            JOINT_NAMES[0],
+            "revolute",
+            LINK_NAMES[0],
+            LINK_NAMES[1],
+            (0, 0, 0),
+            (0, 0, 0),
+            EFFORT_LIMITS[0],
+        )
+    )
     for i in range(1, 6):
         d, a, alpha = DH_D[i - 1], DH_A[i - 1], DH_ALPHA[i - 1]
-        out.append(_joint(JOINT_NAMES[i], "revolute", LINK_NAMES[i], LINK_NAMES[i + 1],
-                          (a, 0.0, d), (alpha, 0.0, 0.0), EFFORT_LIMITS[i]))
+        out.append(
+            _joint(
+                JOINT_NAMES[i],
+                "revolute",
+                LINK_NAMES[i],
+                LINK_NAMES[i + 1],
+                (a, 0.0, d),
+                (alpha, 0.0, 0.0),
+                EFFORT_LIMITS[i],
+            )
+        )
     # the flange frame: a (practically) massless link, so PyBullet does not default it to 1 kg
     out.append(_link("tool0", _inertial(1e-5, (0, 0, 0), (0, 0, 0), (1e-9, 1e-9, 1e-9))))
-    out.append(_joint("wrist_3_link-tool0_fixed_joint", "fixed", LINK_NAMES[6], "tool0",
-                      (DH_A[5], 0.0, DH_D[5]), (DH_ALPHA[5], 0.0, 0.0)))
+    out.append(
+        _joint(
+            "wrist_3_link-tool0_fixed_joint",
+            "fixed",
+            LINK_NAMES[6],
+            "tool0",
+            (DH_A[5], 0.0, DH_D[5]),
+            (DH_ALPHA[5], 0.0, 0.0),
+        )
+    )
     w, t, h = scene.PUSHER_WIDTH, scene.PUSHER_THICKNESS, scene.PUSHER_LENGTH
     geom = f'<box size="{_xyz((w, t, h))}"/>'
     centre = (0.0, 0.0, h / 2)
-    body = (_inertial(scene.PUSHER_MASS, centre, (0, 0, 0),
-                      box_inertia(scene.PUSHER_MASS, w, t, h))
-            + _shape("visual", geom, centre, (0, 0, 0), "pusher_orange")
-            + _shape("collision", geom, centre, (0, 0, 0)))
+    body = (
+        _inertial(scene.PUSHER_MASS, centre, (0, 0, 0), box_inertia(scene.PUSHER_MASS, w, t, h))
+        + _shape("visual", geom, centre, (0, 0, 0), "pusher_orange")
+        + _shape("collision", geom, centre, (0, 0, 0))
+    )
     out.append(_link("pusher", body))
-    out.append(_joint("tool0-pusher_fixed_joint", "fixed", "tool0", "pusher", (0, 0, 0),
-                      (0, 0, 0)))
+    out.append(_joint("tool0-pusher_fixed_joint", "fixed", "tool0", "pusher", (0, 0, 0), (0, 0, 0)))
     out.append("</robot>\n")
     return "".join(out)
 
 
-def _box_link(name: str, mass: float, size: tuple[float, float, float],
-              centre: tuple[float, float, float], material: str) -> str:
+def _box_link(
+    name: str,
+    mass: float,
+    size: tuple[float, float, float],
+    centre: tuple[float, float, float],
+    material: str,
+) -> str:
     geom = f'<box size="{_xyz(size)}"/>'
     inertia = box_inertia(mass, *size) if mass > 0 else (0.0, 0.0, 0.0)
-    return _link(name, _inertial(mass, centre, (0, 0, 0), inertia)
-                 + _shape("visual", geom, centre, (0, 0, 0), material)
-                 + _shape("collision", geom, centre, (0, 0, 0)))
+    return _link(
+        name,
+        _inertial(mass, centre, (0, 0, 0), inertia)
+        + _shape("visual", geom, centre, (0, 0, 0), material)
+        + _shape("collision", geom, centre, (0, 0, 0)),
+    )
 
 
 BELT_MASS = 5.0  # kg, the moving belt surface (a slab on a prismatic joint)
@@ -166,14 +239,21 @@ def belt_urdf(length_m: float) -> str:
     size = (total, scene.BELT_WIDTH, scene.BELT_THICKNESS)
     centre = (total / 2 - scene.BELT_UPSTREAM_MARGIN, 0.0, -scene.BELT_THICKNESS / 2)
     frame = _link("belt_frame", _inertial(1e-5, (0, 0, 0), (0, 0, 0), (1e-9, 1e-9, 1e-9)))
-    joint = ('  <joint name="belt_joint" type="prismatic">\n    <parent link="belt_frame"/>\n'
-             '    <child link="belt"/>\n    <origin xyz="0 0 0" rpy="0 0 0"/>\n'
-             '    <axis xyz="1 0 0"/>\n'
-             '    <limit lower="-0.1" upper="0.1" effort="1000" velocity="10"/>\n  </joint>\n')
-    return ('<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n'
-            '<robot name="conveyor_belt">\n'
-            + _materials({"belt_black": (0.1, 0.1, 0.1, 1.0)}) + frame
-            + _box_link("belt", BELT_MASS, size, centre, "belt_black") + joint + "</robot>\n")
+    joint = (
+        '  <joint name="belt_joint" type="prismatic">\n    <parent link="belt_frame"/>\n'
+        '    <child link="belt"/>\n    <origin xyz="0 0 0" rpy="0 0 0"/>\n'
+        '    <axis xyz="1 0 0"/>\n'
+        '    <limit lower="-0.1" upper="0.1" effort="1000" velocity="10"/>\n  </joint>\n'
+    )
+    return (
+        '<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n'
+        '<robot name="conveyor_belt">\n'
+        + _materials({"belt_black": (0.1, 0.1, 0.1, 1.0)})
+        + frame
+        + _box_link("belt", BELT_MASS, size, centre, "belt_black")
+        + joint
+        + "</robot>\n"
+    )
 
 
 def stand_urdf(length_m: float) -> str:
@@ -189,22 +269,28 @@ def stand_urdf(length_m: float) -> str:
     parts = {
         "stand": (leg, (-scene.BELT_UPSTREAM_MARGIN + 0.01, 0.0, z_table + below / 2)),
         "downstream_leg": (leg, (length_m - 0.01, 0.0, z_table + below / 2)),
-        "bin_floor": ((scene.BIN_LENGTH, 0.1, 0.005),
-                      (length_m + scene.BIN_LENGTH / 2 + 0.005, 0.0, z_table + 0.0025)),
-        "bin_far_wall": ((0.005, 0.1, scene.BIN_DEPTH),
-                         (length_m + scene.BIN_LENGTH + 0.0075, 0.0,
-                          z_table + scene.BIN_DEPTH / 2)),
+        "bin_floor": (
+            (scene.BIN_LENGTH, 0.1, 0.005),
+            (length_m + scene.BIN_LENGTH / 2 + 0.005, 0.0, z_table + 0.0025),
+        ),
+        "bin_far_wall": (
+            (0.005, 0.1, scene.BIN_DEPTH),
+            (length_m + scene.BIN_LENGTH + 0.0075, 0.0, z_table + scene.BIN_DEPTH / 2),
+        ),
     }
-    out = ['<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n',
-           '<robot name="conveyor_stand">\n',
-           _materials({"stand_grey": (0.4, 0.4, 0.45, 1.0)})]
+    out = [
+        '<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n',
+        '<robot name="conveyor_stand">\n',
+        _materials({"stand_grey": (0.4, 0.4, 0.45, 1.0)}),
+    ]
     names = list(parts)
     for name in names:
         size, centre = parts[name]
         out.append(_box_link(name, 0.0, size, centre, "stand_grey"))
     for name in names[1:]:
-        out.append(_joint(f"{names[0]}-{name}_fixed_joint", "fixed", names[0], name, (0, 0, 0),
-                          (0, 0, 0)))
+        out.append(
+            _joint(f"{names[0]}-{name}_fixed_joint", "fixed", names[0], name, (0, 0, 0), (0, 0, 0))
+        )
     out.append("</robot>\n")
     return "".join(out)
 
@@ -215,18 +301,25 @@ def table_urdf() -> str:
     x0, x1 = scene.TABLE_X
     size = (x1 - x0, 2 * scene.TABLE_HALF_WIDTH, scene.TABLE_THICKNESS)
     centre = ((x0 + x1) / 2, 0.0, -scene.TABLE_THICKNESS / 2)
-    return ('<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n'
-            '<robot name="table">\n' + _materials({"table_wood": (0.55, 0.4, 0.25, 1.0)})
-            + _box_link("table", 0.0, size, centre, "table_wood") + "</robot>\n")
+    return (
+        '<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n'
+        '<robot name="table">\n'
+        + _materials({"table_wood": (0.55, 0.4, 0.25, 1.0)})
+        + _box_link("table", 0.0, size, centre, "table_wood")
+        + "</robot>\n"
+    )
 
 
 def cube_urdf() -> str:
     """The cube the belt carries: a solid box, frame at its centre."""
     s = scene.CUBE_SIZE
-    return ('<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n'
-            '<robot name="cube">\n' + _materials({"cube_red": (0.85, 0.1, 0.1, 1.0)})
-            + _box_link("cube", scene.CUBE_MASS, (s, s, s), (0, 0, 0), "cube_red")
-            + "</robot>\n")
+    return (
+        '<?xml version="1.0"?>\n<!-- generated by urdf/generate.py; do not edit -->\n'
+        '<robot name="cube">\n'
+        + _materials({"cube_red": (0.85, 0.1, 0.1, 1.0)})
+        + _box_link("cube", scene.CUBE_MASS, (s, s, s), (0, 0, 0), "cube_red")
+        + "</robot>\n"
+    )
 
 
 def all_urdfs(belt_length_m: float = 8 * scene.SPACE_M) -> dict[str, str]:

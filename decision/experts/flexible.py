@@ -48,19 +48,28 @@ class FlexibleParams:
     alpha: float = param(0.5, 0.0, 1.0, lo_open=True, doc="transition learning rate α_MB")
     gamma: float = param(0.5, 0.0, 1.0, hi_open=True, doc="discount γ_MB")
     tau: float = param(0.1, 0.0, None, lo_open=True, doc="softmax temperature τ_MB")
-    backup: str = param("printed", choices=("printed", "standard"),
-                        doc="Eq. (6) as printed (max of R and future) or R + γ·future")
-    budget_s: float = param(0.01, 0.0, None, lo_open=True,
-                            doc="planning budget per decision, sim seconds")
+    backup: str = param(
+        "printed",
+        choices=("printed", "standard"),
+        doc="Eq. (6) as printed (max of R and future) or R + γ·future",
+    )
+    budget_s: float = param(
+        0.01, 0.0, None, lo_open=True, doc="planning budget per decision, sim seconds"
+    )
     focus: bool = param(True, doc="focused planning on the N most visited states, Eqs. (7)-(10)")
     sigma: float = param(0.05, 0.0, None, doc="σ of ω = 1/(1+exp(−σ·|S|)), Eq. (9)")
     tolerance: float = param(1e-4, 0.0, None, lo_open=True, doc="convergence: max |ΔQ|")
     max_sweeps: int = param(200, 1, None, doc="hard cap on sweeps per decision")
     warm_start: bool = param(True, doc="start planning from the previous Q (else from 0)")
     initial_value: float = param(0.0, doc="initial Q of new states")
-    cost_scale: float = param(1.0, 0.0, None, lo_open=True,
-                              doc="multiplies the modelled cost of MB's work (a slower machine "
-                              "or implementation); the budget still bounds it")
+    cost_scale: float = param(
+        1.0,
+        0.0,
+        None,
+        lo_open=True,
+        doc="multiplies the modelled cost of MB's work (a slower machine "
+        "or implementation); the budget still bounds it",
+    )
 
 
 def visit_entropy(visits: np.ndarray) -> float:
@@ -115,8 +124,13 @@ class FlexibleExpert(Expert):
     name = "mb"
     Params = FlexibleParams
 
-    def __init__(self, n_actions: int, params: FlexibleParams, rng: np.random.Generator,
-                 time_model: TimeModel) -> None:
+    def __init__(
+        self,
+        n_actions: int,
+        params: FlexibleParams,
+        rng: np.random.Generator,
+        time_model: TimeModel,
+    ) -> None:
         super().__init__(n_actions, params, rng, time_model)
         self.q = GrowingTable(n_actions, params.initial_value)
         self.r = GrowingTable(n_actions, 0.0)
@@ -140,8 +154,9 @@ class FlexibleExpert(Expert):
                 self.visits.append(0.0)
             self.n_states = n_states
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool = False) -> None:
+    def learn(
+        self, state: int, action: int, reward: float, next_state: int, terminal: bool = False
+    ) -> None:
         self._know(max(state, next_state) + 1)
         self.visits.data[state] += 1.0
         self.r.data[state, action] = reward  # R_t(S, A) = the last reward obtained
@@ -166,8 +181,10 @@ class FlexibleExpert(Expert):
     def transition(self, state: int, action: int) -> dict[int, float]:
         """T(state, action, ·) as a dict, for inspection and tests."""
         sa = state * self.n_actions + action
-        return {int(self.edge_next.data[e]): float(self.edge_p.data[e])
-                for e in self._edges_by_sa.get(sa, [])}
+        return {
+            int(self.edge_next.data[e]): float(self.edge_p.data[e])
+            for e in self._edges_by_sa.get(sa, [])
+        }
 
     def reward(self, state: int, action: int) -> float:
         return float(self.r.data[state, action])

@@ -50,8 +50,13 @@ class HabitualExpert(Expert):
     name = "mf"
     Params = HabitualParams
 
-    def __init__(self, n_actions: int, params: HabitualParams, rng: np.random.Generator,
-                 time_model: TimeModel) -> None:
+    def __init__(
+        self,
+        n_actions: int,
+        params: HabitualParams,
+        rng: np.random.Generator,
+        time_model: TimeModel,
+    ) -> None:
         super().__init__(n_actions, params, rng, time_model)
         self.w = GrowingTable(n_actions, params.initial_value)
 
@@ -66,8 +71,9 @@ class HabitualExpert(Expert):
         action = sample_index(probs, self.rng.random())
         return Proposal(action, values, probs, MF_DECISION_S)
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool = False) -> None:
+    def learn(
+        self, state: int, action: int, reward: float, next_state: int, terminal: bool = False
+    ) -> None:
         self.w.ensure(max(state, next_state) + 1)
         q = self.w.data
         future = 0.0 if terminal else self.params.gamma * q[next_state].max()

@@ -49,15 +49,23 @@ WEIGHT_CONVENTIONS = ("standard", "lab")
 @dataclass(frozen=True)
 class KalmanParams:
     gamma: float = param(0.95, 0.0, 1.0, hi_open=True, doc="discount γ (Keramati: 0.95)")
-    tau: float = param(1.0, 0.0, None, lo_open=True,
-                       doc="softmax temperature 1/β of its own proposals (Keramati: β = 1)")
+    tau: float = param(
+        1.0,
+        0.0,
+        None,
+        lo_open=True,
+        doc="softmax temperature 1/β of its own proposals (Keramati: β = 1)",
+    )
     eta: float = param(1e-4, 0.0, None, doc="prediction noise η: P ← P + η·P")
     obs_noise: float = param(0.05, 0.0, None, lo_open=True, doc="observation noise P_n")
     kappa: float = param(0.1, 0.0, None, lo_open=True, doc="sigma-point spread κ")
     initial_cov: float = param(1.0, 0.0, None, lo_open=True, doc="prior variance of a new Q")
     initial_value: float = param(0.0, doc="prior mean of a new Q")
-    weights: str = param("standard", choices=WEIGHT_CONVENTIONS,
-                         doc="sigma-point weights: standard (sum to 1) or lab (w_j = 1/(2n+κ))")
+    weights: str = param(
+        "standard",
+        choices=WEIGHT_CONVENTIONS,
+        doc="sigma-point weights: standard (sum to 1) or lab (w_j = 1/(2n+κ))",
+    )
 
 
 def sigma_weights(n: int, kappa: float, convention: str = "standard") -> tuple[float, float]:
@@ -75,8 +83,9 @@ class KalmanQExpert(Expert):
     name = "kalman"
     Params = KalmanParams
 
-    def __init__(self, n_actions: int, params: KalmanParams, rng: np.random.Generator,
-                 time_model: TimeModel) -> None:
+    def __init__(
+        self, n_actions: int, params: KalmanParams, rng: np.random.Generator, time_model: TimeModel
+    ) -> None:
         super().__init__(n_actions, params, rng, time_model)
         self.q = np.zeros(0)
         self.cov = np.zeros((0, 0))
@@ -118,19 +127,24 @@ class KalmanQExpert(Expert):
         values = self.action_values(state)
         probs = softmax(values, self.params.tau)
         action = sample_index(probs, self.rng.random())
-        return Proposal(action, values, probs, MF_DECISION_S,
-                        info={"variance": self.uncertainty(state)})
+        return Proposal(
+            action, values, probs, MF_DECISION_S, info={"variance": self.uncertainty(state)}
+        )
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool = False) -> None:
+    def learn(
+        self, state: int, action: int, reward: float, next_state: int, terminal: bool = False
+    ) -> None:
         prm = self.params
         self.ensure(max(state, next_state) + 1)
         self.cov *= 1.0 + prm.eta  # prediction step
         n = len(self.q)
         w0, wj = sigma_weights(n, prm.kappa, prm.weights)
         sa = state * self.n_actions + action
-        nxt = [] if terminal else list(range(next_state * self.n_actions,
-                                             (next_state + 1) * self.n_actions))
+        nxt = (
+            []
+            if terminal
+            else list(range(next_state * self.n_actions, (next_state + 1) * self.n_actions))
+        )
         observed = [sa] + [i for i in nxt if i != sa]  # the components r̂ reads, sa first
         k = len(observed)
         scaled = (n + prm.kappa) * self.cov
@@ -142,17 +156,23 @@ class KalmanQExpert(Expert):
         q = self.q
         q_obs = q[observed]
         r0 = _predict(q_obs, observed, nxt, prm.gamma)
-        r_plus = np.array([_predict(q_obs + l11[:, j], observed, nxt, prm.gamma)
-                           for j in range(k)])
-        r_minus = np.array([_predict(q_obs - l11[:, j], observed, nxt, prm.gamma)
-                            for j in range(k)])
+        r_plus = np.array([_predict(q_obs + l11[:, j], observed, nxt, prm.gamma) for j in range(k)])
+        r_minus = np.array(
+            [_predict(q_obs - l11[:, j], observed, nxt, prm.gamma) for j in range(k)]
+        )
         idle = 2 * (n - k)  # sigma points that leave the observed components at their mean
         r_bar = w0 * r0 + wj * (r_plus.sum() + r_minus.sum() + idle * r0)
         p_theta_r = wj * (columns @ (r_plus - r_minus))
-        p_r = (w0 * (r0 - r_bar) ** 2
-               + wj * (((r_plus - r_bar) ** 2).sum() + ((r_minus - r_bar) ** 2).sum()
-                       + idle * (r0 - r_bar) ** 2)
-               + prm.obs_noise)
+        p_r = (
+            w0 * (r0 - r_bar) ** 2
+            + wj
+            * (
+                ((r_plus - r_bar) ** 2).sum()
+                + ((r_minus - r_bar) ** 2).sum()
+                + idle * (r0 - r_bar) ** 2
+            )
+            + prm.obs_noise
+        )
         gain = p_theta_r / p_r
         self.q = q + gain * (reward - r_bar)
         cov = self.cov - p_r * np.outer(gain, gain)

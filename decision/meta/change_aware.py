@@ -45,11 +45,13 @@ class ChangeAwareParams:
     fast_rate: float = param(0.05, 0.0, 1.0, lo_open=True, doc="rate of the fast mean of |δ|")
     slow_rate: float = param(0.005, 0.0, 1.0, lo_open=True, doc="rate of the slow mean of |δ|")
     detect_ratio: float = param(2.0, 1.0, None, doc="change when u_fast > ratio·baseline")
-    back_ratio: float = param(1.25, 0.0, None, lo_open=True,
-                              doc="habit reliable when u_fast ≤ ratio·baseline")
+    back_ratio: float = param(
+        1.25, 0.0, None, lo_open=True, doc="habit reliable when u_fast ≤ ratio·baseline"
+    )
     floor: float = param(0.02, 0.0, None, lo_open=True, doc="smallest baseline surprise |δ|")
-    innovation_threshold: float = param(3.0, 0.0, None, lo_open=True,
-                                        doc="|belt_innovation| that signals a change")
+    innovation_threshold: float = param(
+        3.0, 0.0, None, lo_open=True, doc="|belt_innovation| that signals a change"
+    )
     min_hold: int = param(50, 0, None, doc="decisions MB keeps control at least")
     max_hold: int = param(1000, 1, None, doc="decisions after which MB hands back anyway")
     gamma: float = param(0.9999, 0.0, 1.0, doc="γ of δ when the MF expert has none")
@@ -114,11 +116,19 @@ class ChangeAware(MetaController):
             decision = Decision(habit.action, "mf", habit.latency_s, habit.probs, info)
         else:
             plan = consult("mb")
-            decision = Decision(plan.action, "mb", sequential_latency(habit, plan), plan.probs,
-                                info)
+            decision = Decision(
+                plan.action, "mb", sequential_latency(habit, plan), plan.probs, info
+            )
         self._q_sa = float(habit.values[decision.action])
         return decision
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool, decision: Decision) -> None:
+    def learn(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int,
+        terminal: bool,
+        decision: Decision,
+    ) -> None:
         self._last = (self._q_sa, float(reward), bool(terminal))

@@ -24,8 +24,9 @@ def sequential_latency(*proposals: Proposal | None) -> float:
     return float(sum(p.latency_s for p in proposals if p is not None))
 
 
-def softmax_decision(values: np.ndarray, temperature: float, u: float, expert: str,
-                     latency_s: float, **info: object) -> Decision:
+def softmax_decision(
+    values: np.ndarray, temperature: float, u: float, expert: str, latency_s: float, **info: object
+) -> Decision:
     """Sample an action from the softmax of ``values`` (the criterion's mixed values)."""
     probs = softmax(np.asarray(values, dtype=float), temperature)
     return Decision(sample_index(probs, u), expert, latency_s, probs, dict(info))

@@ -34,8 +34,9 @@ ROLES = ("mf", "mb")
 
 @dataclass(frozen=True)
 class EntropyCostParams:
-    alpha_f: float = param(0.6, 0.0, 1.0, lo_open=True,
-                           doc="α_f, low-pass filter rate of probabilities and costs")
+    alpha_f: float = param(
+        0.6, 0.0, 1.0, lo_open=True, doc="α_f, low-pass filter rate of probabilities and costs"
+    )
     kappa: float = param(1.0, 0.0, None, doc="κ: how fast a confident habit makes cost weigh")
 
 
@@ -87,18 +88,25 @@ class EntropyCost(MetaController):
         best = np.flatnonzero(score == score.max())
         winner = ROLES[int(best[0] if len(best) == 1 else self.rng.choice(best))]
         if winner == "mf":
-            return Decision(habit.action, "mf", habit.latency_s, habit.probs,
-                            {"scores": score.tolist()})
+            return Decision(
+                habit.action, "mf", habit.latency_s, habit.probs, {"scores": score.tolist()}
+            )
         plan = consult("mb")
         self._filter("mb", state, plan.probs, plan.latency_s)
-        return Decision(plan.action, "mb", sequential_latency(habit, plan), plan.probs,
-                        {"scores": score.tolist()})
+        return Decision(
+            plan.action,
+            "mb",
+            sequential_latency(habit, plan),
+            plan.probs,
+            {"scores": score.tolist()},
+        )
 
 
 @dataclass(frozen=True)
 class EntropyParams:
-    alpha_f: float = param(0.6, 0.0, 1.0, lo_open=True,
-                           doc="α_f, low-pass filter rate of the action probabilities")
+    alpha_f: float = param(
+        0.6, 0.0, 1.0, lo_open=True, doc="α_f, low-pass filter rate of the action probabilities"
+    )
 
 
 class EntropyOnly(EntropyCost):

@@ -27,8 +27,9 @@ class GatingParams:
     alpha: float = param(0.1, 0.0, 1.0, lo_open=True, doc="learning rate α of the gate")
     gamma: float = param(0.9, 0.0, 1.0, hi_open=True, doc="discount γ of the gate")
     tau: float = param(0.05, 0.0, None, lo_open=True, doc="softmax temperature over experts")
-    cost_weight: float = param(0.0, 0.0, None,
-                               doc="reward per second of latency charged to the gate (0: none)")
+    cost_weight: float = param(
+        0.0, 0.0, None, doc="reward per second of latency charged to the gate (0: none)"
+    )
 
 
 class Gating(MetaController):
@@ -56,8 +57,15 @@ class Gating(MetaController):
         decision.info["gate"] = self.g[state].tolist()
         return decision
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool, decision: Decision) -> None:
+    def learn(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int,
+        terminal: bool,
+        decision: Decision,
+    ) -> None:
         self._ensure(max(state, next_state))
         p = self.params
         k = ROLES.index(decision.expert)

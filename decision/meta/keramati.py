@@ -72,14 +72,24 @@ def vpi(means: np.ndarray, variances: np.ndarray) -> np.ndarray:
 @dataclass(frozen=True)
 class KeramatiParams:
     sigma: float = param(0.02, 0.0, 1.0, lo_open=True, doc="reward-rate update rate σ")
-    beta: float = param(1.0, 0.0, None, lo_open=True,
-                        doc="inverse temperature β of the softmax over mixed values")
-    tau_prior_s: float = param(0.08, 0.0, None,
-                               doc="deliberation time τ before MB was first consulted, s")
-    tau_source: str = param("observed", choices=("observed", "fixed"),
-                            doc="τ = MB's last observed latency, or always tau_prior_s")
-    step_s: float = param(1.0, 0.0, None, lo_open=True,
-                          doc="step duration assumed when the driver sends no step_s signal")
+    beta: float = param(
+        1.0, 0.0, None, lo_open=True, doc="inverse temperature β of the softmax over mixed values"
+    )
+    tau_prior_s: float = param(
+        0.08, 0.0, None, doc="deliberation time τ before MB was first consulted, s"
+    )
+    tau_source: str = param(
+        "observed",
+        choices=("observed", "fixed"),
+        doc="τ = MB's last observed latency, or always tau_prior_s",
+    )
+    step_s: float = param(
+        1.0,
+        0.0,
+        None,
+        lo_open=True,
+        doc="step duration assumed when the driver sends no step_s signal",
+    )
     initial_rate: float = param(0.0, doc="R̄ before any reward, per second")
 
 
@@ -112,8 +122,10 @@ class Keramati(MetaController):
         mu = np.asarray(habit.values, dtype=float)
         variances = self.experts["mf"].uncertainty(state)
         if variances is None:  # require_uncertainty saw an uncertainty() that can give none
-            raise PluginFault(f"{type(self.experts['mf']).__name__}.uncertainty({state}) "
-                              "returned None: keramati needs the habit's variances")
+            raise PluginFault(
+                f"{type(self.experts['mf']).__name__}.uncertainty({state}) "
+                "returned None: keramati needs the habit's variances"
+            )
         info_values = vpi(mu, variances)
         threshold = self.threshold
         deliberate = info_values >= threshold
@@ -125,11 +137,23 @@ class Keramati(MetaController):
                 self.tau_s = plan.latency_s
             values = np.where(deliberate, plan.values, mu)
         return softmax_decision(
-            values, 1.0 / self.params.beta, self.rng.random(),
-            "mb" if plan is not None else "mf", sequential_latency(habit, plan),
-            vpi=info_values.tolist(), threshold=threshold, deliberated=int(deliberate.sum()),
+            values,
+            1.0 / self.params.beta,
+            self.rng.random(),
+            "mb" if plan is not None else "mf",
+            sequential_latency(habit, plan),
+            vpi=info_values.tolist(),
+            threshold=threshold,
+            deliberated=int(deliberate.sum()),
         )
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool, decision: Decision) -> None:
+    def learn(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int,
+        terminal: bool,
+        decision: Decision,
+    ) -> None:
         self._pending_reward = float(reward)

@@ -30,12 +30,15 @@ from decision.meta.common import require_uncertainty, sequential_latency, softma
 
 @dataclass(frozen=True)
 class UncertaintyParams:
-    prior_variance: float = param(1.0, 0.0, None, lo_open=True,
-                                  doc="v0: MB's model variance before any experience")
-    noise_per_sweep: float = param(0.002, 0.0, None,
-                                   doc="ν: computational noise variance per planning sweep")
-    tau: float = param(0.05, 0.0, None, lo_open=True,
-                       doc="softmax temperature over the selected values")
+    prior_variance: float = param(
+        1.0, 0.0, None, lo_open=True, doc="v0: MB's model variance before any experience"
+    )
+    noise_per_sweep: float = param(
+        0.002, 0.0, None, doc="ν: computational noise variance per planning sweep"
+    )
+    tau: float = param(
+        0.05, 0.0, None, lo_open=True, doc="softmax temperature over the selected values"
+    )
 
 
 class Uncertainty(MetaController):
@@ -75,11 +78,23 @@ class Uncertainty(MetaController):
             self.last_sweeps = float(plan.info.get("sweeps", 0.0))
             values = np.where(use_mb, plan.values, values)
         return softmax_decision(
-            values, self.params.tau, self.rng.random(), "mb" if plan is not None else "mf",
-            sequential_latency(habit, plan), var_mf=var_mf.tolist(), var_mb=var_mb.tolist(),
+            values,
+            self.params.tau,
+            self.rng.random(),
+            "mb" if plan is not None else "mf",
+            sequential_latency(habit, plan),
+            var_mf=var_mf.tolist(),
+            var_mb=var_mb.tolist(),
         )
 
-    def learn(self, state: int, action: int, reward: float, next_state: int,
-              terminal: bool, decision: Decision) -> None:
+    def learn(
+        self,
+        state: int,
+        action: int,
+        reward: float,
+        next_state: int,
+        terminal: bool,
+        decision: Decision,
+    ) -> None:
         self._ensure(state)
         self.counts[state, action] += 1.0

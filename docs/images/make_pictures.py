@@ -23,11 +23,9 @@ for _ in range(60):  # look until the camera sees a cube in C_c
 zone = result.info["image"]
 overview = camera.render()
 height = int(zone.shape[0] * overview.shape[1] / 2 / zone.shape[1])
-zone_big = np.asarray(Image.fromarray(zone).resize((overview.shape[1] // 2, height),
-                                                   Image.NEAREST))
+zone_big = np.asarray(Image.fromarray(zone).resize((overview.shape[1] // 2, height), Image.NEAREST))
 pane = np.full((overview.shape[0], overview.shape[1] // 2, 3), 236, np.uint8)
 top = (overview.shape[0] - height) // 2
-pane[top:top + height] = zone_big
-Image.fromarray(np.concatenate([overview, pane], 1)).save(
-    "docs/images/overview_and_camera.png")
+pane[top : top + height] = zone_big
+Image.fromarray(np.concatenate([overview, pane], 1)).save("docs/images/overview_and_camera.png")
 world.close()

@@ -72,45 +72,80 @@ def added(claim: Claim) -> Claim:
     return claim
 
 
-def evaluate_findings(groups: Mapping[tuple[str, str], Sequence[RunResult]]
-                      ) -> list[Finding]:
+def evaluate_findings(groups: Mapping[tuple[str, str], Sequence[RunResult]]) -> list[Finding]:
     """The paper's three findings, tested on runs grouped by ``(controller, case)``."""
 
     def m(ctl: str, case: str, key: str) -> list[float]:
         return metric(groups.get((ctl, case), []), key)
 
     reg, shift = "regular", "speed-shift"
-    f1 = Finding(1, "Regular case: MF reaches better policies on average than MB, with a "
-                    "larger spread of slopes.")
+    f1 = Finding(
+        1,
+        "Regular case: MF reaches better policies on average than MB, with a "
+        "larger spread of slopes.",
+    )
     f1.claims = [
-        greater(m("mf", reg, "slope_last15"), m("mb", reg, "slope_last15"),
-                "mean slope_last15: MF > MB"),
-        more_spread(m("mf", reg, "slope_last15"), m("mb", reg, "slope_last15"),
-                    "sd of slope_last15: MF > MB"),
+        greater(
+            m("mf", reg, "slope_last15"), m("mb", reg, "slope_last15"), "mean slope_last15: MF > MB"
+        ),
+        more_spread(
+            m("mf", reg, "slope_last15"),
+            m("mb", reg, "slope_last15"),
+            "sd of slope_last15: MF > MB",
+        ),
     ]
-    f2 = Finding(2, "Speed Shift case: the loss caused by the shift is more than twice as "
-                    "large for MF as for MB; after the shift both perform alike until the end.")
+    f2 = Finding(
+        2,
+        "Speed Shift case: the loss caused by the shift is more than twice as "
+        "large for MF as for MB; after the shift both perform alike until the end.",
+    )
     f2.claims = [
-        greater(m("mf", shift, "loss_at_shift"), m("mb", shift, "loss_at_shift"),
-                "loss_at_shift: MF > 2 × MB", b_factor=2.0),
-        mean_positive(m("mf", shift, "loss_at_shift"),
-                      "MF's CR breaks at the shift: loss_at_shift(MF) > 0"),
-        alike(m("mf", shift, "slope_last15"), m("mb", shift, "slope_last15"),
-              "after the shift, alike until the end: slope_last15 MF ≈ MB", ALIKE_MARGIN),
+        greater(
+            m("mf", shift, "loss_at_shift"),
+            m("mb", shift, "loss_at_shift"),
+            "loss_at_shift: MF > 2 × MB",
+            b_factor=2.0,
+        ),
+        mean_positive(
+            m("mf", shift, "loss_at_shift"), "MF's CR breaks at the shift: loss_at_shift(MF) > 0"
+        ),
+        alike(
+            m("mf", shift, "slope_last15"),
+            m("mb", shift, "slope_last15"),
+            "after the shift, alike until the end: slope_last15 MF ≈ MB",
+            ALIKE_MARGIN,
+        ),
     ]
-    f3 = Finding(3, "MB+MF (random meta-controller): in the Regular case better than MB alone "
-                    "and worse than MF alone; in the Speed Shift case hardly affected by the "
-                    "shift.")
+    f3 = Finding(
+        3,
+        "MB+MF (random meta-controller): in the Regular case better than MB alone "
+        "and worse than MF alone; in the Speed Shift case hardly affected by the "
+        "shift.",
+    )
     f3.claims = [
-        greater(m("random", reg, "slope_last15"), m("mb", reg, "slope_last15"),
-                "Regular slope_last15: MB+MF > MB"),
-        greater(m("mf", reg, "slope_last15"), m("random", reg, "slope_last15"),
-                "Regular slope_last15: MF > MB+MF"),
-        unchanged(m("random", shift, "fraction_before_shift"),
-                  m("random", shift, "fraction_after_shift"), HARDLY_MARGIN,
-                  "Speed Shift, hardly affected: MB+MF's slope as a fraction of the optimum, "
-                  "just after vs just before the shift"),
-        added(greater(m("mf", shift, "loss_at_shift"), m("random", shift, "loss_at_shift"),
-                      "Speed Shift loss_at_shift: MF > MB+MF")),
+        greater(
+            m("random", reg, "slope_last15"),
+            m("mb", reg, "slope_last15"),
+            "Regular slope_last15: MB+MF > MB",
+        ),
+        greater(
+            m("mf", reg, "slope_last15"),
+            m("random", reg, "slope_last15"),
+            "Regular slope_last15: MF > MB+MF",
+        ),
+        unchanged(
+            m("random", shift, "fraction_before_shift"),
+            m("random", shift, "fraction_after_shift"),
+            HARDLY_MARGIN,
+            "Speed Shift, hardly affected: MB+MF's slope as a fraction of the optimum, "
+            "just after vs just before the shift",
+        ),
+        added(
+            greater(
+                m("mf", shift, "loss_at_shift"),
+                m("random", shift, "loss_at_shift"),
+                "Speed Shift loss_at_shift: MF > MB+MF",
+            )
+        ),
     ]
     return [f1, f2, f3]

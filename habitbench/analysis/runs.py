@@ -99,10 +99,11 @@ def read_record(path: str | Path) -> RunResult:
         costs = rec.expert_cost[:, rec.cost_roles.index("mb")]
         planning = float(costs[costs >= 0].sum())
     blocks = (int(rec.blocks[-1, 0]), int(rec.blocks[-1, 1])) if n else None
-    summary = summarize(rec.rewards, rec.experts, rec.latencies, sim_time_s, blocks,
-                        shift, planning)
+    summary = summarize(
+        rec.rewards, rec.experts, rec.latencies, sim_time_s, blocks, shift, planning
+    )
     if shift is not None and "loss_at_shift" in summary:  # the shift lies within the run
-        summary["post_shift_250"] = float(rec.rewards[shift:shift + POST_SHIFT_WINDOW].mean())
+        summary["post_shift_250"] = float(rec.rewards[shift : shift + POST_SHIFT_WINDOW].mean())
         # the slopes as fractions of the best rate the world allows before / after: the
         # optimum rises with the belt speed, so a raw slope would rise with it
         before, after = _optima(spec)

@@ -45,8 +45,10 @@ class Description:
         f = f"{{:.{digits}f}}"
         if self.n == 1:
             return f.format(self.mean)
-        return (f"{f.format(self.mean)} ± {f.format(self.sd)} "
-                f"[{f.format(self.ci_low)}, {f.format(self.ci_high)}]")
+        return (
+            f"{f.format(self.mean)} ± {f.format(self.sd)} "
+            f"[{f.format(self.ci_low)}, {f.format(self.ci_high)}]"
+        )
 
 
 def describe(values: Sequence[float]) -> Description:
@@ -112,8 +114,15 @@ def greater(a: Sequence[float], b: Sequence[float], text: str, b_factor: float =
         q = 0.0 if xa.mean() < xb.mean() else 1.0
     else:
         q = float(stats.ttest_ind(xa, xb, equal_var=False, alternative="less").pvalue)
-    return Claim(text, "Welch t (one-sided)", t, p, p < ALPHA_LEVEL,
-                 f"{xa.mean():.4f} vs {xb.mean():.4f}", p_opposite=q)
+    return Claim(
+        text,
+        "Welch t (one-sided)",
+        t,
+        p,
+        p < ALPHA_LEVEL,
+        f"{xa.mean():.4f} vs {xb.mean():.4f}",
+        p_opposite=q,
+    )
 
 
 def alike(a: Sequence[float], b: Sequence[float], text: str, margin: float) -> Claim:
@@ -124,8 +133,9 @@ def alike(a: Sequence[float], b: Sequence[float], text: str, margin: float) -> C
     """
     xa, xb = _clean(a), _clean(b)
     if len(xa) < 2 or len(xb) < 2:
-        return Claim(text, f"TOST Welch, margin ±{margin}", math.nan, math.nan, False,
-                     "too few runs")
+        return Claim(
+            text, f"TOST Welch, margin ±{margin}", math.nan, math.nan, False, "too few runs"
+        )
     lo = stats.ttest_ind(xa + margin, xb, equal_var=False, alternative="greater")
     hi = stats.ttest_ind(xa - margin, xb, equal_var=False, alternative="less")
     p = max(float(lo.pvalue), float(hi.pvalue))
@@ -134,16 +144,22 @@ def alike(a: Sequence[float], b: Sequence[float], text: str, margin: float) -> C
     out_hi = stats.ttest_ind(xa - margin, xb, equal_var=False, alternative="greater")
     out_lo = stats.ttest_ind(xa + margin, xb, equal_var=False, alternative="less")
     q = min(float(out_hi.pvalue), float(out_lo.pvalue))
-    return Claim(text, f"TOST Welch, margin ±{margin}", diff, p, p < ALPHA_LEVEL,
-                 f"difference {diff:+.4f}", p_opposite=q)
+    return Claim(
+        text,
+        f"TOST Welch, margin ±{margin}",
+        diff,
+        p,
+        p < ALPHA_LEVEL,
+        f"difference {diff:+.4f}",
+        p_opposite=q,
+    )
 
 
 def more_spread(a: Sequence[float], b: Sequence[float], text: str) -> Claim:
     """Claim ``sd(a) > sd(b)``: Brown-Forsythe test, one-sided by the observed direction."""
     xa, xb = _clean(a), _clean(b)
     if len(xa) < 2 or len(xb) < 2:
-        return Claim(text, "Brown-Forsythe (one-sided)", math.nan, math.nan, False,
-                     "too few runs")
+        return Claim(text, "Brown-Forsythe (one-sided)", math.nan, math.nan, False, "too few runs")
     sa, sb = float(xa.std(ddof=1)), float(xb.std(ddof=1))
     if sa == 0 and sb == 0:
         return Claim(text, "Brown-Forsythe (one-sided)", math.nan, 1.0, False, "no spread")
@@ -154,9 +170,15 @@ def more_spread(a: Sequence[float], b: Sequence[float], text: str) -> Claim:
     db = float(np.abs(xb - np.median(xb)).mean())
     p = p2 / 2 if da > db else 1 - p2 / 2
     q = p2 / 2 if db > da else 1 - p2 / 2
-    return Claim(text, "Brown-Forsythe (one-sided)", float(res.statistic), p, p < ALPHA_LEVEL,
-                 f"deviation from median {da:.4f} vs {db:.4f} (sd {sa:.4f} vs {sb:.4f})",
-                 p_opposite=q)
+    return Claim(
+        text,
+        "Brown-Forsythe (one-sided)",
+        float(res.statistic),
+        p,
+        p < ALPHA_LEVEL,
+        f"deviation from median {da:.4f} vs {db:.4f} (sd {sa:.4f} vs {sb:.4f})",
+        p_opposite=q,
+    )
 
 
 def mean_positive(x: Sequence[float], text: str) -> Claim:
@@ -171,12 +193,18 @@ def mean_positive(x: Sequence[float], text: str) -> Claim:
         q = 0.0 if a.mean() < 0 else 1.0
     else:
         q = float(stats.ttest_1samp(a, 0.0, alternative="less").pvalue)
-    return Claim(text, "one-sample t (one-sided)", float(res.statistic), p, p < ALPHA_LEVEL,
-                 f"mean {a.mean():+.4f}", p_opposite=q)
+    return Claim(
+        text,
+        "one-sample t (one-sided)",
+        float(res.statistic),
+        p,
+        p < ALPHA_LEVEL,
+        f"mean {a.mean():+.4f}",
+        p_opposite=q,
+    )
 
 
-def unchanged(before: Sequence[float], after: Sequence[float], margin: float,
-              text: str) -> Claim:
+def unchanged(before: Sequence[float], after: Sequence[float], margin: float, text: str) -> Claim:
     """Claim that a measurement of the same runs is unchanged, within ``±margin``:
     paired two one-sided t-tests (TOST) on ``after − before``.
 
@@ -190,15 +218,32 @@ def unchanged(before: Sequence[float], after: Sequence[float], margin: float,
         return Claim(text, name, math.nan, math.nan, False, "too few runs")
     if float(d.std(ddof=1)) == 0.0:
         inside = abs(float(d.mean())) < margin
-        return Claim(text, name, float(d.mean()), 0.0 if inside else 1.0, inside,
-                     f"change {d.mean():+.4f}", p_opposite=1.0 if inside else 0.0)
-    p = max(float(stats.ttest_1samp(d, -margin, alternative="greater").pvalue),
-            float(stats.ttest_1samp(d, margin, alternative="less").pvalue))
-    q = min(float(stats.ttest_1samp(d, margin, alternative="greater").pvalue),
-            float(stats.ttest_1samp(d, -margin, alternative="less").pvalue))
-    return Claim(text, name, float(d.mean()), p, p < ALPHA_LEVEL,
-                 f"change {d.mean():+.4f} (before {b[keep].mean():.3f}, after "
-                 f"{a[keep].mean():.3f})", p_opposite=q)
+        return Claim(
+            text,
+            name,
+            float(d.mean()),
+            0.0 if inside else 1.0,
+            inside,
+            f"change {d.mean():+.4f}",
+            p_opposite=1.0 if inside else 0.0,
+        )
+    p = max(
+        float(stats.ttest_1samp(d, -margin, alternative="greater").pvalue),
+        float(stats.ttest_1samp(d, margin, alternative="less").pvalue),
+    )
+    q = min(
+        float(stats.ttest_1samp(d, margin, alternative="greater").pvalue),
+        float(stats.ttest_1samp(d, -margin, alternative="less").pvalue),
+    )
+    return Claim(
+        text,
+        name,
+        float(d.mean()),
+        p,
+        p < ALPHA_LEVEL,
+        f"change {d.mean():+.4f} (before {b[keep].mean():.3f}, after {a[keep].mean():.3f})",
+        p_opposite=q,
+    )
 
 
 def mean_curve(curves: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -9,17 +9,26 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "analyze", help="summarise and plot bags (run directories or .bag files)",
+        "analyze",
+        help="summarise and plot bags (run directories or .bag files)",
         description="Read every bag given (or found under the given directories), group the "
         "runs by controller, case and parameters (from the bag's run_info), and print a "
         "table of mean ± sd [95 % CI]. With --out, also write OUT/analysis.md and the "
         "figures (CR slope histogram, slope over time, mean CR per case). Unreadable bags "
         "are named in a warning and skipped.",
     )
-    p.add_argument("paths", nargs="+", metavar="PATH", help="run directories, .bag files, or "
-                   "directories searched recursively for .bag files")
-    p.add_argument("--out", default=None, metavar="DIR",
-                   help="directory for analysis.md and the figures (default: print only)")
+    p.add_argument(
+        "paths",
+        nargs="+",
+        metavar="PATH",
+        help="run directories, .bag files, or directories searched recursively for .bag files",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="directory for analysis.md and the figures (default: print only)",
+    )
     p.set_defaults(handler=main)
 
 
@@ -51,18 +60,32 @@ def main(args: argparse.Namespace) -> int:
         figures = []
         regular = {k: v for k, v in groups.items() if " regular" in k}
         if regular:
-            figures.append(fig4a(regular, out / "slope_histogram.png",
-                                 "CR slope over the last 15 % (Regular)"))
-        shifts = sorted({r.summary["shift_decision"] for r in results
-                         if "shift_decision" in r.summary})
-        figures.append(fig4b(groups, out / "slope_over_time.png",
-                             shifts[0] if len(shifts) == 1 else None, "Mean CR slope over time"))
+            figures.append(
+                fig4a(regular, out / "slope_histogram.png", "CR slope over the last 15 % (Regular)")
+            )
+        shifts = sorted(
+            {r.summary["shift_decision"] for r in results if "shift_decision" in r.summary}
+        )
+        figures.append(
+            fig4b(
+                groups,
+                out / "slope_over_time.png",
+                shifts[0] if len(shifts) == 1 else None,
+                "Mean CR slope over time",
+            )
+        )
         for case in sorted({r.case for r in results}):
             sub = {k: v for k, v in groups.items() if f" {case}" in k}
-            figures.append(fig5(sub, out / f"cr_{case}.png", f"Mean CR: {case}",
-                                shifts[0] if case == "speed-shift" and len(shifts) == 1
-                                else None))
+            figures.append(
+                fig5(
+                    sub,
+                    out / f"cr_{case}.png",
+                    f"Mean CR: {case}",
+                    shifts[0] if case == "speed-shift" and len(shifts) == 1 else None,
+                )
+            )
         (out / "analysis.md").write_text(
-            text + "\n" + "\n".join(f"![{f.stem}]({f.name})" for f in figures) + "\n")
+            text + "\n" + "\n".join(f"![{f.stem}]({f.name})" for f in figures) + "\n"
+        )
         print(f"wrote {out / 'analysis.md'} and {len(figures)} figures", file=sys.stderr)
     return 0

@@ -47,10 +47,14 @@ def sets_of(args: argparse.Namespace) -> dict[str, str]:
 
 
 def add_timing_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--timing", default=None, metavar="NAME",
-                   help="a timing preset of the task (conveyor: paper, phase-locked; "
-                   "docs/paper.md 'Reading of time'); short for --set task.timing=NAME, "
-                   "which explicit task settings override (default: the task's default)")
+    p.add_argument(
+        "--timing",
+        default=None,
+        metavar="NAME",
+        help="a timing preset of the task (conveyor: paper, phase-locked; "
+        "docs/paper.md 'Reading of time'); short for --set task.timing=NAME, "
+        "which explicit task settings override (default: the task's default)",
+    )
 
 
 def _task_names() -> list[str]:
@@ -60,30 +64,62 @@ def _task_names() -> list[str]:
 
 
 def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "reference") -> None:
-    p.add_argument("--task", default="conveyor",
-                   help="a registered task (entry points habitbench.tasks): "
-                   f"{', '.join(_task_names())} (default: %(default)s)")
-    p.add_argument("--backend", default=backend_default,
-                   help="reference: the task's own exact model; bullet: the PyBullet world "
-                   "(conveyor); any backend a package registers (default: %(default)s)")
-    p.add_argument("--case", default="regular",
-                   help="a case of the task: conveyor regular or speed-shift (the belt speed "
-                   "changes to task.shift_speed at decision task.shift_decision); lever-press "
-                   "moderate or extensive (default: %(default)s)")
-    p.add_argument("--decisions", type=positive_int, default=2500,
-                   help="number of decisions per run (default: %(default)s)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a parameter: ROLE.PARAM (mf.alpha, mb.budget_s), "
-                   "meta.PARAM, roles.ROLE=EXPERT, task.FIELD (task.belt_speed), or a bare "
-                   "PARAM for every expert that has it; repeatable")
-    p.add_argument("--time-model", default="modelled", choices=TIME_MODELS,
-                   help="how decisions cost sim time: modelled (deterministic, counted "
-                   "work x --time-scale), measured (real process time x --time-scale), none "
-                   "(default: %(default)s)")
-    p.add_argument("--time-scale", type=positive_float, default=1.0,
-                   help="sim seconds per modelled (or measured process) second: a slower "
-                   "computer is a larger scale (default: %(default)s)")
+    p.add_argument(
+        "--task",
+        default="conveyor",
+        help="a registered task (entry points habitbench.tasks): "
+        f"{', '.join(_task_names())} (default: %(default)s)",
+    )
+    p.add_argument(
+        "--backend",
+        default=backend_default,
+        help="reference: the task's own exact model; bullet: the PyBullet world "
+        "(conveyor); any backend a package registers (default: %(default)s)",
+    )
+    p.add_argument(
+        "--case",
+        default="regular",
+        help="a case of the task: conveyor regular or speed-shift (the belt speed "
+        "changes to task.shift_speed at decision task.shift_decision); lever-press "
+        "moderate or extensive (default: %(default)s)",
+    )
+    p.add_argument(
+        "--decisions",
+        type=positive_int,
+        default=2500,
+        help="number of decisions per run (default: %(default)s)",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a parameter: ROLE.PARAM (mf.alpha, mb.budget_s), "
+        "meta.PARAM, roles.ROLE=EXPERT, task.FIELD (task.belt_speed), or a bare "
+        "PARAM for every expert that has it; repeatable",
+    )
+    p.add_argument(
+        "--time-model",
+        default="modelled",
+        choices=TIME_MODELS,
+        help="how decisions cost sim time: modelled (deterministic, counted "
+        "work x --time-scale), measured (real process time x --time-scale), none "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--time-scale",
+        type=positive_float,
+        default=1.0,
+        help="sim seconds per modelled (or measured process) second: a slower "
+        "computer is a larger scale (default: %(default)s)",
+    )
     add_timing_option(p)
-    p.add_argument("--decision-timeout", type=positive_float, default=30.0, metavar="SECONDS",
-                   help="wall-clock limit of one decision; a plugin that exceeds it stops "
-                   "the run (default: %(default)s)")
+    p.add_argument(
+        "--decision-timeout",
+        type=positive_float,
+        default=30.0,
+        metavar="SECONDS",
+        help="wall-clock limit of one decision; a plugin that exceeds it stops "
+        "the run (default: %(default)s)",
+    )

@@ -34,31 +34,55 @@ from habitbench.errors import ConfigError
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "compare", help="compare controllers: reward against deliberation cost",
+        "compare",
+        help="compare controllers: reward against deliberation cost",
         description="Run every controller on every case for N seeds, then write a table "
         "(compare.md, compare.csv, compare.json) and a figure (compare.png) of reward "
         "against deliberation cost, computed from the run bags.",
     )
-    p.add_argument("--controllers", default="mf,mb,random,keramati,uncertainty,entropy-cost,"
-                   "entropy,gating,change-aware",
-                   help="comma-separated meta-controllers (registered names or module:Class) "
-                   "(default: %(default)s)")
+    p.add_argument(
+        "--controllers",
+        default="mf,mb,random,keramati,uncertainty,entropy-cost,entropy,gating,change-aware",
+        help="comma-separated meta-controllers (registered names or module:Class) "
+        "(default: %(default)s)",
+    )
     add_world_options(p)
     p.set_defaults(case="regular,speed-shift")  # --case takes a comma-separated list here
-    p.add_argument("--seeds", type=positive_int, default=20,
-                   help="seeds 0..N-1 per controller and case (default: %(default)s)")
-    p.add_argument("--controller-set", dest="controller_sets", action="append", default=[],
-                   metavar="CONTROLLER:KEY=VALUE",
-                   help="like --set, for one controller only (e.g. keramati:meta.beta=20); "
-                   "repeatable")
-    p.add_argument("--jobs", type=positive_int, default=1,
-                   help="parallel runs (default: %(default)s)")
-    p.add_argument("--executor", default="local", choices=("local", "ray"),
-                   help="local processes or a Ray instance (default: %(default)s)")
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="directory for runs/ and the table and figure (reused runs are kept)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar (default: when stderr is a terminal)")
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=20,
+        help="seeds 0..N-1 per controller and case (default: %(default)s)",
+    )
+    p.add_argument(
+        "--controller-set",
+        dest="controller_sets",
+        action="append",
+        default=[],
+        metavar="CONTROLLER:KEY=VALUE",
+        help="like --set, for one controller only (e.g. keramati:meta.beta=20); repeatable",
+    )
+    p.add_argument(
+        "--jobs", type=positive_int, default=1, help="parallel runs (default: %(default)s)"
+    )
+    p.add_argument(
+        "--executor",
+        default="local",
+        choices=("local", "ray"),
+        help="local processes or a Ray instance (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="directory for runs/ and the table and figure (reused runs are kept)",
+    )
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar (default: when stderr is a terminal)",
+    )
     p.set_defaults(handler=main)
 
 
@@ -108,10 +132,17 @@ def main(args: argparse.Namespace) -> int:
         for c in controllers:
             for seed in range(args.seeds):
                 spec = RunSpec(
-                    controller=c, task=args.task, backend=args.backend, case=case,
-                    decisions=args.decisions, seed=seed, sets={**common, **per_ctrl[c]},
-                    time_model=args.time_model, time_scale=args.time_scale,
-                    decision_timeout_s=args.decision_timeout, camera_images=False,
+                    controller=c,
+                    task=args.task,
+                    backend=args.backend,
+                    case=case,
+                    decisions=args.decisions,
+                    seed=seed,
+                    sets={**common, **per_ctrl[c]},
+                    time_model=args.time_model,
+                    time_scale=args.time_scale,
+                    decision_timeout_s=args.decision_timeout,
+                    camera_images=False,
                 )
                 spec.validate()
                 specs.append((spec, run_dir(out, case, c, seed)))
@@ -129,28 +160,42 @@ def main(args: argparse.Namespace) -> int:
     failed = []
     for (spec, _), outcome in zip(specs, outcomes, strict=True):
         if not outcome.ok:
-            failed.append(f"{spec.case}/{spec.controller}/seed{spec.seed}: "
-                          f"{outcome.error or 'failed'}")
+            failed.append(
+                f"{spec.case}/{spec.controller}/seed{spec.seed}: {outcome.error or 'failed'}"
+            )
             continue
         rows.setdefault((spec.case, spec.controller), []).append(comparison_row(outcome.result))
     table = tabulate(rows)
     verdict = check_bar(table)
-    command = "habitbench " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("habitbench") \
+    command = (
+        "habitbench " + " ".join(sys.argv[1:])
+        if sys.argv[0].endswith("habitbench")
         else "habitbench compare ..."
-    (out / "compare.json").write_text(json.dumps(
-        {"table": table, "bar": verdict, "failed": failed, "command": command}, indent=2,
-        sort_keys=True) + "\n")
+    )
+    (out / "compare.json").write_text(
+        json.dumps(
+            {"table": table, "bar": verdict, "failed": failed, "command": command},
+            indent=2,
+            sort_keys=True,
+        )
+        + "\n"
+    )
     (out / "compare.md").write_text(markdown(table, verdict, command))
     with (out / "compare.csv").open("w") as f:
         f.write("case,controller,runs," + ",".join(f"{m},{m}_sd" for m in METRICS) + "\n")
         for case, ctrls in table.items():
             for c, e in ctrls.items():
-                f.write(f"{case},{c},{e['runs']},"
-                        + ",".join(f"{e[m]},{e[m + '_sd']}" for m in METRICS) + "\n")
+                f.write(
+                    f"{case},{c},{e['runs']},"
+                    + ",".join(f"{e[m]},{e[m + '_sd']}" for m in METRICS)
+                    + "\n"
+                )
     if table:
-        figure(table, out / "compare.png",
-               f"{args.task} / {args.backend} backend / {args.seeds} seeds / "
-               f"{args.time_model} time")
+        figure(
+            table,
+            out / "compare.png",
+            f"{args.task} / {args.backend} backend / {args.seeds} seeds / {args.time_model} time",
+        )
     print(markdown(table, verdict, command))
     for line in failed:
         print(f"habitbench: run failed: {line}", file=sys.stderr)

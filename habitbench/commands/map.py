@@ -19,8 +19,7 @@ def _floats(text: str) -> tuple[float, ...]:
     try:
         values = tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expects comma-separated numbers, got {text!r}") \
-            from None
+        raise argparse.ArgumentTypeError(f"expects comma-separated numbers, got {text!r}") from None
     if not values:
         raise argparse.ArgumentTypeError("expects at least one number")
     return values
@@ -30,29 +29,59 @@ def register(sub: argparse._SubParsersAction) -> None:
     from habitbench.findings_map import DURATIONS_MS, JITTERS, LATENCY_SCALES
 
     p = sub.add_parser(
-        "map", help="the findings at every reading of the paper's unstated timing",
+        "map",
+        help="the findings at every reading of the paper's unstated timing",
         description="For every cell of action duration x timing jitter x decision-latency "
         "scale, run the paper protocol's evaluation groups (MF, MB, MB+MF; Regular and Speed "
         "Shift; the paper's parameters) and test the paper's findings. Writes OUT/map.md, "
         "OUT/map.json and a heat map per finding (OUT/figures/). Finished runs are reused, "
-        "so an interrupted map resumes.")
+        "so an interrupted map resumes.",
+    )
     fmt = ",".join
-    p.add_argument("--durations-ms", type=_floats, default=DURATIONS_MS, metavar="LIST",
-                   help="every action's duration, ms (default: "
-                   f"{fmt(f'{d:g}' for d in DURATIONS_MS)})")
-    p.add_argument("--jitters", type=_floats, default=JITTERS, metavar="LIST",
-                   help="ROS timing jitter as multiples of the paper preset's (default: "
-                   f"{fmt(f'{j:g}' for j in JITTERS)})")
-    p.add_argument("--latency-scales", type=_floats, default=LATENCY_SCALES, metavar="LIST",
-                   help="multiples of every decision's charged time (default: "
-                   f"{fmt(f'{s:g}' for s in LATENCY_SCALES)})")
-    p.add_argument("--seeds", type=positive_int, default=20,
-                   help="seeds per evaluation group (default: %(default)s)")
-    p.add_argument("--decisions", type=positive_int, default=2500,
-                   help="decisions per run; the shift is at half (default: %(default)s)")
+    p.add_argument(
+        "--durations-ms",
+        type=_floats,
+        default=DURATIONS_MS,
+        metavar="LIST",
+        help=f"every action's duration, ms (default: {fmt(f'{d:g}' for d in DURATIONS_MS)})",
+    )
+    p.add_argument(
+        "--jitters",
+        type=_floats,
+        default=JITTERS,
+        metavar="LIST",
+        help="ROS timing jitter as multiples of the paper preset's (default: "
+        f"{fmt(f'{j:g}' for j in JITTERS)})",
+    )
+    p.add_argument(
+        "--latency-scales",
+        type=_floats,
+        default=LATENCY_SCALES,
+        metavar="LIST",
+        help="multiples of every decision's charged time (default: "
+        f"{fmt(f'{s:g}' for s in LATENCY_SCALES)})",
+    )
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=20,
+        help="seeds per evaluation group (default: %(default)s)",
+    )
+    p.add_argument(
+        "--decisions",
+        type=positive_int,
+        default=2500,
+        help="decisions per run; the shift is at half (default: %(default)s)",
+    )
     p.add_argument("--backend", default="reference", help="task backend (default: %(default)s)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="extra parameter for every run; repeatable")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra parameter for every run; repeatable",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_executor_options(p)
     p.set_defaults(handler=main)
@@ -63,9 +92,15 @@ def main(args: argparse.Namespace) -> int:
     from habitbench.map_report import heat_maps, markdown
     from habitbench.parallel import Interrupted
 
-    spec = FindingsMap(tuple(args.durations_ms), tuple(args.jitters),
-                       tuple(args.latency_scales), args.seeds, args.decisions, args.backend,
-                       parse_assignments(args.sets))
+    spec = FindingsMap(
+        tuple(args.durations_ms),
+        tuple(args.jitters),
+        tuple(args.latency_scales),
+        args.seeds,
+        args.decisions,
+        args.backend,
+        parse_assignments(args.sets),
+    )
     spec.validate()
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -76,19 +111,33 @@ def main(args: argparse.Namespace) -> int:
     try:
         results = run_map(spec, out, args.jobs, args.executor, args.address, progress, command)
     except Interrupted as exc:
-        print(f"habitbench: {exc}: finished runs are kept in {out}; rerun the same command "
-              "to complete the map", file=sys.stderr)
+        print(
+            f"habitbench: {exc}: finished runs are kept in {out}; rerun the same command "
+            "to complete the map",
+            file=sys.stderr,
+        )
         return 128 + exc.signum
     wall = time.perf_counter() - t0
     figures = heat_maps(spec, results, out / "figures")
     (out / "map.md").write_text(markdown(spec, results, command, wall))
-    cells = [{"cell": r.cell.name, "duration_ms": r.cell.duration_ms, "jitter": r.cell.jitter,
-              "latency_scale": r.cell.latency_scale, "mb_states": r.mb_states,
-              "runs": r.runs, "failed": r.failed,
-              "findings": {f.number: {"verdict": f.verdict, "p": f.p_value}
-                           for f in r.findings}} for r in results]
+    cells = [
+        {
+            "cell": r.cell.name,
+            "duration_ms": r.cell.duration_ms,
+            "jitter": r.cell.jitter,
+            "latency_scale": r.cell.latency_scale,
+            "mb_states": r.mb_states,
+            "runs": r.runs,
+            "failed": r.failed,
+            "findings": {f.number: {"verdict": f.verdict, "p": f.p_value} for f in r.findings},
+        }
+        for r in results
+    ]
     (out / "cells.json").write_text(json.dumps(cells, indent=1, sort_keys=True) + "\n")
     failed = sum(r.failed for r in results)
-    print(f"wrote {out}/map.md, cells.json and {len(figures)} figures: {len(results)} cells, "
-          f"{failed} runs failed, {wall:.0f} s", file=sys.stderr)
+    print(
+        f"wrote {out}/map.md, cells.json and {len(figures)} figures: {len(results)} cells, "
+        f"{failed} runs failed, {wall:.0f} s",
+        file=sys.stderr,
+    )
     return 1 if failed else 0

@@ -12,49 +12,98 @@ from habitbench.commands.common import add_timing_option, positive_int, sets_of
 
 
 def add_executor_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--jobs", type=positive_int, default=1,
-                   help="runs in parallel (default: %(default)s)")
-    p.add_argument("--executor", choices=("local", "ray"), default="local",
-                   help="local: a pool of processes on this machine; ray: tasks on a Ray "
-                   "cluster, same results for the same seeds (default: %(default)s)")
-    p.add_argument("--address", default=None, metavar="ADDR",
-                   help="Ray cluster address (with --executor ray; default: start a local "
-                   "Ray instance). The output directory must be shared with the nodes.")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar over runs (default: when stderr is a terminal)")
+    p.add_argument(
+        "--jobs", type=positive_int, default=1, help="runs in parallel (default: %(default)s)"
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a pool of processes on this machine; ray: tasks on a Ray "
+        "cluster, same results for the same seeds (default: %(default)s)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="Ray cluster address (with --executor ray; default: start a local "
+        "Ray instance). The output directory must be shared with the nodes.",
+    )
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar over runs (default: when stderr is a terminal)",
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "paper", help="run the paper's protocol: search, experts alone, MB+MF; report",
+        "paper",
+        help="run the paper's protocol: search, experts alone, MB+MF; report",
         description="Run the protocol of Renaudo et al. (2014): (1) the grid search of each "
         "expert alone (Regular case), (2) MF, MB and MB+MF (random meta-controller) with the "
         "paper's parameters, Regular and Speed Shift, (3) MF and MB with the best searched "
         "parameters. Writes OUT/runs/... (bags, summaries), OUT/report.md and OUT/figures/. "
         "Finished runs in OUT are reused, so an interrupted protocol resumes.",
     )
-    p.add_argument("--backend", default="reference", choices=("reference", "bullet"),
-                   help="task backend (default: %(default)s)")
-    p.add_argument("--seeds", type=positive_int, default=None,
-                   help="seeds per evaluation group (default: 20; --quick: 3)")
-    p.add_argument("--decisions", type=positive_int, default=None,
-                   help="decisions per run (default: 2500; --quick: 400)")
-    p.add_argument("--search-seeds", type=positive_int, default=None,
-                   help="seeds per grid point of the search (default: 5; --quick: 2)")
-    p.add_argument("--shift-decision", type=positive_int, default=None,
-                   help="speed-shift decision (default: 1250; --quick: 200)")
-    p.add_argument("--phases", default="search,paper,best",
-                   help="comma-separated phases to run: search, paper, best "
-                   "(default: %(default)s)")
-    p.add_argument("--time-model", default="modelled", choices=("modelled", "measured", "none"),
-                   help="decision time model (default: %(default)s; only modelled and none "
-                   "are reproducible bit for bit)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="extra parameter for every run (e.g. mb.budget_s=0.05); listed in the "
-                   "report as a difference from the paper; repeatable")
+    p.add_argument(
+        "--backend",
+        default="reference",
+        choices=("reference", "bullet"),
+        help="task backend (default: %(default)s)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=positive_int,
+        default=None,
+        help="seeds per evaluation group (default: 20; --quick: 3)",
+    )
+    p.add_argument(
+        "--decisions",
+        type=positive_int,
+        default=None,
+        help="decisions per run (default: 2500; --quick: 400)",
+    )
+    p.add_argument(
+        "--search-seeds",
+        type=positive_int,
+        default=None,
+        help="seeds per grid point of the search (default: 5; --quick: 2)",
+    )
+    p.add_argument(
+        "--shift-decision",
+        type=positive_int,
+        default=None,
+        help="speed-shift decision (default: 1250; --quick: 200)",
+    )
+    p.add_argument(
+        "--phases",
+        default="search,paper,best",
+        help="comma-separated phases to run: search, paper, best (default: %(default)s)",
+    )
+    p.add_argument(
+        "--time-model",
+        default="modelled",
+        choices=("modelled", "measured", "none"),
+        help="decision time model (default: %(default)s; only modelled and none "
+        "are reproducible bit for bit)",
+    )
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="extra parameter for every run (e.g. mb.budget_s=0.05); listed in the "
+        "report as a difference from the paper; repeatable",
+    )
     add_timing_option(p)
-    p.add_argument("--quick", action="store_true",
-                   help="smoke version: 3 seeds, 400 decisions, a corner of the grid (~1 min)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="smoke version: 3 seeds, 400 decisions, a corner of the grid (~1 min)",
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_executor_options(p)
     p.set_defaults(handler=main)
@@ -63,9 +112,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 def canonical_command(args: argparse.Namespace) -> str:
     """The command line that reproduces this protocol, options in a fixed order."""
     words = ["habitbench", "paper", "--backend", args.backend]
-    for opt, val in (("--seeds", args.seeds), ("--decisions", args.decisions),
-                     ("--search-seeds", args.search_seeds),
-                     ("--shift-decision", args.shift_decision)):
+    for opt, val in (
+        ("--seeds", args.seeds),
+        ("--decisions", args.decisions),
+        ("--search-seeds", args.search_seeds),
+        ("--shift-decision", args.shift_decision),
+    ):
         if val is not None:
             words += [opt, str(val)]
     if args.phases != "search,paper,best":
@@ -91,11 +143,15 @@ def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
     from habitbench.errors import ConfigError
     from habitbench.protocol import Protocol
 
-    changes = {k: getattr(args, k) for k in ("seeds", "decisions", "search_seeds",
-                                             "shift_decision") if getattr(args, k) is not None}
+    changes = {
+        k: getattr(args, k)
+        for k in ("seeds", "decisions", "search_seeds", "shift_decision")
+        if getattr(args, k) is not None
+    }
     phases = tuple(x.strip() for x in args.phases.split(",") if x.strip())
-    changes.update(backend=args.backend, time_model=args.time_model, phases=phases,
-                   sets=sets_of(args))
+    changes.update(
+        backend=args.backend, time_model=args.time_model, phases=phases, sets=sets_of(args)
+    )
     if "decisions" in changes and "shift_decision" not in changes:
         changes["shift_decision"] = changes["decisions"] // 2
     proto = Protocol.quick_version(**changes) if args.quick else Protocol(**changes)
@@ -118,11 +174,21 @@ def main(args: argparse.Namespace) -> int:
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()
     try:
-        result = run_protocol(protocol, out, n_jobs=args.jobs, executor=args.executor,
-                              address=args.address, progress=progress, command=command)
+        result = run_protocol(
+            protocol,
+            out,
+            n_jobs=args.jobs,
+            executor=args.executor,
+            address=args.address,
+            progress=progress,
+            command=command,
+        )
     except Interrupted as exc:
-        print(f"habitbench: {exc}: finished runs are kept in {out}; rerun the same command "
-              "to complete the missing ones", file=sys.stderr)
+        print(
+            f"habitbench: {exc}: finished runs are kept in {out}; rerun the same command "
+            "to complete the missing ones",
+            file=sys.stderr,
+        )
         return 128 + exc.signum
     for w in result.warnings:
         print(f"habitbench: warning: {w}", file=sys.stderr)
@@ -131,7 +197,10 @@ def main(args: argparse.Namespace) -> int:
     groups = by_controller_case(result.phases.get("paper", []))
     figures = paper_figures(groups, out / "figures", protocol.shift_decision)
     report = write_report(result, out / "report.md", command, figures)
-    print(f"wrote {report} and {len(figures)} figures: {result.computed} runs computed, "
-          f"{result.reused} reused, {len(result.failures)} failed, "
-          f"{time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    print(
+        f"wrote {report} and {len(figures)} figures: {result.computed} runs computed, "
+        f"{result.reused} reused, {len(result.failures)} failed, "
+        f"{time.perf_counter() - t0:.1f} s",
+        file=sys.stderr,
+    )
     return 1 if result.failures else 0

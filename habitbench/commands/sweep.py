@@ -13,22 +13,36 @@ from habitbench.commands.paper import add_executor_options
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "sweep", help="grid search of a controller's parameters",
+        "sweep",
+        help="grid search of a controller's parameters",
         description="Run CONTROLLER on every point of the grid (the product of the --grid "
         "values) for --seeds seeds, then rank the points by mean cumulative reward, then by "
         "its sd (the paper's criterion). Writes OUT/<point>/seed-<s>/ (bags, summaries), "
         "OUT/sweep.md and OUT/sweep.json. Finished runs in OUT are reused.",
     )
-    p.add_argument("--controller", default="mf",
-                   help="meta-controller: mf, mb, random or a plugin (default: %(default)s)")
-    p.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
-                   required=True,
-                   help="a parameter and its values, KEY as in --set (alpha, mb.tau, "
-                   "task.belt_speed); repeatable: the grid is the product")
-    p.add_argument("--seeds", type=positive_int, default=5,
-                   help="seeds per grid point (default: %(default)s)")
-    p.add_argument("--first-seed", type=nonneg_int, default=0,
-                   help="seeds are FIRST-SEED, FIRST-SEED+1, ... (default: %(default)s)")
+    p.add_argument(
+        "--controller",
+        default="mf",
+        help="meta-controller: mf, mb, random or a plugin (default: %(default)s)",
+    )
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        required=True,
+        help="a parameter and its values, KEY as in --set (alpha, mb.tau, "
+        "task.belt_speed); repeatable: the grid is the product",
+    )
+    p.add_argument(
+        "--seeds", type=positive_int, default=5, help="seeds per grid point (default: %(default)s)"
+    )
+    p.add_argument(
+        "--first-seed",
+        type=nonneg_int,
+        default=0,
+        help="seeds are FIRST-SEED, FIRST-SEED+1, ... (default: %(default)s)",
+    )
     add_world_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_executor_options(p)
@@ -65,21 +79,36 @@ def main(args: argparse.Namespace) -> int:
     for point in points:
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             spec = RunSpec(
-                controller=args.controller, task=args.task, backend=args.backend,
-                case=args.case, decisions=args.decisions, seed=seed,
-                sets={**base, **point}, time_model=args.time_model,
-                time_scale=args.time_scale, decision_timeout_s=args.decision_timeout,
-                camera_images=False)
+                controller=args.controller,
+                task=args.task,
+                backend=args.backend,
+                case=args.case,
+                decisions=args.decisions,
+                seed=seed,
+                sets={**base, **point},
+                time_model=args.time_model,
+                time_scale=args.time_scale,
+                decision_timeout_s=args.decision_timeout,
+                camera_images=False,
+            )
             spec.validate()
             jobs.append((spec, out / point_name(point) / f"seed-{seed}"))
             keys.append(point_name(point))
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     try:
-        outcomes = run_many(jobs, n_jobs=args.jobs, executor=args.executor,
-                            address=args.address, progress=progress, desc="sweep")
+        outcomes = run_many(
+            jobs,
+            n_jobs=args.jobs,
+            executor=args.executor,
+            address=args.address,
+            progress=progress,
+            desc="sweep",
+        )
     except Interrupted as exc:
-        print(f"habitbench: {exc}: finished runs are kept in {out}; rerun to complete",
-              file=sys.stderr)
+        print(
+            f"habitbench: {exc}: finished runs are kept in {out}; rerun to complete",
+            file=sys.stderr,
+        )
         return 128 + exc.signum
     by_point: dict[str, list] = {point_name(p): [] for p in points}
     failed = 0
@@ -97,16 +126,34 @@ def main(args: argparse.Namespace) -> int:
         cr, sl = describe(metric(runs, "cumulative_reward")), describe(metric(runs, "slope_last15"))
         rows.append(SearchRow(args.controller, p, cr.mean, cr.sd, sl.mean, cr.n))
     ranked = rank_search(rows).get(args.controller, [])
-    lines = [f"# sweep of {args.controller} ({args.case}, {args.decisions} decisions, "
-             f"{args.seeds} seeds per point)", "",
-             "| rank | point | runs | CR mean | CR sd | slope_last15 |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"# sweep of {args.controller} ({args.case}, {args.decisions} decisions, "
+        f"{args.seeds} seeds per point)",
+        "",
+        "| rank | point | runs | CR mean | CR sd | slope_last15 |",
+        "|---|---|---|---|---|---|",
+    ]
     for i, r in enumerate(ranked, 1):
-        lines.append(f"| {i} | {point_name(r.point)} | {r.runs} | {r.cr_mean:.2f} | "
-                     f"{r.cr_sd:.2f} | {r.slope_mean:.4f} |")
+        lines.append(
+            f"| {i} | {point_name(r.point)} | {r.runs} | {r.cr_mean:.2f} | "
+            f"{r.cr_sd:.2f} | {r.slope_mean:.4f} |"
+        )
     (out / "sweep.md").write_text("\n".join(lines) + "\n")
-    (out / "sweep.json").write_text(json.dumps(
-        [{"point": r.point, "runs": r.runs, "cr_mean": r.cr_mean, "cr_sd": r.cr_sd,
-          "slope_last15_mean": r.slope_mean} for r in ranked], indent=2) + "\n")
+    (out / "sweep.json").write_text(
+        json.dumps(
+            [
+                {
+                    "point": r.point,
+                    "runs": r.runs,
+                    "cr_mean": r.cr_mean,
+                    "cr_sd": r.cr_sd,
+                    "slope_last15_mean": r.slope_mean,
+                }
+                for r in ranked
+            ],
+            indent=2,
+        )
+        + "\n"
+    )
     print("\n".join(lines))
     return 1 if failed else 0

@@ -25,8 +25,17 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 DIGESTS = HERE / "digests.json"
-CONTROLLERS = ("mf", "mb", "random", "keramati", "uncertainty", "entropy-cost", "entropy",
-               "gating", "change-aware")
+CONTROLLERS = (
+    "mf",
+    "mb",
+    "random",
+    "keramati",
+    "uncertainty",
+    "entropy-cost",
+    "entropy",
+    "gating",
+    "change-aware",
+)
 DECISIONS = 600  # the speed shift is moved into the run (decision 300) so both halves count
 
 
@@ -36,16 +45,33 @@ def cases() -> dict[str, list[str]]:
     for backend in ("reference", "bullet"):
         for case in ("regular", "speed-shift"):
             for controller in CONTROLLERS:
-                args = ["--backend", backend, "--case", case, "--controller", controller,
-                        "--decisions", str(DECISIONS), "--seed", "7"]
+                args = [
+                    "--backend",
+                    backend,
+                    "--case",
+                    case,
+                    "--controller",
+                    controller,
+                    "--decisions",
+                    str(DECISIONS),
+                    "--seed",
+                    "7",
+                ]
                 if case == "speed-shift":
                     args += shift_args(DECISIONS // 2)
                 out[f"conveyor/{backend}/{case}/{controller}"] = args
     for case in ("moderate", "extensive"):
         for controller in ("keramati", "mf", "mb"):
             out[f"lever-press/reference/{case}/{controller}"] = [
-                "--task", "lever-press", "--case", case, "--controller", controller,
-                "--seed", "3"]
+                "--task",
+                "lever-press",
+                "--case",
+                case,
+                "--controller",
+                controller,
+                "--seed",
+                "3",
+            ]
     return out
 
 
@@ -105,8 +131,7 @@ def digest_run(args: list[str], tmp: Path) -> dict[str, str]:
 def compute(jobs: int = 2) -> dict[str, dict[str, str]]:
     table = cases()
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(jobs) as pool:
-        futures = {name: pool.submit(digest_run, args, Path(tmp))
-                   for name, args in table.items()}
+        futures = {name: pool.submit(digest_run, args, Path(tmp)) for name, args in table.items()}
         return {name: f.result() for name, f in futures.items()}
 
 
@@ -126,8 +151,11 @@ def compare(recorded: dict, now: dict) -> list[str]:
                 bad.append(f"{name}: {key} differs")
         if recorded[name]["bag_messages"] != now[name]["bag_messages"]:
             old, new = recorded[name].get("topics", {}), now[name]["topics"]
-            bad += [f"{name}:   topic {t} differs" for t in sorted(set(old) | set(new))
-                    if old.get(t) != new.get(t)]
+            bad += [
+                f"{name}:   topic {t} differs"
+                for t in sorted(set(old) | set(new))
+                if old.get(t) != new.get(t)
+            ]
     return bad
 
 
@@ -143,11 +171,18 @@ def main() -> int:
         return 0
     recorded = json.loads(DIGESTS.read_text())
     bad = compare(recorded, now)
-    same_files = sum(recorded[n]["bag_file"] == now[n]["bag_file"] and
-                     recorded[n]["summary_file"] == now[n]["summary_file"]
-                     for n in now if n in recorded)
-    print(json.dumps({"runs": len(now), "behaviour_differs": bad,
-                      "byte_identical_files": same_files}, indent=1))
+    same_files = sum(
+        recorded[n]["bag_file"] == now[n]["bag_file"]
+        and recorded[n]["summary_file"] == now[n]["summary_file"]
+        for n in now
+        if n in recorded
+    )
+    print(
+        json.dumps(
+            {"runs": len(now), "behaviour_differs": bad, "byte_identical_files": same_files},
+            indent=1,
+        )
+    )
     return 1 if bad else 0
 
 

@@ -42,8 +42,9 @@ class Bandit(Task):
         reward = float(self.rng.random() < p)
         self.pulls[action] += 1
         self._t = act + STEP_NS
-        return StepResult((0,), 0, self._t, reward, start, act, self._t,
-                          info={"good_arm": self.good_arm})
+        return StepResult(
+            (0,), 0, self._t, reward, start, act, self._t, info={"good_arm": self.good_arm}
+        )
 
     def set_parameter(self, name: str, value: float) -> None:
         if name != "good_arm":
@@ -62,9 +63,10 @@ class BanditTask(TaskPlugin):
     name = "bandit"
     description = "a two-armed bandit whose good arm may swap"
     Config = BanditConfig
-    cases = {"regular": Case("regular", "the good arm stays"),
-             "reversal": Case("reversal", "the arms swap at task.reversal_decision",
-                              schedule=_reversal)}
+    cases = {
+        "regular": Case("regular", "the good arm stays"),
+        "reversal": Case("reversal", "the arms swap at task.reversal_decision", schedule=_reversal),
+    }
 
     def make_reference(self, config: BanditConfig, seed: int) -> Task:
         return Bandit(config, seed)
