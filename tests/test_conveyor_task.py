@@ -225,3 +225,25 @@ def test_no_jitter_draws_nothing() -> None:
     state = jitter.rng.bit_generator.state
     assert (jitter.before_action(), jitter.after_action()) == (0, 0)
     assert jitter.rng.bit_generator.state == state
+
+
+@pytest.mark.parametrize("timing", ["paper", "phase-locked"])
+def test_the_same_seed_gives_byte_identical_bags_under_each_preset(tmp_path, timing) -> None:
+    from rosbags.rosbag1 import Reader
+
+    from habitbench.runner import RunSpec, run
+
+    def messages(out):
+        run(RunSpec(controller="random", decisions=300, seed=4, sets={"task.timing": timing}), out)
+        with Reader(out / "run.bag") as reader:
+            return [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
+
+    first = messages(tmp_path / "a")
+    assert messages(tmp_path / "b") == first
+    other = run(
+        RunSpec(controller="random", decisions=300, seed=5, sets={"task.timing": timing}),
+        tmp_path / "c",
+    )
+    assert other["decisions"] == 300
+    with Reader(tmp_path / "c/run.bag") as reader:
+        assert [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()] != first
