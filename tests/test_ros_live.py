@@ -121,7 +121,10 @@ def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(
     """Sim + decide nodes complete an episode; the cumulative reward equals `habitbench run`
     (same seed and controller), and the runner's bag, the sim's bag, the decide node's bag
     and a `rosbag record -a` of the run all give the same summary."""
-    m, n, seed, controller = ros_master, 250, 3, "random"
+    # n < 100: `rosbag record` subscribes with a fixed queue of 100 messages a topic (rosbag's
+    # recorder.cpp), so a lockstep burst longer than that is dropped in part whenever the
+    # recorder falls behind (under load: 124 of 250 decisions once); below it nothing can be
+    m, n, seed, controller = ros_master, 90, 3, "random"
     sim, decide = start_lockstep_pair(
         m,
         tmp_path,
