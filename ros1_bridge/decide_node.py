@@ -15,7 +15,6 @@ import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import habitbench
@@ -25,6 +24,7 @@ from habitbench.episode import Agent
 from habitbench.errors import ConfigError, RunFailed
 from recording import topics as T
 from ros1_bridge.protocol import Transition, TransitionAssembler, quote
+from ros1_bridge.ros_env import check_record_path
 
 
 @dataclass(frozen=True)
@@ -54,14 +54,7 @@ class DecideOptions:
                 f"task.{sorted(task_params)[0]} is a setting of the sim node "
                 "(`habitbench ros sim --set task....`), not of the controller"
             )
-        if self.record:
-            path = Path(self.record)
-            if path.exists():
-                raise ConfigError(
-                    f"--record {path} exists; choose a new file (nothing overwritten)"
-                )
-            if not path.parent.is_dir():
-                raise ConfigError(f"--record {path}: no directory {path.parent}")
+        check_record_path(self.record)
         return params
 
 

@@ -110,3 +110,19 @@ def start_node(name: str, anonymous: bool, master_timeout_s: float, log: Any) ->
     wait_for_master(master_timeout_s, log)
     rospy.init_node(name, anonymous=anonymous, disable_signals=True)
     return rospy, address
+
+
+def check_record_path(record: str | None) -> None:
+    """Refuse a ``--record`` file that exists (nothing is overwritten) or whose directory
+    does not, before any ROS work starts."""
+    if not record:
+        return
+    from pathlib import Path
+
+    from habitbench.errors import ConfigError
+
+    path = Path(record)
+    if path.exists():
+        raise ConfigError(f"--record {path} exists; choose a new file (nothing overwritten)")
+    if not path.parent.is_dir():
+        raise ConfigError(f"--record {path}: no directory {path.parent}")

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from habitbench.errors import ConfigError
+from ros1_bridge.ros_env import check_record_path
 from tasks.registry import check_backend, get_case, get_task
 
 #: how the sim charges time: ``lockstep`` waits for each action, ``realtime`` runs on its own
@@ -60,11 +60,4 @@ class SimOptions:
                 f"the sim node takes only task.* settings, not {bad[0]!r} "
                 "(controller settings go to `habitbench ros decide`)"
             )
-        if self.record:
-            path = Path(self.record)
-            if path.exists():
-                raise ConfigError(
-                    f"--record {path} exists; choose a new file (nothing overwritten)"
-                )
-            if not path.parent.is_dir():
-                raise ConfigError(f"--record {path}: no directory {path.parent}")
+        check_record_path(self.record)
