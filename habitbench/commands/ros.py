@@ -13,7 +13,13 @@ import sys
 from typing import Any
 
 from decision.timing import TIME_MODELS
-from habitbench.commands.common import nonneg_int, positive_float, positive_int
+from habitbench.commands.common import (
+    add_timing_option,
+    nonneg_int,
+    positive_float,
+    positive_int,
+    sets_of,
+)
 from habitbench.config import parse_assignments
 from habitbench.errors import RunFailed
 
@@ -84,6 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="task.KEY=VALUE",
         help="override a task parameter (task.belt_speed=10); repeatable",
     )
+    add_timing_option(s)
     s.add_argument(
         "--record",
         metavar="FILE.bag",
@@ -216,7 +223,7 @@ def main_sim(args: argparse.Namespace) -> int:
         backend=args.backend,
         case=args.case,
         seed=args.seed,
-        sets=parse_assignments(args.sets),
+        sets=sets_of(args),
         mode=args.mode,
         rate=args.rate,
         decisions=args.decisions,
