@@ -181,6 +181,12 @@ class DecideNode:
         finally:
             watch.stop()
             if recorder is not None:
+                final = (self.run_info or {}).get("clock_ns")
+                if isinstance(final, int) and not recorder.wait_clock(final, 5.0):
+                    self.log(
+                        f"--record: the sim's last /clock ({final} ns) did not arrive "
+                        "within 5 s; closing the bag without it"
+                    )
                 n = recorder.close()
                 self.log(f"bag closed: {self.opts.record} ({n} messages)")
             rospy.signal_shutdown("habitbench decide done")

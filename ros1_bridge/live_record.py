@@ -27,6 +27,7 @@ class LiveRecorder:
     def __init__(self, rospy: Any, path: str) -> None:
         self.bag = BagRecorder(path)
         self._lock = threading.Lock()
+        self._clock_seen = threading.Condition(self._lock)
         self._clock_ns = 0
         self._open = False
         self._rospy = rospy
@@ -57,6 +58,7 @@ class LiveRecorder:
                 if topic == T.CLOCK:
                     c = deserialize(raw, msgtype).clock
                     self._clock_ns = max(self._clock_ns, c.sec * 1_000_000_000 + c.nanosec)
+                    self._clock_seen.notify_all()
                 self.bag.write_raw(topic, msgtype, self._clock_ns, raw)
 
         return cb
@@ -78,6 +80,11 @@ class LiveRecorder:
             if time.monotonic() > deadline:
                 return False
             time.sleep(0.02)
+
+    def wait_clock(self, t_ns: int, timeout_s: float) -> bool:
+        """Wait (bounded) until a ``/clock`` of at least ``t_ns`` has been recorded."""
+        with self._clock_seen:
+            return self._clock_seen.wait_for(lambda: self._clock_ns >= t_ns, timeout_s)
 
     def close(self) -> int:
         for sub in self._subs:

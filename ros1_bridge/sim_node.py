@@ -203,7 +203,9 @@ class SimNode:
         }
 
     def _publish_info(self, status: str) -> None:
-        info = {**self.run_info(), "status": status}
+        # clock_ns: the last /clock published, so that a recorder on another connection can
+        # wait for it before it closes (topics travel on separate connections)
+        info = {**self.run_info(), "status": status, "clock_ns": self.clock.last_ns}
         w = self.wiring
         w.pub[T.RUN_INFO].publish(w.L.String(data=json.dumps(info, sort_keys=True)))
 
