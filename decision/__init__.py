@@ -14,7 +14,13 @@ from decision.base import (
     describe_params,
     param,
 )
-from decision.errors import DecisionError, ParameterError, PluginFault, PluginNotFound
+from decision.errors import (
+    DecisionError,
+    NonFiniteReward,
+    ParameterError,
+    PluginFault,
+    PluginNotFound,
+)
 from decision.layer import DecisionLayer
 from decision.perception import MemoryPerception, StateIndex
 from decision.softmax import sample_index, softmax
@@ -29,6 +35,7 @@ __all__ = [
     "Expert",
     "MemoryPerception",
     "MetaController",
+    "NonFiniteReward",
     "NoParams",
     "ParameterError",
     "PluginFault",

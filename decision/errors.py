@@ -15,3 +15,9 @@ class PluginNotFound(DecisionError, LookupError):
 
 class PluginFault(DecisionError, RuntimeError):
     """A plugin raised, hung, or returned something invalid. The message names it."""
+
+
+class NonFiniteReward(DecisionError, ValueError):
+    """A reward that is NaN or infinite reached the decision layer: it is refused, nothing
+    is learned from it (one NaN would poison every Kalman value). The message names where it
+    came from."""

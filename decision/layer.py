@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from decision.base import Decision, Expert, MetaController, Proposal, build_params
-from decision.errors import ParameterError, PluginFault
+from decision.errors import NonFiniteReward, ParameterError, PluginFault
 from decision.faults import Timeout, deadline
 from decision.perception import StateIndex
 from decision.registry import load_expert, load_meta_controller
@@ -169,8 +169,14 @@ class DecisionLayer:
         next_key: Hashable,
         terminal: bool = False,
         decision: Decision | None = None,
+        source: str = "the caller",
     ) -> None:
-        """Every expert learns from the executed transition, whoever chose the action."""
+        """Every expert learns from the executed transition, whoever chose the action.
+
+        A reward that is not a finite number is refused (:class:`NonFiniteReward`, naming
+        ``source``) before any expert sees it: nothing is learned from the transition.
+        """
+        check_reward(reward, source)
         s = self.states.id(state_key)
         s2 = self.states.id(next_key)
         for role, expert in self.experts.items():
@@ -217,6 +223,22 @@ class DecisionLayer:
             raise PluginFault(f"{label} returned an invalid latency {d.latency_s!r}")
         if d.probs is not None and not np.all(np.isfinite(d.probs)):
             raise PluginFault(f"{label} returned non-finite probabilities {d.probs!r}")
+
+
+def check_reward(reward: object, source: str) -> float:
+    """``reward`` as a float, or :class:`NonFiniteReward` naming ``source`` when it is not a
+    finite number (NaN, ±inf, or not a number at all)."""
+    try:
+        value = float(reward)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise NonFiniteReward(
+            f"reward {reward!r} from {source} is not a number; nothing learned from it"
+        ) from None
+    if not math.isfinite(value):
+        raise NonFiniteReward(
+            f"reward {reward!r} from {source} is not a finite number; nothing learned from it"
+        )
+    return value
 
 
 def _valid_action(a: object, n: int) -> bool:

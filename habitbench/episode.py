@@ -24,7 +24,7 @@ import numpy as np
 
 from decision.base import Decision
 from decision.errors import DecisionError
-from decision.layer import DecisionLayer, planning_time
+from decision.layer import DecisionLayer, check_reward, planning_time
 from decision.timing import TimeModel
 from habitbench.errors import ConfigError
 from habitbench.metrics import summarize
@@ -90,6 +90,7 @@ class Episode:
         self.shift = min(self.schedule) if self.schedule else None
         self.seed = seed
         self.images = images
+        self.name = f"task {task!r} ({backend} backend)"
         self.task = make_task(
             self.plugin, backend, self.config, seed, **dict(backend_options or {})
         )
@@ -115,6 +116,7 @@ class Episode:
         start = self.task.sim_time_ns
         state = self.perception.state_array()
         result = self.task.step(int(action), latency_s)
+        check_reward(result.reward, f"{self.name} at decision {self.index}")
         next_state = self.perception.observe(result)
         self.index += 1
         return Step(start, int(action), state, result, next_state)
@@ -233,9 +235,14 @@ class Agent:
         next_state: Hashable,
         terminal: bool,
         signals: Mapping[str, float] | None = None,
+        source: str = "the task",
     ) -> None:
-        """Both experts learn from the transition; a terminal one ends the trial."""
-        self.layer.learn(state, int(decision.action), reward, next_state, terminal, decision)
+        """Both experts learn from the transition; a terminal one ends the trial. A
+        non-finite reward is refused (:class:`~decision.errors.NonFiniteReward` naming
+        ``source``), nothing learned."""
+        self.layer.learn(
+            state, int(decision.action), reward, next_state, terminal, decision, source
+        )
         self.planning_s += planning_time(decision)
         self.signals = dict(signals or {})
         if terminal:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 import habitbench
-from decision.errors import PluginFault
+from decision.errors import NonFiniteReward, PluginFault
 from decision.faults import watch
 from decision.timing import TIME_MODELS
 from habitbench.config import resolve
@@ -191,7 +191,7 @@ class Run:
                         bar.update(1)
                     if episode.finished:  # trial-based tasks end after their last trial
                         break
-            except PluginFault as exc:
+            except (PluginFault, NonFiniteReward) as exc:
                 status = {"status": "failed", "error": str(exc), "failed_at_decision": done}
             finally:
                 if bar is not None:

@@ -10,6 +10,7 @@ in realtime it is the real wall-clock time the decision took.
 from __future__ import annotations
 
 import json
+import math
 import sys
 import threading
 import time
@@ -124,13 +125,29 @@ class DecideNode:
                     elif kind == "state":
                         self.assembler.add_state(bytes(msg.data))
                     else:
-                        self.assembler.add_reward(float(msg.data))
+                        reward = float(msg.data)
+                        if not math.isfinite(reward):
+                            self._refuse_reward(reward, msg)
+                            return
+                        self.assembler.add_reward(reward)
                 except Exception as exc:  # noqa: BLE001 - whatever arrives, never crash
                     self.log(f"ignored a malformed {kind} message: {exc}")
                     return
                 self._cond.notify_all()
 
         return cb
+
+    def _refuse_reward(self, reward: float, msg: Any) -> None:
+        """A NaN or infinite reward on the reward topic: nothing is learned from it, and the
+        node stops (every later transition would pair with the wrong reward), naming who
+        sent it."""
+        sender = self.L.caller_of(msg)
+        reason = (
+            f"refused non-finite reward {reward!r} on {T.REWARD} from {sender}: "
+            "nothing learned from it"
+        )
+        self.log(reason)
+        self.request_stop(reason)
 
     # -- run --------------------------------------------------------------------------
     def run(self) -> dict[str, Any]:
