@@ -86,18 +86,11 @@ def _ktd_reference(
     kappa: float,
     weights: str,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """ARBITRATION.md §2, sigma point by sigma point, with filterpy's sigma points.
-
-    The parameters are relabelled observed-first ((s,a), then (s',·), then the rest), the
-    order the expert specifies for its Cholesky square root; results are mapped back.
-    """
+    """ARBITRATION.md §2, sigma point by sigma point, with filterpy's sigma points, the
+    parameters in their natural order (the spec's square root)."""
     cov = cov + eta * cov
     n = len(q)
-    observed = [sa] + [i for i in (nxt or []) if i != sa]
-    order = observed + [i for i in range(n) if i not in observed]
-    perm = np.array(order)
-    points = np.empty((2 * n + 1, n))
-    points[:, perm] = JulierSigmaPoints(n, kappa).sigma_points(q[perm], cov[np.ix_(perm, perm)])
+    points = JulierSigmaPoints(n, kappa).sigma_points(q, cov)
     w0, wj = sigma_weights(n, kappa, weights)
     w = np.array([w0] + [wj] * (2 * n))
     r_hat = np.array([p[sa] - (gamma * max(p[j] for j in nxt) if nxt else 0.0) for p in points])
@@ -125,6 +118,43 @@ def test_ktd_linear_case_by_hand():
     expected_cov = (1 + eta) * np.eye(2) - p_r * np.outer(k, k)
     np.testing.assert_allclose(e.cov, expected_cov, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(e.uncertainty(1), [expected_cov[1, 1]], rtol=1e-12)
+
+
+def _hand_ktd(q, cov, sa, nxt, r, gamma=0.95, eta=1e-4, p_n=0.05, kappa=0.1):
+    """ARBITRATION.md §2 written out with numpy alone: P ← P + ηP; θ_0 = Q, θ_±j = Q ± the
+    j-th column of the lower Cholesky factor of (n+κ)P in the natural order; standard
+    weights; r̂_j = θ_j(s,a) − γ·max_b θ_j(s',b); K = P_θr/P_r."""
+    cov = cov + eta * cov
+    n = len(q)
+    chol = np.linalg.cholesky((n + kappa) * cov)
+    sigmas = [q] + [q + chol[:, j] for j in range(n)] + [q - chol[:, j] for j in range(n)]
+    w = [kappa / (n + kappa)] + [1 / (2 * (n + kappa))] * (2 * n)
+    r_hat = [th[sa] - (gamma * max(th[i] for i in nxt) if nxt else 0.0) for th in sigmas]
+    r_bar = sum(wi * ri for wi, ri in zip(w, r_hat, strict=True))
+    p_theta_r = sum(
+        wi * (th - q) * (ri - r_bar) for wi, th, ri in zip(w, sigmas, r_hat, strict=True)
+    )
+    p_r = sum(wi * (ri - r_bar) ** 2 for wi, ri in zip(w, r_hat, strict=True)) + p_n
+    k = p_theta_r / p_r
+    return q + k * (r - r_bar), cov - p_r * np.outer(k, k)
+
+
+def test_ktd_natural_order_equals_hand_computation_over_two_updates():
+    """2 states × 2 actions from the defaults (Q = 0, P = I): (S0, a1, r=1) → S1, then
+    (S1, a0, r=0) → S0. The first update's P is diagonal, so any ordering agrees; the second
+    starts from a correlated P, where the observed-first ordering of an earlier version gave
+    Q = [−0.460, 0.710, 0.612, −0.985] instead."""
+    e = _expert()
+    e.learn(0, 1, 1.0, 1)
+    q1, cov1 = _hand_ktd(np.zeros(4), np.eye(4), 1, [2, 3], 1.0)
+    np.testing.assert_allclose(e.q, q1, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(e.q, [0.0, 0.848082, -0.402839, -0.402839], atol=1e-6)
+    e.learn(1, 0, 0.0, 0)
+    q2, cov2 = _hand_ktd(q1, cov1, 2, [0, 1], 0.0)
+    np.testing.assert_allclose(e.q, q2, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(e.cov, cov2, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(e.q, [-0.440194, 0.758852, 0.642557, -0.951932], atol=1e-6)
+    np.testing.assert_allclose(np.diag(e.cov), [0.913327, 0.419272, 0.379976, 0.734761], atol=1e-6)
 
 
 @pytest.mark.parametrize("weights", ["standard", "lab"])

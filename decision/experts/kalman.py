@@ -19,15 +19,15 @@ do not sum to 1 (kept to reproduce that code).
 New states enter with mean ``initial_value`` and an independent ``initial_cov`` variance,
 so ``n`` grows as the decision layer discovers states.
 
-Cost: r̂ reads only the k ≤ 1 + |A| *observed* components ``(s,a)`` and ``(s',·)``. The
-square root is the Cholesky factor of ``(n+κ)P`` with the parameters ordered observed-first
-(``(s,a)`` first, then ``(s',·)``, then the others in id order): its first k columns are
-``P[:, obs]·L₁₁⁻ᵀ`` with ``L₁₁ = chol((n+κ)P[obs, obs])``, and its other n − k columns are
-zero on the observed components, so their 2(n − k) sigma points predict r̂ = r̂(Q) exactly.
-An update is then O(n·k + k³) instead of O(n³), with the same 2n + 1 points and weights. The
-ordering is a relabelling of the parameters; for a linear r̂ every ordering gives the same
-update, and for the max it is the one this implementation specifies (the test builds the
-reference with filterpy's sigma points in this order).
+Square root (ARBITRATION.md §2): the lower Cholesky factor of ``(n+κ)P`` with the
+parameters in their natural order (state id × |A| + action), as the shared spec and the
+published replication use. The square root of the unscented transform is not unique, and
+through the max another order gives other numbers: an earlier version ordered the observed
+components first for speed, which changed one update from defaults on 2 states × 2 actions
+from Q = [−0.719, 1.499] to [−1.289, 0.938]. That ordering is gone. The cost that remains is
+one O(n³) factorisation per update; r̂ reads only the k ≤ 1 + |A| observed components, so
+the 2n sigma points are evaluated on the k observed rows of the factor, and the gain is one
+matrix-vector product.
 
 :meth:`uncertainty` returns the posterior variances ``diag(P)`` of the state's actions: what
 the VPI of :mod:`decision.meta.keramati` is computed from.
@@ -146,31 +146,20 @@ class KalmanQExpert(Expert):
             else list(range(next_state * self.n_actions, (next_state + 1) * self.n_actions))
         )
         observed = [sa] + [i for i in nxt if i != sa]  # the components r̂ reads, sa first
-        k = len(observed)
-        scaled = (n + prm.kappa) * self.cov
-        l11 = _cholesky(scaled[np.ix_(observed, observed)])
-        # the first k columns of chol(scaled) with `observed` ordered first, in full:
-        # rows `observed` are l11, the other rows B·l11^-T; the remaining n−k columns are 0
-        # on `observed`, so their sigma points predict r̂ = r0 exactly.
-        columns = np.linalg.solve(l11, scaled[observed]).T  # (n, k) = scaled[:, obs]·l11^-T
+        chol = _cholesky((n + prm.kappa) * self.cov)  # natural order: column j of θ_±j
+        rows = chol[observed]  # (k, n): the observed components of every column
         q = self.q
         q_obs = q[observed]
-        r0 = _predict(q_obs, observed, nxt, prm.gamma)
-        r_plus = np.array([_predict(q_obs + l11[:, j], observed, nxt, prm.gamma) for j in range(k)])
-        r_minus = np.array(
-            [_predict(q_obs - l11[:, j], observed, nxt, prm.gamma) for j in range(k)]
-        )
-        idle = 2 * (n - k)  # sigma points that leave the observed components at their mean
-        r_bar = w0 * r0 + wj * (r_plus.sum() + r_minus.sum() + idle * r0)
-        p_theta_r = wj * (columns @ (r_plus - r_minus))
+        where = np.array([observed.index(c) for c in nxt], dtype=int)
+        r0 = _predict(q_obs[:, None], where, prm.gamma)[0]
+        r_plus = _predict(q_obs[:, None] + rows, where, prm.gamma)  # r̂(Q + L_j), j = 1..n
+        r_minus = _predict(q_obs[:, None] - rows, where, prm.gamma)  # r̂(Q − L_j)
+        r_bar = w0 * r0 + wj * (r_plus.sum() + r_minus.sum())
+        # θ_0 − Q = 0; θ_±j − Q = ±L_j
+        p_theta_r = wj * (chol @ ((r_plus - r_bar) - (r_minus - r_bar)))
         p_r = (
             w0 * (r0 - r_bar) ** 2
-            + wj
-            * (
-                ((r_plus - r_bar) ** 2).sum()
-                + ((r_minus - r_bar) ** 2).sum()
-                + idle * (r0 - r_bar) ** 2
-            )
+            + wj * (((r_plus - r_bar) ** 2).sum() + ((r_minus - r_bar) ** 2).sum())
             + prm.obs_noise
         )
         gain = p_theta_r / p_r
@@ -180,12 +169,12 @@ class KalmanQExpert(Expert):
         self.last_gain = gain
 
 
-def _predict(theta_obs: np.ndarray, observed: list[int], nxt: list[int], gamma: float) -> float:
-    """r̂ = θ(s,a) − γ·max_b θ(s',b) from the observed components (θ(s,a) first)."""
-    if not nxt:
-        return float(theta_obs[0])
-    where = {c: i for i, c in enumerate(observed)}
-    return float(theta_obs[0] - gamma * max(theta_obs[where[c]] for c in nxt))
+def _predict(theta_obs: np.ndarray, where: np.ndarray, gamma: float) -> np.ndarray:
+    """r̂ = θ(s,a) − γ·max_b θ(s',b) for every column of ``theta_obs`` (rows: the observed
+    components, θ(s,a) first; ``where``: the rows of (s',·), empty on a terminal step)."""
+    if where.size == 0:
+        return theta_obs[0].astype(float)
+    return theta_obs[0] - gamma * theta_obs[where].max(axis=0)
 
 
 def _cholesky(matrix: np.ndarray) -> np.ndarray:
