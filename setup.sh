@@ -19,7 +19,7 @@ RUN_MAIN_JOB=1
 
 DEBIAN_PACKAGES=(
   python3 python3-venv python3-dev
-  ros-core python3-rospy python3-rosbag python3-rostopic python3-rosservice python3-rosmaster
+  ros-core python3-rospy python3-rosbag python3-roslz4 python3-rostopic python3-rosservice python3-rosmaster
   python3-std-msgs python3-sensor-msgs python3-rosgraph-msgs python3-std-srvs
   liburdfdom-tools
   ros-robot-state-publisher rviz xvfb python3-visualization-msgs python3-geometry-msgs

@@ -34,6 +34,7 @@ from habitbench.analysis.runs import RunResult
 from habitbench.errors import ConfigError
 from habitbench.parallel import Job, run_many
 from habitbench.protocol import CONTROLLERS, PAPER_PARAMS, Protocol
+from recording import DEFAULT_COMPRESSION
 from tasks.conveyor import TIMING_PRESETS
 
 DURATIONS_MS = (95.0, 97.0, 99.0, 100.0, 101.0, 103.0, 105.0, 107.0)
@@ -75,6 +76,9 @@ class FindingsMap:
     decisions: int = 2500
     backend: str = "reference"
     sets: Mapping[str, str] = field(default_factory=dict)
+    #: how bags are written (not part of the map's identity: left out of :meth:`as_dict`)
+    record: str = "decisions"
+    bag_compression: str = DEFAULT_COMPRESSION
 
     def validate(self) -> None:
         for name in ("durations_ms", "jitters", "latency_scales"):
@@ -105,6 +109,8 @@ class FindingsMap:
             shift_decision=self.decisions // 2,
             phases=("paper",),
             sets={**cell.sets(), **self.sets},
+            record=self.record,
+            bag_compression=self.bag_compression,
         )
 
     def jobs(self, root: Path, cell: Cell) -> list[Job]:

@@ -36,6 +36,10 @@ from habitbench.analysis import RunResult, describe, metric
 from habitbench.errors import ConfigError
 from habitbench.parallel import Job, Outcome, run_many
 from habitbench.runner import RunSpec
+from recording import DEFAULT_COMPRESSION
+
+#: fields of a protocol that say how its bags are written (not part of its identity)
+RECORDING_FIELDS = ("record", "bag_compression")
 
 #: the paper's chosen parameters (§4.3)
 PAPER_PARAMS: dict[str, dict[str, float]] = {
@@ -107,6 +111,10 @@ class Protocol:
     phases: tuple[str, ...] = PHASES
     camera_images: bool = False
     quick: bool = False
+    #: how bags are written, not which runs: left out of :meth:`as_dict` (``protocol.json``),
+    #: so finished runs of another recording format are reused (each run's spec names it)
+    record: str = "decisions"
+    bag_compression: str = DEFAULT_COMPRESSION
 
     @classmethod
     def quick_version(cls, **changes: Any) -> Protocol:
@@ -137,6 +145,8 @@ class Protocol:
         d["grid"] = {e: {k: list(v) for k, v in g.items()} for e, g in self.grid.items()}
         d["sets"] = dict(self.sets)
         d["phases"] = list(self.phases)
+        for key in RECORDING_FIELDS:
+            d.pop(key)
         return d
 
     # -- jobs -------------------------------------------------------------------------
@@ -170,6 +180,8 @@ class Protocol:
             sets=sets,
             time_model=self.time_model,
             camera_images=self.camera_images,
+            record=self.record,
+            bag_compression=self.bag_compression,
         )
 
     def search_jobs(self, root: Path) -> list[tuple[str, dict[str, Any], Job]]:

@@ -26,7 +26,7 @@ from decision.timing import TIME_MODELS
 from habitbench.config import resolve
 from habitbench.episode import Agent, Episode
 from habitbench.errors import ConfigError, OutputExistsError, RunFailed
-from recording import BagRecorder, Messages
+from recording import DEFAULT_COMPRESSION, BagRecorder, Messages, check_recording
 from recording import topics as T
 
 BAG_NAME = "run.bag"
@@ -49,6 +49,10 @@ class RunSpec:
     time_scale: float = 1.0
     decision_timeout_s: float | None = 30.0
     camera_images: bool = True
+    #: how the bag is written (not what the run does): the recording level
+    #: (``full``/``decisions``) and the chunk compression (``none``/``lz4``/``bz2``)
+    record: str = "full"
+    bag_compression: str = DEFAULT_COMPRESSION
 
     def validate(self) -> None:
         """The run's own options; the task, its backend, case and settings are checked when
@@ -65,6 +69,7 @@ class RunSpec:
             raise ConfigError(f"time scale must be > 0, got {self.time_scale}")
         if self.decision_timeout_s is not None and not self.decision_timeout_s > 0:
             raise ConfigError(f"decision timeout must be > 0 s, got {self.decision_timeout_s}")
+        check_recording(self.bag_compression, self.record)
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -112,7 +117,7 @@ class Run:
             task_settings,
             spec.seed,
             spec.decisions,
-            spec.camera_images,
+            spec.camera_images and spec.record == "full",
         )
         try:
             self.agent = Agent.build(
@@ -157,7 +162,7 @@ class Run:
         done = 0
         bar = _progress(n, progress, f"{spec.controller} s{spec.seed}")
         state = episode.begin()
-        with BagRecorder(bag_path) as bag, watch():
+        with BagRecorder(bag_path, spec.bag_compression, spec.record) as bag, watch():
             bag.write(T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True)))
             bag.write(T.CLOCK, 0, Messages.clock(0))
             try:

@@ -7,9 +7,19 @@ A run's bag holds the topics and types the live bridge publishes (:mod:`recordin
 from recording.errors import BagError
 from recording.messages import Messages, deserialize, serialize
 from recording.reader import RECORD_TOPICS, RunRecord, read_run
-from recording.writer import BagRecorder, DecisionRecord
+from recording.writer import (
+    COMPRESSIONS,
+    DEFAULT_COMPRESSION,
+    RECORD_LEVELS,
+    BagRecorder,
+    DecisionRecord,
+    check_recording,
+)
 
 __all__ = [
+    "COMPRESSIONS",
+    "DEFAULT_COMPRESSION",
+    "RECORD_LEVELS",
     "RECORD_TOPICS",
     "BagError",
     "BagRecorder",
@@ -18,5 +28,6 @@ __all__ = [
     "RunRecord",
     "deserialize",
     "read_run",
+    "check_recording",
     "serialize",
 ]

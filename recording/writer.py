@@ -11,12 +11,66 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import lz4.frame
 import numpy as np
 from rosbags.rosbag1 import Writer
 
 from recording import topics as T
 from recording.messages import _STORE, HEADERLESS, Messages, build, serialize
 from tasks.base import TopicDatum
+from tasks.errors import ConfigError
+
+#: chunk compressions a bag can be written with (``rosbag`` reads all three; LZ4 needs
+#: Debian's ``python3-roslz4``)
+COMPRESSIONS = ("none", "lz4", "bz2")
+DEFAULT_COMPRESSION = "lz4"
+
+#: uncompressed bytes buffered per chunk. Measured on a 2,500-decision reference run (25,002
+#: messages): LZ4 chunks of 64 KiB / 256 KiB / 1 MiB / 4 MiB give 575 / 550 / 544 / 543 KB,
+#: so 1 MiB (also rosbags' default, near rosbag's 768 KiB) is where larger stops paying and
+#: a live recording still holds little in memory (docs/paper.md "Bags").
+CHUNK_BYTES = 1 << 20
+
+#: recording levels: ``full`` every topic the live bridge publishes; ``decisions`` only the
+#: per-decision topics (and ``/clock``, the run info), without the per-physics-step joint
+#: states and the camera's messages (``STEP_TYPES``), for sweeps
+RECORD_LEVELS = ("full", "decisions")
+
+#: message types a ``decisions`` recording leaves out: several per decision, or large, and
+#: never read by the analysis
+STEP_TYPES = frozenset(
+    {"sensor_msgs/msg/JointState", "sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"}
+)
+
+
+def roslz4_frame(data: bytes) -> bytes:
+    """An LZ4 frame that ROS 1's own ``roslz4`` decompresses (``rosbag``, ``rostopic echo -b``).
+
+    Why: rosbags compresses a chunk with ``lz4.frame.compress``'s defaults (linked blocks,
+    content size stored, no content checksum), which ``roslz4`` refuses ("malformed data to
+    decompress"); it reads only frames of independent blocks with a content checksum and no
+    content size, as it writes them itself (1 MiB blocks). rosbags' Reader reads both.
+    """
+    return bytes(
+        lz4.frame.compress(
+            data,
+            compression_level=0,
+            block_size=lz4.frame.BLOCKSIZE_MAX1MB,
+            block_linked=False,
+            content_checksum=True,
+            store_size=False,
+        )
+    )
+
+
+def check_recording(compression: str, level: str = "full") -> None:
+    """Refuse an unknown compression or recording level (a user error)."""
+    if compression not in COMPRESSIONS:
+        raise ConfigError(
+            f"unknown bag compression {compression!r}; choose {', '.join(COMPRESSIONS)}"
+        )
+    if level not in RECORD_LEVELS:
+        raise ConfigError(f"unknown recording level {level!r}; choose {', '.join(RECORD_LEVELS)}")
 
 
 class BagRecorder:
@@ -24,11 +78,27 @@ class BagRecorder:
 
     Used as a context manager, the bag is closed (and so indexed and readable) even when
     the run stops on an error.
+
+    Args:
+        path: the bag to create.
+        compression: chunk compression, one of :data:`COMPRESSIONS` (LZ4 by default: a
+            2,500-decision run's bag is about a quarter of its uncompressed size).
+        level: one of :data:`RECORD_LEVELS`; ``decisions`` leaves :data:`STEP_TYPES` out.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(
+        self, path: str | Path, compression: str = DEFAULT_COMPRESSION, level: str = "full"
+    ) -> None:
+        check_recording(compression, level)
         self.path = Path(path)
+        self.compression = compression
+        self.level = level
         self._writer = Writer(self.path)
+        if compression != "none":
+            self._writer.set_compression(Writer.CompressionFormat[compression.upper()])
+        if compression == "lz4":
+            self._writer.compressor = roslz4_frame
+        self._writer.chunk_threshold = CHUNK_BYTES
         self._conns: dict[str, Any] = {}
         self._memo: dict[str, dict[Hashable, bytes]] = {}
         self._open = False
@@ -98,7 +168,10 @@ class BagRecorder:
         self.count += 1
 
     def write_datum(self, datum: TopicDatum, t_ns: int) -> None:
-        """Write a task's per-decision datum; header-less contents are memoized."""
+        """Write a task's per-decision datum; header-less contents are memoized. A
+        ``decisions`` recording skips per-step and camera types."""
+        if self.level == "decisions" and datum.msgtype in STEP_TYPES:
+            return
         if datum.msgtype in HEADERLESS:
             key = _hashable(datum.value)
             self.write_memo(

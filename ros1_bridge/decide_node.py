@@ -23,6 +23,7 @@ from decision.timing import TIME_MODELS
 from habitbench.config import resolve
 from habitbench.episode import Agent
 from habitbench.errors import ConfigError, RunFailed
+from recording import DEFAULT_COMPRESSION, check_recording
 from recording import topics as T
 from ros1_bridge.protocol import Transition, TransitionAssembler, quote
 from ros1_bridge.ros_env import check_record_path
@@ -40,6 +41,7 @@ class DecideOptions:
     record: str | None = None
     master_timeout_s: float = 30.0
     connect_timeout_s: float = 30.0
+    bag_compression: str = DEFAULT_COMPRESSION  # of the --record bag
 
     def validate(self) -> dict[str, dict[str, Any]]:
         """Check everything that can be checked without ROS; returns the layer's params."""
@@ -56,6 +58,7 @@ class DecideOptions:
                 "(`habitbench ros sim --set task....`), not of the controller"
             )
         check_record_path(self.record)
+        check_recording(self.bag_compression)
         return params
 
 
@@ -188,7 +191,7 @@ class DecideNode:
         if self.opts.record:
             from ros1_bridge.live_record import LiveRecorder
 
-            recorder = LiveRecorder(rospy, self.opts.record)
+            recorder = LiveRecorder(rospy, self.opts.record, self.opts.bag_compression)
             recorder.start()
         self.recorder = recorder
         try:

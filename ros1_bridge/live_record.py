@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from recording import BagRecorder, deserialize
+from recording import DEFAULT_COMPRESSION, BagRecorder, deserialize
 from recording import topics as T
 from ros1_bridge.live_msgs import raw_bytes
 
@@ -24,8 +24,8 @@ def rosbags_type(ros1_type: str) -> str:
 class LiveRecorder:
     """Subscribes to every habitbench topic and writes what arrives; thread-safe."""
 
-    def __init__(self, rospy: Any, path: str) -> None:
-        self.bag = BagRecorder(path)
+    def __init__(self, rospy: Any, path: str, compression: str = DEFAULT_COMPRESSION) -> None:
+        self.bag = BagRecorder(path, compression)
         self._lock = threading.Lock()
         self._clock_seen = threading.Condition(self._lock)
         self._clock_ns = 0

@@ -144,7 +144,7 @@ class SimNode:
             lambda: self.request_stop("ROS master gone"),
         )
         self.watch.start()
-        bag = BagRecorder(self.opts.record) if self.opts.record else None
+        bag = BagRecorder(self.opts.record, self.opts.bag_compression) if self.opts.record else None
         try:
             if bag is not None:
                 bag.open()

@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from habitbench.errors import ConfigError
+from recording import DEFAULT_COMPRESSION, check_recording
 from ros1_bridge.ros_env import check_record_path
 from tasks.registry import check_backend, get_case, get_task
 
@@ -35,6 +36,7 @@ class SimOptions:
     master_timeout_s: float = 30.0
     clock_hz: float = 50.0
     camera_images: bool = True
+    bag_compression: str = DEFAULT_COMPRESSION  # of the --record bag
 
     def validate(self) -> None:
         """Refuse options the node could not run with, before anything is started.
@@ -61,3 +63,4 @@ class SimOptions:
                 "(controller settings go to `habitbench ros decide`)"
             )
         check_record_path(self.record)
+        check_recording(self.bag_compression)

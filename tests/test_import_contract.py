@@ -66,7 +66,8 @@ LAYERS: tuple[Layer, ...] = (
         ("bullet_sim", "urdf"),
         frozenset({"numpy", "pybullet", "pybullet_utils", "filterpy"}),
     ),
-    Layer(3, "recording", ("recording",), frozenset({"numpy", "rosbags"})),
+    # lz4: the chunk compressor rosbags itself uses, called with frames roslz4 reads
+    Layer(3, "recording", ("recording",), frozenset({"numpy", "rosbags", "lz4"})),
     Layer(
         4,
         "orchestration",

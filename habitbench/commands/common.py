@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from decision.timing import TIME_MODELS
 
@@ -123,3 +124,35 @@ def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "ref
         help="wall-clock limit of one decision; a plugin that exceeds it stops "
         "the run (default: %(default)s)",
     )
+
+
+def add_recording_options(
+    p: argparse.ArgumentParser, *, record_default: str = "full", levels: bool = True
+) -> None:
+    """``--bag-compression`` and (``levels``) ``--record``: how runs' bags are written."""
+    from recording import COMPRESSIONS, DEFAULT_COMPRESSION, RECORD_LEVELS
+
+    p.add_argument(
+        "--bag-compression",
+        choices=COMPRESSIONS,
+        default=DEFAULT_COMPRESSION,
+        help="chunk compression of the bags: lz4 (rosbag reads it with python3-roslz4), "
+        "bz2 (smaller, slower to write), none (default: %(default)s)",
+    )
+    if levels:
+        p.add_argument(
+            "--record",
+            choices=RECORD_LEVELS,
+            default=record_default,
+            help="full: every topic the live bridge publishes; decisions: the per-decision "
+            "topics only, without the per-physics-step /joint_states and the camera's "
+            "messages (what a sweep's analysis reads) (default: %(default)s)",
+        )
+
+
+def recording_of(args: argparse.Namespace) -> dict[str, Any]:
+    """The recording options as RunSpec / Protocol fields."""
+    out: dict[str, Any] = {"bag_compression": args.bag_compression}
+    if hasattr(args, "record"):
+        out["record"] = args.record
+    return out

@@ -26,7 +26,13 @@ import json
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import add_world_options, positive_int, sets_of
+from habitbench.commands.common import (
+    add_recording_options,
+    add_world_options,
+    positive_int,
+    recording_of,
+    sets_of,
+)
 from habitbench.comparison import METRICS, check_bar, comparison_row, figure, markdown, tabulate
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
@@ -47,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default: %(default)s)",
     )
     add_world_options(p)
+    add_recording_options(p, record_default="decisions")
     p.set_defaults(case="regular,speed-shift")  # --case takes a comma-separated list here
     p.add_argument(
         "--seeds",
@@ -143,6 +150,7 @@ def main(args: argparse.Namespace) -> int:
                     time_scale=args.time_scale,
                     decision_timeout_s=args.decision_timeout,
                     camera_images=False,
+                    **recording_of(args),
                 )
                 spec.validate()
                 specs.append((spec, run_dir(out, case, c, seed)))

@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from habitbench.commands.common import positive_int
+from habitbench.commands.common import add_recording_options, positive_int, recording_of
 from habitbench.commands.paper import add_executor_options
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
@@ -82,6 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="extra parameter for every run; repeatable",
     )
+    add_recording_options(p, record_default="decisions")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_executor_options(p)
     p.set_defaults(handler=main)
@@ -100,6 +101,7 @@ def main(args: argparse.Namespace) -> int:
         args.decisions,
         args.backend,
         parse_assignments(args.sets),
+        **recording_of(args),
     )
     spec.validate()
     out = Path(args.out)

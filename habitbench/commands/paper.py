@@ -8,7 +8,13 @@ import sys
 import time
 from pathlib import Path
 
-from habitbench.commands.common import add_timing_option, positive_int, sets_of
+from habitbench.commands.common import (
+    add_recording_options,
+    add_timing_option,
+    positive_int,
+    recording_of,
+    sets_of,
+)
 
 
 def add_executor_options(p: argparse.ArgumentParser) -> None:
@@ -104,6 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="smoke version: 3 seeds, 400 decisions, a corner of the grid (~1 min)",
     )
+    add_recording_options(p, record_default="decisions")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_executor_options(p)
     p.set_defaults(handler=main)
@@ -130,6 +137,10 @@ def canonical_command(args: argparse.Namespace) -> str:
         words += ["--set", s]
     if args.quick:
         words.append("--quick")
+    if args.record != "decisions":
+        words += ["--record", args.record]
+    if args.bag_compression != "lz4":
+        words += ["--bag-compression", args.bag_compression]
     words += ["--jobs", str(args.jobs)]
     if args.executor != "local":
         words += ["--executor", args.executor]
@@ -150,7 +161,11 @@ def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
     }
     phases = tuple(x.strip() for x in args.phases.split(",") if x.strip())
     changes.update(
-        backend=args.backend, time_model=args.time_model, phases=phases, sets=sets_of(args)
+        backend=args.backend,
+        time_model=args.time_model,
+        phases=phases,
+        sets=sets_of(args),
+        **recording_of(args),
     )
     if "decisions" in changes and "shift_decision" not in changes:
         changes["shift_decision"] = changes["decisions"] // 2

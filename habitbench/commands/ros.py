@@ -14,6 +14,7 @@ from typing import Any
 
 from decision.timing import TIME_MODELS
 from habitbench.commands.common import (
+    add_recording_options,
     add_timing_option,
     nonneg_int,
     positive_float,
@@ -96,6 +97,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE.bag",
         help="write the run to a new ROS 1 bag (same topics as `habitbench run`)",
     )
+    add_recording_options(s, levels=False)
     s.add_argument(
         "--queue",
         type=positive_int,
@@ -177,6 +179,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="FILE.bag",
         help="record every habitbench topic seen on the wire to a new bag",
     )
+    add_recording_options(d, levels=False)
     d.add_argument(
         "--master-timeout",
         type=positive_float,
@@ -228,6 +231,7 @@ def main_sim(args: argparse.Namespace) -> int:
         rate=args.rate,
         decisions=args.decisions,
         record=args.record,
+        bag_compression=args.bag_compression,
         queue=args.queue,
         start_paused=args.start_paused,
         master_timeout_s=args.master_timeout,
@@ -258,6 +262,7 @@ def main_decide(args: argparse.Namespace) -> int:
         decision_timeout_s=args.decision_timeout,
         decisions=args.decisions,
         record=args.record,
+        bag_compression=args.bag_compression,
         master_timeout_s=args.master_timeout,
         connect_timeout_s=args.connect_timeout,
     )

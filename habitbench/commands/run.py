@@ -7,7 +7,13 @@ import json
 import sys
 import time
 
-from habitbench.commands.common import add_world_options, nonneg_int, sets_of
+from habitbench.commands.common import (
+    add_recording_options,
+    add_world_options,
+    nonneg_int,
+    recording_of,
+    sets_of,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,6 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_world_options(p)
     p.add_argument("--seed", type=nonneg_int, default=0, help="random seed (default: %(default)s)")
+    add_recording_options(p)
     p.add_argument(
         "--out",
         required=True,
@@ -54,6 +61,7 @@ def main(args: argparse.Namespace) -> int:
         time_model=args.time_model,
         time_scale=args.time_scale,
         decision_timeout_s=args.decision_timeout,
+        **recording_of(args),
     )
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()

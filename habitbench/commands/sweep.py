@@ -7,7 +7,14 @@ import json
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import add_world_options, nonneg_int, positive_int, sets_of
+from habitbench.commands.common import (
+    add_recording_options,
+    add_world_options,
+    nonneg_int,
+    positive_int,
+    recording_of,
+    sets_of,
+)
 from habitbench.commands.paper import add_executor_options
 
 
@@ -44,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="seeds are FIRST-SEED, FIRST-SEED+1, ... (default: %(default)s)",
     )
     add_world_options(p)
+    add_recording_options(p, record_default="decisions")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_executor_options(p)
     p.set_defaults(handler=main)
@@ -90,6 +98,7 @@ def main(args: argparse.Namespace) -> int:
                 time_scale=args.time_scale,
                 decision_timeout_s=args.decision_timeout,
                 camera_images=False,
+                **recording_of(args),
             )
             spec.validate()
             jobs.append((spec, out / point_name(point) / f"seed-{seed}"))

@@ -1,0 +1,168 @@
+"""Compressed bags and recording levels: every reader reads what the runner writes.
+
+``rosbag info``, ``rostopic echo -b`` and Debian's ``rosbag`` Python API read LZ4 and BZ2
+bags (LZ4 through ``python3-roslz4``); the project's reader gives the same run from each
+compression; a ``decisions`` recording drops the per-step and camera topics and nothing the
+analysis reads.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag1 import Reader
+from rosutil import DEBIAN_PYTHON, requires_ros
+
+import recording.writer as writer_module
+from habitbench.analysis import read_record
+from habitbench.cli import main
+from habitbench.protocol import Protocol, write_protocol_file
+from habitbench.runner import RunSpec, run
+from recording import BagRecorder, Messages, read_run
+from recording import topics as T
+
+DECISIONS = 300
+
+
+def _run(tmp: Path, name: str, **changes: object) -> Path:
+    spec = replace(RunSpec(controller="mf", decisions=DECISIONS, seed=3), **changes)
+    run(spec, tmp / name)
+    return tmp / name / "run.bag"
+
+
+def _raw(bag: Path) -> list[tuple[str, int, bytes]]:
+    with Reader(bag) as r:
+        return [(c.topic, t, bytes(raw)) for c, t, raw in r.messages()]
+
+
+@pytest.fixture
+def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Chunks of 4 KiB, so a short run's bag has many chunks (as a long run's has)."""
+    monkeypatch.setattr(writer_module, "CHUNK_BYTES", 4096)
+
+
+def test_the_runner_writes_lz4_by_default_and_every_compression_holds_the_same_messages(
+    tmp_path: Path, small_chunks: None
+) -> None:
+    bags = {c: _run(tmp_path, c, bag_compression=c) for c in ("none", "lz4", "bz2")}
+    assert _run(tmp_path, "default").read_bytes() == bags["lz4"].read_bytes()
+    messages = {c: _raw(b) for c, b in bags.items()}
+    assert len(messages["none"]) == 1 + 1 + 10 * DECISIONS  # run info, clock 0, 10 per decision
+    # the same messages but the run info, whose spec names the compression
+    assert messages["lz4"][1:] == messages["none"][1:] == messages["bz2"][1:]
+    assert [read_run(b).info["spec"]["bag_compression"] for b in bags.values()] == list(bags)
+    size = {c: b.stat().st_size for c, b in bags.items()}
+    assert size["bz2"] < size["lz4"] < size["none"] / 2
+    runs = {c: read_run(b, topics=(T.REWARD, T.ACTION)) for c, b in bags.items()}
+    assert runs["lz4"].actions == runs["none"].actions
+    assert np.array_equal(runs["bz2"].rewards, runs["none"].rewards)
+
+
+def test_an_unknown_compression_or_level_is_a_one_line_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--bag-compression", "zip", "--out", str(tmp_path / "a")])
+    assert exc.value.code == 2
+    assert "invalid choice: 'zip'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="unknown bag compression 'zip'"):
+        BagRecorder(tmp_path / "b.bag", compression="zip")
+    with pytest.raises(ValueError, match="unknown recording level 'some'"):
+        RunSpec(record="some").validate()
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b.bag").exists()
+
+
+def _debian_rosbag(bag: Path) -> dict:
+    code = (
+        "import rosbag, sys, json\n"
+        "b = rosbag.Bag(sys.argv[1])\n"
+        "n = sum(1 for _ in b.read_messages())\n"
+        "rewards = [m.data for _, m, _ in b.read_messages(topics=['/habitbench/reward'])]\n"
+        "comp = b.get_compression_info().compression\n"
+        "print(json.dumps({'file': rosbag.__file__, 'n': n, 'rewards': rewards, 'comp': comp}))\n"
+    )
+    r = subprocess.run([DEBIAN_PYTHON, "-c", code, str(bag)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@requires_ros
+@pytest.mark.ros
+@pytest.mark.parametrize("compression", ["lz4", "bz2", "none"])
+def test_debian_rosbag_info_echo_and_api_read_every_compression(
+    tmp_path: Path, small_chunks: None, compression: str
+) -> None:
+    bag = _run(tmp_path, compression, bag_compression=compression)
+    rec = read_run(bag)
+    info = subprocess.run(["rosbag", "info", str(bag)], capture_output=True, text=True)
+    assert info.returncode == 0, info.stderr
+    line = next(x for x in info.stdout.splitlines() if x.startswith("compression:"))
+    assert line.split()[1] == compression
+    assert f"{DECISIONS} msgs" in info.stdout
+    out = _debian_rosbag(bag)
+    assert out["file"].startswith("/usr/lib/python3/dist-packages/rosbag")
+    assert out["comp"] == compression and out["n"] == 2 + 10 * DECISIONS
+    assert out["rewards"] == rec.rewards.tolist()
+    echo = subprocess.run(
+        ["rostopic", "echo", "-b", str(bag), "-p", T.REWARD],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert echo.returncode == 0, echo.stderr
+    rows = [x for x in echo.stdout.splitlines() if x and not x.startswith("%")]
+    assert [float(x.split(",")[1]) for x in rows] == rec.rewards.tolist()
+
+
+@requires_ros
+@pytest.mark.ros
+def test_debian_rosbag_reads_an_lz4_bag_of_a_live_recorder(tmp_path: Path) -> None:
+    """The raw path (``write_raw``, the live bridge's recorders) is compressed alike."""
+    bag = tmp_path / "live.bag"
+    with BagRecorder(bag) as rec:
+        for i in range(2000):
+            rec.write(T.CLOCK, i, Messages.clock(i))
+            raw = writer_module.serialize(Messages.float64(i / 8), T.TYPES[T.REWARD])
+            rec.write_raw(T.REWARD, T.TYPES[T.REWARD], i, raw)
+    out = _debian_rosbag(bag)
+    assert out["comp"] == "lz4" and out["rewards"] == [i / 8 for i in range(2000)]
+
+
+@pytest.mark.bullet
+def test_a_decisions_recording_keeps_what_the_analysis_reads(tmp_path: Path) -> None:
+    """PyBullet world: ``full`` records joint states at the driver's rate and the camera's
+    frames; ``decisions`` leaves exactly those out; the analysis of both is the same."""
+    pytest.importorskip("pybullet")
+    kw = {"backend": "bullet", "decisions": 40, "camera_images": True}
+    full = _run(tmp_path, "full", **kw)
+    dec = _run(tmp_path, "dec", record="decisions", **kw)
+    with Reader(full) as r:
+        full_counts = {c.topic: c.msgcount for c in r.connections}
+    with Reader(dec) as r:
+        dec_counts = {c.topic: c.msgcount for c in r.connections}
+    dropped = {T.JOINT_STATES, T.IMAGE, T.CAMERA_INFO}
+    assert dropped <= set(full_counts)  # the full recording has them ...
+    assert full_counts[T.JOINT_STATES] > 40  # ... joint states several per decision
+    assert {t: n for t, n in full_counts.items() if t not in dropped} == dec_counts
+    kept = [m for m in _raw(full) if m[0] not in dropped]
+    assert _raw(dec)[1:] == kept[1:]  # all but the run info, whose spec names the level
+    a, b = read_record(full.parent), read_record(dec.parent)
+    assert a.summary == b.summary and a.spec["record"] == "full"
+    assert np.array_equal(read_run(full).rewards, read_run(dec).rewards)
+
+
+def test_recording_options_are_not_part_of_a_protocols_identity(tmp_path: Path) -> None:
+    """Finished runs of the same protocol are reused whatever format their bags have."""
+    p = Protocol.quick_version()
+    write_protocol_file(p, tmp_path, None)
+    write_protocol_file(replace(p, record="full", bag_compression="bz2"), tmp_path, None)
+    assert "record" not in json.loads((tmp_path / "protocol.json").read_text())["protocol"]
+    spec = replace(p, bag_compression="bz2").spec("mf", "regular", 0, {})
+    assert spec.bag_compression == "bz2" and spec.record == "decisions"
+    with pytest.raises(ValueError, match="different protocol"):
+        write_protocol_file(replace(p, seeds=4), tmp_path, None)
