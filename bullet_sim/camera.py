@@ -66,6 +66,16 @@ class ZoneCamera:
         self._background: np.ndarray | None = None
         self._hidden: list[tuple[int, int, tuple[float, ...]]] = []
 
+    def move_to(self, centre_x: float) -> None:
+        """Look down at ``centre_x`` from now on (a case that moves the camera zone). The
+        painted background stays: the belt under the view looks the same along its length
+        (``tests/test_change_cases.py`` compares a moved frame with a fully rasterized one)."""
+        self.centre_x = centre_x
+        eye_z = scene.BELT_TOP_Z + scene.CAMERA_HEIGHT
+        self.view = self.client.bullet.computeViewMatrix(
+            (centre_x, 0.0, eye_z), (centre_x, 0.0, scene.BELT_TOP_Z), (0.0, 1.0, 0.0)
+        )
+
     def paint_static_background(self, parts: list[tuple[int, int]]) -> None:
         """Render the view once now (nothing else in it), then stop rasterizing ``parts``
         (body, link) and paint their pixels from that frame instead.

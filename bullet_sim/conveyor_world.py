@@ -72,6 +72,7 @@ from tasks.conveyor import (
     ConveyorConfig,
     TimingJitter,
     action_timing,
+    changed_config,
 )
 from urdf import ARM, BELT, CUBE, STAND, TABLE, scene, urdf_path
 from urdf.ur5 import JOINT_NAMES, VELOCITY_LIMIT
@@ -411,7 +412,7 @@ class BulletConveyor(Task):
             if self.fidelity.one_push_rule:
                 self.cubes.close_push()  # a touched cube still on the belt is not pushed
             p_bt = int(bool(self.cubes.touched))
-            reward = -cfg.action_cost + cfg.push_reward * hits
+            reward = -cfg.action_cost - cfg.push_surcharge + cfg.push_reward * hits
             self.counters.pushes += 1
             if hits == 0:
                 self.counters.empty_pushes += 1
@@ -453,11 +454,18 @@ class BulletConveyor(Task):
             "empty_pushes": c.empty_pushes,
         }
 
-    def set_parameter(self, name: str, value: float) -> None:
-        if name != "belt_speed":
-            raise KeyError(f"the conveyor can change only belt_speed mid-run, not {name!r}")
+    def set_parameter(self, name: str, value: Any) -> None:
+        """A case's change, as the reference applies it (:func:`changed_config`): the belt
+        speed, the value of a pushed cube (devaluation: nothing in the scene changes), a
+        push's cost, or the camera zone (the camera moves with it)."""
+        config = changed_config(self.config, name, value)
         self._pristine = False
-        self.config = self.config.with_updates(belt_speed=float(value))
+        self.config = config
+        if name == "camera_zone":
+            lo, hi = config.camera_zone
+            self.camera.move_to(self._x((lo + hi) / 2))
+        if name != "belt_speed":
+            return
         self._advance(self._t)
         self._materialize()
         self.belt.set_speed(self._t, float(value))

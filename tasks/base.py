@@ -203,6 +203,15 @@ class TaskPlugin(ABC):
         change), for metrics relative to it; None when the task does not say."""
         return None
 
+    def config_after(self, case: Case, config: Any) -> Any:
+        """The config as the world stands after the case's changes (each change's parameter
+        set as a config field of that name; a frozen dataclass config)."""
+        import dataclasses
+
+        for change in case.schedule(config):
+            config = dataclasses.replace(config, **{change.parameter: change.value})
+        return config
+
     def summary_extras(self, task: Task) -> dict[str, Any]:
         """Fields the task adds to ``summary.json`` (e.g. blocks pushed and missed)."""
         return {}

@@ -94,8 +94,17 @@ class ConveyorConfig:
         action_cost: cost of LC and PA (the paper's 0.03).
         push_reward: reward per pushed block (the paper's 1, net 0.97 with the cost).
         space_length_m: metres per space in the physical world.
-        shift_decision: the ``speed-shift`` case's decision at which the belt speed changes.
-        shift_speed: the belt speed from that decision on (the paper's 13.2).
+        shift_decision: the decision at which a change case's change happens (``speed-shift``,
+            ``devaluation``, ``camera-shift``).
+        shift_speed: the ``speed-shift`` case's belt speed from that decision on (the paper's
+            13.2).
+        devalued_reward: the ``devaluation`` case's reward per pushed block from that decision
+            on (−1: pushing now costs; the cubes look the same, so the camera cannot tell).
+        shifted_camera_zone: the ``camera-shift`` case's C_c from that decision on (one space
+            downstream, [2.5, 3.5)): a block is seen 0.125 s later on its way to the arm.
+        push_surcharge: what a PA costs beyond ``action_cost`` (0: the paper's task).
+        shifted_push_surcharge: the ``push-cost`` case's surcharge from that decision on
+            (0.47: a push costs 0.5, so pushing blindly at a rhythm loses reward).
     """
 
     belt_speed: float = 8.0
@@ -115,6 +124,10 @@ class ConveyorConfig:
     space_length_m: float = 0.05
     shift_decision: int = 1250
     shift_speed: float = 13.2
+    devalued_reward: float = -1.0
+    shifted_camera_zone: tuple[float, float] = (2.5, 3.5)
+    push_surcharge: float = 0.0
+    shifted_push_surcharge: float = 0.47
 
     def __post_init__(self) -> None:
         self.validate()
@@ -131,17 +144,27 @@ class ConveyorConfig:
             )
         if self.belt_length <= 0:
             raise ConfigError(f"belt_length must be > 0 spaces, got {self.belt_length}")
-        for name in ("camera_zone", "arm_zone"):
+        for name in ("camera_zone", "arm_zone", "shifted_camera_zone"):
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ConfigError(f"{name} must be (start, end) with start < end, got {(lo, hi)}")
             if lo < 0 or hi > self.belt_length:
                 raise ConfigError(f"{name} {(lo, hi)} must lie on the belt [0, {self.belt_length}]")
-        if self.camera_zone[1] > self.arm_zone[0]:
-            raise ConfigError(
-                f"camera_zone {self.camera_zone} must lie upstream of arm_zone {self.arm_zone}: "
-                "a block is first seen, then touched"
-            )
+        for name in ("camera_zone", "shifted_camera_zone"):
+            if getattr(self, name)[1] > self.arm_zone[0]:
+                raise ConfigError(
+                    f"{name} {getattr(self, name)} must lie upstream of arm_zone "
+                    f"{self.arm_zone}: a block is first seen, then touched"
+                )
+        for name in (
+            "push_reward",
+            "devalued_reward",
+            "action_cost",
+            "push_surcharge",
+            "shifted_push_surcharge",
+        ):
+            if not math.isfinite(getattr(self, name)):
+                raise ConfigError(f"{name} must be a finite number, got {getattr(self, name)}")
         if len(self.action_durations_ns) != len(ACTIONS) or min(self.action_durations_ns) <= 0:
             raise ConfigError(
                 f"action_durations_ns must be {len(ACTIONS)} positive integers, "
@@ -295,6 +318,23 @@ class ConveyorCounters:
     pushed_ids: list[int] = field(default_factory=list)
 
 
+#: the parameters a case may change mid-run, on every backend
+MID_RUN_PARAMETERS = ("belt_speed", "push_reward", "camera_zone", "push_surcharge")
+
+
+def changed_config(cfg: ConveyorConfig, name: str, value: Any) -> ConveyorConfig:
+    """``cfg`` with one of :data:`MID_RUN_PARAMETERS` changed (validated), as every backend
+    applies a case's change."""
+    if name not in MID_RUN_PARAMETERS:
+        raise KeyError(
+            f"the conveyor can change only {', '.join(MID_RUN_PARAMETERS)} mid-run, not {name!r}"
+        )
+    if name == "camera_zone":
+        lo, hi = value
+        return cfg.with_updates(camera_zone=(float(lo), float(hi)))
+    return cfg.with_updates(**{name: float(value)})
+
+
 class ReferenceConveyor(Task):
     """The paper's discrete conveyor in plain Python: fast, exact, deterministic.
 
@@ -345,7 +385,7 @@ class ReferenceConveyor(Task):
             perceived = BT_MODALITY
             hits = self._push(sense)
             p_bt = int(hits > 0)
-            reward = -cfg.action_cost + cfg.push_reward * hits
+            reward = -cfg.action_cost - cfg.push_surcharge + cfg.push_reward * hits
             self.counters.pushes += 1
             if hits == 0:
                 self.counters.empty_pushes += 1
@@ -371,11 +411,12 @@ class ReferenceConveyor(Task):
             "empty_pushes": self.counters.empty_pushes,
         }
 
-    def set_parameter(self, name: str, value: float) -> None:
-        if name != "belt_speed":
-            raise KeyError(f"the conveyor can change only belt_speed mid-run, not {name!r}")
-        self.config = self.config.with_updates(belt_speed=float(value))
-        self.belt.set_speed(self._t, float(value))
+    def set_parameter(self, name: str, value: Any) -> None:
+        """A case's change: ``belt_speed`` (the lattice stays continuous), ``push_reward``
+        (devaluation: later pushes are worth ``value``) or ``camera_zone`` (C_c moves)."""
+        self.config = changed_config(self.config, name, value)
+        if name == "belt_speed":
+            self.belt.set_speed(self._t, float(value))
 
     # -- queries used by tests and by the PyBullet backend ----------------------------
     def block_in_zone(self, zone: tuple[float, float], t_ns: int) -> bool:
@@ -459,6 +500,18 @@ def _speed_shift(cfg: ConveyorConfig) -> tuple[Change, ...]:
     return (Change(cfg.shift_decision, "belt_speed", cfg.shift_speed),)
 
 
+def _devaluation(cfg: ConveyorConfig) -> tuple[Change, ...]:
+    return (Change(cfg.shift_decision, "push_reward", cfg.devalued_reward),)
+
+
+def _camera_shift(cfg: ConveyorConfig) -> tuple[Change, ...]:
+    return (Change(cfg.shift_decision, "camera_zone", tuple(cfg.shifted_camera_zone)),)
+
+
+def _push_cost(cfg: ConveyorConfig) -> tuple[Change, ...]:
+    return (Change(cfg.shift_decision, "push_surcharge", cfg.shifted_push_surcharge),)
+
+
 class ConveyorTask(TaskPlugin):
     """The paper's task: push the cubes a belt carries past the arm (SPEC §5)."""
 
@@ -472,6 +525,24 @@ class ConveyorTask(TaskPlugin):
             "the belt speed changes to task.shift_speed "
             "(13.2) at decision task.shift_decision (1250)",
             schedule=_speed_shift,
+        ),
+        "devaluation": Case(
+            "devaluation",
+            "from decision task.shift_decision (1250) a pushed block is worth "
+            "task.devalued_reward (-1) instead of +1; the cubes look the same",
+            schedule=_devaluation,
+        ),
+        "camera-shift": Case(
+            "camera-shift",
+            "the camera zone moves one space downstream to task.shifted_camera_zone "
+            "([2.5, 3.5)) at decision task.shift_decision (1250)",
+            schedule=_camera_shift,
+        ),
+        "push-cost": Case(
+            "push-cost",
+            "from decision task.shift_decision (1250) a push costs 0.5 instead of 0.03 "
+            "(task.shifted_push_surcharge 0.47 on top of task.action_cost)",
+            schedule=_push_cost,
         ),
     }
     topics = {
@@ -513,16 +584,17 @@ class ConveyorTask(TaskPlugin):
     def reward_rate_bound(self, config: ConveyorConfig, after_change: bool) -> float:
         """Every block pushed by one PA, free DNs in between: with blocks at ``f = BS/IBD``
         per second, ``f·(R − c) / (f + (1 − f·π)/δ)`` per decision (δ the DN duration, π the
-        PA's; no decision latency). 0.194 at BS 8 and 0.320 at BS 13.2 with 0.1 s actions."""
-        speed = config.shift_speed if after_change else config.belt_speed
-        f = speed / config.inter_block_distance
+        PA's; no decision latency). 0.194 at BS 8 and 0.320 at BS 13.2 with 0.1 s actions.
+        ``config`` is the world as it stands (after a case's changes when ``after_change``,
+        see :meth:`TaskPlugin.config_after`); a push worth no more than its cost: 0 (never
+        push)."""
+        net = config.push_reward - config.action_cost - config.push_surcharge
+        if net <= 0:
+            return 0.0
+        f = config.belt_speed / config.inter_block_distance
         dn, _, pa = (d * 1e-9 for d in config.action_durations_ns)
         pushes = min(f, 1.0 / pa)  # a PA at most every π seconds
-        return (
-            pushes
-            * (config.push_reward - config.action_cost)
-            / (pushes + max(0.0, 1.0 - pushes * pa) / dn)
-        )
+        return pushes * net / (pushes + max(0.0, 1.0 - pushes * pa) / dn)
 
     def summary_extras(self, task: Task) -> dict[str, Any]:
         stats = task.stats()

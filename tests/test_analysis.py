@@ -202,7 +202,9 @@ def test_comparison_columns_are_the_runs_metrics_from_the_bag(shift_run):
     assert rec.summary["post_shift_250"] == post
     row = comparison_row(rec)
     assert row == {
+        "window_reward": post,  # a change case: the bar reads the 250 decisions after it
         "slope_last15": rec.summary["slope_last15"],
+        "deciding_s": rec.summary["deciding_time_s"],
         "deciding_share": rec.summary["deciding_share"],
         "planning_s": rec.summary["planning_time_s"],
         "mb_share": float(np.mean([e == "mb" for e in bag.experts])),
@@ -214,6 +216,8 @@ def test_comparison_columns_are_the_runs_metrics_from_the_bag(shift_run):
         {"case": "regular"},
         {
             "slope_last15": 0.1,
+            "decisions": 4,
+            "cumulative_reward": 0.6,
             "deciding_share": 0.0,
             "planning_time_s": 0.0,
             "expert_share": {"mf": 1.0},
@@ -223,6 +227,7 @@ def test_comparison_columns_are_the_runs_metrics_from_the_bag(shift_run):
     )
     row = comparison_row(regular)
     assert row["mb_share"] == 0.0
+    assert row["window_reward"] == pytest.approx(0.15)  # no change: the whole run's mean
     assert math.isnan(row["post_shift_250"]) and math.isnan(row["loss_at_shift"])
 
 

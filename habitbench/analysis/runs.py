@@ -24,7 +24,7 @@ from habitbench.errors import ConfigError
 from habitbench.metrics import slope_over_time, summarize
 from recording import BagError, read_run
 from recording import topics as T
-from tasks.registry import get_task
+from tasks.registry import get_case, get_task
 
 BAG_SUFFIX = ".bag"
 SLOPE_EVERY = 70  # decisions per window of Fig. 4b, as in the paper
@@ -120,9 +120,11 @@ def _optima(spec: dict[str, Any]) -> tuple[float, float]:
     try:
         plugin = get_task(str(spec.get("task", "conveyor")))
         config = config_of(spec)
+        case = get_case(plugin, str(spec.get("case", next(iter(plugin.cases)))))
+        after = plugin.config_after(case, config)
     except ConfigError:
         return math.nan, math.nan
-    rates = (plugin.reward_rate_bound(config, False), plugin.reward_rate_bound(config, True))
+    rates = (plugin.reward_rate_bound(config, False), plugin.reward_rate_bound(after, True))
     return tuple(math.nan if r is None or r <= 0 else r for r in rates)  # type: ignore[return-value]
 
 

@@ -80,9 +80,11 @@ def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "ref
     p.add_argument(
         "--case",
         default="regular",
-        help="a case of the task: conveyor regular or speed-shift (the belt speed "
-        "changes to task.shift_speed at decision task.shift_decision); lever-press "
-        "moderate or extensive (default: %(default)s)",
+        help="a case of the task: conveyor regular, speed-shift (the belt speed "
+        "changes to task.shift_speed at decision task.shift_decision), devaluation (a "
+        "pushed cube is worth -1 from then on), camera-shift (the camera zone moves one "
+        "space downstream) or push-cost (a push costs 0.5); lever-press moderate or "
+        "extensive (default: %(default)s)",
     )
     p.add_argument(
         "--decisions",

@@ -5,18 +5,11 @@ interrupted comparison resumes) into ``OUT/runs/<case>/<controller>/seed<k>/``. 
 computed from the bags alone (the runs' metrics as :func:`habitbench.analysis.runs.read_record`
 computes them), so bags recorded live with ``rosbag record`` compare the same way.
 
-Columns, mean ± sd over seeds:
-
-* ``slope_last15``: reward per decision at the end of the run (the paper's policy quality);
-* ``post_shift_250`` (speed-shift): mean reward per decision over the 250 decisions from the
-  shift on; ``loss_at_shift``: see :mod:`habitbench.metrics`;
-* ``deciding_share``: share of sim time spent deciding (sum of decision latencies / sim time);
-* ``planning_s``: total planning time, the sum of MB's latencies over the run (sim s);
-* ``mb_share``: share of decisions MB controlled.
-
-``--bar`` checks the issue's bar against the single experts (``mf``, ``mb``, when present):
-regular ``slope_last15`` ≥ 95 % of the best single expert's, speed-shift ``post_shift_250``
-≥ 95 % of MB's, and ``planning_s`` ≤ 50 % of MB's in every case.
+The columns and the bar are :mod:`habitbench.comparison`'s: per case, each controller's
+reward over the bar's window relative to the best single expert in that case, and its
+deliberation relative to MB alone; a criterion meets the bar when it keeps ≥ 95 % of the best
+single expert's reward in every case at ≤ 50 % of MB's deliberation; the table marks a
+criterion that beats both single experts in a case (one-sided Welch tests over the seeds).
 """
 
 from __future__ import annotations
@@ -54,7 +47,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_world_options(p)
     add_recording_options(p, record_default="decisions")
-    p.set_defaults(case="regular,speed-shift")  # --case takes a comma-separated list here
+    # --case takes a comma-separated list here
+    p.set_defaults(case="regular,speed-shift,devaluation,push-cost,camera-shift")
     p.add_argument(
         "--seeds",
         type=positive_int,
@@ -174,10 +168,10 @@ def main(args: argparse.Namespace) -> int:
             continue
         rows.setdefault((spec.case, spec.controller), []).append(comparison_row(outcome.result))
     table = tabulate(rows)
-    verdict = check_bar(table)
+    verdict = check_bar(table, rows)
     command = (
         "habitbench " + " ".join(sys.argv[1:])
-        if sys.argv[0].endswith("habitbench")
+        if sys.argv[0].endswith(("habitbench", "cli.py"))
         else "habitbench compare ..."
     )
     (out / "compare.json").write_text(

@@ -58,9 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--case",
         default="regular",
-        help="a case of the task, e.g. regular or speed-shift (the belt speed "
-        "changes to task.shift_speed at decision task.shift_decision) "
-        "(default: %(default)s)",
+        help="a case of the task, e.g. regular, speed-shift (the belt speed "
+        "changes to task.shift_speed at decision task.shift_decision), devaluation, "
+        "camera-shift or push-cost (default: %(default)s)",
     )
     s.add_argument(
         "--mode",
