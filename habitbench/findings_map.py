@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -143,13 +143,6 @@ class CellResult:
     failed: int
 
 
-def longest_first(jobs: Sequence[Job]) -> list[int]:
-    """Order of the jobs, the dearest first (MB plans; slower clocks cost nothing extra), so
-    the last runs do not leave a core idle."""
-    weight = {"mb": 3, "random": 2, "mf": 1}
-    return sorted(range(len(jobs)), key=lambda i: -weight.get(jobs[i][0].controller, 1))
-
-
 def run_map(
     spec: FindingsMap,
     out: str | Path,
@@ -181,13 +174,8 @@ def run_map(
         cell_jobs = spec.jobs(root, cell)
         jobs += cell_jobs
         owner += [k] * len(cell_jobs)
-    order = longest_first(jobs)
-    outcomes_sorted = run_many(
-        [jobs[i] for i in order], n_jobs, progress, executor=executor, address=address, desc="map"
-    )
-    outcomes: list[Any] = [None] * len(jobs)
-    for i, o in zip(order, outcomes_sorted, strict=True):
-        outcomes[i] = o
+    # run_many hands the runs out dearest first (parallel.longest_first)
+    outcomes = run_many(jobs, n_jobs, progress, executor=executor, address=address, desc="map")
     results = []
     for k, cell in enumerate(cells):
         mine = [(jobs[i], outcomes[i]) for i in range(len(jobs)) if owner[i] == k]

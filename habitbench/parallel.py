@@ -25,6 +25,7 @@ import shutil
 import signal
 import sys
 import traceback
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from contextlib import contextmanager
@@ -75,6 +76,30 @@ def _record_failure(run_dir: Path, spec: RunSpec, error: str) -> None:
         + "\n"
     )
     os.replace(tmp, run_dir / FAILED_NAME)
+
+
+#: relative cost of a decision by controller: MB plans at every decision it makes; a
+#: controller with both experts (random, the arbitration criteria) runs MB on part of them
+#: and both learn always; MF alone is cheapest (measured: benchmarks/decision_speed.py)
+_CONTROLLER_COST = {"mf": 1.0, "mb": 3.0, "random": 2.0}
+#: a PyBullet decision costs this many reference decisions (benchmarks/sweep_scale.py)
+_BACKEND_COST = {"reference": 1.0}
+_OTHER_BACKEND_COST = 6.0
+
+
+def run_cost(spec: RunSpec) -> float:
+    """A rough relative cost of a run (for ordering only: dearest first)."""
+    return (
+        spec.decisions
+        * _CONTROLLER_COST.get(spec.controller, 2.5)
+        * _BACKEND_COST.get(spec.backend, _OTHER_BACKEND_COST)
+    )
+
+
+def longest_first(jobs: Sequence[Job]) -> list[int]:
+    """Indices of ``jobs``, the dearest first (ties in job order), so that the last runs
+    handed out are short ones and the tail does not leave a worker idle."""
+    return sorted(range(len(jobs)), key=lambda i: -run_cost(jobs[i][0]))
 
 
 def complete_job(spec: RunSpec, run_dir: Path | str) -> Outcome:
@@ -185,18 +210,20 @@ def run_many(
                 for i, (spec, run_dir) in enumerate(jobs):
                     done(i, complete_job(spec, run_dir))
             else:
-                _run_pool(jobs, n_jobs, done)
+                _run_pool(jobs, n_jobs, done, longest_first(jobs))
     finally:
         if bar is not None:
             bar.close()
     return [o for o in outcomes if o is not None]
 
 
-def _run_pool(jobs: Sequence[Job], n_jobs: int, done: Callable[[int, Outcome], None]) -> None:
+def _run_pool(
+    jobs: Sequence[Job], n_jobs: int, done: Callable[[int, Outcome], None], order: Sequence[int]
+) -> None:
     pool = ProcessPoolExecutor(max_workers=n_jobs, initializer=_worker_signals)
     pending: dict[Future, int] = {}
     try:
-        pending = {pool.submit(complete_job, *job): i for i, job in enumerate(jobs)}
+        pending = {pool.submit(complete_job, *jobs[i]): i for i in order}
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -237,11 +264,12 @@ def _run_ray(
         started = True
     remote = ray.remote(num_cpus=1, max_retries=0)(complete_job)
     index: dict[Any, int] = {}
-    queue = list(enumerate(jobs))
+    queue = deque(longest_first(jobs))
     try:
         while queue or index:
             while queue and len(index) < max(1, n_jobs):
-                i, (spec, run_dir) = queue.pop(0)
+                i = queue.popleft()
+                spec, run_dir = jobs[i]
                 index[remote.remote(spec, str(run_dir))] = i
             ready, _ = ray.wait(list(index), num_returns=1)
             for ref in ready:
