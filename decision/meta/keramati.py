@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.special import ndtr
@@ -103,6 +104,9 @@ class Keramati(MetaController):
     def __init__(self, experts, params, rng, n_actions) -> None:  # type: ignore[no-untyped-def]
         super().__init__(experts, params, rng, n_actions)
         require_uncertainty(self.experts, "mf", "keramati")
+        planner: Any = self.experts.get("mb")
+        if hasattr(planner, "leaf_values"):  # a tree search: the habit's values at its leaves
+            planner.leaf_values = getattr(self.experts["mf"], "action_values", None)
         self.rate = params.initial_rate
         self.tau_s = params.tau_prior_s
         self._pending_reward: float | None = None

@@ -1,0 +1,56 @@
+"""The depth-limited tree search of Keramati et al. (2011) (ARBITRATION.md §2), by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from decision import DecisionLayer
+from decision.experts.tree import TreeParams, TreeSearchExpert
+from decision.timing import TimeModel
+
+
+def _tree(**kw) -> TreeSearchExpert:
+    return TreeSearchExpert(2, TreeParams(**kw), np.random.default_rng(0), TimeModel())
+
+
+def test_published_parameters_are_the_defaults():
+    p = TreeParams()
+    assert (p.gamma, p.phi, p.rho, p.depth, p.cost_s) == (0.95, 0.5, 0.1, 3, 0.08)
+
+
+def test_model_learning_by_hand():
+    t = _tree()
+    t.learn(0, 0, 0.0, 1)  # S0 + pl -> S1
+    t.learn(1, 1, 1.0, 0)  # S1 + em -> S0, reward 1
+    t.learn(1, 1, 1.0, 0)
+    assert t.reward(1, 1) == pytest.approx(0.1 + 0.9 * 0.1)  # R̂ ← 0.9·R̂ + 0.1·r, twice
+    assert t.transition(1, 1) == {0: pytest.approx(0.75)}  # 0.5, then 0.5·0.5 + 0.5
+    t.learn(1, 1, 1.0, 1)  # another successor: the first decays by (1 − φ)
+    assert t.transition(1, 1) == {0: pytest.approx(0.375), 1: pytest.approx(0.5)}
+
+
+def test_tree_values_by_hand_with_habitual_leaves():
+    t = _tree(depth=1)
+    t.learn(0, 0, 0.0, 1)  # R̂(0,0) = 0,   p(0,0 → 1) = 0.5
+    t.learn(1, 1, 1.0, 0)  # R̂(1,1) = 0.1, p(1,1 → 0) = 0.5
+    leaves = {0: np.array([2.0, 1.0]), 1: np.array([0.0, 3.0])}
+    t.leaf_values = leaves.__getitem__
+    g = 0.95
+    # depth 0 below (1, ·): Q(1,0;0) = 0 (no successor known), Q(1,1;0) = 0.1 + γ·0.5·max Q_H(0)
+    q10, q11 = 0.0, 0.1 + g * 0.5 * 2.0
+    # the root: Q(0,0;1) = 0 + γ·0.5·max(Q(1,0;0), Q(1,1;0)); Q(0,1;1) = 0 (nothing known)
+    np.testing.assert_allclose(t.action_values(0), [g * 0.5 * max(q10, q11), 0.0])
+    # from S1: Q(1,1;1) = 0.1 + γ·0.5·max(Q(0,0;0), Q(0,1;0)), Q(0,0;0) = γ·0.5·max Q_H(1)
+    np.testing.assert_allclose(t.action_values(1), [0.0, 0.1 + g * 0.5 * (g * 0.5 * 3.0)])
+
+
+def test_keramati_puts_the_habits_values_at_the_tree_leaves():
+    layer = DecisionLayer.build(
+        "keramati", 2, 0, {"roles": {"mb": "decision.experts.tree:TreeSearchExpert"}}
+    )
+    tree, habit = layer.experts["mb"], layer.experts["mf"]
+    assert tree.leaf_values is not None
+    habit.ensure(2)
+    habit.q[:] = [0.3, 0.7, 0.2, 0.1]
+    np.testing.assert_array_equal(tree.leaf_values(0), [0.3, 0.7])
