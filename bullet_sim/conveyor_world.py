@@ -229,6 +229,12 @@ class BulletConveyor(Task):
         self._new_client()
         self.reset(seed)
 
+    def record_per_step(self, enabled: bool) -> None:
+        """Sample the joints at the driver's rate only when the samples are recorded: the
+        sampling only reads the joints, so the physics is the same either way."""
+        hz = self.fidelity.joint_state_hz if enabled else 0.0
+        self._js_period_ns = round(NS_PER_S / hz) if hz > 0 else 0
+
     def _new_client(self) -> None:
         """Build the world in a new client (it is pristine until the next step)."""
         self.client = PhysicsClient(self.dt_ns / NS_PER_S, gui=self.gui)

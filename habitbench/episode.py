@@ -66,6 +66,8 @@ class Episode:
         decisions: the run's length, to check the case's schedule against (None: open).
         images: record camera images (the task's ``sensor_msgs/Image`` data).
         backend_options: passed to a registered backend's constructor (e.g. ``gui``).
+        per_step: per-physics-step data (joint states) will be recorded; False lets the
+            task skip producing it (:meth:`tasks.base.Task.record_per_step`).
     """
 
     def __init__(
@@ -78,6 +80,7 @@ class Episode:
         decisions: int | None = None,
         images: bool = True,
         backend_options: Mapping[str, Any] | None = None,
+        per_step: bool = True,
     ) -> None:
         self.plugin = get_task(task)
         check_backend(task, backend)
@@ -94,6 +97,8 @@ class Episode:
         self.task = make_task(
             self.plugin, backend, self.config, seed, **dict(backend_options or {})
         )
+        if not per_step:
+            self.task.record_per_step(False)
         self.perception = self.plugin.make_perception(self.task)
         self.actions: tuple[str, ...] = tuple(self.task.actions)
         self.index = 0  # decisions in this episode: the schedule counts these

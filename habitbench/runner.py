@@ -118,6 +118,7 @@ class Run:
             spec.seed,
             spec.decisions,
             spec.camera_images and spec.record == "full",
+            per_step=spec.record == "full",
         )
         try:
             self.agent = Agent.build(

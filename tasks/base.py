@@ -96,6 +96,11 @@ class Task(ABC):
     def close(self) -> None:  # noqa: B027 - optional hook
         """Release resources (physics clients, files)."""
 
+    def record_per_step(self, enabled: bool) -> None:  # noqa: B027 - optional hook
+        """Whether per-physics-step data (joint states at a driver's rate) will be recorded;
+        when not (``--record decisions``) a task may skip producing it. What the world does
+        must not depend on it."""
+
 
 # -- the task plugin contract --------------------------------------------------------------
 
