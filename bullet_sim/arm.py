@@ -19,9 +19,12 @@ from bullet_sim.errors import WorldError
 from urdf import scene
 from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT, forward_kinematics
 
-#: the arm counts as at rest (and is placed exactly on its rest pose) within this (5 um at
-#: the paddle), and 10x that in rad/s
+#: the arm counts as at rest (and is placed exactly on its rest pose) within this of it (5 um
+#: at the paddle) and with every joint slower than ``SETTLE_TOL_RAD_S`` (1 mrad/s, under
+#: 0.6 mm/s at the paddle: the hold motors leave the elbow ~0.2 mrad/s of reaction for a few
+#: steps after the pan stops)
 SETTLE_TOL_RAD = 1e-5
+SETTLE_TOL_RAD_S = 1e-3
 TOOL_DOWN = (1.0, 0.0, 0.0, 0.0)  # flange z down, flange x along the belt (+x)
 #: elbow-up seed for the push pose's inverse kinematics
 IK_SEED = (0.2, -2.3, -1.3, 2.1, -math.pi / 2, 1.77)
@@ -34,11 +37,11 @@ NONE, SIDE, FACE = 0, 1, 2  # kinds of pusher contact
 FACE_RATIO = 2.0  # a face contact: normal within atan(1/2) = 27 degrees of the sweep direction
 #: accelerations of a planned sweep, rad/s^2. The pan joint's 150 N·m accelerate the
 #: stretched arm (about 1.7 kg m^2 about the pan axis: measured, 88 rad/s^2 at full torque), so
-#: the start is at the torque limit, as fast as the old step command; the braking, which has
-#: only to stop the arm before its rest pose once the paddle has cleared the cubes, is gentler
-#: (75 rad/s^2, 128 N·m), so the motor tracks it without saturating and it does not ring.
+#: both ends use 80 rad/s^2 (136 N·m), as fast as the joint allows with a margin for the
+#: tracking: the braking after the push bounds how soon the arm is at rest (docs/bullet.md,
+#: "A real stop"), and the exact tracking of :meth:`PusherArm.track` makes it ring-free.
 SWEEP_ACCEL = 80.0
-SWEEP_DECEL = 75.0
+SWEEP_DECEL = 80.0
 ARRIVE_GAIN = 400.0  # 1/s: the same once the reference has reached the goal
 TRACK_GAIN = 150.0  # 1/s: the trajectory controller's position feedback (see PusherArm.track)
 
@@ -48,6 +51,14 @@ def step_gain(rate: float, dt_s: float) -> float:
     ``exp(-rate t)`` over a step of ``dt_s``: ``1 - exp(-rate dt)``. (A fixed gain is a decay
     per *step*: its rate in time changes with the step.)"""
     return 1.0 - math.exp(-rate * dt_s)
+
+
+def trapezoid_duration(distance: float, v_max: float, accel: float, decel: float) -> float:
+    """Duration (s) of the rest-to-rest move of :func:`trapezoid`."""
+    reach = v_max * v_max * (1 / accel + 1 / decel) / 2
+    if distance < reach:
+        v_max = math.sqrt(2 * distance / (1 / accel + 1 / decel))
+    return v_max / accel + v_max / decel + max(0.0, distance - reach) / v_max
 
 
 def trapezoid(
@@ -206,6 +217,13 @@ class PusherArm:
         self._pan_target = goal
         self._profile = (t_ns, q0, goal - q0, omega)
 
+    def profile_end_ns(self) -> int | None:
+        """When the planned sweep's profile reaches its goal (None without one)."""
+        if self._profile is None:
+            return None
+        t0, _, dist, omega = self._profile
+        return t0 + round(trapezoid_duration(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL) * 1e9)
+
     def track(self, t_ns: int, t_start_ns: int | None = None) -> None:
         """Command the planned sweep for the step from ``t_start_ns`` to ``t_ns``.
 
@@ -223,8 +241,9 @@ class PusherArm:
         if t_start_ns is None:
             t_start_ns = t_ns - round(self.client.time_step_s * 1e9)
         q_a, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_start_ns - t0) / 1e9)
-        _, v_b = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_ns - t0) / 1e9)
+        q_b, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_ns - t0) / 1e9)
         dt = (t_ns - t_start_ns) / 1e9
+        v_b = (q_b - q_a) / dt
         # once the reference has stopped, the goal is held as stiffly as the joints are
         gain = TRACK_GAIN if q_a < abs(dist) else ARRIVE_GAIN
         # PyBullet's position motor asks for the velocity v_target + kp (q_target - q) / dt

@@ -32,13 +32,14 @@ which body is which block and what became of it is :mod:`bullet_sim.cubes`.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from bullet_sim.arm import SETTLE_TOL_RAD, PusherArm
+from bullet_sim.arm import SETTLE_TOL_RAD, SETTLE_TOL_RAD_S, PusherArm
 from bullet_sim.camera import ZoneCamera
 from bullet_sim.client import PhysicsClient
 from bullet_sim.cubes import (
@@ -57,6 +58,7 @@ from bullet_sim.sweep import (
     crossing_delay_ns,
     lead_correction_ns,
     rest_offset,
+    step_length,
     sweep_speed,
 )
 from bullet_sim.tracker import BeltTracker
@@ -505,11 +507,15 @@ class BulletConveyor(Task):
 
     def _advance(self, t_target: int, exact: bool = False) -> None:
         """Bring the physics to ``t_target`` (within one step, or exactly if ``exact``)."""
-        if self._brake is not None:
-            self._replay_brake(t_target)
-            if self._brake is not None and exact and self._t_phys < t_target:
-                self._materialize()
-        while self._active() and self._t_phys + self.dt_ns <= t_target:
+        while True:
+            if self._brake is not None:  # under way, or begun by the last step
+                self._replay_brake(t_target)
+                if self._brake is not None:
+                    if not (exact and self._t_phys < t_target):
+                        return  # the recorded state holds until its next instant
+                    self._materialize()
+            if not (self._active() and self._t_phys + self.dt_ns <= t_target):
+                break
             if not self._landed and self._sweeping:
                 event = self._contact_event()
                 if event is not None:
@@ -518,7 +524,7 @@ class BulletConveyor(Task):
                 if self._edge_contact():
                     self._physics_step(min(self.dt_ns, self._contact_dt_ns))
                     continue
-            self._physics_step(self.dt_ns)
+            self._physics_step(step_length(self._t_phys, self.dt_ns, self.arm.profile_end_ns()))
         if not self._active():
             self._sample_joints(t_target)
             self._t_phys = t_target
@@ -568,7 +574,7 @@ class BulletConveyor(Task):
                     self._paddle_collides(False)
                     self._start_brake_replay()
         elif self._arm_moving:
-            if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=10 * SETTLE_TOL_RAD):
+            if self.arm.settled(tol_rad=SETTLE_TOL_RAD, tol_rad_s=SETTLE_TOL_RAD_S):
                 self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
                 self._arm_moving = False
         if cubes.free:
@@ -680,7 +686,7 @@ class BulletConveyor(Task):
             return
         start, approach = self._sweep
         self._sweep = None
-        if not approach.brake or self._t_phys != start + approach.brake_k * self.dt_ns:
+        if not approach.brake or self._t_phys != start + approach.brake_t[0]:
             return
         states = self.client.joint_states(self.arm.body, self.arm.joints)
         q0, qd0, _ = approach.brake[0]
@@ -694,14 +700,14 @@ class BulletConveyor(Task):
         """Follow the recorded braking up to ``t_target`` (samples included); at its end the
         arm is at rest."""
         start, approach = self._brake  # type: ignore[misc]
-        dt, states, k0 = self.dt_ns, approach.brake, approach.brake_k
-        end = start + (k0 + len(states) - 1) * dt
+        states, times = approach.brake, approach.brake_t
+        end = start + times[-1]
         upto = min(t_target, end)
         if self._js_period_ns:
             while self._js_next < upto:
-                i = (self._js_next - start) // dt - k0
+                i = bisect.bisect_right(times, self._js_next - start) - 1
                 self._sample_between(
-                    start + (k0 + i) * dt, start + (k0 + i + 1) * dt, states[i], states[i + 1]
+                    start + times[i], start + times[i + 1], states[i], states[i + 1]
                 )
         if t_target >= end:
             self._t_phys = end
@@ -710,14 +716,18 @@ class BulletConveyor(Task):
             self.arm.place_at_rest(self.arm.side, self.arm.rest_offset, command_hold=False)
             self._arm_moving = False
         else:
-            self._t_phys = start + ((t_target - start) // dt) * dt
+            self._t_phys = start + times[bisect.bisect_right(times, t_target - start) - 1]
+
+    def _brake_state(self) -> tuple:
+        """The recorded braking's state at ``_t_phys`` (position, velocity, effort)."""
+        start, approach = self._brake  # type: ignore[misc]
+        return approach.brake[approach.brake_t.index(self._t_phys - start)]
 
     def _materialize(self) -> None:
         """Leave a braking replay where it is: the arm takes its recorded state now."""
         if self._brake is None:
             return
-        start, approach = self._brake
-        q, qd, _ = approach.brake[(self._t_phys - start) // self.dt_ns - approach.brake_k]
+        q, qd, _ = self._brake_state()
         self.arm.set_joint_state(q, qd)
         self._brake = None
 
@@ -725,8 +735,7 @@ class BulletConveyor(Task):
         """(names, position, velocity, effort) of the arm now (a braking replay's included)."""
         if self._brake is None:
             return self.arm.joint_state()
-        start, approach = self._brake
-        q, qd, tau = approach.brake[(self._t_phys - start) // self.dt_ns - approach.brake_k]
+        q, qd, tau = self._brake_state()
         return (JOINT_NAMES, list(q), list(qd), list(tau))
 
     def _paddle_collides(self, on: bool) -> None:

@@ -11,7 +11,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from bullet_sim.arm import SETTLE_TOL_RAD, PusherArm
+from bullet_sim.arm import (
+    SETTLE_TOL_RAD,
+    SETTLE_TOL_RAD_S,
+    PusherArm,
+)
 from bullet_sim.client import PhysicsClient
 from bullet_sim.errors import WorldError
 from tasks.base import NS_PER_S
@@ -54,6 +58,9 @@ class Approach:
     #: a sweep that met nothing, in that exact state then, brakes along them
     brake_k: int = 0
     brake: tuple[tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]], ...] = ()
+    #: the instants of ``brake``'s states after the sweep's start, ns (steps of the time step,
+    #: except the one that lands on the profile's end)
+    brake_t: tuple[int, ...] = ()
 
 
 @dataclass
@@ -77,7 +84,13 @@ def sweep_speed(belt_speed: float) -> float:
 
 
 def rest_offset(omega: float, planned: bool = True) -> float:
-    """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``."""
+    """Lateral rest offset of the paddle: clear of the cubes, with room to reach ``omega``.
+
+    The room costs time after the push: from the face reaching the cubes at the PushArm's
+    midpoint the arm needs ~57 ms to stop on the other side, so under 0.1 s actions it is
+    still braking for ~7-11 ms into the next action (docs/bullet.md, "A real stop"). A nearer
+    rest would stop in time but push slower, and glancing cubes would not leave the belt
+    within the PushArm (measured there)."""
     allowance = PLANNED_ACCEL_ALLOWANCE if planned else REST_ACCEL_ALLOWANCE
     return (
         scene.CUBE_SIZE / 2
@@ -164,16 +177,24 @@ def calibrate(
         # the rest of the free sweep, by the world's rules: the push is decided once the
         # paddle is 2 mm past the cubes' strip, then the arm brakes until it is settled
         brake_k = brake_end = 0
+        t = k * dt_ns
+        times = [i * dt_ns for i in range(k + 1)]
         for k in range(k + 1, 400):  # noqa: B020 (it continues the count)
-            arm.track(k * dt_ns, (k - 1) * dt_ns)
-            arm.hold_for_step(dt_ns / NS_PER_S)
-            probe.step()
+            h = step_length(t, dt_ns, arm.profile_end_ns())
+            arm.track(t + h, t)
+            arm.hold_for_step(h / NS_PER_S)
+            if h == dt_ns:
+                probe.step()
+            else:
+                probe.step_for(h / NS_PER_S)
+            t += h
+            times.append(t)
             states = probe.joint_states(arm.body, arm.joints)
             trajectory.append(_joint_tuple(states))
             if not brake_k:
                 if -side * arm.pusher_position()[1] >= half + DECIDED_CLEARANCE:
                     brake_k = k
-            elif arm.settled(SETTLE_TOL_RAD, 10 * SETTLE_TOL_RAD):
+            elif arm.settled(SETTLE_TOL_RAD, SETTLE_TOL_RAD_S):
                 brake_end = k
                 break
     finally:
@@ -185,11 +206,22 @@ def calibrate(
         states=tuple(trajectory[: replay[0] + 1]),
         brake_k=brake_k,
         brake=tuple(trajectory[brake_k : brake_end + 1]),
+        brake_t=tuple(times[brake_k : brake_end + 1]),
         arrival_ns=arrival[0],
         arrival_x=arrival[1],
     )
     _APPROACH_CACHE[key] = approach
     return approach
+
+
+def step_length(t_ns: int, dt_ns: int, profile_end_ns: int | None) -> int:
+    """The next step from ``t_ns``: the time step, or shorter so that it ends on the planned
+    sweep's profile end. The joint tracks the profile exactly, so it is on its goal then, and
+    the next step brings its velocity to zero: the arm is at rest one step after its profile
+    ends, at any step size, instead of up to two steps later."""
+    if profile_end_ns is not None and 1000 <= profile_end_ns - t_ns < dt_ns:
+        return profile_end_ns - t_ns
+    return dt_ns
 
 
 def _crossing_fraction(g0: float, g1: float, v0: float, v1: float, dt: float) -> float:

@@ -240,3 +240,71 @@ def test_pushed_cube_falls_onto_the_table_before_it_is_collected():
         assert lowest > -0.005  # and it never went through the table
     finally:
         world.close()
+
+
+@pytest.mark.parametrize("hz", [240, 960])
+def test_pan_tracks_its_planned_profile_exactly_and_stops_one_step_after_it(hz):
+    """A free sweep in a private client: the pan is on the planned trapezoid at every step's
+    end (the controller commands the reference's mean velocity over the step; with the
+    velocity at the step's end it lagged by 1.4 mrad), a step lands on the profile's end and
+    the arm is at rest one step later, at either rate."""
+    from bullet_sim.arm import SWEEP_ACCEL, SWEEP_DECEL, PusherArm, trapezoid
+    from bullet_sim.client import PhysicsClient
+    from bullet_sim.sweep import rest_offset, step_length
+    from urdf import URDF_DIR
+
+    dt = round(1e9 / hz)
+    client = PhysicsClient(dt / 1e9)
+    try:
+        arm = PusherArm(client, str(URDF_DIR / "ur5_pusher.urdf"), 0.55)
+        offset = rest_offset(VELOCITY_LIMIT)
+        arm.place_at_rest(1, offset)
+        arm.start_sweep(VELOCITY_LIMIT, offset, 0)
+        t0, q0, dist, omega = arm._profile
+        end = arm.profile_end_ns()
+        t, errors, at_rest = 0, [], None
+        while t < end + 4 * dt:
+            h = step_length(t, dt, end)
+            arm.track(t + h, t)
+            arm.hold_for_step(h / 1e9)
+            client.step() if h == dt else client.step_for(h / 1e9)
+            t += h
+            q_ref = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, t / 1e9)[0]
+            pan = client.joint_states(arm.body, arm.joints[:1])[0][0]
+            errors.append(abs(pan - (q0 + np.sign(dist) * q_ref)))
+            if at_rest is None and arm.settled(1e-5, 1e-3):
+                at_rest = t
+    finally:
+        client.close()
+    assert max(errors) < 1e-6
+    assert at_rest is not None and end < at_rest <= end + dt
+
+
+def test_free_sweeps_stop_within_a_step_of_their_profile_under_the_paper_timing():
+    """Under the default timing a PushArm that meets nothing leaves the arm at rest ~57 ms
+    after its midpoint (docs/bullet.md, "A real stop"): at most 12 ms after the PushArm ends,
+    against ~35 ms with the lagging controller."""
+    world = BulletConveyor(ConveyorConfig())
+    stops = []
+    place = world.arm.place_at_rest
+
+    def record(side, offset, command_hold=True):
+        if not command_hold:
+            stops.append(world._t_phys)
+        return place(side, offset, command_hold)
+
+    world.arm.place_at_rest = record
+    try:
+        over = []
+        for _ in range(30):
+            world.step(0)
+            before = len(stops)
+            result = world.step(2)
+            world.step(0)  # the braking ends during the next action
+            assert len(stops) == before + 1  # this sweep's stop, and only one
+            if result.reward < 0:  # it met nothing
+                over.append((stops[-1] - result.end_ns) / 1e6)
+    finally:
+        world.close()
+    assert len(over) >= 10
+    assert max(over) <= 12.0

@@ -143,6 +143,21 @@ def test_random_policy_agreement(world):
     assert agreement(world, actions, shift_at=300) >= 0.99
 
 
+@pytest.mark.parametrize("shift_at", [None, 300])
+def test_fixed_sequences_agree_under_the_default_paper_timing(shift_at):
+    """The default timing (0.1 s actions with jitter) puts blocks at every phase of C_a; the
+    backends still agree on >= 99 % of decisions (the benchmark measures 99.52-100 % over
+    2,500; docs/bullet.md, "Agreement")."""
+    default = BulletConveyor(ConveyorConfig())
+    try:
+        cyclic = [[0, 0, 2][i % 3] for i in range(600)]
+        random = np.random.default_rng(2).integers(0, 3, 600)
+        assert agreement(default, cyclic, shift_at) >= 0.99
+        assert agreement(default, random, shift_at) >= 0.99
+    finally:
+        default.close()
+
+
 def test_same_seed_bitwise_identical_and_reset_restores(world):
     actions = np.random.default_rng(5).integers(0, 3, 150)
 
