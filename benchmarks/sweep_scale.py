@@ -13,7 +13,10 @@ quotes the steal time of ``/proc/stat`` over it::
 Projections (``projected_wall_s``): the full default map (72 cells x 120 runs) and the
 paper's protocol (875 runs: search, paper, best), each from the measured CPU seconds per run
 of each controller and the measured parallel throughput (CPU seconds per wall second):
-``sum(runs of controller c x cpu per run of c) / (cpu / wall)``.
+``sum(runs of controller c x cpu per run of c) / (cpu / wall)``; on a shared host the
+throughput is what the others left, so ``projected_wall_s_two_free_cores`` divides the same
+CPU by 2 instead (what a quiet 2-core host would take). Runs shorter than 2,500 decisions are
+scaled up linearly.
 """
 
 from __future__ import annotations
@@ -126,6 +129,12 @@ def inner(args: argparse.Namespace) -> dict[str, Any]:
             "map_72_cells_8640_runs": round(map_cpu / rate, 1),
             "paper_protocol_875_runs": round(paper_cpu / rate, 1),
         },
+        # the same CPU on 2 cores that do nothing else (a quiet host), the ideal
+        "projected_wall_s_two_free_cores": {
+            "map_72_cells_8640_runs": round(map_cpu / 2, 1),
+            "paper_protocol_875_runs": round(paper_cpu / 2, 1),
+        },
+        "load_average_1min_after": float(Path("/proc/loadavg").read_text().split()[0]),
     }
 
 
