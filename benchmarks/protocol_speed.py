@@ -63,6 +63,9 @@ def main() -> None:
             )
             out["wall_s"][str(jobs)] = round(time.perf_counter() - t0, 3)
             out["steal_pct"][str(jobs)] = _steal_pct(before, _steal())
+            out.setdefault("load_average_1min", {})[str(jobs)] = float(
+                Path("/proc/loadavg").read_text().split()[0]
+            )
             assert result.computed == 6 * args.seeds and not result.failures
     w = out["wall_s"]
     if "1" in w and "2" in w:

@@ -4,6 +4,7 @@ wrote it or ``rosbag record`` did, into per-decision arrays for offline analysis
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -14,7 +15,7 @@ from rosbags.rosbag1 import Reader
 
 from recording import topics as T
 from recording.errors import BagError
-from recording.messages import deserialize
+from recording.messages import _M, deserialize
 
 
 @dataclass
@@ -49,12 +50,36 @@ def _messages(reader: Reader, wanted: Iterable[str]) -> dict[str, list[tuple[int
     conns = [c for c in reader.connections if c.topic in by_topic]
     memo: dict[tuple[int, bytes], Any] = {}
     for conn, t_ns, raw in reader.messages(connections=conns):
-        key = (conn.id, bytes(raw))
-        msg = memo.get(key)
-        if msg is None:
-            msg = memo[key] = deserialize(raw, conn.msgtype)
+        fast = _DECODERS.get(conn.msgtype)
+        if fast is not None:  # unique per message (a clock, a decision record): no memo
+            msg = fast(raw)
+        else:
+            key = (conn.id, bytes(raw))
+            msg = memo.get(key)
+            if msg is None:
+                msg = memo[key] = deserialize(raw, conn.msgtype)
         by_topic[conn.topic].append((t_ns, msg))
     return by_topic
+
+
+_CLOCK = struct.Struct("<II")
+
+
+def _clock(raw: Any) -> Any:
+    sec, nanosec = _CLOCK.unpack_from(raw)
+    return _M["rosgraph_msgs/msg/Clock"](clock=_M["builtin_interfaces/msg/Time"](sec, nanosec))
+
+
+def _string(raw: Any) -> Any:
+    (n,) = struct.unpack_from("<I", raw)
+    if n != len(raw) - 4:
+        return deserialize(raw, "std_msgs/msg/String")  # let rosbags say what is wrong
+    return _M["std_msgs/msg/String"](data=bytes(raw[4:]).decode())
+
+
+#: message types decoded here, not by rosbags: the ones that differ in every message, so the
+#: memo of :func:`_messages` would only cost (the same objects rosbags builds)
+_DECODERS = {"rosgraph_msgs/msg/Clock": _clock, "std_msgs/msg/String": _string}
 
 
 def _merge_controller(info: dict[str, Any], controller: dict[str, Any]) -> dict[str, Any]:

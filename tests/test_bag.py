@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rosbags.rosbag1 import Reader
+from rosbags.serde import SerdeError
 
 import recording.writer as bag_module
-from recording import BagRecorder, DecisionRecord, Messages, read_run, serialize
+from recording import BagRecorder, DecisionRecord, Messages, deserialize, read_run, serialize
 from recording import topics as T
 from tasks.base import TopicDatum
 
@@ -104,3 +105,23 @@ def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) ->
     # the states are read when asked for: one per decision, as their bytes
     states = read_run(tmp_path / "a.bag", topics=(T.STATE,)).states
     assert len(states) == 9 and full.states == []
+
+
+def test_the_readers_own_decoders_give_what_rosbags_gives() -> None:
+    """Clocks and strings (unique per message, so not memoized) are decoded by the reader
+    itself: the same message objects as rosbags' deserialization."""
+    from recording.reader import _DECODERS
+
+    cases = [
+        ("rosgraph_msgs/msg/Clock", Messages.clock(3_000_000_007)),
+        ("rosgraph_msgs/msg/Clock", Messages.clock(0)),
+        ("std_msgs/msg/String", Messages.string('{"i": 7, "action": "PA", "é": 1}')),
+        ("std_msgs/msg/String", Messages.string("")),
+    ]
+    for msgtype, msg in cases:
+        raw = serialize(msg, msgtype)
+        assert _DECODERS[msgtype](raw) == deserialize(raw, msgtype) == msg
+    with pytest.raises(SerdeError):  # a truncated string is refused, as rosbags refuses it
+        _DECODERS["std_msgs/msg/String"](
+            serialize(Messages.string("abc"), "std_msgs/msg/String")[:-1]
+        )
