@@ -6,6 +6,7 @@ so their bags are analysed alike.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +17,7 @@ import numpy as np
 from rosbags.rosbag1 import Writer
 
 from recording import topics as T
-from recording.messages import _STORE, HEADERLESS, Messages, build, serialize
+from recording.messages import _STORE, Messages, build, serialize
 from tasks.base import TopicDatum
 from tasks.errors import ConfigError
 
@@ -108,6 +109,8 @@ class BagRecorder:
         self._writer.chunk_threshold = CHUNK_BYTES
         self._conns: dict[str, Any] = {}
         self._memo: dict[str, dict[Hashable, bytes]] = {}
+        self._prefixes: dict[Hashable, bytes] = {}
+        self._generic_conns: dict[str, Any] = {}
         self._open = False
         self.count = 0
 
@@ -175,62 +178,114 @@ class BagRecorder:
         self.count += 1
 
     def write_datum(self, datum: TopicDatum, t_ns: int) -> None:
-        """Write a task's per-decision datum; header-less contents are memoized. A
-        ``decisions`` recording skips per-step and camera types."""
+        """Write a task's per-decision datum: numbers and strings serialized directly
+        (:meth:`_fast`), other types built and serialized by rosbags. A ``decisions``
+        recording skips per-step and camera types."""
         if self.level == "decisions" and datum.msgtype in STEP_TYPES:
             return
-        if datum.msgtype in HEADERLESS:
-            key = _hashable(datum.value)
-            self.write_memo(
-                datum.topic,
-                t_ns,
-                key,
-                lambda: build(datum.msgtype, datum.value, t_ns),
-                datum.msgtype,
-            )
-        else:
+        raw = self._fast(datum.msgtype, datum.value)
+        if raw is None:
             self.write(datum.topic, t_ns, build(datum.msgtype, datum.value, t_ns), datum.msgtype)
+            return
+        self._writer.write(self._connection(datum.topic, datum.msgtype), int(t_ns), raw)
+        self.count += 1
+
+    def _fast(self, msgtype: str, value: Any) -> bytes | None:
+        """The ROS 1 serialization of a task datum's ``value`` for the header-less number
+        and string types, else None. A multi-array's layout is serialized once by rosbags
+        per (type, label, length) and reused as the message's prefix."""
+        if msgtype == "std_msgs/msg/Float64":
+            return _F64.pack(float(value))
+        if msgtype == "std_msgs/msg/String":
+            return _string_bytes(value)
+        fmt = _ARRAYS.get(msgtype)
+        if fmt is None:
+            return None
+        values, label = value
+        n = len(values)
+        return self._prefix(msgtype, label, n) + _U32.pack(n) + struct.pack(f"<{n}{fmt}", *values)
+
+    def _prefix(self, msgtype: str, label: str, n: int) -> bytes:
+        """A one-dimensional multi-array's serialized layout (its bytes up to its data)."""
+        key = (msgtype, label, n)
+        prefix = self._prefixes.get(key)
+        if prefix is None:
+            if msgtype == "std_msgs/msg/UInt8MultiArray":
+                msg = Messages.uint8_array(np.zeros(n, np.uint8), [(label, n)])
+            else:
+                msg = build(msgtype, ([0] * n, label), 0)
+            raw = serialize(msg, msgtype)
+            prefix = self._prefixes[key] = raw[: len(raw) - 4 - n * _SIZES[msgtype]]
+        return prefix
+
+    def _state_prefix(self, dims: Sequence[tuple[str, int]]) -> bytes:
+        key = ("state", tuple(dims))
+        prefix = self._prefixes.get(key)
+        if prefix is None:
+            raw = serialize(Messages.uint8_array(np.zeros(0, np.uint8), dims), T.TYPES[T.STATE])
+            prefix = self._prefixes[key] = raw[:-4]  # the layout, then an empty data
+        return prefix
+
+    def _topic_connection(self, topic: str) -> Any:
+        """The connection of one of our topics (added on first use, as :meth:`write`)."""
+        conn = self._generic_conns.get(topic)
+        if conn is None:
+            conn = self._generic_conns[topic] = self._connection(topic, T.TYPES[topic])
+        return conn
 
     def write_decision(self, d: DecisionRecord) -> None:
-        """Write one decision's topics: the generic ones, then the task's, then ``/clock``."""
-        state = np.ascontiguousarray(d.state, dtype=np.uint8)
-        dims = tuple(d.state_dims)
-        self.write_memo(
-            T.STATE,
-            d.decided_ns,
-            (state.tobytes(), dims),
-            lambda: Messages.uint8_array(state, dims),
+        """Write one decision's topics: the generic ones, then the task's, then ``/clock``.
+
+        Why serialized here: ten small messages per decision; building each as a rosbags
+        message object and serializing it (or even looking it up in a memo) cost more than
+        the bag writing itself. The bytes are those rosbags gives (tests/test_bag.py).
+        """
+        write, conn = self._writer.write, self._topic_connection
+        dn, an, en = int(d.decided_ns), int(d.action_ns), int(d.done_ns)
+        state = np.ascontiguousarray(d.state, dtype=np.uint8).tobytes()
+        write(conn(T.STATE), dn, self._state_prefix(d.state_dims) + _U32.pack(len(state)) + state)
+        write(conn(T.EXPERT), dn, _string_bytes(d.expert))
+        write(conn(T.LATENCY), dn, _F64.pack(float(d.latency_s)))
+        cost = [float(c) for c in d.expert_cost]
+        write(
+            conn(T.EXPERT_COST),
+            dn,
+            self._prefix(_F64S, d.cost_label, len(cost))
+            + _U32.pack(len(cost))
+            + struct.pack(f"<{len(cost)}d", *cost),
         )
-        self.write_memo(T.EXPERT, d.decided_ns, d.expert, lambda: Messages.string(d.expert))
-        latency = float(d.latency_s)
-        self.write_memo(T.LATENCY, d.decided_ns, latency, lambda: Messages.float64(latency))
-        cost = tuple(float(c) for c in d.expert_cost)
-        self.write_memo(
-            T.EXPERT_COST, d.decided_ns, cost, lambda: Messages.float64_array(cost, d.cost_label)
+        write(conn(T.ACTION), an, _string_bytes(d.action))
+        perceptions = bytes(int(x) for x in d.perceptions)
+        n = len(perceptions)
+        write(
+            conn(T.PERCEPTION),
+            en,
+            self._prefix(_U8S, "perception", n) + _U32.pack(n) + perceptions,
         )
-        self.write_memo(T.ACTION, d.action_ns, d.action, lambda: Messages.string(d.action))
-        perceptions = tuple(int(x) for x in d.perceptions)
-        self.write_memo(
-            T.PERCEPTION,
-            d.done_ns,
-            perceptions,
-            lambda: Messages.uint8_array(
-                np.asarray(perceptions, dtype=np.uint8), [("perception", len(perceptions))]
-            ),
-        )
-        reward = float(d.reward)
-        self.write_memo(T.REWARD, d.done_ns, reward, lambda: Messages.float64(reward))
+        write(conn(T.REWARD), en, _F64.pack(float(d.reward)))
+        self.count += 7
         for datum in d.task_data:
             if datum.msgtype in IMAGE_TYPES and not d.images:
                 continue
             self.write_datum(datum, d.stamp_of(datum))
-        self.write(T.CLOCK, d.done_ns, Messages.clock(d.done_ns))
+        write(conn(T.CLOCK), en, _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000))
+        self.count += 1
 
 
-def _hashable(value: Any) -> Hashable:
-    if isinstance(value, tuple | list):
-        return tuple(_hashable(v) for v in value)
-    return value
+_F64 = struct.Struct("<d")
+_U32 = struct.Struct("<I")
+_CLOCK = struct.Struct("<II")  # rosgraph_msgs/Clock: time = (sec, nsec)
+_F64S = "std_msgs/msg/Float64MultiArray"
+_U8S = "std_msgs/msg/UInt8MultiArray"
+#: one-dimensional multi-arrays serialized directly: struct format and size of an element
+_ARRAYS = {_F64S: "d", "std_msgs/msg/UInt32MultiArray": "I", _U8S: "B"}
+_SIZES = {_F64S: 8, "std_msgs/msg/UInt32MultiArray": 4, _U8S: 1}
+
+
+def _string_bytes(text: str) -> bytes:
+    """std_msgs/String: a uint32 length, then the UTF-8 bytes."""
+    data = text.encode()
+    return _U32.pack(len(data)) + data
 
 
 #: camera messages, left out of a recording made without images
