@@ -143,8 +143,11 @@ class Episode:
         cost_label: str,
         stamp: Callable[[int], int] = _same,
         task_data: Sequence[TopicDatum] | None = None,
+        index: int = 0,
+        episode: int = 0,
     ) -> DecisionRecord:
-        """The step's per-decision record; ``stamp`` maps task time to published time."""
+        """The step's per-decision record; ``stamp`` maps task time to published time;
+        ``index``: the decision's index in the run (what a reader joins by)."""
         r = step.result
         return DecisionRecord(
             decided_ns=stamp(step.start_ns),
@@ -162,6 +165,8 @@ class Episode:
             reward=r.reward,
             task_data=self.task_data(step) if task_data is None else task_data,
             images=self.images,
+            index=index,
+            episode=episode,
         )
 
     def summary(

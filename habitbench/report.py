@@ -65,7 +65,7 @@ def share_cell(runs: Sequence[RunResult]) -> str:
     for r in runs:
         for k, v in r.summary.get("expert_share", {}).items():
             totals[k] = totals.get(k, 0.0) + float(v)
-    return ", ".join(f"{k} {v / len(runs):.3f}" for k, v in sorted(totals.items())) or "–"
+    return ", ".join(f"{k} {v / len(runs):.3f}" for k, v in sorted(totals.items())) or "unknown"
 
 
 def metrics_table(groups: Mapping[str, Sequence[RunResult]]) -> list[str]:
@@ -83,7 +83,12 @@ def metrics_table(groups: Mapping[str, Sequence[RunResult]]) -> list[str]:
                 if key == "deciding_share"
                 else 3
             )
-            cells.append(d.cell(digits))
+            cell = d.cell(digits)
+            if d.n == 0 and any(key in r.summary for r in runs):
+                cell = "unknown"  # the runs have it, but their bags could not tell it
+            elif 0 < d.n < len(runs) and all(key in r.summary for r in runs):
+                cell += f" (n={d.n})"  # some runs could not tell it
+            cells.append(cell)
         lines.append(f"| {label} | {len(runs)} | " + " | ".join(cells) + f" | {share_cell(runs)} |")
     return lines
 

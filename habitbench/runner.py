@@ -28,6 +28,7 @@ from habitbench.episode import Agent, Episode
 from habitbench.errors import ConfigError, OutputExistsError, RunFailed
 from recording import DEFAULT_COMPRESSION, BagRecorder, Messages, check_recording
 from recording import topics as T
+from recording.writer import records_digest
 
 BAG_NAME = "run.bag"
 SUMMARY_NAME = "summary.json"
@@ -189,6 +190,7 @@ class Run:
                             decision.latency_s,
                             agent.costs(decision),
                             agent.cost_label,
+                            index=i,
                         )
                     )
                     state = episode.next_trial() if result.terminal else step.next_state
@@ -202,6 +204,18 @@ class Run:
             finally:
                 if bar is not None:
                     bar.close()
+            # the end of the run, in the bag itself (not written when an exception passes):
+            # a reader compares the decisions it holds with it; a bag without it is of a run
+            # killed or crashed before its end
+            t_end = episode.task.sim_time_ns
+            end = {
+                **self.run_info(),
+                **status,
+                "decisions_done": done,
+                "clock_ns": t_end,
+                "records_sha256": records_digest(bag.records, t_end),
+            }
+            bag.write(T.RUN_INFO, t_end, Messages.string(json.dumps(end, sort_keys=True)))
         extra = {**status, "spec": spec.as_dict(), "task_stats": episode.task.stats()}
         summary = (
             episode.summary(

@@ -4,7 +4,7 @@ A run's bag holds the topics and types the live bridge publishes (:mod:`recordin
 :class:`BagRecorder` writes it, :func:`read_run` reads it back for analysis.
 """
 
-from recording.errors import BagError
+from recording.errors import BagError, IncompleteBag
 from recording.messages import Messages, deserialize, serialize
 from recording.reader import RECORD_TOPICS, RunRecord, read_run
 from recording.writer import (
@@ -23,6 +23,7 @@ __all__ = [
     "RECORD_TOPICS",
     "BagError",
     "BagRecorder",
+    "IncompleteBag",
     "DecisionRecord",
     "Messages",
     "RunRecord",

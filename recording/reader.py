@@ -3,6 +3,7 @@ wrote it or ``rosbag record`` did, into per-decision arrays for offline analysis
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 from collections.abc import Iterable
@@ -16,11 +17,18 @@ from rosbags.rosbag1 import Reader
 from recording import topics as T
 from recording.errors import BagError
 from recording.messages import _M, deserialize
+from recording.writer import records_digest
 
 
 @dataclass
 class RunRecord:
-    """A run read back from a bag: per-decision arrays aligned by decision index."""
+    """A run read back from a bag: per-decision arrays joined by decision index.
+
+    ``problems`` names what makes the bag not a whole run (incomplete, failed, gaps, mixed
+    controllers, joined by position); analysis leaves such a bag out of its statistics.
+    ``unknown``: per-decision topics the bag does not hold (their columns are not zeros but
+    unknown: analysis shows them as unknown).
+    """
 
     path: Path
     info: dict[str, Any]
@@ -30,17 +38,54 @@ class RunRecord:
     latencies: np.ndarray
     blocks: np.ndarray  # (decisions, 2) cumulative pushed, missed
     belt_speed: np.ndarray
-    expert_cost: np.ndarray  # (decisions, n_roles), −1 when not consulted
+    expert_cost: np.ndarray  # (decisions, n_roles), −1 when not consulted, NaN when unknown
     cost_roles: list[str]
     clock_ns: np.ndarray  # sim time of every /clock message (its content), in bag order
-    decision_times_ns: np.ndarray  # bag stamps of the rewards (receive time in live bags)
+    decision_times_ns: np.ndarray  # bag stamps of the records (receive time in live bags)
     extra_topics: dict[str, int] = field(default_factory=dict)
     #: each decision's state, as its bytes (read only when asked for: topic ``T.STATE``)
     states: list[bytes] = field(default_factory=list)
+    #: the decision indices held, ascending (what the rows are)
+    indices: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    #: decisions the run says it made (its end record), or its declared length, or None
+    declared: int | None = None
+    status: str | None = None  # the run's final status (None: no end record)
+    end_clock_ns: int | None = None  # the run's final sim time, from its end record
+    gaps: list[tuple[int, int]] = field(default_factory=list)  # missing [first, last]
+    topics_missing: list[str] = field(default_factory=list)  # per-decision, none at all
+    topics_short: dict[str, int] = field(default_factory=dict)  # topic: messages, < rows
+    joined: str = "index"  # "index" (decision records) or "position" (old or filtered bag)
+    unknown: set[str] = field(default_factory=set)
+    problems: list[str] = field(default_factory=list)
+    texts: list[str] = field(default_factory=list)  # the records' JSON, as in the bag
 
     @property
     def decisions(self) -> int:
         return len(self.rewards)
+
+    @property
+    def complete(self) -> bool:
+        """The bag holds a whole run, joined by index, of one controller."""
+        return not self.problems
+
+    def report(self) -> str:
+        """One line: declared, present, gaps, topics missing, problems."""
+        parts = [
+            f"decisions declared {self.declared if self.declared is not None else 'unknown'}",
+            f"present {self.decisions}",
+            f"gaps {_ranges(self.gaps) or 'none'}",
+            f"topics missing {', '.join(self.topics_missing) or 'none'}",
+            f"joined by {self.joined}",
+        ]
+        if self.topics_short:
+            parts.append(
+                "topics short " + ", ".join(f"{t} ({n})" for t, n in self.topics_short.items())
+            )
+        return "; ".join(parts)
+
+
+def _ranges(gaps: Iterable[tuple[int, int]]) -> str:
+    return ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in gaps)
 
 
 def _messages(reader: Reader, wanted: Iterable[str]) -> dict[str, list[tuple[int, Any]]]:
@@ -99,12 +144,19 @@ def _merge_controller(info: dict[str, Any], controller: dict[str, Any]) -> dict[
 RECORD_TOPICS = (T.REWARD, T.ACTION, T.EXPERT, T.LATENCY, T.BLOCKS, T.BELT_SPEED, T.EXPERT_COST)
 
 
+#: run_info statuses that end a run (the runner's ok/failed, the live sim's finished/stopped)
+END_STATUSES = ("ok", "failed", "finished", "stopped")
+#: the generic per-decision value topics (a task adds its own)
+VALUE_TOPICS = (T.STATE, T.ACTION, T.EXPERT, T.LATENCY, T.EXPERT_COST, T.PERCEPTION, T.REWARD)
+
+
 def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
     """Read a habitbench run from any ROS 1 bag holding its topics.
 
-    ``topics``: the per-decision topics to read (of :data:`RECORD_TOPICS`; rewards are always
-    read). The columns of the others are left empty: analysis that needs only some of them
-    reads a bag faster.
+    The rows are the bag's decision records (:data:`recording.topics.DECISION`), joined by
+    their index; a bag without them (an old or filtered one) is read by position and says
+    so in ``problems``. ``topics``: the per-decision columns to fill (of
+    :data:`RECORD_TOPICS`; rewards always); the others are left empty.
 
     Raises:
         BagError: the file is missing, unreadable (truncated, corrupt), or not a run.
@@ -116,21 +168,187 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
     unknown = chosen - set(RECORD_TOPICS) - {T.STATE}
     if unknown:
         raise ValueError(f"not per-decision topics of a run record: {sorted(unknown)}")
-    wanted = [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO, *sorted(chosen)]
     try:
         with Reader(path) as reader:
+            counts: dict[str, int] = {}
+            for c in reader.connections:
+                counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+            by_index = counts.get(T.DECISION, 0) > 0
+            wanted = [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO]
+            wanted += [T.DECISION] if by_index else sorted(chosen)
             msgs = _messages(reader, wanted)
-            counts = {c.topic: c.msgcount for c in reader.connections}
     except BagError:
         raise
     except Exception as exc:  # rosbags raises several types for damaged files
         raise BagError(f"{path}: unreadable bag ({type(exc).__name__}: {exc})") from None
+    problems: list[str] = []
+    infos = _json_messages(msgs[T.RUN_INFO], problems, "run_info")
+    info = infos[0] if infos else {}
+    controllers = _json_messages(msgs[T.CONTROLLER_INFO], problems, "controller_info")
+    if controllers:  # a live run: the controller ran in its own node
+        info = _merge_controller(info, controllers[0])
+    ends = [i for i in infos if i.get("status") in END_STATUSES]
+    end = ends[-1] if ends else None
+    clock_ns = np.array(
+        [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in msgs[T.CLOCK]],
+        dtype=np.int64,
+    )
+    if by_index:
+        rec = _by_index(path, info, msgs[T.DECISION], chosen, counts, problems)
+    else:
+        rec = _by_position(path, info, msgs, chosen, counts, problems)
+    rec.clock_ns = clock_ns
+    rec.extra_topics = {
+        k: v
+        for k, v in counts.items()
+        if k not in (T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO)
+        and k not in T.PER_DECISION
+        and k not in rec.topics_short
+    }
+    _judge(rec, infos[0] if infos else {}, end, controllers)
+    return rec
+
+
+def _json_messages(items: list[tuple[int, Any]], problems: list[str], what: str) -> list[dict]:
+    out = []
+    for _, m in items:
+        try:
+            value = json.loads(m.data)
+        except ValueError:
+            problems.append(f"a {what} message is not JSON")
+            continue
+        if isinstance(value, dict):
+            out.append(value)
+    return out
+
+
+def _by_index(
+    path: Path,
+    info: dict[str, Any],
+    items: list[tuple[int, Any]],
+    chosen: set[str],
+    counts: dict[str, int],
+    problems: list[str],
+) -> RunRecord:
+    """Rows from the decision records, joined by their index."""
+    rows: dict[int, tuple[int, dict[str, Any]]] = {}
+    texts: dict[int, str] = {}
+    bad = twice = 0
+    for t_ns, m in items:
+        try:
+            r = json.loads(m.data)
+            i = int(r["i"])
+            float(r["reward"])
+        except (ValueError, KeyError, TypeError):
+            bad += 1
+            continue
+        if i < 0:
+            bad += 1
+        elif i in rows:
+            twice += 1 if rows[i][1] != r else 0
+        else:
+            rows[i] = (t_ns, r)
+            texts[i] = str(m.data)
+    if bad:
+        problems.append(f"{bad} malformed decision records")
+    if twice:
+        problems.append(f"{twice} decisions recorded twice with different contents")
+    if not rows:
+        raise BagError(f"{path}: no readable {T.DECISION} records, not a habitbench run")
+    order = sorted(rows)
+    recs = [rows[i][1] for i in order]
+    n = len(recs)
+    task_topics = sorted({k for r in recs for k in (r.get("task") or {})})
+    per_topic = [*VALUE_TOPICS, *task_topics]
+    missing = [t for t in per_topic if counts.get(t, 0) == 0]
+    short = {t: counts[t] for t in per_topic if 0 < counts.get(t, 0) < n}
+
+    def col(topic: str, get: Any) -> list[Any]:
+        return [get(r) for r in recs] if topic in chosen else []
+
+    role_labels = [str(r.get("roles", "")) for r in recs]
+    cost_roles: list[str] = []
+    for label in role_labels:
+        for role in label.split(",") if label else []:
+            if role not in cost_roles:
+                cost_roles.append(role)
+    costs = np.full((n if T.EXPERT_COST in chosen else 0, len(cost_roles)), np.nan)
+    if T.EXPERT_COST in chosen:
+        for k, (label, r) in enumerate(zip(role_labels, recs, strict=True)):
+            for role, c in zip(label.split(",") if label else [], r.get("cost", []), strict=False):
+                costs[k, cost_roles.index(role)] = float(c)
+    unknown = set()
+    if T.BLOCKS not in task_topics:
+        unknown.add(T.BLOCKS)
+    if T.BELT_SPEED not in task_topics:
+        unknown.add(T.BELT_SPEED)
+    blocks = col(
+        T.BLOCKS, lambda r: list((r.get("task") or {}).get(T.BLOCKS, [-1, -1])[:2]) or [-1, -1]
+    )
+    mixed = sorted(set(role_labels))
+    if len(mixed) > 1:
+        k = next(j for j, label in enumerate(role_labels) if label != role_labels[0])
+        problems.append(
+            f"mixed controllers: the cost roles change at decision {order[k]} "
+            f"({role_labels[0] or '-'} -> {role_labels[k] or '-'})"
+        )
+    return RunRecord(
+        path=path,
+        info=info,
+        rewards=np.array([float(r["reward"]) for r in recs], dtype=float),
+        actions=col(T.ACTION, lambda r: str(r.get("action", ""))),
+        experts=col(T.EXPERT, lambda r: str(r.get("expert", ""))),
+        latencies=np.array(col(T.LATENCY, lambda r: float(r.get("latency", np.nan))), float),
+        blocks=np.array(blocks, dtype=np.int64).reshape(len(blocks), 2),
+        belt_speed=np.array(
+            col(T.BELT_SPEED, lambda r: (r.get("task") or {}).get(T.BELT_SPEED, np.nan)), float
+        ),
+        expert_cost=costs,
+        cost_roles=cost_roles,
+        clock_ns=np.zeros(0, dtype=np.int64),
+        decision_times_ns=np.array([rows[i][0] for i in order], dtype=np.int64),
+        states=[bytes(np.asarray(r.get("state", []), dtype=np.uint8)) for r in recs]
+        if T.STATE in chosen
+        else [],
+        indices=np.array(order, dtype=np.int64),
+        texts=[texts[i] for i in order],
+        topics_missing=missing,
+        topics_short=short,
+        joined="index",
+        unknown=unknown,
+        problems=problems,
+    )
+
+
+def _by_position(
+    path: Path,
+    info: dict[str, Any],
+    msgs: dict[str, list[tuple[int, Any]]],
+    chosen: set[str],
+    counts: dict[str, int],
+    problems: list[str],
+) -> RunRecord:
+    """Rows of a bag without decision records (an old or filtered one), by position; the
+    topics it lacks are unknown, never zeros."""
     if not msgs[T.REWARD]:
         raise BagError(f"{path}: no {T.REWARD} messages, not a habitbench run")
-    info = json.loads(msgs[T.RUN_INFO][0][1].data) if msgs[T.RUN_INFO] else {}
-    if msgs[T.CONTROLLER_INFO]:  # a live run: the controller ran in its own node
-        info = _merge_controller(info, json.loads(msgs[T.CONTROLLER_INFO][0][1].data))
     n = len(msgs[T.REWARD])
+    missing = [t for t in (*VALUE_TOPICS, T.BLOCKS, T.BELT_SPEED) if counts.get(t, 0) == 0]
+    short = {
+        t: counts[t]
+        for t in (*VALUE_TOPICS, T.BLOCKS, T.BELT_SPEED)
+        if counts.get(t, 0) and counts[t] != n
+    }
+    problems.append(
+        f"no decision records ({T.DECISION}): an old or filtered bag, its topics joined by position"
+    )
+    if short:
+        problems.append(
+            "topics of different lengths ("
+            + ", ".join(f"{t} {c}" for t, c in short.items())
+            + f" against {n} rewards): rows may be shifted"
+        )
+    unknown = {t for t in chosen if counts.get(t, 0) == 0}
 
     def col(topic: str, conv: Any, default: Any) -> list[Any]:
         if topic not in chosen:
@@ -144,34 +362,108 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
     if msgs.get(T.EXPERT_COST):
         dims = msgs[T.EXPERT_COST][0][1].layout.dim
         cost_roles = dims[0].label.split(",") if dims and dims[0].label else []
-    costs = col(
-        T.EXPERT_COST, lambda m: np.asarray(m.data, dtype=float), np.full(len(cost_roles), -1.0)
-    )
-    blocks = col(T.BLOCKS, lambda m: list(m.data[:2]), [0, 0])
+    width = len(cost_roles)
+
+    def cost_row(m: Any) -> np.ndarray:
+        row = np.asarray(m.data, dtype=float)
+        return row if row.size == width else np.full(width, np.nan)
+
+    costs = col(T.EXPERT_COST, cost_row, np.full(width, np.nan))
+    blocks = col(T.BLOCKS, lambda m: list(m.data[:2]), [-1, -1])
     return RunRecord(
         path=path,
         info=info,
-        rewards=np.array(col(T.REWARD, lambda m: m.data, 0.0), dtype=float),
+        rewards=np.array(col(T.REWARD, lambda m: m.data, np.nan), dtype=float),
         actions=col(T.ACTION, lambda m: m.data, ""),
         experts=col(T.EXPERT, lambda m: m.data, ""),
-        latencies=np.array(col(T.LATENCY, lambda m: m.data, 0.0), dtype=float),
+        latencies=np.array(col(T.LATENCY, lambda m: m.data, np.nan), dtype=float),
         blocks=np.array(blocks, dtype=np.int64).reshape(len(blocks), 2),
         belt_speed=np.array(col(T.BELT_SPEED, lambda m: m.data, np.nan), dtype=float),
-        expert_cost=np.array(costs, dtype=float).reshape(len(costs), len(cost_roles)),
+        expert_cost=np.array(costs, dtype=float).reshape(len(costs), width),
         cost_roles=cost_roles,
-        # the clock's content, not the bag's receive stamps: a live `rosbag record` stamps
-        # messages with its own (wall) time, a runner's bag with sim time; both carry sim time
-        clock_ns=np.array(
-            [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in msgs[T.CLOCK]],
-            dtype=np.int64,
-        ),
+        clock_ns=np.zeros(0, dtype=np.int64),
         decision_times_ns=np.array([t for t, _ in msgs[T.REWARD]], dtype=np.int64),
         states=[
             bytes(np.asarray(m.data, dtype=np.uint8))
             for m in col(T.STATE, lambda m: m, None)
             if m is not None
         ],
-        extra_topics={
-            k: v for k, v in counts.items() if k not in wanted and k not in T.PER_DECISION
-        },
+        indices=np.arange(n, dtype=np.int64),
+        topics_missing=missing,
+        topics_short=short,
+        joined="position",
+        unknown=unknown,
+        problems=problems,
     )
+
+
+def _judge(
+    rec: RunRecord,
+    info: dict[str, Any],
+    end: dict[str, Any] | None,
+    controllers: list[dict[str, Any]],
+) -> None:
+    """Compare what the bag holds with what the run says it made; name each difference."""
+    spec = info.get("spec") or {}
+    target = spec.get("decisions") if isinstance(spec.get("decisions"), int) else None
+    if end is not None and isinstance(end.get("decisions_done"), int):
+        rec.declared = int(end["decisions_done"])
+        rec.status = str(end["status"])
+    else:
+        rec.declared = target if target else None
+    p = rec.problems
+    if end is not None:
+        if end.get("spec") != info.get("spec") and end is not info:
+            p.append("the run_info at the start and at the end name different runs")
+        clock = end.get("clock_ns")
+        if isinstance(clock, int) and clock >= 0:
+            rec.end_clock_ns = clock
+            if rec.clock_ns.size and int(rec.clock_ns.max()) > clock:
+                p.append(f"a {T.CLOCK} beyond the run's end ({clock} ns)")
+        digest = end.get("records_sha256")
+        first = int(rec.indices[0]) if rec.indices.size else -1
+        if rec.joined == "index" and isinstance(digest, str) and first == 0 and rec.texts:
+            h = hashlib.sha256()
+            for text in rec.texts:
+                h.update(text.encode() + b"\n")
+            if records_digest(h, int(clock if isinstance(clock, int) else -1)) != digest:
+                p.append("the decision records do not match the run's digest (a damaged bag)")
+    if end is None:
+        p.append("no end record: the run did not finish (killed, crashed or still running)")
+    elif rec.status == "failed":
+        p.append(
+            f"the run failed at decision {end.get('failed_at_decision', '?')}: "
+            f"{end.get('error', 'no reason given')}"
+        )
+    elif rec.status == "stopped":
+        reason = str(end.get("stop_reason") or "no reason given")
+        if target and rec.declared is not None and rec.declared < target:
+            p.append(f"stopped at {rec.declared} of {target} declared decisions: {reason}")
+        elif not reason.startswith("interrupted by signal"):
+            p.append(f"stopped early: {reason}")
+    if rec.joined == "index" and rec.indices.size:
+        upto = rec.declared if rec.declared is not None else int(rec.indices[-1]) + 1
+        rec.gaps = _gaps(rec.indices, upto)
+        lost = sum(b - a + 1 for a, b in rec.gaps)
+        if lost:
+            p.append(
+                f"{lost} of {upto} decisions missing (decisions {_ranges(rec.gaps[:5])}"
+                + (", ..." if len(rec.gaps) > 5 else "")
+                + ")"
+            )
+        beyond = int((rec.indices >= upto).sum())
+        if beyond:
+            p.append(f"{beyond} decisions beyond the {upto} the run declared")
+    elif rec.declared is not None and rec.decisions != rec.declared:
+        p.append(f"{rec.decisions} of {rec.declared} declared decisions present")
+    callers = {json.dumps(c, sort_keys=True) for c in controllers}
+    if len(callers) > 1:
+        p.append(f"mixed controllers: {len(callers)} decide nodes drove the sim in turn")
+
+
+def _gaps(indices: np.ndarray, upto: int) -> list[tuple[int, int]]:
+    """The missing ``[first, last]`` ranges of ``0 .. upto-1`` (``indices`` ascending)."""
+    idx = indices[indices < upto]
+    edges = np.concatenate([[-1], idx, [upto]]).astype(np.int64)
+    jumps = np.nonzero(np.diff(edges) > 1)[0]
+    return [(int(edges[k] + 1), int(edges[k + 1] - 1)) for k in jumps]

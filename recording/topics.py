@@ -2,7 +2,10 @@
 
 All types are standard (std_msgs, sensor_msgs, rosgraph_msgs), so ``rosbag``, ``rostopic``
 and rqt read them without custom packages. Per decision, each ``PER_DECISION`` topic carries
-exactly one message, in decision order; offline analysis aligns them by index.
+one message, in decision order. The value topics do not carry the decision's index; the
+:data:`DECISION` record does: one JSON message per decision holding its index and every value
+the analysis reads, so offline analysis joins by index and sees a gap or a shifted topic
+instead of mis-joining rows by position (``recording.reader``).
 """
 
 from __future__ import annotations
@@ -27,6 +30,9 @@ LATENCY = f"{NAMESPACE}/decision_latency"  # std_msgs/Float64: sim seconds charg
 EXPERT_COST = f"{NAMESPACE}/expert_cost"  # std_msgs/Float64MultiArray: per role, −1 = idle
 PERCEPTION = f"{NAMESPACE}/perception"  # std_msgs/UInt8MultiArray: (p_bs, p_bt)
 REWARD = f"{NAMESPACE}/reward"  # std_msgs/Float64
+#: std_msgs/String, JSON: one decision's record (its index ``i``, episode, reward, action,
+#: expert, latency, cost and roles, state, perception, the task's small numeric data)
+DECISION = f"{NAMESPACE}/decision"
 ACTION_CMD = f"{NAMESPACE}/action_cmd"  # std_msgs/String: actions requested by a controller
 # live bridge only (see docs/ros.md)
 STEP = f"{NAMESPACE}/step"  # std_msgs/Float64MultiArray: (kind, episode, decision, terminal, ...)
@@ -56,10 +62,22 @@ TYPES: dict[str, str] = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
     IMAGE: "sensor_msgs/msg/Image",
     CAMERA_INFO: "sensor_msgs/msg/CameraInfo",
+    DECISION: "std_msgs/msg/String",
     ACTION_CMD: "std_msgs/msg/String",
     STEP: "std_msgs/msg/Float64MultiArray",
     CONTROLLER_INFO: "std_msgs/msg/String",
 }
 
 #: topics with exactly one message per decision
-PER_DECISION = (STATE, ACTION, EXPERT, LATENCY, EXPERT_COST, PERCEPTION, REWARD, BLOCKS, BELT_SPEED)
+PER_DECISION = (
+    DECISION,
+    STATE,
+    ACTION,
+    EXPERT,
+    LATENCY,
+    EXPERT_COST,
+    PERCEPTION,
+    REWARD,
+    BLOCKS,
+    BELT_SPEED,
+)

@@ -6,6 +6,8 @@ so their bags are analysed alike.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import struct
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
@@ -113,6 +115,8 @@ class BagRecorder:
         self._generic_conns: dict[str, Any] = {}
         self._open = False
         self.count = 0
+        #: the digest of the decision records written, in order (see :func:`records_digest`)
+        self.records = hashlib.sha256()
 
     def __enter__(self) -> BagRecorder:
         self.open()
@@ -146,6 +150,14 @@ class BagRecorder:
         """Write ``msg`` on ``topic`` (its type from the topic table unless given)."""
         msgtype = msgtype or T.TYPES[topic]
         self._writer.write(self._connection(topic, msgtype), int(t_ns), serialize(msg, msgtype))
+        self.count += 1
+
+    def write_string(self, topic: str, t_ns: int, text: str) -> None:
+        """Write a ``std_msgs/String`` serialized here (a uint32 length, then UTF-8), the
+        bytes ``serialize`` gives, without building a message (one per decision)."""
+        data = text.encode()
+        raw = len(data).to_bytes(4, "little") + data
+        self._writer.write(self._connection(topic, "std_msgs/msg/String"), int(t_ns), raw)
         self.count += 1
 
     def write_memo(
@@ -234,7 +246,8 @@ class BagRecorder:
         return conn
 
     def write_decision(self, d: DecisionRecord) -> None:
-        """Write one decision's topics: the generic ones, then the task's, then ``/clock``.
+        """Write one decision's topics: its record (:data:`recording.topics.DECISION`), the
+        generic value topics, then the task's, then ``/clock``.
 
         Why serialized here: ten small messages per decision; building each as a rosbags
         message object and serializing it (or even looking it up in a memo) cost more than
@@ -242,6 +255,9 @@ class BagRecorder:
         """
         write, conn = self._writer.write, self._topic_connection
         dn, an, en = int(d.decided_ns), int(d.action_ns), int(d.done_ns)
+        text = decision_json(d)
+        self.records.update(text.encode() + b"\n")
+        write(conn(T.DECISION), dn, _string_bytes(text))
         state = np.ascontiguousarray(d.state, dtype=np.uint8).tobytes()
         write(conn(T.STATE), dn, self._state_prefix(d.state_dims) + _U32.pack(len(state)) + state)
         write(conn(T.EXPERT), dn, _string_bytes(d.expert))
@@ -263,7 +279,7 @@ class BagRecorder:
             self._prefix(_U8S, "perception", n) + _U32.pack(n) + perceptions,
         )
         write(conn(T.REWARD), en, _F64.pack(float(d.reward)))
-        self.count += 7
+        self.count += 8  # the record and seven value topics
         for datum in d.task_data:
             if datum.msgtype in IMAGE_TYPES and not d.images:
                 continue
@@ -286,6 +302,69 @@ def _string_bytes(text: str) -> bytes:
     """std_msgs/String: a uint32 length, then the UTF-8 bytes."""
     data = text.encode()
     return _U32.pack(len(data)) + data
+
+
+#: task datum types copied into the decision record (small and numeric; images are not)
+RECORDED_TASK_TYPES = frozenset(
+    {
+        "std_msgs/msg/Float64",
+        "std_msgs/msg/UInt32MultiArray",
+        "std_msgs/msg/Float64MultiArray",
+        "std_msgs/msg/String",
+    }
+)
+
+
+def _task_value(msgtype: str, value: Any) -> Any:
+    if msgtype in ("std_msgs/msg/UInt32MultiArray", "std_msgs/msg/Float64MultiArray"):
+        values = value[0]
+        conv = int if msgtype == "std_msgs/msg/UInt32MultiArray" else float
+        return [conv(x) for x in values]
+    if msgtype == "std_msgs/msg/Float64":
+        return float(value)
+    return str(value)
+
+
+def records_digest(records: Any, clock_ns: int) -> str:
+    """What a run's end record says of its decision records: a SHA-256 over every record's
+    JSON (each followed by a newline, in index order) and the run's final sim time.
+
+    Why: a bag has no checksums; a flipped byte in a record or in the final clock would give
+    plausible wrong numbers. The reader recomputes this and names a mismatch.
+    """
+    return hashlib.sha256(records.digest() + f"clock_ns={int(clock_ns)}".encode()).hexdigest()
+
+
+def decision_json(d: DecisionRecord) -> str:
+    """The JSON of a decision's record: its index and every value analysis reads, in one
+    message, so that a reader joins by index and a lost or shifted message shows.
+
+    Why one message: the value topics (reward, expert, ...) are standard types without a
+    field for an index; a bag that misses some of them (a late ``rosbag record``) used to
+    be joined by position without notice.
+    """
+    if d.index < 0:
+        raise ValueError("a decision record needs its index (DecisionRecord.index)")
+    return json.dumps(
+        {
+            "i": int(d.index),
+            "episode": int(d.episode),
+            "reward": float(d.reward),
+            "action": d.action,
+            "expert": d.expert,
+            "latency": float(d.latency_s),
+            "cost": [float(c) for c in d.expert_cost],
+            "roles": d.cost_label,
+            "state": np.asarray(d.state, dtype=np.int64).ravel().tolist(),
+            "perception": [int(x) for x in d.perceptions],
+            "task": {
+                datum.topic: _task_value(datum.msgtype, datum.value)
+                for datum in d.task_data
+                if datum.msgtype in RECORDED_TASK_TYPES
+            },
+        },
+        separators=(",", ":"),
+    )
 
 
 #: camera messages, left out of a recording made without images
@@ -316,6 +395,8 @@ class DecisionRecord:
     reward: float
     task_data: Sequence[TopicDatum] = field(default_factory=tuple)
     images: bool = True  # False: camera messages are left out
+    index: int = -1  # the decision's index in the run (from 0; the live sim counts on)
+    episode: int = 0  # the episode it belongs to (a live sim's resets start new ones)
 
     def stamp_of(self, datum: TopicDatum) -> int:
         if isinstance(datum.stamp, int):

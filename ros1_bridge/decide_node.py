@@ -207,6 +207,13 @@ class DecideNode:
                         f"--record: the sim's last /clock ({final} ns) did not arrive "
                         "within 5 s; closing the bag without it"
                     )
+                done = (self.run_info or {}).get("decisions_done")
+                if isinstance(done, int) and not recorder.wait_decisions(done, 5.0):
+                    self.log(
+                        f"--record: the records of the sim's decisions up to {done} did not "
+                        "all arrive within 5 s; closing the bag without them (its reader "
+                        "names the gap)"
+                    )
                 n = recorder.close()
                 self.log(f"bag closed: {self.opts.record} ({n} messages)")
             rospy.signal_shutdown("habitbench decide done")

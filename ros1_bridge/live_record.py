@@ -29,6 +29,8 @@ class LiveRecorder:
         self._lock = threading.Lock()
         self._clock_seen = threading.Condition(self._lock)
         self._clock_ns = 0
+        self._decisions: set[int] = set()  # indices of the decision records written
+        self.first_message = threading.Event()  # set when anything at all was recorded
         self._open = False
         self._rospy = rospy
         self._subs: list[Any] = []
@@ -59,9 +61,39 @@ class LiveRecorder:
                     c = deserialize(raw, msgtype).clock
                     self._clock_ns = max(self._clock_ns, c.sec * 1_000_000_000 + c.nanosec)
                     self._clock_seen.notify_all()
+                elif topic == T.DECISION:
+                    self._note_decision(raw, msgtype)
                 self.bag.write_raw(topic, msgtype, self._clock_ns, raw)
+                self.first_message.set()
 
         return cb
+
+    def _note_decision(self, raw: bytes, msgtype: str) -> None:
+        import json
+
+        try:
+            self._decisions.add(int(json.loads(deserialize(raw, msgtype).data)["i"]))
+        except (ValueError, KeyError, TypeError):
+            return  # not a record the reader can use; it reports that itself
+        self._clock_seen.notify_all()
+
+    @property
+    def decisions_recorded(self) -> int:
+        with self._lock:
+            return len(self._decisions)
+
+    def wait_decisions(self, upto: int, timeout_s: float) -> bool:
+        """Wait (bounded) until the records of every decision from the first recorded up to
+        ``upto - 1`` are written (each topic has its own connection: the last records may
+        come after the sim's final info)."""
+
+        def done() -> bool:
+            if not self._decisions:
+                return upto <= 0
+            return all(i in self._decisions for i in range(min(self._decisions), upto))
+
+        with self._clock_seen:
+            return self._clock_seen.wait_for(done, timeout_s)
 
     def wait_connected(self, timeout_s: float) -> bool:
         """Wait until every publisher the master knows of is connected to us (bounded):

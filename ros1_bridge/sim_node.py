@@ -25,6 +25,7 @@ and realtime sim time (:mod:`ros1_bridge.sim_clock`).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 import threading
@@ -39,7 +40,7 @@ from decision.layer import PLANNING_ROLE
 from habitbench.episode import Episode, Step
 from recording import BagRecorder, Messages
 from recording import topics as T
-from recording.writer import IMAGE_TYPES
+from recording.writer import IMAGE_TYPES, decision_json, records_digest
 from ros1_bridge.protocol import STEP_KIND_STEP, ActionQueue, MonotonicClock, encode_step
 from ros1_bridge.sim_clock import RealtimeClock
 from ros1_bridge.sim_control import EpisodeControl
@@ -111,6 +112,7 @@ class SimNode:
             self.log,
         )
         self.queued_max = 0  # most actions seen waiting behind the one taken
+        self._records = hashlib.sha256()  # the decision records published (their digest)
 
     # -- logging ----------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -159,6 +161,19 @@ class SimNode:
         finally:
             self.watch.stop()
             if bag is not None:
+                # the run's end in the bag: a reader compares the decisions it holds with it
+                end = {
+                    **self.run_info(),
+                    "status": "finished" if not self.stop_reason else "stopped",
+                    "stop_reason": self.stop_reason,
+                    "clock_ns": self.clock.last_ns,
+                    "records_sha256": records_digest(self._records, self.clock.last_ns),
+                }
+                bag.write(
+                    T.RUN_INFO,
+                    self.clock.last_ns,
+                    Messages.string(json.dumps(end, sort_keys=True)),
+                )
                 bag.close()
                 self.log(f"bag closed: {self.opts.record} ({bag.count} messages)")
         summary = self.summary()
@@ -205,7 +220,13 @@ class SimNode:
     def _publish_info(self, status: str) -> None:
         # clock_ns: the last /clock published, so that a recorder on another connection can
         # wait for it before it closes (topics travel on separate connections)
-        info = {**self.run_info(), "status": status, "clock_ns": self.clock.last_ns}
+        info = {
+            **self.run_info(),
+            "status": status,
+            "clock_ns": self.clock.last_ns,
+            "stop_reason": self.stop_reason,
+            "records_sha256": records_digest(self._records, self.clock.last_ns),
+        }
         w = self.wiring
         w.pub[T.RUN_INFO].publish(w.L.String(data=json.dumps(info, sort_keys=True)))
 
@@ -331,25 +352,30 @@ class SimNode:
             planned = cost_data[roles.split(",").index(PLANNING_ROLE)]
             self.planning_s += max(planned, 0.0)
         task_data = self.world.task_data(step)
+        # the per-decision record (with its index), stamped in published time: written to
+        # the sim's bag and published, so that any recording of the wire joins by index
+        record = self.world.record(
+            step,
+            expert,
+            decision_s,
+            cost_data,
+            self._cost_label,
+            self.clock.peek,
+            task_data,
+            index=self.total,
+            episode=control.episode,
+        )
         if self.bag is not None:
             info_text = self.wiring.controller_info
             if info_text is not None and info_text != self._controller_info_written:
                 self.bag.write(T.CONTROLLER_INFO, t0, Messages.string(info_text))
                 self._controller_info_written = info_text
-            # the runner's per-decision record, stamped in published time
-            self.bag.write_decision(
-                self.world.record(
-                    step,
-                    expert,
-                    decision_s,
-                    cost_data,
-                    self._cost_label,
-                    self.clock.peek,
-                    task_data,
-                )
-            )
+            self.bag.write_decision(record)
         # publish: outcome first, then clock, then marker and state (what a controller waits
         # for)
+        text = decision_json(record)
+        self._records.update(text.encode() + b"\n")
+        pub[T.DECISION].publish(L.String(data=text))
         pub[T.ACTION].publish(L.String(data=self.actions[action]))
         pub[T.PERCEPTION].publish(
             L.uint8_array(

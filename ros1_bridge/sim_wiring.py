@@ -74,7 +74,9 @@ class SimWiring:
 
         self.L = L
         self.rospy = rospy
-        self.pub = {t: L.publisher(t) for t in (T.CLOCK, T.ACTION, T.PERCEPTION, T.REWARD)}
+        self.pub = {
+            t: L.publisher(t) for t in (T.CLOCK, T.DECISION, T.ACTION, T.PERCEPTION, T.REWARD)
+        }
         for topic, msgtype in task_topics.items():  # the task's own
             self.pub[topic] = L.publisher(topic, msgtype=msgtype)
         for t in (T.STATE, T.STEP, T.RUN_INFO):

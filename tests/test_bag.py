@@ -3,6 +3,7 @@ reads equal full ones."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -42,12 +43,31 @@ def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionR
                 ((8.0, 0.5 ** (i // 4)), "speed,variance"),
             ),
         ),
+        index=i,
     )
 
 
 def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
     """The decision's messages, each built and serialized afresh."""
+    record = {
+        "i": d.index,
+        "episode": 0,
+        "reward": d.reward,
+        "action": d.action,
+        "expert": d.expert,
+        "latency": d.latency_s,
+        "cost": list(d.expert_cost),
+        "roles": d.cost_label,
+        "state": [int(x) for x in d.state],
+        "perception": list(d.perceptions),
+        "task": {
+            T.BLOCKS: list(d.task_data[0].value[0]),
+            T.BELT_SPEED: d.task_data[1].value,
+            T.BELT_ESTIMATE: list(d.task_data[2].value[0]),
+        },
+    }
     msgs = [
+        (T.DECISION, d.decided_ns, Messages.string(json.dumps(record, separators=(",", ":")))),
         (T.STATE, d.decided_ns, Messages.uint8_array(d.state, d.state_dims)),
         (T.EXPERT, d.decided_ns, Messages.string(d.expert)),
         (T.LATENCY, d.decided_ns, Messages.float64(d.latency_s)),

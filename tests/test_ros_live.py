@@ -139,6 +139,7 @@ def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(
     rec = m.spawn(["rosbag", "record", "-a", "-O", str(live)], name="rosbag_record")
     # rosbag record subscribes to topics as it discovers them: wait until it has them all
     topics = [
+        T.DECISION,
         T.STATE,
         T.STEP,
         T.REWARD,
@@ -176,6 +177,8 @@ def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(
     assert expected["cumulative_reward"] == ref["cumulative_reward"]
     for bag in (tmp_path / "sim.bag", tmp_path / "decide.bag", live):
         got = read_run(bag)
+        # every recording holds the whole run, joined by index (a lost message is named)
+        assert got.complete and got.declared == n, (bag.name, got.problems, got.report())
         assert summary_of(got) == expected, bag.name
         assert got.actions == read_run(runner_bag).actions
     runner = read_run(runner_bag)

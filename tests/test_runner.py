@@ -35,7 +35,10 @@ def test_bag_has_the_documented_topics_one_message_per_decision(tmp_path: Path) 
     for topic in T.PER_DECISION:
         assert counts[topic] == 300, topic
         assert types[topic] == T.TYPES[topic]
-    assert counts[T.CLOCK] == 301 and counts[T.RUN_INFO] == 1
+    # run_info at the start and at the end (its status and the decisions made)
+    assert counts[T.CLOCK] == 301 and counts[T.RUN_INFO] == 2
+    assert rec.complete and rec.status == "ok" and rec.declared == 300
+    assert rec.indices.tolist() == list(range(300)) and rec.gaps == []
     assert set(rec.actions) <= {"DN", "LC", "PA"}
     assert set(rec.experts) == {"mf", "mb"}
     assert rec.info["spec"]["controller"] == "random"

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ from habitbench.errors import ConfigError
 from habitbench.metrics import slope_over_time, summarize
 from recording import BagError, read_run
 from recording import topics as T
+from recording.errors import IncompleteBag
 from tasks.registry import get_case, get_task
 
 BAG_SUFFIX = ".bag"
@@ -53,6 +54,8 @@ class RunResult:
     summary: dict[str, Any]
     cumulative: np.ndarray  # CR after each decision
     slopes: np.ndarray  # CR slope in consecutive windows of SLOPE_EVERY decisions
+    #: why the bag is not a whole run (read with ``include_incomplete`` only; else refused)
+    problems: list[str] = field(default_factory=list)
 
     @property
     def controller(self) -> str:
@@ -74,34 +77,51 @@ def find_bags(paths: Iterable[str | Path]) -> list[Path]:
     return found
 
 
-def read_record(path: str | Path) -> RunResult:
+def read_record(path: str | Path, include_incomplete: bool = False) -> RunResult:
     """A run's metrics, from its bag (a ``.bag`` file or a run directory holding ``run.bag``).
 
     ``summary`` holds the fields of :func:`habitbench.metrics.summarize` and, when the run
     has a speed shift within it, ``post_shift_250``: the mean reward per decision over the
     :data:`POST_SHIFT_WINDOW` decisions from the shift on.
 
+    A quantity the bag cannot tell (its topic is missing) is NaN (shown as unknown), never 0.
+
     Raises:
+        IncompleteBag: the bag is not a whole run (incomplete, failed, gaps, mixed
+            controllers, joined by position), unless ``include_incomplete``: then the
+            result carries the problems (and is marked in tables).
         BagError: the bag is missing, truncated, corrupt, or not a habitbench run.
     """
     path = Path(path)
     bag = path / "run.bag" if path.is_dir() else path
     rec = read_run(bag, topics=ANALYSED_TOPICS)
+    if rec.problems and not include_incomplete:
+        raise IncompleteBag(
+            f"{bag}: {'; '.join(rec.problems)} ({rec.report()}); left out of the statistics"
+        )
     spec = dict(rec.info.get("spec", {}))
     n = rec.decisions
     shift = shift_of(spec)
-    if rec.clock_ns.size:
+    if rec.end_clock_ns is not None:  # the run's own final sim time (in its digest)
+        sim_time_s = rec.end_clock_ns * 1e-9
+    elif rec.clock_ns.size:
         sim_time_s = float(rec.clock_ns.max()) * 1e-9
     else:
         sim_time_s = float(rec.decision_times_ns.max()) * 1e-9 if n else 0.0
-    planning = 0.0
+    planning = math.nan if T.EXPERT_COST in rec.unknown else 0.0
     if "mb" in rec.cost_roles and n:
         costs = rec.expert_cost[:, rec.cost_roles.index("mb")]
         planning = float(costs[costs >= 0].sum())
-    blocks = (int(rec.blocks[-1, 0]), int(rec.blocks[-1, 1])) if n else None
-    summary = summarize(
-        rec.rewards, rec.experts, rec.latencies, sim_time_s, blocks, shift, planning
-    )
+    known_blocks = n and T.BLOCKS not in rec.unknown and rec.blocks[-1, 0] >= 0
+    blocks = (int(rec.blocks[-1, 0]), int(rec.blocks[-1, 1])) if known_blocks else None
+    experts = [] if T.EXPERT in rec.unknown else rec.experts
+    summary = summarize(rec.rewards, experts, rec.latencies, sim_time_s, blocks, shift, planning)
+    if T.EXPERT in rec.unknown:
+        summary["expert_share"] = {}  # unknown, not "no expert decided"
+    if blocks is None and rec.joined == "position" and T.BLOCKS in rec.unknown:
+        summary["blocks_pushed"] = summary["blocks_missed"] = math.nan  # not in the bag
+    if rec.problems:
+        summary["problems"] = list(rec.problems)
     if shift is not None and "loss_at_shift" in summary:  # the shift lies within the run
         summary["post_shift_250"] = float(rec.rewards[shift : shift + POST_SHIFT_WINDOW].mean())
         # the slopes as fractions of the best rate the world allows before / after: the
@@ -112,7 +132,7 @@ def read_record(path: str | Path) -> RunResult:
     # distinct states decided in: those the decision layer (and so MB's model) knew
     summary["states_seen"] = len(set(rec.states)) if rec.states else math.nan
     _, slopes = slope_over_time(rec.rewards, SLOPE_EVERY)
-    return RunResult(str(bag), spec, summary, np.cumsum(rec.rewards), slopes)
+    return RunResult(str(bag), spec, summary, np.cumsum(rec.rewards), slopes, list(rec.problems))
 
 
 def _optima(spec: dict[str, Any]) -> tuple[float, float]:
@@ -128,15 +148,26 @@ def _optima(spec: dict[str, Any]) -> tuple[float, float]:
     return tuple(math.nan if r is None or r <= 0 else r for r in rates)  # type: ignore[return-value]
 
 
-def read_records(paths: Iterable[str | Path]) -> tuple[list[RunResult], list[str]]:
-    """Read many bags; unreadable ones become warnings (``path: reason``), never a crash."""
+def read_records(
+    paths: Iterable[str | Path], include_incomplete: bool = False
+) -> tuple[list[RunResult], list[str]]:
+    """Read many bags; unreadable and incomplete ones become warnings (``path: reason``),
+    never a crash: one bad bag never stops the analysis of the others. With
+    ``include_incomplete`` the incomplete ones are read too (their warning says so)."""
     results: list[RunResult] = []
     warnings: list[str] = []
     for bag in find_bags(paths):
         try:
-            results.append(read_record(bag))
+            r = read_record(bag, include_incomplete)
         except BagError as exc:
             warnings.append(str(exc))
+            continue
+        except Exception as exc:  # noqa: BLE001 - a bag no check foresaw: named, skipped
+            warnings.append(f"{bag}: could not be analysed ({type(exc).__name__}: {exc})")
+            continue
+        if r.problems:
+            warnings.append(f"{bag}: {'; '.join(r.problems)}; included, marked incomplete")
+        results.append(r)
     return results, warnings
 
 

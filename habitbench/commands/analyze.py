@@ -14,8 +14,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Read every bag given (or found under the given directories), group the "
         "runs by controller, case and parameters (from the bag's run_info), and print a "
         "table of mean ± sd [95 % CI]. With --out, also write OUT/analysis.md and the "
-        "figures (CR slope histogram, slope over time, mean CR per case). Unreadable bags "
-        "are named in a warning and skipped.",
+        "figures (CR slope histogram, slope over time, mean CR per case). Unreadable bags, "
+        "and bags that do not hold a whole run (incomplete, failed, with gaps, mixed "
+        "controllers, old or filtered bags joined by position), are named in a warning and "
+        "left out of the statistics. Quantities a bag cannot tell are shown as unknown.",
     )
     p.add_argument(
         "paths",
@@ -29,6 +31,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="directory for analysis.md and the figures (default: print only)",
     )
+    p.add_argument(
+        "--include-incomplete",
+        action="store_true",
+        help="include the bags that do not hold a whole run, each in its own row marked "
+        "[incomplete] (their warning names why)",
+    )
     p.set_defaults(handler=main)
 
 
@@ -38,7 +46,7 @@ def main(args: argparse.Namespace) -> int:
     from habitbench.plots import LABELS, fig4a, fig4b, fig5
     from habitbench.report import metrics_table
 
-    results, warnings = read_records(args.paths)
+    results, warnings = read_records(args.paths, args.include_incomplete)
     for w in warnings:
         print(f"habitbench: warning: {w}", file=sys.stderr)
     if not results:
@@ -46,12 +54,13 @@ def main(args: argparse.Namespace) -> int:
 
     def label(r) -> str:
         ctl, case, params = spec_label(r)
-        return " ".join(x for x in (LABELS.get(ctl, ctl), case, params) if x)
+        mark = "[incomplete]" if r.problems else ""
+        return " ".join(x for x in (LABELS.get(ctl, ctl), case, params, mark) if x)
 
     groups = group_by(results, label)
     lines = [f"# analysis of {len(results)} runs", ""] + metrics_table(groups)
     if warnings:
-        lines += ["", "Skipped (unreadable):", ""] + [f"- {w}" for w in warnings]
+        lines += ["", "Warnings (bags left out or marked):", ""] + [f"- {w}" for w in warnings]
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.out:
