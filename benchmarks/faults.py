@@ -180,10 +180,20 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from habitbench.runner import RunSpec, run
 
+    results: dict[str, list[str]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        run(RunSpec(controller="mf", decisions=args.decisions, seed=args.seed), work / "run")
-        results = damage_tries(work / "run" / "run.bag", work, args.tries, args.seed)
+        for compression in ("lz4", "none"):
+            spec = RunSpec(
+                controller="mf",
+                decisions=args.decisions,
+                seed=args.seed,
+                bag_compression=compression,
+            )
+            run(spec, work / compression)
+            tries = damage_tries(work / compression / "run.bag", work, args.tries, args.seed)
+            for kind, outcomes in tries.items():
+                results[f"{kind} ({compression})"] = outcomes
     table = tally(results)
     crashes = sorted({o for v in results.values() for o in v if o.startswith("crash")})
     json.dump(

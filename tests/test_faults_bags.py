@@ -34,6 +34,14 @@ def good(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out / "run.bag"
 
 
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The same run in an uncompressed bag: a flipped byte lands in the messages as they are."""
+    out = tmp_path_factory.mktemp("plain") / "run"
+    run(RunSpec(controller="mf", decisions=N, seed=1, bag_compression="none"), out)
+    return out / "run.bag"
+
+
 def analyze(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
     rc = main(["analyze", *map(str, args)])
     cap = capsys.readouterr()
@@ -193,11 +201,12 @@ def test_one_unforeseen_failure_does_not_stop_an_analysis_of_many(
     assert f"{late}: could not be analysed (ValueError: setting an array" in err
 
 
+@pytest.mark.parametrize("compressed", [True, False], ids=["lz4", "uncompressed"])
 @pytest.mark.parametrize("kind", ["truncated", "byte flipped", "random bytes"])
 def test_damaged_bags_end_in_a_named_error_or_warning_never_silent_numbers(
-    good: Path, tmp_path: Path, kind: str
+    good: Path, plain: Path, tmp_path: Path, kind: str, compressed: bool
 ) -> None:
-    results = faults.damage_tries(good, tmp_path, tries=25, seed=13)
+    results = faults.damage_tries(good if compressed else plain, tmp_path, tries=25, seed=13)
     outcomes = results[kind]
     assert len(outcomes) == 25
     assert set(outcomes) <= {faults.NAMED_ERROR, faults.NAMED_WARNING, faults.SAME}, outcomes
@@ -205,9 +214,12 @@ def test_damaged_bags_end_in_a_named_error_or_warning_never_silent_numbers(
         assert faults.SAME not in outcomes
 
 
-def test_a_flipped_byte_in_a_record_or_the_final_clock_is_named(good: Path, tmp_path: Path) -> None:
+def test_a_flipped_byte_in_a_record_or_the_final_clock_is_named(
+    plain: Path, tmp_path: Path
+) -> None:
     """Bytes the analysis uses are covered by the run's digest: a changed digit in a reward
     or in the final sim time is a named warning, not a different number."""
+    good = plain
     data = good.read_bytes()
     at = data.index(b'"reward":0.0', data.index(b'"i":57,'))
     flipped = faults.flip_byte(good, tmp_path / "f.bag", at + len(b'"reward":'), 0x01)  # 0 -> 1
