@@ -52,9 +52,11 @@ def test_the_runner_writes_lz4_by_default_and_every_compression_holds_the_same_m
     bags = {c: _run(tmp_path, c, bag_compression=c) for c in ("none", "lz4", "bz2")}
     assert _run(tmp_path, "default").read_bytes() == bags["lz4"].read_bytes()
     messages = {c: _raw(b) for c, b in bags.items()}
-    assert len(messages["none"]) == 1 + 1 + 10 * DECISIONS  # run info, clock 0, 10 per decision
+    # run info at the start and the end, clock 0, 11 per decision (the record and 10 values)
+    assert len(messages["none"]) == 2 + 1 + 11 * DECISIONS
     # the same messages but the run info, whose spec names the compression
-    assert messages["lz4"][1:] == messages["none"][1:] == messages["bz2"][1:]
+    same = {c: [m for m in ms if m[0] != T.RUN_INFO] for c, ms in messages.items()}
+    assert same["lz4"] == same["none"] == same["bz2"]
     assert [read_run(b).info["spec"]["bag_compression"] for b in bags.values()] == list(bags)
     size = {c: b.stat().st_size for c, b in bags.items()}
     assert size["bz2"] < size["lz4"] < size["none"] / 2
@@ -106,7 +108,7 @@ def test_debian_rosbag_info_echo_and_api_read_every_compression(
     assert f"{DECISIONS} msgs" in info.stdout
     out = _debian_rosbag(bag)
     assert out["file"].startswith("/usr/lib/python3/dist-packages/rosbag")
-    assert out["comp"] == compression and out["n"] == 2 + 10 * DECISIONS
+    assert out["comp"] == compression and out["n"] == 3 + 11 * DECISIONS
     assert out["rewards"] == rec.rewards.tolist()
     echo = subprocess.run(
         ["rostopic", "echo", "-b", str(bag), "-p", T.REWARD],
@@ -149,8 +151,9 @@ def test_a_decisions_recording_keeps_what_the_analysis_reads(tmp_path: Path) -> 
     assert dropped <= set(full_counts)  # the full recording has them ...
     assert full_counts[T.JOINT_STATES] > 40  # ... joint states several per decision
     assert {t: n for t, n in full_counts.items() if t not in dropped} == dec_counts
-    kept = [m for m in _raw(full) if m[0] not in dropped]
-    assert _raw(dec)[1:] == kept[1:]  # all but the run info, whose spec names the level
+    kept = [m for m in _raw(full) if m[0] not in dropped and m[0] != T.RUN_INFO]
+    # all but the run info (start and end), whose spec names the level
+    assert [m for m in _raw(dec) if m[0] != T.RUN_INFO] == kept
     a, b = read_record(full.parent), read_record(dec.parent)
     assert a.summary == b.summary and a.spec["record"] == "full"
     assert np.array_equal(read_run(full).rewards, read_run(dec).rewards)
