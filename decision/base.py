@@ -61,10 +61,15 @@ def coerce_value(name: str, value: Any, typ: type) -> Any:
                 return False
             raise ParameterError(f"{name} must be true or false, got {value!r}")
         try:
-            return typ(text)
+            out = typ(text)
         except ValueError:
             raise ParameterError(f"{name} must be a {typ.__name__}, got {value!r}") from None
+        if typ is float and not math.isfinite(out):
+            raise ParameterError(f"{name} must be a finite number, got {value!r}")
+        return out
     if typ is float and isinstance(value, int | float) and not isinstance(value, bool):
+        if not math.isfinite(value):
+            raise ParameterError(f"{name} must be a finite number, got {value!r}")
         return float(value)
     if typ is int and isinstance(value, int) and not isinstance(value, bool):
         return value

@@ -55,6 +55,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
+        out = getattr(args, "out", None)
+        if out is not None:  # every command's --out, checked in one place before any work
+            from habitbench.outputs import check_output
+
+            check_output(out, getattr(args, "out_kind", "dir"))
         return int(args.handler(args) or 0)
     except RunFailed as exc:
         print(f"habitbench: run failed: {exc}", file=sys.stderr)
@@ -69,6 +74,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 128 + exc.signum
+    except (PermissionError, FileExistsError, NotADirectoryError, IsADirectoryError) as exc:
+        # a file-system refusal met during the work (the checks above were passed, then the
+        # place changed, or a path inside the output): one line, not a traceback
+        print(f"habitbench: error: {exc.strerror or exc}: {exc.filename}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("habitbench: interrupted", file=sys.stderr)
         return 130

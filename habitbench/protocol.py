@@ -139,6 +139,14 @@ class Protocol:
             raise ConfigError(f"unknown phase(s) {bad}; choose from {', '.join(PHASES)}")
         if "best" in self.phases and "search" not in self.phases:
             raise ConfigError("phase 'best' needs phase 'search'")
+        # every grid point and the extra settings, as each run would check them, before any
+        # run starts (a bad value must not fail after the good ones ran)
+        for expert, grid in self.grid.items():
+            for point in grid_points(grid):
+                for case in CASES:
+                    self.spec(expert, case, 0, {expert: point}).check()
+        for case in CASES:
+            self.spec("random", case, 0, {}).check()
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -26,6 +26,13 @@ from decision.timing import TIME_MODELS
 from habitbench.config import resolve
 from habitbench.episode import Agent, Episode
 from habitbench.errors import ConfigError, OutputExistsError, RunFailed
+from habitbench.limits import (
+    MAX_DECISIONS,
+    MAX_TIME_SCALE,
+    MAX_TIMEOUT_S,
+    check_count,
+    check_number,
+)
 from recording import DEFAULT_COMPRESSION, BagRecorder, Messages, check_recording
 from recording import topics as T
 from recording.writer import records_digest
@@ -58,19 +65,26 @@ class RunSpec:
     def validate(self) -> None:
         """The run's own options; the task, its backend, case and settings are checked when
         the episode is built (by the task's plugin)."""
-        if isinstance(self.decisions, bool) or not isinstance(self.decisions, int):
-            raise ConfigError(f"decisions must be a positive integer, got {self.decisions!r}")
-        if self.decisions <= 0:
-            raise ConfigError(f"decisions must be a positive integer, got {self.decisions}")
+        check_count("decisions", self.decisions, MAX_DECISIONS)
         if self.time_model not in TIME_MODELS:
             raise ConfigError(
                 f"unknown time model {self.time_model!r}; choose {', '.join(TIME_MODELS)}"
             )
-        if not self.time_scale > 0:
-            raise ConfigError(f"time scale must be > 0, got {self.time_scale}")
-        if self.decision_timeout_s is not None and not self.decision_timeout_s > 0:
-            raise ConfigError(f"decision timeout must be > 0 s, got {self.decision_timeout_s}")
+        check_number("time scale", self.time_scale, MAX_TIME_SCALE)
+        if self.decision_timeout_s is not None:
+            check_number("decision timeout (s)", self.decision_timeout_s, MAX_TIMEOUT_S)
         check_recording(self.bag_compression, self.record)
+
+    def check(self) -> None:
+        """Everything :class:`Run` would refuse, without building the world: the options,
+        the controller and its parameters, the task, backend, case and settings. Why: a
+        sweep or comparison checks every point before its first run starts."""
+        from tasks.registry import build_config, check_backend, get_task
+
+        self.validate()
+        _, task_settings = resolve(self.controller, self.sets)
+        check_backend(self.task, self.backend)
+        build_config(get_task(self.task), self.case, task_settings)
 
     def as_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -23,6 +23,13 @@ from decision.timing import TIME_MODELS
 from habitbench.config import resolve
 from habitbench.episode import Agent
 from habitbench.errors import ConfigError, RunFailed
+from habitbench.limits import (
+    MAX_DECISIONS,
+    MAX_TIME_SCALE,
+    MAX_TIMEOUT_S,
+    check_count,
+    check_number,
+)
 from recording import DEFAULT_COMPRESSION, check_recording
 from recording import topics as T
 from ros1_bridge.protocol import Transition, TransitionAssembler, quote
@@ -49,8 +56,15 @@ class DecideOptions:
             raise ConfigError(
                 f"unknown time model {self.time_model!r}; choose {', '.join(TIME_MODELS)}"
             )
-        if self.decisions < 0:
-            raise ConfigError(f"--decisions must be >= 0, got {self.decisions}")
+        check_count("--decisions", self.decisions, MAX_DECISIONS, low=0)
+        check_number("--time-scale", self.time_scale, MAX_TIME_SCALE)
+        for name, value in (
+            ("--decision-timeout", self.decision_timeout_s),
+            ("--master-timeout", self.master_timeout_s),
+            ("--connect-timeout", self.connect_timeout_s),
+        ):
+            if value is not None:
+                check_number(name, value, MAX_TIMEOUT_S)
         params, task_params = resolve(self.controller, self.sets)
         if task_params:
             raise ConfigError(

@@ -10,6 +10,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 from habitbench.errors import ConfigError
+from habitbench.limits import (
+    MAX_CLOCK_HZ,
+    MAX_DECISIONS,
+    MAX_QUEUE,
+    MAX_RATE,
+    MAX_TIMEOUT_S,
+    check_count,
+    check_number,
+)
 from recording import DEFAULT_COMPRESSION, check_recording
 from ros1_bridge.ros_env import check_record_path
 from tasks.registry import check_backend, get_case, get_task
@@ -50,12 +59,11 @@ class SimOptions:
         get_case(get_task(self.task), self.case)
         if self.mode not in MODES:
             raise ConfigError(f"unknown mode {self.mode!r}; choose {', '.join(MODES)}")
-        if not self.rate > 0:
-            raise ConfigError(f"--rate must be > 0, got {self.rate}")
-        if self.decisions < 0:
-            raise ConfigError(f"--decisions must be >= 0, got {self.decisions}")
-        if self.queue < 1:
-            raise ConfigError(f"--queue must be >= 1, got {self.queue}")
+        check_number("--rate", self.rate, MAX_RATE)
+        check_count("--decisions", self.decisions, MAX_DECISIONS, low=0)
+        check_count("--queue", self.queue, MAX_QUEUE)
+        check_number("--master-timeout", self.master_timeout_s, MAX_TIMEOUT_S)
+        check_number("--clock-hz", self.clock_hz, MAX_CLOCK_HZ)
         bad = sorted(k for k in self.sets if not k.startswith("task."))
         if bad:
             raise ConfigError(

@@ -76,6 +76,13 @@ PAPER_LATENCY_JITTER_NS = 2_000_000
 PAPER_ACTION_JITTER_NS = 1_000_000
 
 
+#: Upper bounds of a world's settings (``ConveyorConfig.validate``): blocks passing per sim
+#: second, blocks on the belt at once, and the longest action or jitter (ns).
+MAX_BLOCKS_PER_S = 10_000
+MAX_BLOCKS_ON_BELT = 10_000
+MAX_ACTION_NS = 60_000_000_000
+
+
 @dataclass(frozen=True)
 class ConveyorConfig:
     """Parameters of the conveyor task. Every backend builds the same world from it.
@@ -133,7 +140,15 @@ class ConveyorConfig:
         self.validate()
 
     def validate(self) -> None:
-        """Refuse impossible worlds with a message that names the parameter."""
+        """Refuse impossible worlds with a message that names the parameter, and worlds whose
+        cost per decision would be unbounded (the task steps block by block: the bounds
+        :data:`MAX_BLOCKS_PER_S`, :data:`MAX_BLOCKS_ON_BELT` and :data:`MAX_ACTION_NS` keep a
+        decision's work below ~10^6 block updates)."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            for v in value if isinstance(value, tuple) else (value,):
+                if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+                    raise ConfigError(f"{f.name} must be finite, got {value!r}")
         if not (isinstance(self.belt_speed, int | float) and math.isfinite(self.belt_speed)):
             raise ConfigError(f"belt_speed must be a finite number, got {self.belt_speed!r}")
         if self.belt_speed <= 0:
@@ -177,6 +192,22 @@ class ConveyorConfig:
             raise ConfigError(f"space_length_m must be > 0, got {self.space_length_m}")
         if not (math.isfinite(self.shift_speed) and self.shift_speed > 0):
             raise ConfigError(f"shift_speed must be > 0 spaces/s, got {self.shift_speed}")
+        for name in ("belt_speed", "shift_speed"):
+            rate = getattr(self, name) / self.inter_block_distance
+            if rate > MAX_BLOCKS_PER_S:
+                raise ConfigError(
+                    f"{name} / inter_block_distance must be at most {MAX_BLOCKS_PER_S} blocks "
+                    f"per second (the task steps block by block), got {rate:g}"
+                )
+        if self.belt_length / self.inter_block_distance > MAX_BLOCKS_ON_BELT:
+            raise ConfigError(
+                f"belt_length / inter_block_distance must be at most {MAX_BLOCKS_ON_BELT} "
+                f"blocks on the belt, got {self.belt_length / self.inter_block_distance:g}"
+            )
+        for name in ("action_durations_ns", "action_jitter_ns", "latency_jitter_ns"):
+            value = getattr(self, name)
+            if max(value if isinstance(value, tuple) else (value,)) > MAX_ACTION_NS:
+                raise ConfigError(f"{name} must be at most {MAX_ACTION_NS} ns (60 s), got {value}")
 
     def with_updates(self, **changes: Any) -> ConveyorConfig:
         """A copy with some fields changed (validated)."""

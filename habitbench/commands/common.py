@@ -3,18 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import math
+from collections.abc import Callable
 from typing import Any
 
 from decision.timing import TIME_MODELS
+from habitbench.limits import MAX_DECISIONS, MAX_TIME_SCALE, MAX_TIMEOUT_S
 
 
-def _int_at_least(text: str, low: int, what: str) -> int:
+def _int_at_least(text: str, low: int, what: str, high: int | None = None) -> int:
     try:
         value = int(text)
     except ValueError:
         value = low - 1
-    if value < low:
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    if value < low or (high is not None and value > high):
+        bound = f" (at most {high})" if high is not None else ""
+        raise argparse.ArgumentTypeError(f"must be {what}{bound}, got {text!r}")
     return value
 
 
@@ -26,13 +30,49 @@ def nonneg_int(text: str) -> int:
     return _int_at_least(text, 0, "an integer >= 0")
 
 
+def decisions_count(text: str) -> int:
+    """A run's decisions: 1 .. MAX_DECISIONS (memory and time; habitbench.limits)."""
+    return _int_at_least(text, 1, "a positive integer", MAX_DECISIONS)
+
+
+def decisions_or_zero(text: str) -> int:
+    """The ROS nodes' --decisions: 0 (until stopped) .. MAX_DECISIONS."""
+    return _int_at_least(text, 0, "an integer >= 0", MAX_DECISIONS)
+
+
+def bounded_int(high: int) -> Callable[[str], int]:
+    """An argparse type: a positive integer up to ``high``."""
+
+    def parse(text: str) -> int:
+        return _int_at_least(text, 1, "a positive integer", high)
+
+    return parse
+
+
+def bounded_float(high: float) -> Callable[[str], float]:
+    """An argparse type: a finite number in (0, ``high``] (inf and nan refused)."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
+        if not (math.isfinite(value) and 0 < value <= high):
+            raise argparse.ArgumentTypeError(
+                f"must be a finite number > 0 and at most {high:g}, got {text!r}"
+            )
+        return value
+
+    return parse
+
+
 def positive_float(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return value
 
 
@@ -88,9 +128,10 @@ def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "ref
     )
     p.add_argument(
         "--decisions",
-        type=positive_int,
+        type=decisions_count,
         default=2500,
-        help="number of decisions per run (default: %(default)s)",
+        help=f"number of decisions per run, at most {MAX_DECISIONS:,} (a bag takes ~1.1 kB "
+        "a decision) (default: %(default)s)",
     )
     p.add_argument(
         "--set",
@@ -112,19 +153,19 @@ def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "ref
     )
     p.add_argument(
         "--time-scale",
-        type=positive_float,
+        type=bounded_float(MAX_TIME_SCALE),
         default=1.0,
         help="sim seconds per modelled (or measured process) second: a slower "
-        "computer is a larger scale (default: %(default)s)",
+        f"computer is a larger scale; at most {MAX_TIME_SCALE:g} (default: %(default)s)",
     )
     add_timing_option(p)
     p.add_argument(
         "--decision-timeout",
-        type=positive_float,
+        type=bounded_float(MAX_TIMEOUT_S),
         default=30.0,
         metavar="SECONDS",
         help="wall-clock limit of one decision; a plugin that exceeds it stops "
-        "the run (default: %(default)s)",
+        f"the run; at most {MAX_TIMEOUT_S:g} (default: %(default)s)",
     )
 
 

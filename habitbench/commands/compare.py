@@ -22,13 +22,14 @@ from pathlib import Path
 from habitbench.commands.common import (
     add_recording_options,
     add_world_options,
-    positive_int,
+    bounded_int,
     recording_of,
     sets_of,
 )
 from habitbench.comparison import METRICS, check_bar, comparison_row, figure, markdown, tabulate
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
+from habitbench.limits import MAX_JOBS, MAX_SEEDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(case="regular,speed-shift,devaluation,push-cost,camera-shift")
     p.add_argument(
         "--seeds",
-        type=positive_int,
+        type=bounded_int(MAX_SEEDS),
         default=20,
         help="seeds 0..N-1 per controller and case (default: %(default)s)",
     )
@@ -64,7 +65,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="like --set, for one controller only (e.g. keramati:meta.beta=20); repeatable",
     )
     p.add_argument(
-        "--jobs", type=positive_int, default=1, help="parallel runs (default: %(default)s)"
+        "--jobs",
+        type=bounded_int(MAX_JOBS),
+        default=1,
+        help=f"parallel runs, at most {MAX_JOBS} (default: %(default)s)",
     )
     p.add_argument(
         "--executor",
@@ -146,7 +150,8 @@ def main(args: argparse.Namespace) -> int:
                     camera_images=False,
                     **recording_of(args),
                 )
-                spec.validate()
+                if seed == 0:  # every controller's and case's settings, before any run
+                    spec.check()
                 specs.append((spec, run_dir(out, case, c, seed)))
     from habitbench.config import resolve
 

@@ -9,10 +9,16 @@ import sys
 import time
 from pathlib import Path
 
-from habitbench.commands.common import add_recording_options, positive_int, recording_of
+from habitbench.commands.common import (
+    add_recording_options,
+    bounded_int,
+    decisions_count,
+    recording_of,
+)
 from habitbench.commands.paper import add_executor_options
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
+from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
 
 
 def _floats(text: str) -> tuple[float, ...]:
@@ -63,15 +69,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--seeds",
-        type=positive_int,
+        type=bounded_int(MAX_SEEDS),
         default=20,
         help="seeds per evaluation group (default: %(default)s)",
     )
     p.add_argument(
         "--decisions",
-        type=positive_int,
+        type=decisions_count,
         default=2500,
-        help="decisions per run; the shift is at half (default: %(default)s)",
+        help=f"decisions per run, at most {MAX_DECISIONS:,}; the shift is at half "
+        "(default: %(default)s)",
     )
     p.add_argument("--backend", default="reference", help="task backend (default: %(default)s)")
     p.add_argument(

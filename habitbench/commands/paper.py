@@ -11,15 +11,20 @@ from pathlib import Path
 from habitbench.commands.common import (
     add_recording_options,
     add_timing_option,
-    positive_int,
+    bounded_int,
+    decisions_count,
     recording_of,
     sets_of,
 )
+from habitbench.limits import MAX_DECISIONS, MAX_JOBS, MAX_SEEDS
 
 
 def add_executor_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
-        "--jobs", type=positive_int, default=1, help="runs in parallel (default: %(default)s)"
+        "--jobs",
+        type=bounded_int(MAX_JOBS),
+        default=1,
+        help=f"runs in parallel, at most {MAX_JOBS} (default: %(default)s)",
     )
     p.add_argument(
         "--executor",
@@ -61,25 +66,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--seeds",
-        type=positive_int,
+        type=bounded_int(MAX_SEEDS),
         default=None,
-        help="seeds per evaluation group (default: 20; --quick: 3)",
+        help=f"seeds per evaluation group, at most {MAX_SEEDS} (default: 20; --quick: 3)",
     )
     p.add_argument(
         "--decisions",
-        type=positive_int,
+        type=decisions_count,
         default=None,
-        help="decisions per run (default: 2500; --quick: 400)",
+        help=f"decisions per run, at most {MAX_DECISIONS:,} (default: 2500; --quick: 400)",
     )
     p.add_argument(
         "--search-seeds",
-        type=positive_int,
+        type=bounded_int(MAX_SEEDS),
         default=None,
         help="seeds per grid point of the search (default: 5; --quick: 2)",
     )
     p.add_argument(
         "--shift-decision",
-        type=positive_int,
+        type=decisions_count,
         default=None,
         help="speed-shift decision (default: 1250; --quick: 200)",
     )

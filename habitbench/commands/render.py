@@ -71,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="progress bar (default: when stderr is a terminal)",
     )
-    p.set_defaults(handler=main)
+    p.set_defaults(handler=main, out_kind="file")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -16,13 +16,22 @@ from decision.timing import TIME_MODELS
 from habitbench.commands.common import (
     add_recording_options,
     add_timing_option,
+    bounded_float,
+    bounded_int,
+    decisions_or_zero,
     nonneg_int,
-    positive_float,
-    positive_int,
     sets_of,
 )
 from habitbench.config import parse_assignments
 from habitbench.errors import RunFailed
+from habitbench.limits import (
+    MAX_CLOCK_HZ,
+    MAX_DECISIONS,
+    MAX_QUEUE,
+    MAX_RATE,
+    MAX_TIME_SCALE,
+    MAX_TIMEOUT_S,
+)
 
 _LOOPBACK_NOTE = (
     "Nodes bind to 127.0.0.1 unless ROS_IP or ROS_HOSTNAME is set: ROS 1 has no "
@@ -72,15 +81,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "--rate",
-        type=positive_float,
+        type=bounded_float(MAX_RATE),
         default=1.0,
-        help="realtime: sim seconds per wall second (default: %(default)s)",
+        help=f"realtime: sim seconds per wall second, at most {MAX_RATE:g} (default: %(default)s)",
     )
     s.add_argument(
         "--decisions",
-        type=nonneg_int,
+        type=decisions_or_zero,
         default=0,
-        help="stop after this many executed actions; 0 runs until stopped (default: %(default)s)",
+        help=f"stop after this many executed actions (at most {MAX_DECISIONS:,}); 0 runs "
+        "until stopped (default: %(default)s)",
     )
     s.add_argument("--seed", type=nonneg_int, default=0, help="task seed (default: %(default)s)")
     s.add_argument(
@@ -100,9 +110,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_recording_options(s, levels=False)
     s.add_argument(
         "--queue",
-        type=positive_int,
+        type=bounded_int(MAX_QUEUE),
         default=16,
-        help="actions that may wait while one executes; more are refused (default: %(default)s)",
+        help=f"actions that may wait while one executes (at most {MAX_QUEUE}); more are "
+        "refused (default: %(default)s)",
     )
     s.add_argument(
         "--start-paused",
@@ -111,7 +122,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "--master-timeout",
-        type=positive_float,
+        type=bounded_float(MAX_TIMEOUT_S),
         default=30.0,
         metavar="SECONDS",
         help="stop cleanly (bag closed) when the master stays away this long "
@@ -119,9 +130,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument(
         "--clock-hz",
-        type=positive_float,
+        type=bounded_float(MAX_CLOCK_HZ),
         default=50.0,
-        help="realtime: /clock messages per wall second between actions (default: %(default)s)",
+        help=f"realtime: /clock messages per wall second between actions, at most "
+        f"{MAX_CLOCK_HZ:g} (default: %(default)s)",
     )
     s.set_defaults(handler=main_sim)
 
@@ -157,22 +169,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     d.add_argument(
         "--time-scale",
-        type=positive_float,
+        type=bounded_float(MAX_TIME_SCALE),
         default=1.0,
-        help="measured time model: sim seconds per process second (default: %(default)s)",
+        help=f"measured time model: sim seconds per process second, at most "
+        f"{MAX_TIME_SCALE:g} (default: %(default)s)",
     )
     d.add_argument(
         "--decision-timeout",
-        type=positive_float,
+        type=bounded_float(MAX_TIMEOUT_S),
         default=30.0,
         metavar="SECONDS",
-        help="wall-clock limit of one decision (default: %(default)s)",
+        help=f"wall-clock limit of one decision, at most {MAX_TIMEOUT_S:g} (default: %(default)s)",
     )
     d.add_argument(
         "--decisions",
-        type=nonneg_int,
+        type=decisions_or_zero,
         default=0,
-        help="stop after this many decisions; 0: until the sim finishes (default: %(default)s)",
+        help=f"stop after this many decisions (at most {MAX_DECISIONS:,}); 0: until the sim "
+        "finishes (default: %(default)s)",
     )
     d.add_argument(
         "--record",
@@ -182,14 +196,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_recording_options(d, levels=False)
     d.add_argument(
         "--master-timeout",
-        type=positive_float,
+        type=bounded_float(MAX_TIMEOUT_S),
         default=30.0,
         metavar="SECONDS",
         help="stop cleanly when the master stays away this long (default: %(default)s)",
     )
     d.add_argument(
         "--connect-timeout",
-        type=positive_float,
+        type=bounded_float(MAX_TIMEOUT_S),
         default=30.0,
         metavar="SECONDS",
         help="how long to wait for a sim node (default: %(default)s)",

@@ -10,12 +10,13 @@ from pathlib import Path
 from habitbench.commands.common import (
     add_recording_options,
     add_world_options,
+    bounded_int,
     nonneg_int,
-    positive_int,
     recording_of,
     sets_of,
 )
 from habitbench.commands.paper import add_executor_options
+from habitbench.limits import MAX_SEEDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,7 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         "task.belt_speed); repeatable: the grid is the product",
     )
     p.add_argument(
-        "--seeds", type=positive_int, default=5, help="seeds per grid point (default: %(default)s)"
+        "--seeds",
+        type=bounded_int(MAX_SEEDS),
+        default=5,
+        help=f"seeds per grid point, at most {MAX_SEEDS} (default: %(default)s)",
     )
     p.add_argument(
         "--first-seed",
@@ -100,7 +104,8 @@ def main(args: argparse.Namespace) -> int:
                 camera_images=False,
                 **recording_of(args),
             )
-            spec.validate()
+            if seed == args.first_seed:  # each point's settings, before any run starts
+                spec.check()
             jobs.append((spec, out / point_name(point) / f"seed-{seed}"))
             keys.append(point_name(point))
     progress = sys.stderr.isatty() if args.progress is None else args.progress

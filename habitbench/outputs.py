@@ -1,0 +1,54 @@
+"""The one check of every command's output path (``--out``), made before any work starts.
+
+``habitbench/cli.py`` calls :func:`check_output` for every subcommand that has ``--out``
+(a directory for ``run``, ``paper``, ``sweep``, ``compare``, ``map``, ``analyze``; a file
+for ``render``); the ROS nodes' ``--record`` has its own
+(:func:`ros1_bridge.ros_env.check_record_path`). Nothing is created here: a refused path
+leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from habitbench.errors import ConfigError, OutputExistsError
+
+
+def _nearest_existing(path: Path) -> Path:
+    p = path.absolute()
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _writable(p: Path) -> bool:
+    # os.access asks with the real uid: as root every directory is writable, as another user
+    # the mode bits and ACLs decide (what the later mkdir/open would meet)
+    return os.access(p, os.W_OK | os.X_OK)
+
+
+def check_output(path: str | Path, kind: str = "dir", option: str = "--out") -> Path:
+    """Refuse, with one line, an output path the command could not use.
+
+    ``kind="dir"``: ``path`` is, or will be created as, a directory: it must not exist as
+    anything else, and it (or, if new, its nearest existing ancestor, which must be a
+    directory) must be writable. ``kind="file"``: ``path`` will be a new file: it must not be a
+    directory, and its directory must exist, or be creatable, and be writable.
+
+    Raises:
+        OutputExistsError: the path exists as the wrong kind of thing.
+        ConfigError: an ancestor is a file, or the place is not writable.
+    """
+    p = Path(path)
+    if kind == "file" and p.is_dir():
+        raise OutputExistsError(f"{option} {p} is a directory; give a file name")
+    if kind == "dir" and p.exists() and not p.is_dir():
+        raise OutputExistsError(f"{option} {p} exists and is not a directory")
+    target = p if kind == "dir" else p.parent
+    base = _nearest_existing(target)
+    if not base.is_dir():
+        raise ConfigError(f"cannot create {option} {p}: {base} is not a directory")
+    if not _writable(base):
+        raise ConfigError(f"cannot write to {option} {p}: permission denied ({base})")
+    return p
