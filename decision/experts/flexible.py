@@ -210,6 +210,8 @@ class FlexibleExpert(Expert):
     def plan(self, current: int) -> dict[str, float]:
         """Value iteration on the focused sub-model, bounded by the planning budget."""
         prm = self.params
+        measured = self.time_model.bounds_in_measured_time
+        t0 = self.time_model.now_ns() if measured else 0  # the plan's whole time counts
         self._know(current + 1)
         n = self.n_states
         focus = self.focus_states(current)
@@ -225,16 +227,23 @@ class FlexibleExpert(Expert):
         clock = self.time_model.modelled_scale
         sweep_cost = scale * (MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src))
         spent = scale * (MB_DECISION_S + MB_FOCUS_PER_STATE_S * n)
-        measured = self.time_model.bounds_in_measured_time
-        t0 = self.time_model.now_ns() if measured else 0
         budget_ns = self.time_model.real_budget_ns(prm.budget_s) if measured else 0
+        units = MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src)
         sweeps = 0
         delta = math.inf
         q2 = self.q.data[:n]
         printed = prm.backup == "printed"
+        t_prev = t0
+        self._last_sweep_ns = 0.0
         while sweeps < prm.max_sweeps:
             if measured:
-                if sweeps > 0 and self.time_model.now_ns() - t0 >= budget_ns:
+                # no sweep starts unless the time spent plus one more sweep, as estimated
+                # from the sweeps measured so far, fits the budget (the first one too)
+                now = self.time_model.now_ns()
+                if sweeps:
+                    self._note_sweep_ns(now - t_prev, units)
+                t_prev = now
+                if now - t0 + self._sweep_estimate_ns(units) > budget_ns:
                     break
             elif (spent + sweep_cost) * clock > prm.budget_s:
                 break
@@ -257,6 +266,25 @@ class FlexibleExpert(Expert):
             "modelled_s": spent,
         }
         return self.last_plan
+
+    #: measured process ns per modelled unit of sweep work (None: nothing measured yet);
+    #: an estimate of what the next sweep costs, from the sweeps measured so far
+    _ns_per_unit: float | None = None
+    _last_sweep_ns: float = 0.0
+
+    def _note_sweep_ns(self, dt_ns: int, units: float) -> None:
+        rate = dt_ns / units
+        prev = self._ns_per_unit
+        self._ns_per_unit = rate if prev is None else 0.8 * prev + 0.2 * rate
+        self._last_sweep_ns = float(dt_ns)
+
+    def _sweep_estimate_ns(self, units: float) -> float:
+        """What one more sweep will take (process ns): the larger of the last sweep measured
+        in this plan and the running rate of all sweeps so far times this plan's work; before
+        any sweep was measured, the modelled cost of the work (the reference machine's)."""
+        if self._ns_per_unit is None:
+            return units * 1e9
+        return max(self._last_sweep_ns, self._ns_per_unit * units)
 
     def _sub_model(self, focus: np.ndarray) -> tuple[np.ndarray, ...]:
         """The focused sub-model's structure: its (state, action) rows, and for the edges out
