@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from habitbench.analysis import read_record
+from habitbench.errors import ConfigError
 from habitbench.parallel import FAILED_NAME, complete_job, finished_summary, run_many
 from habitbench.protocol import Protocol, run_protocol
 from habitbench.report import write_report
@@ -79,7 +80,7 @@ def test_corrupt_and_truncated_bags_are_named_and_rerun(tmp_path):
     assert str(truncated) in report.read_text()
 
 
-def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path):
+def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
     jobs = [
         (RunSpec(decisions=40, seed=0), tmp_path / "ok"),
         (RunSpec(decisions=40, seed=0, sets={"mf.alpha": "2"}), tmp_path / "bad"),
@@ -92,8 +93,23 @@ def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path):
     assert failed["status"] == "failed" and "alpha" in failed["error"]
     assert finished_summary(tmp_path / "ok") is not None
     assert finished_summary(tmp_path / "bad") is None
-    # a failing expert in a protocol: its runs are listed, the report is still written
-    result = run_protocol(tiny(phases=("paper",), seeds=1, sets={"mb.alpha": "2"}), tmp_path / "p")
+    # a bad setting is refused before the protocol's first run (issue 13) ...
+    with pytest.raises(ConfigError, match="alpha"):
+        run_protocol(tiny(phases=("paper",), seeds=1, sets={"mb.alpha": "2"}), tmp_path / "p")
+    assert not (tmp_path / "p").exists()
+    # ... an expert failing at run time in a protocol: its runs are listed, the report is
+    # still written (in this process: n_jobs 1)
+    import habitbench.runner as runner
+
+    real = runner.Run.execute
+
+    def execute(self, out_dir, progress=False):
+        if "mb" in self.roles:
+            raise RuntimeError("MB lost its alpha")
+        return real(self, out_dir, progress)
+
+    monkeypatch.setattr(runner.Run, "execute", execute)
+    result = run_protocol(tiny(phases=("paper",), seeds=1), tmp_path / "p")
     assert len(result.failures) == 4  # mb and random, both cases
     assert all("alpha" in e for _, e in result.failures)
     assert len(result.phases["paper"]) == 2  # the MF runs
