@@ -51,6 +51,9 @@ class RunRecord:
     declared: int | None = None
     status: str | None = None  # the run's final status (None: no end record)
     end_clock_ns: int | None = None  # the run's final sim time, from its end record
+    #: sim time the first decision held began (ns): 0 for a whole run, later for a recording
+    #: that joined a running sim (what a deciding share is a share of)
+    start_ns: int = 0
     gaps: list[tuple[int, int]] = field(default_factory=list)  # missing [first, last]
     topics_missing: list[str] = field(default_factory=list)  # per-decision, none at all
     topics_short: dict[str, int] = field(default_factory=dict)  # topic: messages, < rows
@@ -285,6 +288,11 @@ def _by_index(
     blocks = col(
         T.BLOCKS, lambda r: list((r.get("task") or {}).get(T.BLOCKS, [-1, -1])[:2]) or [-1, -1]
     )
+    drivers = sorted({str(r["by"]) for r in recs if r.get("by")})
+    if len(drivers) > 1:
+        problems.append(
+            f"mixed controllers: {len(drivers)} nodes drove the sim in turn ({', '.join(drivers)})"
+        )
     mixed = sorted(set(role_labels))
     if len(mixed) > 1:
         k = next(j for j, label in enumerate(role_labels) if label != role_labels[0])
@@ -311,6 +319,7 @@ def _by_index(
         if T.STATE in chosen
         else [],
         indices=np.array(order, dtype=np.int64),
+        start_ns=int(recs[0].get("t0", 0)) if order[0] > 0 else 0,
         texts=[texts[i] for i in order],
         topics_missing=missing,
         topics_short=short,

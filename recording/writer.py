@@ -345,10 +345,14 @@ def decision_json(d: DecisionRecord) -> str:
     """
     if d.index < 0:
         raise ValueError("a decision record needs its index (DecisionRecord.index)")
+    extra = {"by": d.by} if d.by else {}
     return json.dumps(
         {
+            **extra,
             "i": int(d.index),
             "episode": int(d.episode),
+            "t0": int(d.decided_ns),  # sim time the decision began, ns (as published)
+            "t1": int(d.done_ns),  # sim time its action ended, ns
             "reward": float(d.reward),
             "action": d.action,
             "expert": d.expert,
@@ -397,6 +401,7 @@ class DecisionRecord:
     images: bool = True  # False: camera messages are left out
     index: int = -1  # the decision's index in the run (from 0; the live sim counts on)
     episode: int = 0  # the episode it belongs to (a live sim's resets start new ones)
+    by: str = ""  # the live sim: the node whose action it executed ('' headless)
 
     def stamp_of(self, datum: TopicDatum) -> int:
         if isinstance(datum.stamp, int):

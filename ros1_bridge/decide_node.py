@@ -302,7 +302,7 @@ class DecideNode:
         deadline = time.monotonic() + self.opts.connect_timeout_s
         for topic, pub in self.pubs.items():
             while True:
-                want = len(self.L.subscribers_known_to_master(topic, me))
+                want = len(self.L.subscribers_known_to_master(topic, me, self.log))
                 if topic == T.ACTION_CMD:
                     want = max(want, 1)
                 if pub.get_num_connections() >= want:

@@ -200,14 +200,87 @@ def caller_of(msg: Any) -> str:
     return str(hdr.get("callerid", "unknown"))
 
 
-def subscribers_known_to_master(topic: str, me: str) -> set[str]:
-    """Nodes other than ``me`` that the master lists as subscribers of ``topic``."""
+def node_alive(master: Any, node: str, timeout_s: float = 2.0) -> bool:
+    """Whether ``node``'s XML-RPC API answers (a process killed with ``kill -9`` stays
+    registered at the master, but nothing listens on its port any more)."""
+    import socket
+    import xmlrpc.client
+
+    try:
+        uri = master.lookupNode(node)
+    except Exception:  # noqa: BLE001 - unknown to the master: not alive for us
+        return False
+    old = socket.getdefaulttimeout()
+    socket.setdefaulttimeout(timeout_s)
+    try:
+        xmlrpc.client.ServerProxy(uri).getPid("/habitbench")
+        return True
+    except (OSError, xmlrpc.client.Error):
+        return False
+    finally:
+        socket.setdefaulttimeout(old)
+
+
+#: when each node last answered (monotonic s), and how long that answer is trusted
+_SEEN_ALIVE: dict[str, float] = {}
+ALIVE_FOR_S = 2.0
+
+
+def clean_dead_nodes(me: str, nodes: set[str], log: Any = None) -> set[str]:
+    """Of ``nodes``, those that are alive; the registrations of the dead ones are removed
+    from the master (what ``rosnode cleanup`` does), so that nobody waits on them.
+
+    Why: a decide node killed with ``kill -9`` stays registered as a subscriber; a new node
+    waiting for every registered subscriber to connect would wait for it in vain.
+    """
+    import time
+
+    import rosgraph
+
+    master = rosgraph.Master(me)
+    now = time.monotonic()
+    dead = set()
+    for n in nodes:
+        if n == me or now - _SEEN_ALIVE.get(n, -1e9) < ALIVE_FOR_S:
+            continue  # answered a moment ago: waits poll often, nodes die seldom
+        if node_alive(master, n):
+            _SEEN_ALIVE[n] = now
+        else:
+            dead.add(n)
+    if dead:
+        pubs, subs, srvs = master.getSystemState()
+        for node in sorted(dead):
+            try:
+                api = master.lookupNode(node)
+            except Exception:  # noqa: BLE001 - already gone
+                continue
+            as_dead = rosgraph.Master(node)
+            for topic, names in subs:
+                if node in names:
+                    as_dead.unregisterSubscriber(topic, api)
+            for topic, names in pubs:
+                if node in names:
+                    as_dead.unregisterPublisher(topic, api)
+            for service, names in srvs:
+                if node in names:
+                    try:
+                        as_dead.unregisterService(service, master.lookupService(service))
+                    except Exception:  # noqa: BLE001 - best effort, like rosnode cleanup
+                        pass
+            if log is not None:
+                log(f"{node} does not answer (dead): its registrations removed from the master")
+    return {n for n in nodes if n not in dead}
+
+
+def subscribers_known_to_master(topic: str, me: str, log: Any = None) -> set[str]:
+    """Live nodes other than ``me`` that the master lists as subscribers of ``topic`` (dead
+    ones are cleaned from the master: :func:`clean_dead_nodes`)."""
     import rosgraph
 
     _, subs, _ = rosgraph.Master(me).getSystemState()
     for name, nodes in subs:
         if name == topic:
-            return {n for n in nodes if n != me}
+            return clean_dead_nodes(me, {n for n in nodes if n != me}, log)
     return set()
 
 

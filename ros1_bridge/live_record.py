@@ -104,9 +104,12 @@ class LiveRecorder:
 
         me = self._rospy.get_name()
         deadline = time.monotonic() + timeout_s
+        from ros1_bridge.live_msgs import clean_dead_nodes
+
         while True:
             pubs, _, _ = rosgraph.Master(me).getSystemState()
-            known = {t: len([n for n in nodes if n != me]) for t, nodes in pubs}
+            alive = clean_dead_nodes(me, {n for _, nodes in pubs for n in nodes})
+            known = {t: len([n for n in nodes if n != me and n in alive]) for t, nodes in pubs}
             if all(s.get_num_connections() >= known.get(s.resolved_name, 0) for s in self._subs):
                 return True
             if time.monotonic() > deadline:

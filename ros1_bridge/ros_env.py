@@ -63,9 +63,55 @@ def loopback_by_default(environ: dict[str, str] | None = None) -> str:
     loopback address, and to every interface otherwise. Returns the address in effect.
     """
     env = os.environ if environ is None else environ
+    # set but empty is unset: rospy (rosgraph.network) would take an empty ROS_HOSTNAME as an
+    # address, bind every interface and advertise the machine's hostname
+    for name in ("ROS_HOSTNAME", "ROS_IP"):
+        if name in env and not env[name].strip():
+            del env[name]
     if not env.get("ROS_IP") and not env.get("ROS_HOSTNAME"):
         env["ROS_IP"] = LOOPBACK
-    return env.get("ROS_IP") or env.get("ROS_HOSTNAME", "")
+    return env.get("ROS_HOSTNAME") or env.get("ROS_IP", "")
+
+
+def listening_addresses(pid: int | None = None) -> list[str]:
+    """``host:port`` of every TCP socket the process listens on, from ``/proc`` (Linux):
+    what the node is really bound to, not what it was asked to bind to. Empty when it
+    cannot be read."""
+    import socket
+    import struct
+
+    pid = os.getpid() if pid is None else pid
+    inodes = set()
+    try:
+        for fd in os.listdir(f"/proc/{pid}/fd"):
+            try:
+                target = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue
+            if target.startswith("socket:["):
+                inodes.add(target[8:-1])
+    except OSError:
+        return []
+    out = []
+    for table, family in (("/proc/net/tcp", socket.AF_INET), ("/proc/net/tcp6", socket.AF_INET6)):
+        try:
+            lines = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            if len(f) < 10 or f[3] != "0A" or f[9] not in inodes:  # 0A: LISTEN
+                continue
+            hexaddr, hexport = f[1].split(":")
+            raw = bytes.fromhex(hexaddr)
+            # /proc prints each 32-bit word in host order
+            words = [
+                struct.pack("=I", struct.unpack(">I", raw[i : i + 4])[0])
+                for i in range(0, len(raw), 4)
+            ]
+            host = socket.inet_ntop(family, b"".join(words))
+            out.append(f"{host}:{int(hexport, 16)}")
+    return sorted(set(out))
 
 
 def master_uri() -> str:
@@ -103,13 +149,16 @@ def start_node(name: str, anonymous: bool, master_timeout_s: float, log: Any) ->
     """Every habitbench node's start-up: ROS present, loopback by default, a master, a name.
 
     Returns:
-        ``(rospy, address)``: the rospy module and the address the node binds to ('' = all).
+        ``(rospy, bound)``: the rospy module and what the node's sockets are bound to, read
+        from the sockets (``/proc``), e.g. ``127.0.0.1:41235, 127.0.0.1:45001``; the address
+        asked for when they cannot be read.
     """
     rospy = require_ros()
     address = loopback_by_default()
     wait_for_master(master_timeout_s, log)
     rospy.init_node(name, anonymous=anonymous, disable_signals=True)
-    return rospy, address
+    bound = listening_addresses()
+    return rospy, ", ".join(bound) if bound else address
 
 
 def check_record_path(record: str | None) -> None:

@@ -25,6 +25,7 @@ and realtime sim time (:mod:`ros1_bridge.sim_clock`).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import sys
@@ -365,6 +366,7 @@ class SimNode:
             index=self.total,
             episode=control.episode,
         )
+        record = dataclasses.replace(record, by=caller)
         if self.bag is not None:
             info_text = self.wiring.controller_info
             if info_text is not None and info_text != self._controller_info_written:

@@ -52,6 +52,8 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
     record = {
         "i": d.index,
         "episode": 0,
+        "t0": d.decided_ns,
+        "t1": d.done_ns,
         "reward": d.reward,
         "action": d.action,
         "expert": d.expert,

@@ -108,6 +108,8 @@ def read_record(path: str | Path, include_incomplete: bool = False) -> RunResult
         sim_time_s = float(rec.clock_ns.max()) * 1e-9
     else:
         sim_time_s = float(rec.decision_times_ns.max()) * 1e-9 if n else 0.0
+    # a recording that joined a running sim: the shares are of the sim time it saw
+    sim_time_s -= rec.start_ns * 1e-9
     planning = math.nan if T.EXPERT_COST in rec.unknown else 0.0
     if "mb" in rec.cost_roles and n:
         costs = rec.expert_cost[:, rec.cost_roles.index("mb")]
