@@ -96,8 +96,9 @@ class LiveRecorder:
             return self._clock_seen.wait_for(done, timeout_s)
 
     def wait_connected(self, timeout_s: float) -> bool:
-        """Wait until every publisher the master knows of is connected to us (bounded):
-        what is published before a connection is up is lost to the recording."""
+        """Wait until every live publisher the master knows of is connected to us and a
+        message has been recorded (bounded): what is published before a connection is up is
+        lost to the recording. Dead publishers (``kill -9``) are cleaned from the master."""
         import time
 
         import rosgraph
@@ -110,7 +111,12 @@ class LiveRecorder:
             pubs, _, _ = rosgraph.Master(me).getSystemState()
             alive = clean_dead_nodes(me, {n for _, nodes in pubs for n in nodes})
             known = {t: len([n for n in nodes if n != me and n in alive]) for t, nodes in pubs}
-            if all(s.get_num_connections() >= known.get(s.resolved_name, 0) for s in self._subs):
+            connected = all(
+                s.get_num_connections() >= known.get(s.resolved_name, 0) for s in self._subs
+            )
+            # and a message really received: the sim's latched topics (run info, state)
+            # arrive as soon as a connection is up, so this waits for data, not registration
+            if connected and (self.first_message.is_set() or not any(known.values())):
                 return True
             if time.monotonic() > deadline:
                 return False
