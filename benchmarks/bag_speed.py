@@ -1,8 +1,9 @@
-"""Bag writing and reading of one run, measured side by side: memoized vs fresh serialization,
+"""Bag writing and reading of one run, measured side by side: direct vs fresh serialization,
 full vs analysis read.
 
-A run's per-decision messages repeat (an expert's name, an action, a reward, the belt speed),
-so :meth:`recording.BagRecorder.write_decision` serializes each distinct content once.
+:meth:`recording.BagRecorder.write_decision` serializes a decision's small messages itself
+(struct, with each multi-array layout serialized once by rosbags) instead of building a
+rosbags message object per message ("fresh").
 This script records the decisions of a real run, then writes them both ways into two bags
 (checked byte-identical) and reads the bag back with every topic and with the analysis's
 topics only. Prints JSON::
@@ -130,7 +131,7 @@ def main() -> None:
                 "controller": args.controller,
                 "decisions": n,
                 "messages_per_decision": 10,
-                "write_s": {"fresh": round(t_fresh, 4), "memoized": round(t_memo, 4)},
+                "write_s": {"fresh": round(t_fresh, 4), "direct": round(t_memo, 4)},
                 "write_speedup": round(t_fresh / t_memo, 2),
                 "bags_byte_identical": identical,
                 "read_s": {"all_topics": round(t_full, 4), "analysis_topics": round(t_part, 4)},
