@@ -37,6 +37,15 @@ def parse_assignments(items: Iterable[str], option: str = "--set") -> dict[str, 
     return out
 
 
+def with_task_defaults(task: str, controller: str, sets: Mapping[str, Any]) -> dict[str, Any]:
+    """``sets`` over the settings the task gives ``controller`` by default
+    (:attr:`tasks.base.TaskPlugin.controller_defaults`): the user's ``--set`` wins."""
+    from tasks.registry import get_task
+
+    defaults = get_task(task).controller_defaults.get(controller, {})
+    return {**defaults, **dict(sets)}
+
+
 def _param_names(cls: type[Expert] | type[MetaController]) -> set[str]:
     return {f.name for f in dataclasses.fields(cls.Params)}
 

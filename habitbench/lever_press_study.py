@@ -1,7 +1,8 @@
 """The lever-press study (Keramati et al. 2011): a controller on both cases, read from the bags.
 
 ``python -m habitbench.lever_press_study --seeds 20 --out DIR``: p(press), the trial at which
-control passes to the habit, and the devaluation test, as JSON and a figure.
+control passes to the habit, and the devaluation test, as JSON, a markdown table beside the
+published numbers (``lever_press.md``, its command in its first line) and a figure.
 """
 
 from __future__ import annotations
@@ -10,7 +11,15 @@ from typing import Any
 
 import numpy as np
 
-from tasks.lever_press import CASES, PL, devaluation_report, trial_table
+from tasks.lever_press import CASES, PL, devaluation_report, trial_table_of
+
+#: what the original (Keramati et al. 2011) and the replication (gviejo/Gohal, ReScience)
+#: report, in words: ARBITRATION.md §2
+PUBLISHED: dict[str, Any] = {
+    "shift_trial": "original ≈ 100, replication ≈ 50",
+    "p_pl_before": "≈ 0.6-0.7",
+    "after": {"moderate": "abandoned quickly", "extensive": "persists (habit)"},
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -57,20 +66,71 @@ def main(argv: list[str] | None = None) -> int:
         tables = []
         for s in range(args.seeds):
             rec = read_run(out / case / f"seed{s}" / "run.bag")
-            rule = config_of(rec.info.get("spec", {})).empty_magazine_ends_trial
-            tables.append(trial_table(rec.actions, rec.experts, rule))
-        report[case] = devaluation_report(tables, case_params["devaluation_trial"])
+            config = config_of(rec.info.get("spec", {}))
+            tables.append(trial_table_of(rec.actions, rec.experts, config))
+        report[case] = devaluation_report(
+            tables, case_params["devaluation_trial"], case_params["devalued_trials"]
+        )
         n = min(t.trials for t in tables)
         curves[case] = (
             np.array([t.first_action[:n] == PL for t in tables]).mean(0),
             np.array([[e == "mb" for e in t.first_expert[:n]] for t in tables]).mean(0),
         )
-    (out / "lever_press.json").write_text(
-        json.dumps({"sets": sets, "report": report}, indent=2) + "\n"
+    import sys
+
+    command = "python -m habitbench.lever_press_study " + " ".join(
+        argv if argv is not None else sys.argv[1:]
     )
+    (out / "lever_press.json").write_text(
+        json.dumps(
+            {"command": command, "sets": sets, "report": report, "published": PUBLISHED},
+            indent=2,
+        )
+        + "\n"
+    )
+    (out / "lever_press.md").write_text(markdown(report, command, args.controller))
     _figure(curves, out / "lever_press.png", f"{args.controller} {sets}")
     print(json.dumps(report, indent=2))
     return 0
+
+
+def markdown(report: dict[str, dict[str, Any]], command: str, controller: str) -> str:
+    """The readouts beside the published numbers."""
+    lines = [
+        f"Command: `{command}`",
+        "",
+        f"Controller `{controller}`, {next(iter(report.values()))['runs']} seeds per case.",
+        "",
+        "| readout | moderate | extensive | published |",
+        "|---|---|---|---|",
+    ]
+    m, e = report["moderate"], report["extensive"]
+
+    def shift(r: dict[str, Any]) -> str:
+        return "never" if r["shift_trial"] is None else str(r["shift_trial"])
+
+    def after(r: dict[str, Any]) -> str:
+        word = "**abandoned**" if r["abandoned"] else "not abandoned"
+        return f"{r['p_pl_after']:.2f} ({word}; p(< 0.5) = {r['p_below_half']:.2g})"
+
+    lines += [
+        f"| trial at which control passes to the habit | {shift(m)} | {shift(e)} | "
+        f"{PUBLISHED['shift_trial']} |",
+        f"| p(press) before devaluation (20 trials) | {m['p_pl_before']:.2f} | "
+        f"{e['p_pl_before']:.2f} | {PUBLISHED['p_pl_before']} |",
+        f"| goal-directed share around devaluation (±5 trials) | {m['mb_at_devaluation']:.2f} | "
+        f"{e['mb_at_devaluation']:.2f} | moderate: goal-directed; extensive: habitual |",
+        f"| p(press) in extinction after devaluation (10 trials) | {after(m)} | {after(e)} | "
+        f"moderate: {PUBLISHED['after']['moderate']}; "
+        f"extensive: {PUBLISHED['after']['extensive']} |",
+        "",
+        "p(press): share of trials whose first action (in S0) is a press. Control passes to "
+        "the habit at the first trial from which, over 10 trials, fewer than half of the "
+        'runs\' trial starts were goal-directed. "abandoned": p(press) below indifference '
+        "by a one-sided one-sample t-test over the seeds at p < 0.01.",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 def _figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Any, title: str) -> None:

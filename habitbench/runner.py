@@ -23,7 +23,7 @@ import habitbench
 from decision.errors import NonFiniteReward, PluginFault
 from decision.faults import watch
 from decision.timing import TIME_MODELS
-from habitbench.config import resolve
+from habitbench.config import resolve, with_task_defaults
 from habitbench.episode import Agent, Episode
 from habitbench.errors import ConfigError, OutputExistsError, RunFailed
 from habitbench.limits import (
@@ -124,7 +124,9 @@ class Run:
     def __init__(self, spec: RunSpec) -> None:
         spec.validate()
         self.spec = spec
-        self.params, task_settings = resolve(spec.controller, spec.sets)
+        self.params, task_settings = resolve(
+            spec.controller, with_task_defaults(spec.task, spec.controller, spec.sets)
+        )
         self.episode = Episode(
             spec.task,
             spec.backend,

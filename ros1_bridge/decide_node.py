@@ -20,7 +20,7 @@ from typing import Any
 
 import habitbench
 from decision.timing import TIME_MODELS
-from habitbench.config import resolve
+from habitbench.config import resolve, with_task_defaults
 from habitbench.episode import Agent
 from habitbench.errors import ConfigError, RunFailed
 from habitbench.limits import (
@@ -268,6 +268,15 @@ class DecideNode:
         ):
             raise RunFailed(f"the sim announced invalid actions {quote(actions)}")
         self.actions = tuple(actions)
+        task = (info.get("spec") or {}).get("task")
+        if isinstance(task, str):  # the controller's defaults on the sim's task
+            try:
+                self.params = resolve(
+                    self.opts.controller,
+                    with_task_defaults(task, self.opts.controller, self.opts.sets),
+                )[0]
+            except ConfigError as exc:
+                raise RunFailed(f"the sim runs task {quote(task)}: {exc}") from None
         #: the decide half of the one loop (habitbench.episode)
         self.agent = Agent.build(
             self.opts.controller,

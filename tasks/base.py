@@ -185,6 +185,9 @@ class TaskPlugin(ABC):
     cases: ClassVar[Mapping[str, Case]]
     #: per-decision topics the task adds to the record: name -> ROS message type
     topics: ClassVar[Mapping[str, str]] = {}
+    #: settings a controller takes on this task unless the user sets them (``--set``
+    #: wins), e.g. keramati's published goal-directed expert on the lever press
+    controller_defaults: ClassVar[Mapping[str, Mapping[str, str]]] = {}
 
     @abstractmethod
     def make_reference(self, config: Any, seed: int) -> Task:

@@ -1,29 +1,29 @@
-"""Instrumental lever pressing (Keramati et al. 2011 §Results; ARBITRATION.md §2).
+"""Instrumental lever pressing (Keramati et al. 2011 §Results; ARBITRATION.md §2), as the
+published replication runs it.
 
-A second, tiny task: it shows that the decision layer knows nothing of conveyors, and it is
-where the speed/accuracy criterion (``keramati``) was published.
+States and actions (ids in brackets), the replication's MDP (``mdp=replication``, the
+default; public repository ``gviejo/Gohal``, ``run/Keramati/ReScience/exp1.py``)::
 
-States and actions (ids in brackets)::
+    S0 [0] --pl--> S1 [1]     reward 0
+    S0 [0] --em--> S0         reward 0
+    S1 [1] --pl--> S0         reward 0
+    S1 [1] --em--> S0         reward = the food's value; the trial ends
 
-    S0 [0] --pl--> S1 [1]               reward 0
-    S0 [0] --em--> end of trial         reward 0   (the magazine is empty)
-    S1 [1] --pl--> S1 [1]               reward 0   (pressing again delivers nothing more)
-    S1 [1] --em--> end of trial         reward = food value (1, then 0 once devalued)
+The task **continues**: a trial ends after S1 + em, but no state is terminal, so the values
+bootstrap from S0 across trials (every step's ``terminal`` is False; ``info["trial"]``
+counts the trials). ``mdp=episodic`` is the earlier reading of this project (S1 + pl stays
+in S1, S1 + em ends the trial as a terminal step, and S0 + em ends it too unless
+``empty_magazine_ends_trial=false``); it is kept for the earlier results.
 
-Every trial starts in S0 and ends when the animal enters the magazine (``em``), so a trial
-is pl…pl-em or a bare em (with ``empty_magazine_ends_trial=false``, em in S0 stays in S0, as
-in the published replication's code, and only S1+em ends a trial). The ARBITRATION sheet
-fixes S0+pl→S1 and S1+em→reward, end; the other two transitions are ours (the sheet leaves
-them open): entering the magazine always ends the trial, pressing in S1 changes nothing.
-With them Q(S0, em) = 0 and Q(S0, pl) = γ·Q(S1, em), which gives the published
-pre-devaluation p(pl) ≈ 0.6-0.7 under β = 1 (0.72 with γ = 0.95); with the replication's
-em-in-S0 loop, Q(S0, em) = γ·Q(S0, pl) and p(pl) stays near 0.51.
+The food's value per trial (trials numbered from 0), the replication's schedule::
 
-Cases (``--case``): ``moderate`` = 100 trials, devaluation from trial 40; ``extensive`` =
-300 trials, devaluation from trial 240 (trials numbered from 0). Devaluation sets the food
-value to ``devalued_reward`` (0) for every later trial: the test phase is in devalued
-conditions, the outcome is still delivered but worth nothing. The run ends after the last
-trial (or at ``--decisions``, whichever comes first).
+    trials [0, d)          reward            (1)
+    trials [d, d + k)      devalued_reward   (−1: devaluation)
+    trials [d + k, ...)    extinction_reward (0: the test, in extinction)
+
+Cases (``--case``): ``moderate`` = 100 trials, d = 39, k = 2 (the loop's 39 training trials,
+2 devalued, 59 in extinction); ``extensive`` = 350 trials, d = 239, k = 1. The run ends
+after the last trial (or at ``--decisions``, whichever comes first).
 
 Each action lasts ``action_s`` (1 s) of sim time, Keramati's unit time step, so the
 per-second reward rate R̄ of the criterion equals the printed per-step one.
@@ -34,8 +34,9 @@ lever-press analysis works on live ROS bags too.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -55,9 +56,10 @@ PL, EM = 0, 1
 S0, S1 = 0, 1
 
 CASES: dict[str, dict[str, int]] = {
-    "moderate": {"trials": 100, "devaluation_trial": 40},
-    "extensive": {"trials": 300, "devaluation_trial": 240},
+    "moderate": {"trials": 100, "devaluation_trial": 39, "devalued_trials": 2},
+    "extensive": {"trials": 350, "devaluation_trial": 239, "devalued_trials": 1},
 }
+MDPS = ("replication", "episodic")
 
 
 @dataclass(frozen=True)
@@ -65,10 +67,13 @@ class LeverPressConfig:
     """Parameters of the lever-press task (``--set task.FIELD=VALUE``)."""
 
     trials: int = 100
-    devaluation_trial: int = 40
+    devaluation_trial: int = 39
+    devalued_trials: int = 2
     reward: float = 1.0
-    devalued_reward: float = 0.0
+    devalued_reward: float = -1.0
+    extinction_reward: float = 0.0
     action_s: float = 1.0
+    mdp: str = "replication"
     empty_magazine_ends_trial: bool = True
 
     def validate(self) -> None:
@@ -79,12 +84,24 @@ class LeverPressConfig:
                 f"task.devaluation_trial must lie in [0, {self.trials}], "
                 f"got {self.devaluation_trial}"
             )
+        if self.devalued_trials < 0:
+            raise ConfigError(f"task.devalued_trials must be >= 0, got {self.devalued_trials}")
         if not self.action_s > 0:
             raise ConfigError(f"task.action_s must be > 0 s, got {self.action_s}")
+        if self.mdp not in MDPS:
+            raise ConfigError(f"task.mdp must be one of {', '.join(MDPS)}, got {self.mdp!r}")
+
+    def food(self, trial: int) -> float:
+        """The food's value in ``trial`` (the schedule of the module docstring)."""
+        if trial < self.devaluation_trial:
+            return self.reward
+        if trial < self.devaluation_trial + self.devalued_trials:
+            return self.devalued_reward
+        return self.extinction_reward
 
 
 class LeverPress(Task):
-    """The two-state instrumental task, with outcome devaluation."""
+    """The two-state instrumental task, with outcome devaluation then extinction."""
 
     actions = ACTIONS
     modalities = ("state",)
@@ -123,19 +140,23 @@ class LeverPress(Task):
         act_start = start + seconds_to_ns(decision_time_s)
         end = act_start + self._action_ns
         self._t_ns = end
+        cfg = self.config
         reward = 0.0
-        terminal = action == EM
+        terminal = False
+        food = cfg.food(self.trial)
         if action == PL:
             self.presses += 1
-            self.state = S1
-        elif self.state == S0 and not self.config.empty_magazine_ends_trial:
-            terminal = False
-        else:
-            if self.state == S1:
-                reward = self.config.devalued_reward if self.devalued else self.config.reward
-                self.rewards_delivered += 1
+            # the replication: a second press leaves S1 (every pair but S0 + pl leads to S0)
+            self.state = S0 if (self.state == S1 and cfg.mdp == "replication") else S1
+        elif self.state == S1:
+            reward = food
+            self.rewards_delivered += 1
             self.trial += 1
             self.state = S0
+            terminal = cfg.mdp == "episodic"  # the replication continues: no terminal state
+        elif cfg.mdp == "episodic" and cfg.empty_magazine_ends_trial:
+            self.trial += 1  # the earlier reading: an empty magazine ends the trial
+            terminal = True
         return StepResult(
             perceptions=(self.state,),
             perceived=0,
@@ -171,17 +192,23 @@ class TrialTable:
 
 
 def trial_table(
-    actions: list[str], experts: list[str], empty_magazine_ends_trial: bool = True
+    actions: list[str],
+    experts: list[str],
+    empty_magazine_ends_trial: bool = True,
+    mdp: str = "episodic",
 ) -> TrialTable:
     """Split a lever-press run (per-decision action names and experts) into trials.
 
-    The task is deterministic, so the states follow from the actions: a trial starts in S0,
-    ``pl`` leads to S1, ``em`` ends the trial. That is all a bag needs to hold.
+    The task is deterministic, so the states follow from the actions (``mdp`` and
+    ``empty_magazine_ends_trial`` as the run's config says): a trial starts in S0, ``pl``
+    in S0 leads to S1, ``em`` in S1 ends the trial; in the replication's MDP ``pl`` in S1
+    leads back to S0 and ``em`` in S0 stays there. That is all a bag needs to hold.
     """
     first_action: list[int] = []
     first_expert: list[str] = []
     s1_expert: list[str] = []
     state = None
+    replication = mdp == "replication"
     for a, e in zip(actions, experts, strict=True):
         if state is None:
             first_action.append(ACTIONS.index(a))
@@ -191,10 +218,15 @@ def trial_table(
         elif state == S1 and not s1_expert[-1]:
             s1_expert[-1] = e
         if a == "pl":
-            state = S1
-        elif state == S1 or empty_magazine_ends_trial:
+            state = S0 if (state == S1 and replication) else S1
+        elif state == S1 or (empty_magazine_ends_trial and not replication):
             state = None  # the trial is over
     return TrialTable(np.array(first_action, dtype=int), first_expert, s1_expert)
+
+
+def trial_table_of(actions: list[str], experts: list[str], config: LeverPressConfig) -> TrialTable:
+    """:func:`trial_table` under a run's own config."""
+    return trial_table(actions, experts, config.empty_magazine_ends_trial, config.mdp)
 
 
 def control_shift_trial(tables: list[TrialTable], role: str = "mb", window: int = 10) -> int | None:
@@ -210,24 +242,42 @@ def control_shift_trial(tables: list[TrialTable], role: str = "mb", window: int 
 
 
 def devaluation_report(
-    tables: list[TrialTable], devaluation_trial: int, window: int = 20, settle: int = 5
-) -> dict[str, float | int | None]:
+    tables: list[TrialTable],
+    devaluation_trial: int,
+    devalued_trials: int = 0,
+    window: int = 10,
+    before_window: int = 20,
+) -> dict[str, Any]:
     """The published readouts over runs of one case.
 
-    ``p_pl_before``: share of trials started with a press over the ``window`` trials before
-    devaluation; ``p_pl_after``: the same over ``window`` trials starting ``settle`` trials
-    after it; ``mb_at_devaluation``: share of runs under goal-directed control at the start
-    of the devaluation trial's neighbourhood (±5 trials); ``shift_trial``: see
+    ``p_pl_before``: share of trials started with a press over the ``before_window`` trials
+    before devaluation; ``p_pl_after``: the same over the ``window`` trials of the test, in
+    extinction, from the first trial after the devalued ones; ``p_pl_after_per_run`` and the
+    one-sided one-sample t-test that p(press) is below indifference (0.5) over the runs
+    (``p_below_half``, ``abandoned`` when p < 0.01: "abandoned" only where p(press) is
+    clearly below indifference); ``mb_at_devaluation``: share of trial starts under
+    goal-directed control within ±5 trials of the devaluation; ``shift_trial``: see
     :func:`control_shift_trial`.
     """
+    from scipy.stats import ttest_1samp
+
     n = min(t.trials for t in tables)
     pl = np.array([t.first_action[:n] == PL for t in tables], dtype=float)
     goal = np.array([[e == "mb" for e in t.first_expert[:n]] for t in tables], dtype=float)
     d = devaluation_trial
+    test = d + devalued_trials
+    after = pl[:, test : test + window].mean(axis=1)
+    if len(after) > 1 and np.ptp(after) > 0:
+        p_below = float(ttest_1samp(after, 0.5, alternative="less").pvalue)
+    else:
+        p_below = 0.0 if len(after) and after.mean() < 0.5 else 1.0
     return {
         "runs": len(tables),
-        "p_pl_before": float(pl[:, max(0, d - window) : d].mean()),
-        "p_pl_after": float(pl[:, d + settle : d + settle + window].mean()),
+        "p_pl_before": float(pl[:, max(0, d - before_window) : d].mean()),
+        "p_pl_after": float(after.mean()),
+        "p_pl_after_per_run": [float(x) for x in after],
+        "p_below_half": p_below,
+        "abandoned": bool(p_below < 0.01),
         "mb_at_devaluation": float(goal[:, max(0, d - 5) : d + 5].mean()),
         "shift_trial": control_shift_trial(tables),
     }
@@ -241,9 +291,25 @@ class LeverPressTask(TaskPlugin):
     Config = LeverPressConfig
     cases = {
         name: Case(
-            name, f"{p['trials']} trials, devaluation from trial {p['devaluation_trial']}", params=p
+            name,
+            f"{p['trials']} trials, food worth -1 in trials {p['devaluation_trial']}.."
+            f"{p['devaluation_trial'] + p['devalued_trials'] - 1}, then extinction",
+            params=p,
         )
         for name, p in CASES.items()
+    }
+
+    #: keramati as published on this task: the depth-3 tree as its goal-directed expert, τ
+    #: as the replication computes it (the running mean of 0.08 s x the exploration cost of
+    #: each (state, action) taken: 8, 12, 12, 0 for S0+pl, S0+em, S1+pl, S1+em) and its
+    #: reward-rate rule
+    controller_defaults: ClassVar[Mapping[str, Mapping[str, str]]] = {
+        "keramati": {
+            "roles.mb": "tree",
+            "meta.tau_source": "replication",
+            "meta.tau_weights": "8,12,12,0",
+            "meta.rate_rule": "replication",
+        }
     }
 
     def make_reference(self, config: LeverPressConfig, seed: int) -> Task:

@@ -157,6 +157,31 @@ def test_ktd_natural_order_equals_hand_computation_over_two_updates():
     np.testing.assert_allclose(np.diag(e.cov), [0.913327, 0.419272, 0.379976, 0.734761], atol=1e-6)
 
 
+def test_ktd_kept_factor_is_the_cholesky_factor_of_p():
+    """The factor downdated update by update (and grown with new states) is chol(P), as a
+    fresh factorisation gives it, and the values equal those of a fresh factorisation."""
+    rng = np.random.default_rng(5)
+    steps = [
+        (
+            int(rng.integers(0, 1 + t // 20)),
+            int(rng.integers(0, 2)),
+            float(rng.normal()),
+            int(rng.integers(0, 1 + t // 20)),
+            bool(rng.random() < 0.1),
+        )
+        for t in range(300)
+    ]
+    e, fresh = _expert(), _expert()
+    for s, a, r, s2, end in steps:
+        e.learn(s, a, r, s2, end)
+        fresh.cov = fresh.cov  # forget the factor: factorised afresh at this update
+        fresh.learn(s, a, r, s2, end)
+    assert len(e.q) >= 28
+    np.testing.assert_allclose(e._chol @ e._chol.T, e.cov, atol=1e-10)
+    np.testing.assert_allclose(e._chol, np.linalg.cholesky(e.cov), atol=1e-8)
+    np.testing.assert_allclose(e.q, fresh.q, atol=1e-9)
+
+
 @pytest.mark.parametrize("weights", ["standard", "lab"])
 def test_ktd_two_state_two_action_update_matches_reference(weights):
     rng = np.random.default_rng(3)

@@ -73,6 +73,8 @@ def test_the_lever_press_study_reads_the_trial_rule_the_run_used(tmp_path: Path)
                     "--seeds",
                     "1",
                     "--set",
+                    "task.mdp=episodic",
+                    "--set",
                     f"task.empty_magazine_ends_trial={text}",
                     "--out",
                     str(out),

@@ -352,9 +352,14 @@ def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tm
         assert wire.extra_topics[topic] == count, topic
 
 
-def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path):
-    """Lever pressing ends trials (terminal steps): the sim marks them, the decide node learns
-    them as terminal and starts afresh, exactly as the headless runner does."""
+@pytest.mark.parametrize(
+    ("mdp", "controller"), [("episodic", "random"), ("replication", "keramati")]
+)
+def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path, mdp, controller):
+    """Lever pressing in trials: in the episodic reading the sim marks terminal steps, the
+    decide node learns them as terminal and starts afresh; in the replication's continuing
+    MDP keramati takes the task's defaults (the tree, the replication's τ) from the sim's
+    run_info; both exactly as the headless runner does."""
     m, n = ros_master, 400
     sim = m.habitbench(
         "ros",
@@ -363,12 +368,14 @@ def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path):
         "lever-press",
         "--case",
         "extensive",
+        "--set",
+        f"task.mdp={mdp}",
         "--decisions",
         str(n),
         name="sim",
     )
     sim.wait_log("lockstep mode")
-    decide = m.habitbench("ros", "decide", "--controller", "random", name="decide")
+    decide = m.habitbench("ros", "decide", "--controller", controller, name="decide")
     assert sim.wait(120) == 0, sim.stderr
     assert decide.wait(30) == 0, decide.stderr
     live = json.loads(sim.stdout.strip().splitlines()[-1])
@@ -383,8 +390,10 @@ def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path):
             "lever-press",
             "--case",
             "extensive",
+            "--set",
+            f"task.mdp={mdp}",
             "--controller",
-            "random",
+            controller,
             "--decisions",
             str(n),
             "--out",

@@ -23,11 +23,14 @@ Square root (ARBITRATION.md §2): the lower Cholesky factor of ``(n+κ)P`` with 
 parameters in their natural order (state id × |A| + action), as the shared spec and the
 published replication use. The square root of the unscented transform is not unique, and
 through the max another order gives other numbers: an earlier version ordered the observed
-components first for speed, which changed one update from defaults on 2 states × 2 actions
-from Q = [−0.719, 1.499] to [−1.289, 0.938]. That ordering is gone. The cost that remains is
-one O(n³) factorisation per update; r̂ reads only the k ≤ 1 + |A| observed components, so
-the 2n sigma points are evaluated on the k observed rows of the factor, and the gain is one
-matrix-vector product.
+components first for speed, which changed the second update from the defaults on 2 states ×
+2 actions from Q = [−0.440, 0.759, 0.643, −0.952] to [−0.460, 0.710, 0.612, −0.985].
+That ordering is gone. The cost that remains is an O(n²) rank-one downdate of the factor
+per update (the factor of P is kept: it grows block-diagonally with new states, scales with
+the prediction step, and is downdated by √P_r·K; the Cholesky factor with a positive
+diagonal is unique, so this is the same factor as a fresh factorisation, to rounding). r̂
+reads only the k ≤ 1 + |A| observed components, so the 2n sigma points are evaluated on the
+k observed rows of the factor, and the gain is one matrix-vector product.
 
 :meth:`uncertainty` returns the posterior variances ``diag(P)`` of the state's actions: what
 the VPI of :mod:`decision.meta.keramati` is computed from.
@@ -88,8 +91,19 @@ class KalmanQExpert(Expert):
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
         self.q = np.zeros(0)
-        self.cov = np.zeros((0, 0))
+        self._cov = np.zeros((0, 0))
+        self._chol: np.ndarray | None = np.zeros((0, 0))  # chol(P), lower, kept in step
         self.last_gain: np.ndarray | None = None
+
+    @property
+    def cov(self) -> np.ndarray:
+        """The posterior covariance P of all Q parameters."""
+        return self._cov
+
+    @cov.setter
+    def cov(self, value: np.ndarray) -> None:
+        self._cov = np.asarray(value, dtype=float)
+        self._chol = None  # set from outside: factorised afresh at the next update
 
     @property
     def n_states(self) -> int:
@@ -104,10 +118,15 @@ class KalmanQExpert(Expert):
         q = np.full(n_new, self.params.initial_value)
         q[:n_old] = self.q
         cov = np.zeros((n_new, n_new))
-        cov[:n_old, :n_old] = self.cov
+        cov[:n_old, :n_old] = self._cov
         idx = np.arange(n_old, n_new)
         cov[idx, idx] = self.params.initial_cov
-        self.q, self.cov = q, cov
+        if self._chol is not None:  # block-diagonal growth: the factor grows the same way
+            chol = np.zeros((n_new, n_new))
+            chol[:n_old, :n_old] = self._chol
+            chol[idx, idx] = np.sqrt(self.params.initial_cov)
+            self._chol = chol
+        self.q, self._cov = q, cov
 
     def _row(self, state: int) -> slice:
         return slice(state * self.n_actions, (state + 1) * self.n_actions)
@@ -136,7 +155,11 @@ class KalmanQExpert(Expert):
     ) -> None:
         prm = self.params
         self.ensure(max(state, next_state) + 1)
-        self.cov *= 1.0 + prm.eta  # prediction step
+        self._cov = self._cov * (1.0 + prm.eta)  # prediction step
+        if self._chol is None:
+            self._chol = _cholesky(self._cov)
+        else:
+            self._chol = self._chol * np.sqrt(1.0 + prm.eta)
         n = len(self.q)
         w0, wj = sigma_weights(n, prm.kappa, prm.weights)
         sa = state * self.n_actions + action
@@ -146,7 +169,7 @@ class KalmanQExpert(Expert):
             else list(range(next_state * self.n_actions, (next_state + 1) * self.n_actions))
         )
         observed = [sa] + [i for i in nxt if i != sa]  # the components r̂ reads, sa first
-        chol = _cholesky((n + prm.kappa) * self.cov)  # natural order: column j of θ_±j
+        chol = np.sqrt(n + prm.kappa) * self._chol  # chol((n+κ)P), natural order: θ_±j
         rows = chol[observed]  # (k, n): the observed components of every column
         q = self.q
         q_obs = q[observed]
@@ -164,8 +187,13 @@ class KalmanQExpert(Expert):
         )
         gain = p_theta_r / p_r
         self.q = q + gain * (reward - r_bar)
-        cov = self.cov - p_r * np.outer(gain, gain)
-        self.cov = 0.5 * (cov + cov.T)  # keep it symmetric against rounding
+        cov = self._cov - p_r * np.outer(gain, gain)
+        self._cov = 0.5 * (cov + cov.T)  # keep it symmetric against rounding
+        # chol(P − p_r·K·Kᵀ) by a rank-one downdate of chol(P): the same (unique) factor in
+        # O(n²) instead of a factorisation in O(n³); afresh if rounding made it fail
+        self._chol = _downdate(self._chol, np.sqrt(p_r) * gain)
+        if self._chol is None:
+            self._chol = _cholesky(self._cov)
         self.last_gain = gain
 
 
@@ -175,6 +203,27 @@ def _predict(theta_obs: np.ndarray, where: np.ndarray, gamma: float) -> np.ndarr
     if where.size == 0:
         return theta_obs[0].astype(float)
     return theta_obs[0] - gamma * theta_obs[where].max(axis=0)
+
+
+def _downdate(chol: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+    """The lower Cholesky factor of ``L·Lᵀ − v·vᵀ`` from ``L`` (hyperbolic rotations, column
+    by column), or None when the result would not be positive definite."""
+    out = chol.copy()
+    v = v.copy()
+    n = len(v)
+    for k in range(n):
+        lkk = out[k, k]
+        r2 = lkk * lkk - v[k] * v[k]
+        if not r2 > 1e-14 * lkk * lkk:
+            return None
+        r = np.sqrt(r2)
+        c, s = r / lkk, v[k] / lkk
+        out[k, k] = r
+        if k + 1 < n:
+            col = (out[k + 1 :, k] - s * v[k + 1 :]) / c
+            v[k + 1 :] = c * v[k + 1 :] - s * col
+            out[k + 1 :, k] = col
+    return out
 
 
 def _cholesky(matrix: np.ndarray) -> np.ndarray:

@@ -20,6 +20,14 @@ How a decision runs (the experts are consulted in sequence, and both latencies a
 value). With ``tau_source=fixed`` it stays ``tau_prior_s`` (the original model, where τ is a
 constant of the animal).
 
+``tau_source=replication`` computes τ as the published replication does (gviejo/Gohal,
+``computeExplorationCost``): the running mean of the list ``[0, τ0·w(s_1,a_1), τ0·w(s_2,a_2),
+…]`` over the steps taken, with ``τ0 = tau_prior_s`` and ``w`` the per-(state, action)
+exploration costs ``tau_weights`` (the lever press's 8, 12, 12, 0). With
+``rate_rule=replication`` R̄ follows that code too: ``R̄ ← (1 − σ)^(1 + τ0·w(s,a))·R̄ + σ·r``,
+only after a step whose action was the habit's greedy one. The lever-press task sets both
+(and the ``tree`` expert as MB) for keramati by default.
+
 ``R̄`` is the reward rate per sim second, so that ``R̄·τ`` is the reward forgone while
 deliberating: ``R̄ ← (1 − σ)·R̄ + σ·r/Δt`` with Δt the sim duration of the step that earned
 r (the runner's ``step_s`` signal; ``step_s`` below when a driver gives none). With 1-s
@@ -39,7 +47,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from decision.base import Consult, Decision, MetaController, param
-from decision.errors import PluginFault
+from decision.errors import ParameterError, PluginFault
 from decision.meta.common import require_uncertainty, sequential_latency, softmax_decision
 
 _INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
@@ -81,8 +89,20 @@ class KeramatiParams:
     )
     tau_source: str = param(
         "observed",
-        choices=("observed", "fixed"),
-        doc="τ = MB's last observed latency, or always tau_prior_s",
+        choices=("observed", "fixed", "replication"),
+        doc="τ = MB's last observed latency, always tau_prior_s, or the replication's "
+        "running mean of tau_prior_s x tau_weights[state, action] over the steps taken",
+    )
+    tau_weights: str = param(
+        "",
+        doc="replication: exploration cost per (state, action), state-major, comma-separated "
+        "(the lever press's: 8,12,12,0)",
+    )
+    rate_rule: str = param(
+        "per-second",
+        choices=("per-second", "replication"),
+        doc="R̄ ← (1−σ)R̄ + σ·r/Δt every step, or the replication's "
+        "R̄ ← (1−σ)^(1+τ0·w(s,a))·R̄ + σ·r only after the habit's greedy action",
     )
     step_s: float = param(
         1.0,
@@ -110,6 +130,20 @@ class Keramati(MetaController):
         self.rate = params.initial_rate
         self.tau_s = params.tau_prior_s
         self._pending_reward: float | None = None
+        self._weights: list[float] = []
+        if params.tau_source == "replication":
+            try:
+                self._weights = [float(w) for w in params.tau_weights.split(",") if w.strip()]
+            except ValueError:
+                raise ParameterError(
+                    f"meta.tau_weights must be numbers separated by commas, "
+                    f"got {params.tau_weights!r}"
+                ) from None
+            if not self._weights:
+                raise ParameterError("meta.tau_source=replication needs meta.tau_weights")
+            self.tau_s = 0.0  # the mean of the replication's list [0]
+        self._tau_sum, self._tau_count = 0.0, 1
+        self._greedy = -1
 
     @property
     def threshold(self) -> float:
@@ -124,6 +158,7 @@ class Keramati(MetaController):
             self._pending_reward = None
         habit = consult("mf")
         mu = np.asarray(habit.values, dtype=float)
+        self._greedy = int(np.argmax(mu))  # the habit's best action (first among ties)
         variances = self.experts["mf"].uncertainty(state)
         if variances is None:  # require_uncertainty saw an uncertainty() that can give none
             raise PluginFault(
@@ -160,4 +195,30 @@ class Keramati(MetaController):
         terminal: bool,
         decision: Decision,
     ) -> None:
-        self._pending_reward = float(reward)
+        if self.params.rate_rule == "replication":
+            # the replication's rule: only after the habit's greedy action, with an extra
+            # decay for the time the step's exploration cost stands for
+            if action == self._greedy:
+                w = self._weight(state, action)
+                s = self.params.sigma
+                delay = self.params.tau_prior_s * w
+                self.rate = (1.0 - s) ** (1.0 + delay) * self.rate + s * float(reward)
+        else:
+            self._pending_reward = float(reward)
+        if self._weights:  # the replication's τ: mean of [0, τ0·w(s,a) for each step]
+            self._tau_sum += self.params.tau_prior_s * self._weight(state, action)
+            self._tau_count += 1
+            self.tau_s = self._tau_sum / self._tau_count
+
+    def _weight(self, state: int, action: int) -> float:
+        """The replication's exploration cost w(state, action) (``tau_weights``; 0 when none
+        are given)."""
+        if not self._weights:
+            return 0.0
+        k = state * self.n_actions + action
+        if k >= len(self._weights):
+            raise PluginFault(
+                f"keramati: meta.tau_weights has {len(self._weights)} entries, "
+                f"none for state {state} action {action}"
+            )
+        return self._weights[k]
