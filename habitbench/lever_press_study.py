@@ -71,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         report[case] = devaluation_report(
             tables, case_params["devaluation_trial"], case_params["devalued_trials"]
         )
+        report[case].update(abandonment(report[case]["p_pl_after_per_run"]))
         n = min(t.trials for t in tables)
         curves[case] = (
             np.array([t.first_action[:n] == PL for t in tables]).mean(0),
@@ -92,6 +93,19 @@ def main(argv: list[str] | None = None) -> int:
     _figure(curves, out / "lever_press.png", f"{args.controller} {sets}")
     print(json.dumps(report, indent=2))
     return 0
+
+
+def abandonment(p_after_per_run: list[float]) -> dict[str, Any]:
+    """The one-sided one-sample t-test that p(press) is below indifference (0.5) over the
+    runs: "abandoned" only when p < 0.01, i.e. clearly below indifference."""
+    from scipy.stats import ttest_1samp
+
+    after = np.asarray(p_after_per_run, dtype=float)
+    if len(after) > 1 and np.ptp(after) > 0:
+        p_below = float(ttest_1samp(after, 0.5, alternative="less").pvalue)
+    else:
+        p_below = 0.0 if len(after) and after.mean() < 0.5 else 1.0
+    return {"p_below_half": p_below, "abandoned": bool(p_below < 0.01)}
 
 
 def markdown(report: dict[str, dict[str, Any]], command: str, controller: str) -> str:

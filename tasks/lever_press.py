@@ -252,32 +252,23 @@ def devaluation_report(
 
     ``p_pl_before``: share of trials started with a press over the ``before_window`` trials
     before devaluation; ``p_pl_after``: the same over the ``window`` trials of the test, in
-    extinction, from the first trial after the devalued ones; ``p_pl_after_per_run`` and the
-    one-sided one-sample t-test that p(press) is below indifference (0.5) over the runs
-    (``p_below_half``, ``abandoned`` when p < 0.01: "abandoned" only where p(press) is
-    clearly below indifference); ``mb_at_devaluation``: share of trial starts under
+    extinction, from the first trial after the devalued ones, and ``p_pl_after_per_run``
+    (the study tests it against indifference: :func:`habitbench.lever_press_study.abandonment`);
+    ``mb_at_devaluation``: share of trial starts under
     goal-directed control within ±5 trials of the devaluation; ``shift_trial``: see
     :func:`control_shift_trial`.
     """
-    from scipy.stats import ttest_1samp
-
     n = min(t.trials for t in tables)
     pl = np.array([t.first_action[:n] == PL for t in tables], dtype=float)
     goal = np.array([[e == "mb" for e in t.first_expert[:n]] for t in tables], dtype=float)
     d = devaluation_trial
     test = d + devalued_trials
     after = pl[:, test : test + window].mean(axis=1)
-    if len(after) > 1 and np.ptp(after) > 0:
-        p_below = float(ttest_1samp(after, 0.5, alternative="less").pvalue)
-    else:
-        p_below = 0.0 if len(after) and after.mean() < 0.5 else 1.0
     return {
         "runs": len(tables),
         "p_pl_before": float(pl[:, max(0, d - before_window) : d].mean()),
         "p_pl_after": float(after.mean()),
         "p_pl_after_per_run": [float(x) for x in after],
-        "p_below_half": p_below,
-        "abandoned": bool(p_below < 0.01),
         "mb_at_devaluation": float(goal[:, max(0, d - 5) : d + 5].mean()),
         "shift_trial": control_shift_trial(tables),
     }

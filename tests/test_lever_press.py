@@ -124,11 +124,15 @@ def test_abandoned_only_clearly_below_indifference() -> None:
             out.append(trial_table(actions, ["mb"] * len(actions), mdp="replication"))
         return out
 
+    from habitbench.lever_press_study import abandonment
+
     low = devaluation_report(tables([0.1, 0.2, 0.1, 0.3, 0.2]), 10, 2)
-    assert low["p_pl_after"] == pytest.approx(0.18) and low["abandoned"]
-    assert low["p_below_half"] < 0.01
+    verdict = abandonment(low["p_pl_after_per_run"])
+    assert low["p_pl_after"] == pytest.approx(0.18) and verdict["abandoned"]
+    assert verdict["p_below_half"] < 0.01
     near = devaluation_report(tables([0.5, 0.4, 0.5, 0.6, 0.4]), 10, 2)
-    assert near["p_pl_after"] == pytest.approx(0.48) and not near["abandoned"]  # indifference
+    assert near["p_pl_after"] == pytest.approx(0.48)
+    assert not abandonment(near["p_pl_after_per_run"])["abandoned"]  # indifference
     assert near["p_pl_before"] == 1.0
 
 
