@@ -89,7 +89,8 @@ def test_task_settings_as_text_or_values_and_bad_ones_refused():
 
 
 def test_lever_press_checker_passes_and_a_session_runs_trial_by_trial():
-    env = gym.make("habitbench/lever-press-v0")
+    # the episodic reading (terminal trials); the replication's MDP continues (no terminal)
+    env = gym.make("habitbench/lever-press-v0", mdp="episodic")
     check_env(env.unwrapped)
     assert env.action_space == gym.spaces.Discrete(2)  # pl, em
     assert env.observation_space == gym.spaces.MultiBinary(1)
@@ -109,7 +110,7 @@ def test_lever_press_checker_passes_and_a_session_runs_trial_by_trial():
 
 
 def test_lever_press_session_ends_terminated_after_its_last_trial_devalued():
-    env = gym.make("habitbench/lever-press-v0", case="moderate")  # 100 trials, devalued at 40
+    env = gym.make("habitbench/lever-press-v0", case="moderate", mdp="episodic")
     env.reset(seed=0)
     food = []
     while True:
@@ -120,7 +121,8 @@ def test_lever_press_session_ends_terminated_after_its_last_trial_devalued():
         if env.unwrapped.episode.finished:
             break
         env.reset(options={"next_trial": True})
-    assert len(food) == 100 and food[:40] == [1.0] * 40 and food[40:] == [0.0] * 60
+    # the replication's schedule: 39 trials of food, 2 devalued (-1), 59 in extinction (0)
+    assert len(food) == 100 and food == [1.0] * 39 + [-1.0] * 2 + [0.0] * 59
 
 
 @pytest.mark.parametrize(
