@@ -23,6 +23,7 @@ DEBIAN_PACKAGES=(
   python3-std-msgs python3-sensor-msgs python3-rosgraph-msgs python3-std-srvs
   liburdfdom-tools
   ros-robot-state-publisher rviz xvfb python3-visualization-msgs python3-geometry-msgs
+  python3-tf2-msgs
   python3-tk
 )
 
