@@ -201,24 +201,30 @@ def caller_of(msg: Any) -> str:
 
 
 def node_alive(master: Any, node: str, timeout_s: float = 2.0) -> bool:
-    """Whether ``node``'s XML-RPC API answers (a process killed with ``kill -9`` stays
-    registered at the master, but nothing listens on its port any more)."""
+    """Whether ``node`` still listens on its XML-RPC port (a process killed with ``kill -9``
+    stays registered at the master, but its port is closed: a connection is refused).
+
+    Only a refused connection counts as dead. A busy node (a sim inside a long PyBullet call
+    holds the GIL and may not answer an XML-RPC call for seconds under load) still has its
+    port open, and the kernel accepts the connection: asking it to *answer* within a timeout
+    would unregister a live node and leave the run waiting for it forever."""
     import socket
-    import xmlrpc.client
+    from urllib.parse import urlsplit
 
     try:
         uri = master.lookupNode(node)
     except Exception:  # noqa: BLE001 - unknown to the master: not alive for us
         return False
-    old = socket.getdefaulttimeout()
-    socket.setdefaulttimeout(timeout_s)
+    parts = urlsplit(uri)
+    if parts.hostname is None or parts.port is None:
+        return True  # nothing to check it by: never unregister on a doubt
     try:
-        xmlrpc.client.ServerProxy(uri).getPid("/habitbench")
-        return True
-    except (OSError, xmlrpc.client.Error):
+        with socket.create_connection((parts.hostname, parts.port), timeout=timeout_s):
+            return True
+    except ConnectionRefusedError:
         return False
-    finally:
-        socket.setdefaulttimeout(old)
+    except OSError:
+        return True  # a timeout or the like is not proof of death
 
 
 #: when each node last answered (monotonic s), and how long that answer is trusted
