@@ -311,15 +311,15 @@ class DecideNode:
         deadline = time.monotonic() + self.opts.connect_timeout_s
         for topic, pub in self.pubs.items():
             while True:
-                want = len(self.L.subscribers_known_to_master(topic, me, self.log))
-                if topic == T.ACTION_CMD:
-                    want = max(want, 1)
-                if pub.get_num_connections() >= want:
+                missing = self.L.subscribers_to_connect(pub, topic, me, self.log)
+                if topic == T.ACTION_CMD and not self.L.connected_subscribers(pub) - {me}:
+                    missing.add("a sim")  # the actions need a sim, whoever else listens
+                if not missing:
                     break
                 if time.monotonic() > deadline or self._stop.is_set():
                     raise RunFailed(
-                        f"{topic}: {pub.get_num_connections()} of {want} "
-                        "subscribers connected in time"
+                        f"{topic}: {', '.join(sorted(missing))} not connected within "
+                        f"{self.opts.connect_timeout_s:g} s"
                     )
                 time.sleep(0.02)
         self._wait(lambda: self.sub_state.get_num_connections() > 0, 5.0)

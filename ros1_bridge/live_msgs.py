@@ -279,15 +279,42 @@ def clean_dead_nodes(me: str, nodes: set[str], log: Any = None) -> set[str]:
 
 
 def subscribers_known_to_master(topic: str, me: str, log: Any = None) -> set[str]:
-    """Live nodes other than ``me`` that the master lists as subscribers of ``topic`` (dead
-    ones are cleaned from the master: :func:`clean_dead_nodes`)."""
+    """Live nodes the master lists as subscribers of ``topic``, ``me`` included when this
+    node subscribes to its own topic (a ``--record`` recorder does); dead ones are cleaned
+    from the master (:func:`clean_dead_nodes`)."""
     import rosgraph
 
     _, subs, _ = rosgraph.Master(me).getSystemState()
     for name, nodes in subs:
         if name == topic:
-            return clean_dead_nodes(me, {n for n in nodes if n != me}, log)
+            return clean_dead_nodes(me, set(nodes), log)
     return set()
+
+
+def connected_subscribers(pub: Any) -> set[str]:
+    """Caller ids of the nodes ``pub`` has a live connection to (its bus info).
+
+    Why names, not a count: a node that records its own topics holds a connection to
+    itself, which a count of connections would take for the remote node still connecting.
+    """
+    impl = getattr(pub, "impl", None)
+    if impl is None:
+        return set()
+    return {str(c[1]) for c in impl.get_stats_info()}
+
+
+def subscribers_to_connect(pub: Any, topic: str, me: str, log: Any = None) -> set[str]:
+    """The live subscribers of ``topic`` that ``pub`` is not connected to yet: ROS 1 drops
+    a message published before a subscriber's connection is up."""
+    return subscribers_known_to_master(topic, me, log) - connected_subscribers(pub)
+
+
+def connected_publishers(sub: Any) -> set[str]:
+    """XML-RPC URIs of the publishers ``sub`` has a live connection to (its bus info)."""
+    impl = getattr(sub, "impl", None)
+    if impl is None:
+        return set()
+    return {str(c[1]) for c in impl.get_stats_info()}
 
 
 #: the frame markers are drawn in: the arm's base, which is the world frame of the scene

@@ -21,6 +21,17 @@ def rosbags_type(ros1_type: str) -> str:
     return f"{pkg}/msg/{name}" if "/msg/" not in ros1_type else ros1_type
 
 
+def _node_uris(master: Any, nodes: set[str]) -> dict[str, str]:
+    """The XML-RPC URI of each node the master still knows (one gone meanwhile is left out)."""
+    out = {}
+    for n in nodes:
+        try:
+            out[n] = master.lookupNode(n)
+        except Exception:  # noqa: BLE001 - unregistered since: nobody to wait for
+            continue
+    return out
+
+
 class LiveRecorder:
     """Subscribes to every habitbench topic and writes what arrives; thread-safe."""
 
@@ -105,14 +116,20 @@ class LiveRecorder:
 
         me = self._rospy.get_name()
         deadline = time.monotonic() + timeout_s
-        from ros1_bridge.live_msgs import clean_dead_nodes
+        from ros1_bridge.live_msgs import clean_dead_nodes, connected_publishers
 
+        master = rosgraph.Master(me)
         while True:
-            pubs, _, _ = rosgraph.Master(me).getSystemState()
+            pubs, _, _ = master.getSystemState()
             alive = clean_dead_nodes(me, {n for _, nodes in pubs for n in nodes})
-            known = {t: len([n for n in nodes if n != me and n in alive]) for t, nodes in pubs}
+            known = {t: {n for n in nodes if n in alive} for t, nodes in pubs}
+            uris = _node_uris(master, set().union(*known.values()))
+            # by name, not by count: our own publications reach us on a connection of their
+            # own, which a count would take for a sim still connecting
             connected = all(
-                s.get_num_connections() >= known.get(s.resolved_name, 0) for s in self._subs
+                {uris[n] for n in known.get(s.resolved_name, ()) if n in uris}
+                <= connected_publishers(s)
+                for s in self._subs
             )
             # and a message really received: the sim's latched topics (run info, state)
             # arrive as soon as a connection is up, so this waits for data, not registration

@@ -293,3 +293,42 @@ class RosMaster:
 
     def publishers(self, topic: str) -> list[str]:
         return next((nodes for t, nodes in self.system_state()[0] if t == topic), [])
+
+
+class SilentNode:
+    """A node registered at the master whose XML-RPC port is open but which never connects
+    or serves a topic: a remote node whose connection is not up yet, held that way for as
+    long as a test needs (no timing involved)."""
+
+    def __init__(self, master_uri: str, name: str = "/silent") -> None:
+        import threading
+        import xmlrpc.server
+
+        self.name = name
+        self.master_uri = master_uri
+        self._server = xmlrpc.server.SimpleXMLRPCServer(
+            ("127.0.0.1", 0), logRequests=False, allow_none=True
+        )
+        # the master tells subscribers of new publishers; acknowledge and do nothing
+        self._server.register_function(lambda *a: [1, "", 0], "publisherUpdate")
+        self._server.register_function(lambda *a: [1, "", os.getpid()], "getPid")
+        self.uri = f"http://127.0.0.1:{self._server.server_address[1]}/"
+        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
+        self._thread.start()
+
+    def _master(self):
+        import xmlrpc.client
+
+        return xmlrpc.client.ServerProxy(self.master_uri)
+
+    def subscribe(self, topic: str, msgtype: str) -> None:
+        code, msg, _ = self._master().registerSubscriber(self.name, topic, msgtype, self.uri)
+        assert code == 1, msg
+
+    def advertise(self, topic: str, msgtype: str) -> None:
+        code, msg, _ = self._master().registerPublisher(self.name, topic, msgtype, self.uri)
+        assert code == 1, msg
+
+    def close(self) -> None:
+        self._server.shutdown()
+        self._server.server_close()

@@ -39,12 +39,6 @@ def test_an_empty_ros_hostname_is_unset_and_the_log_says_what_is_bound(ros_maste
     assert code == 1 and uri.startswith("http://127.0.0.1:"), uri  # advertised: loopback
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="quarantined, not fixed: intermittently the decide node (with --record) logs "
-    "'deciding' but the sim never gets an action (2 of 4 fresh-clone CI runs on 2026-12-17); "
-    "cause not found yet, open in issue 13",
-)
 def test_a_decide_node_killed_with_kill_9_leaves_a_sim_a_new_node_joins(ros_master, tmp_path):
     """The dead node (it recorded, so it subscribed to every topic) stays registered at the
     master; the new node used to wait for it to connect and fail after --connect-timeout."""

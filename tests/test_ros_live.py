@@ -307,12 +307,6 @@ def test_official_rosbag_reads_runner_bags(tmp_path, tool):
     assert out["sum"] == pytest.approx(float(read_run(bag).rewards.sum()))
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="quarantined, not fixed: intermittently the decide node (with --record) logs "
-    "'deciding' but the sim never gets an action (2 of 4 fresh-clone CI runs on 2026-12-17); "
-    "cause not found yet, open in issue 13",
-)
 @pytest.mark.bullet
 def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tmp_path):
     """The PyBullet world over ROS: joint states, camera image + info when LC looks, belt
