@@ -15,18 +15,9 @@ import tempfile
 import time
 from pathlib import Path
 
+from hoststat import load_average_1min, steal, steal_pct
+
 from habitbench.protocol import Protocol, run_protocol
-
-
-def _steal() -> tuple[int, int]:
-    """(steal, total) jiffies of all CPUs (/proc/stat)."""
-    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    return fields[7], sum(fields)
-
-
-def _steal_pct(before: tuple[int, int], after: tuple[int, int]) -> float:
-    total = after[1] - before[1]
-    return round(100.0 * (after[0] - before[0]) / total, 2) if total else 0.0
 
 
 def main() -> None:
@@ -56,16 +47,14 @@ def main() -> None:
     out["steal_pct"] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for jobs in args.jobs:
-            before = _steal()
+            before = steal()
             t0 = time.perf_counter()
             result = run_protocol(
                 proto, Path(tmp) / f"jobs{jobs}", n_jobs=jobs, executor=args.executor
             )
             out["wall_s"][str(jobs)] = round(time.perf_counter() - t0, 3)
-            out["steal_pct"][str(jobs)] = _steal_pct(before, _steal())
-            out.setdefault("load_average_1min", {})[str(jobs)] = float(
-                Path("/proc/loadavg").read_text().split()[0]
-            )
+            out["steal_pct"][str(jobs)] = steal_pct(before, steal())
+            out.setdefault("load_average_1min", {})[str(jobs)] = load_average_1min()
             assert result.computed == 6 * args.seeds and not result.failures
     w = out["wall_s"]
     if "1" in w and "2" in w:

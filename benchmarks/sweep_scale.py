@@ -32,18 +32,9 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hoststat import load_average_1min, steal, steal_pct
+
 HERE = Path(__file__).resolve()
-
-
-def steal() -> tuple[int, int]:
-    """(steal, total) jiffies of all CPUs, from /proc/stat."""
-    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    return fields[7], sum(fields)
-
-
-def steal_pct(before: tuple[int, int], after: tuple[int, int]) -> float:
-    total = after[1] - before[1]
-    return round(100.0 * (after[0] - before[0]) / total, 2) if total else 0.0
 
 
 def paper_protocol_mix() -> dict[str, int]:
@@ -134,7 +125,7 @@ def inner(args: argparse.Namespace) -> dict[str, Any]:
             "map_72_cells_8640_runs": round(map_cpu / 2, 1),
             "paper_protocol_875_runs": round(paper_cpu / 2, 1),
         },
-        "load_average_1min_after": float(Path("/proc/loadavg").read_text().split()[0]),
+        "load_average_1min_after": load_average_1min(),
     }
 
 
