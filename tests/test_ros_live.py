@@ -241,6 +241,8 @@ def test_rostopic_pub_pa_pushes_and_rostopic_echo_shows_reward(ros_master, tmp_p
 
 def test_nodes_bind_to_loopback_only(ros_master, tmp_path):
     """With no ROS_IP/ROS_HOSTNAME, the nodes listen on 127.0.0.1 only."""
+    from ros1_bridge.ros_env import listening_addresses
+
     m = ros_master
     m.env.pop("ROS_IP")
     sim = m.habitbench("ros", "sim", name="sim")
@@ -248,35 +250,6 @@ def test_nodes_bind_to_loopback_only(ros_master, tmp_path):
     wait_for(lambda: m.publishers(T.STATE), 20.0, "the sim to register")
     addrs = listening_addresses(sim.p.pid)
     assert addrs and all(a.startswith("127.") for a in addrs), addrs
-
-
-def listening_addresses(pid: int) -> list[str]:
-    """Local addresses of the TCP sockets ``pid`` listens on (from /proc)."""
-    import os
-
-    inodes = set()
-    for fd in os.listdir(f"/proc/{pid}/fd"):
-        try:
-            target = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            inodes.add(target[8:-1])
-    out = []
-    for table, width in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
-        for line in Path(table).read_text().splitlines()[1:]:
-            f = line.split()
-            if f[3] == "0A" and f[9] in inodes:  # LISTEN
-                hexaddr = f[1].split(":")[0]
-                if width == 8:
-                    out.append(".".join(str(int(hexaddr[i : i + 2], 16)) for i in (6, 4, 2, 0)))
-                else:
-                    out.append(
-                        "::1"
-                        if hexaddr.endswith("01000000") and hexaddr.startswith("0" * 24)
-                        else hexaddr
-                    )
-    return out
 
 
 @pytest.mark.parametrize("tool", ["rosbag info", "debian rosbag api"])
