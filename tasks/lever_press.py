@@ -25,6 +25,13 @@ Cases (``--case``): ``moderate`` = 100 trials, d = 39, k = 2 (the loop's 39 trai
 2 devalued, 59 in extinction); ``extensive`` = 350 trials, d = 239, k = 1. The run ends
 after the last trial (or at ``--decisions``, whichever comes first).
 
+After every step the task states the food's current value, ``cfg.food(trial)`` of the
+trial now under way, as the signal ``outcome_value``: the published replication's
+goal-directed value reads the task's reward table (``rewards[0]``, set at the schedule's
+trials) rather than learning it, and the ``tree`` expert reads this signal the same way
+(its ``reward_source=task``), so it knows the devaluation at the first decision of the
+first devalued trial.
+
 Each action lasts ``action_s`` (1 s) of sim time, Keramati's unit time step, so the
 per-second reward rate R̄ of the criterion equals the printed per-step one.
 
@@ -166,7 +173,13 @@ class LeverPress(Task):
             action_start_ns=act_start,
             end_ns=end,
             terminal=terminal,
-            info={"trial": self.trial, "devalued": self.devalued},
+            info={
+                "trial": self.trial,
+                "devalued": self.devalued,
+                # what the goal-directed system is told (the replication's reward table):
+                # the food's value in the trial now under way
+                "signals": {"outcome_value": cfg.food(self.trial)},
+            },
         )
 
     def stats(self) -> dict[str, Any]:

@@ -185,3 +185,17 @@ def test_cli_runs_keramati_on_lever_press_until_the_last_trial(
     assert rec.decisions == summary["decisions"]
     assert trial_table(rec.actions, rec.experts, mdp="replication").trials == 100
     assert set(rec.actions) <= {"pl", "em"}
+
+
+def test_the_task_states_the_foods_value_of_the_trial_under_way():
+    """The replication sets its reward table to −1 before the first devalued trial; the task
+    states that value (signal outcome_value) after the step that ends the trial before."""
+    from tasks.lever_press import EM, PL, LeverPress, LeverPressConfig
+
+    task = LeverPress(LeverPressConfig(trials=4, devaluation_trial=1, devalued_trials=1))
+    assert task.step(PL).info["signals"] == {"outcome_value": 1.0}  # trial 0, food 1
+    r = task.step(EM)  # trial 0 ends with food 1; trial 1 is devalued
+    assert (r.reward, r.info["signals"]) == (1.0, {"outcome_value": -1.0})
+    task.step(PL)
+    r = task.step(EM)  # the devalued trial ends; trial 2 is in extinction
+    assert (r.reward, r.info["signals"]) == (-1.0, {"outcome_value": 0.0})

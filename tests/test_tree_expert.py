@@ -54,3 +54,44 @@ def test_keramati_puts_the_habits_values_at_the_tree_leaves():
     habit.ensure(2)
     habit.q[:] = [0.3, 0.7, 0.2, 0.1]
     np.testing.assert_array_equal(tree.leaf_values(0), [0.3, 0.7])
+
+
+def test_reward_source_task_reads_the_stated_outcome_value_before_experiencing_it():
+    """The replication's computeGoalValue copies the task's true reward table at every call:
+    a devaluation is known at once. With reward_source=task the tree plans with the task's
+    stated outcome value on the pairs that delivered the outcome, R̂ elsewhere."""
+    signals: dict[str, float] = {}
+    t = _tree(depth=1)
+    t.task_signals = lambda: signals
+    t.learn(0, 0, 0.0, 1)  # S0 + pl -> S1: R̂ 0, p 0.5; no reward: not the outcome
+    t.learn(1, 1, 1.0, 0)  # S1 + em -> S0, food 1: R̂(1,1) = 0.1; the outcome is here
+    assert t.outcome_pairs == {(1, 1)}
+    g = 0.95
+    # no value stated yet: R̂ (0.1) as with reward_source=learned
+    np.testing.assert_allclose(t.action_values(1), [0.0, 0.1 + g * 0.5 * 0.0])
+    signals["outcome_value"] = -1.0  # the devaluation, stated before any devalued food
+    # from S1: Q(1,1;1) = −1 + γ·0.5·max(Q(0,0;0), Q(0,1;0)); Q(0,0;0) = 0 + γ·0.5·max Q_H(1)
+    # with no leaves (Q_H = 0): Q(0,0;0) = 0, so Q(1,1;1) = −1
+    np.testing.assert_allclose(t.action_values(1), [0.0, -1.0])
+    # from S0: Q(0,0;1) = 0 + γ·0.5·max(Q(1,0;0), Q(1,1;0)) = γ·0.5·max(0, −1 + 0) = 0
+    np.testing.assert_allclose(t.action_values(0), [0.0, 0.0])
+    signals["outcome_value"] = 2.0
+    np.testing.assert_allclose(t.action_values(0), [g * 0.5 * 2.0, 0.0])
+    assert t.reward(1, 1) == pytest.approx(0.1)  # R̂ itself is still learned
+
+
+def test_reward_source_learned_ignores_the_stated_value():
+    t = _tree(depth=0, reward_source="learned")
+    t.task_signals = lambda: {"outcome_value": -1.0}
+    t.learn(1, 1, 1.0, 0)
+    np.testing.assert_allclose(t.action_values(1), [0.0, 0.1])
+
+
+def test_keramati_connects_the_tasks_signals_to_the_tree():
+    layer = DecisionLayer.build(
+        "keramati", 2, 0, {"roles": {"mb": "decision.experts.tree:TreeSearchExpert"}}
+    )
+    tree = layer.experts["mb"]
+    layer.decide(0, {"outcome_value": -1.0})
+    assert tree.task_signals is not None
+    assert tree.task_signals() == {"outcome_value": -1.0}

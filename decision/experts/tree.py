@@ -14,20 +14,30 @@ Value, a tree of depth ``depth`` below the root (the published 3)::
 with ``Q_H`` the habitual expert's values at the leaves: a meta-controller that has a
 habitual expert connects them (:attr:`TreeSearchExpert.leaf_values`; ``keramati`` does),
 else the leaves are 0. This is the recursion of the published replication (its code:
-``computeGoalValue`` with depth 3 counts the root's children down to 0). Two differences of
-that code are not ours: it rebuilds R̂ from the task's true reward table at every call and
-p_T from a fixed prior (1/2, then φ towards the known successor) instead of learning them,
-so its goal-directed values know a devaluation before it is experienced. Here both are
-learned, as the spec's equations say.
+``computeGoalValue`` with depth 3 counts the root's children down to 0).
 
-Cost: the tree has ``Σ_{d=0..depth} |A|^(d+1)`` nodes times the known successors; one
-deliberation is charged ``cost_s`` (the original's τ = 0.08 s: Keramati's time of a
-deliberation), whatever the tree's size.
+**Where the reward comes from** (``reward_source``). The replication's ``computeGoalValue``
+does not learn R̂: it copies the task's *true* reward table (``rewards[0]``, which
+``exp1.py`` sets to 1, −1, 0 at the schedule's trials) at every call, so its goal-directed
+values know a devaluation at the first decision of the first devalued trial, before it is
+experienced. ``reward_source=task`` (the default) reads it the same way, through the task's
+signals (:attr:`TreeSearchExpert.task_signals`, connected by ``keramati``): a task that
+states the current value of its outcome (signal ``outcome_value``; the lever press does)
+gives that value to every pair the tree has seen deliver a non-zero reward (where the
+outcome is; on the lever press, S1 + em); every other pair, and every pair when the task
+states no value, uses R̂. Before the first delivery the tree does not yet know where the
+outcome is (R̂ = 0 there; the replication's table already holds 1): one trial differs.
+``reward_source=learned`` uses R̂ alone (the spec's equations; this project's earlier
+reading). Differences of that code kept out: it rebuilds p_T at every call from a fixed
+prior (1/2, then φ towards the known successor, so 0.75 after one step) where ours is
+learned (→ 1 on a deterministic task); along a path it blends its whole reward vector
+towards each visited pair's reward with ρ (so a reward two levels down counts 0.91, not
+1); and S1 + em ends its recursion with the habit's values of S0.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -50,6 +60,13 @@ class TreeParams:
     cost_s: float = param(
         0.08, 0.0, None, doc="modelled sim time of one deliberation (Keramati's τ, s)"
     )
+    reward_source: str = param(
+        "task",
+        choices=("task", "learned"),
+        doc="task: the outcome's current value as the task states it (signal outcome_value) "
+        "where the outcome is delivered, as the published replication reads its reward "
+        "table, R̂ elsewhere; learned: R̂ everywhere",
+    )
 
 
 class TreeSearchExpert(Expert):
@@ -67,6 +84,11 @@ class TreeSearchExpert(Expert):
         self.p: dict[tuple[int, int], dict[int, float]] = {}
         #: the habitual values at the leaves (set by the meta-controller), else zeros
         self.leaf_values: Callable[[int], np.ndarray] | None = None
+        #: the task's signals of the last step (set by the meta-controller), else none
+        self.task_signals: Callable[[], Mapping[str, float]] | None = None
+        #: the (state, action) pairs seen to deliver a non-zero reward: where the outcome is
+        self.outcome_pairs: set[tuple[int, int]] = set()
+        self._told: float | None = None
         self.n_states = 0
 
     def _know(self, n_states: int) -> None:
@@ -75,8 +97,23 @@ class TreeSearchExpert(Expert):
             self.n_states = n_states
 
     def reward(self, state: int, action: int) -> float:
-        """R̂(state, action)."""
+        """R̂(state, action), the learned reward."""
         self._know(state + 1)
+        return float(self.r.data[state, action])
+
+    def told_value(self) -> float | None:
+        """The outcome's current value as the task's last signals state it, or ``None``
+        (``reward_source=learned``, no signals connected, or the task states none)."""
+        if self.params.reward_source != "task" or self.task_signals is None:
+            return None
+        value = self.task_signals().get("outcome_value")
+        return None if value is None else float(value)
+
+    def model_reward(self, state: int, action: int) -> float:
+        """The reward the tree plans with: the task's stated outcome value where the outcome
+        is delivered (``reward_source=task``), else R̂."""
+        if self._told is not None and (state, action) in self.outcome_pairs:
+            return self._told
         return float(self.r.data[state, action])
 
     def transition(self, state: int, action: int) -> dict[int, float]:
@@ -89,6 +126,8 @@ class TreeSearchExpert(Expert):
         prm = self.params
         self._know(max(state, next_state) + 1)
         self.r.data[state, action] += prm.rho * (reward - self.r.data[state, action])
+        if reward != 0.0:
+            self.outcome_pairs.add((state, action))
         if terminal:
             return  # a trial ended: no successor to learn
         succ = self.p.setdefault((state, action), {})
@@ -111,10 +150,11 @@ class TreeSearchExpert(Expert):
             else:
                 best = self._leaf(s2)
             future += p * best
-        return float(self.r.data[state, action]) + g * future
+        return self.model_reward(state, action) + g * future
 
     def action_values(self, state: int) -> np.ndarray:
         self._know(state + 1)
+        self._told = self.told_value()
         return np.array([self.value(state, a, self.params.depth) for a in range(self.n_actions)])
 
     def propose(self, state: int, n_states: int) -> Proposal:

@@ -127,6 +127,8 @@ class Keramati(MetaController):
         planner: Any = self.experts.get("mb")
         if hasattr(planner, "leaf_values"):  # a tree search: the habit's values at its leaves
             planner.leaf_values = getattr(self.experts["mf"], "action_values", None)
+        if hasattr(planner, "task_signals"):  # a tree search may read the task's outcome value
+            planner.task_signals = lambda: self.signals
         self.rate = params.initial_rate
         self.tau_s = params.tau_prior_s
         self._pending_reward: float | None = None
