@@ -95,3 +95,29 @@ def test_keramati_connects_the_tasks_signals_to_the_tree():
     layer.decide(0, {"outcome_value": -1.0})
     assert tree.task_signals is not None
     assert tree.task_signals() == {"outcome_value": -1.0}
+
+
+@pytest.mark.parametrize(("food", "press_wins"), [(1.0, True), (-1.0, False), (0.0, False)])
+def test_after_devaluation_the_tree_is_indifferent_to_pressing_on_the_continuing_mdp(
+    food, press_wins
+):
+    """Why the moderate press is not abandoned: on the replication's MDP (S0+pl → S1, every
+    other pair → S0) a second press leaves S1 at no cost, so once the food is worth ≤ 0 the
+    depth-3 tree values pl and em in S0 alike. With φ = 1 (p_T = 1 after one step) and
+    leaves h0 = max Q_H(S0), h1 = max Q_H(S1), by hand (M_d = max_b Q(S0, b; d)):
+    M0 = γ·max(h0, h1); M1 = γ²·max(h0, h1); Q(S0, em; 3) = γ·M2 = γ⁴·max(h0, h1) and
+    Q(S0, pl; 3) = γ·max(Q(S1, pl; 2), Q(S1, em; 2)) = γ²·M1 = γ⁴·max(h0, h1) for food ≤ 0."""
+    t = _tree(phi=1.0)
+    t.learn(0, 0, 0.0, 1)  # S0 + pl -> S1
+    t.learn(0, 1, 0.0, 0)  # S0 + em -> S0
+    t.learn(1, 0, 0.0, 0)  # S1 + pl -> S0
+    t.learn(1, 1, 1.0, 0)  # S1 + em -> S0 with the food: the outcome is here
+    h = {0: np.array([5.3, 5.0]), 1: np.array([5.0, 5.8])}
+    t.leaf_values = h.__getitem__
+    t.task_signals = lambda: {"outcome_value": food}
+    g = 0.95
+    q_pl, q_em = t.action_values(0)
+    if press_wins:
+        assert q_pl > q_em
+    else:
+        assert q_pl == pytest.approx(q_em) == pytest.approx(g**4 * 5.8)
