@@ -326,13 +326,15 @@ def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tm
 
 
 @pytest.mark.parametrize(
-    ("mdp", "controller"), [("episodic", "random"), ("replication", "keramati")]
+    ("mdp", "controller", "case"),
+    [("episodic", "random", "extensive"), ("replication", "keramati", "moderate")],
 )
-def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path, mdp, controller):
+def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path, mdp, controller, case):
     """Lever pressing in trials: in the episodic reading the sim marks terminal steps, the
     decide node learns them as terminal and starts afresh; in the replication's continuing
     MDP keramati takes the task's defaults (the tree, the replication's τ) from the sim's
-    run_info; both exactly as the headless runner does."""
+    run_info, and the tree reads the food's value (−1 from trial 39, then 0) from the step
+    signals; both exactly as the headless runner does."""
     m, n = ros_master, 400
     sim = m.habitbench(
         "ros",
@@ -340,7 +342,7 @@ def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path, mdp, co
         "--task",
         "lever-press",
         "--case",
-        "extensive",
+        case,
         "--set",
         f"task.mdp={mdp}",
         "--decisions",
@@ -362,7 +364,7 @@ def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path, mdp, co
             "--task",
             "lever-press",
             "--case",
-            "extensive",
+            case,
             "--set",
             f"task.mdp={mdp}",
             "--controller",
