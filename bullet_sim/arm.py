@@ -42,6 +42,7 @@ FACE_RATIO = 2.0  # a face contact: normal within atan(1/2) = 27 degrees of the 
 #: "A real stop"), and the exact tracking of :meth:`PusherArm.track` makes it ring-free.
 SWEEP_ACCEL = 80.0
 SWEEP_DECEL = 80.0
+_HOLD_FORCES = list(EFFORT_LIMITS[1:])
 ARRIVE_GAIN = 400.0  # 1/s: the same once the reference has reached the goal
 TRACK_GAIN = 150.0  # 1/s: the trajectory controller's position feedback (see PusherArm.track)
 
@@ -118,6 +119,7 @@ class PusherArm:
                 b.changeDynamics(self.body, j, maxJointVelocity=VELOCITY_LIMIT)
         self.push_radius = push_x
         self.centre_pose = self._solve_push_pose(push_x)
+        self._hold_targets = [float(v) for v in self.centre_pose[1:]]
         self.side = 1  # +1: paddle rests at +y; each sweep flips it
         self.rest_offset = 0.05
         self.omega = VELOCITY_LIMIT
@@ -125,6 +127,13 @@ class PusherArm:
         self._hold_dt = 0.0
         #: a planned sweep under way: (start ns, start angle, signed distance, speed)
         self._profile: tuple[int, float, float, float] | None = None
+        self._profile_end: int | None = None  # its end, ns (computed once per profile)
+        self._ref: tuple[int, float] = (-1, 0.0)  # the last reference evaluated: (ns, angle)
+        #: reads of the arm's state cached until it changes (a step, or a joint reset): the
+        #: same PyBullet query twice in one state costs a server round trip for nothing
+        self._resets = 0
+        self._fk: tuple[tuple[int, int], tuple[float, float, float]] | None = None
+        self._states: tuple[tuple[int, int], tuple] | None = None
 
     # -- geometry -------------------------------------------------------------------
     def _solve_push_pose(self, push_x: float) -> np.ndarray:
@@ -164,7 +173,7 @@ class PusherArm:
         q[0] = self.pan_for_offset(side * rest_offset)
         self.set_joint_state(tuple(float(v) for v in q), (0.0,) * 6)
         self._pan_target = float(q[0])
-        self._profile = None
+        self._set_profile(None)
         if command_hold:
             self._hold_dt = 0.0
             self.hold_for_step(self.client.time_step_s)
@@ -175,12 +184,12 @@ class PusherArm:
         if dt_s == self._hold_dt:
             return
         self._hold_dt = dt_s
-        self.client.bullet.setJointMotorControlArray(
+        self.client.motor_array(
             self.body,
             self.joints[1:],
             pybullet.POSITION_CONTROL,
-            targetPositions=[float(v) for v in self.centre_pose[1:]],
-            forces=list(EFFORT_LIMITS[1:]),
+            targetPositions=self._hold_targets,
+            forces=_HOLD_FORCES,
             positionGains=[step_gain(HOLD_RATE, dt_s)] * 5,
         )
 
@@ -215,14 +224,21 @@ class PusherArm:
             return
         q0 = self.client.joint_states(self.body, self.joints[:1])[0][0]
         self._pan_target = goal
-        self._profile = (t_ns, q0, goal - q0, omega)
+        self._set_profile((t_ns, q0, goal - q0, omega))
+
+    def _set_profile(self, profile: tuple[int, float, float, float] | None) -> None:
+        self._profile = profile
+        self._ref = (-1, 0.0)
+        if profile is None:
+            self._profile_end = None
+        else:
+            t0, _, dist, omega = profile
+            duration = trapezoid_duration(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL)
+            self._profile_end = t0 + round(duration * 1e9)
 
     def profile_end_ns(self) -> int | None:
         """When the planned sweep's profile reaches its goal (None without one)."""
-        if self._profile is None:
-            return None
-        t0, _, dist, omega = self._profile
-        return t0 + round(trapezoid_duration(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL) * 1e9)
+        return self._profile_end
 
     def track(self, t_ns: int, t_start_ns: int | None = None) -> None:
         """Command the planned sweep for the step from ``t_start_ns`` to ``t_ns``.
@@ -240,8 +256,13 @@ class PusherArm:
         sign = 1.0 if dist >= 0 else -1.0
         if t_start_ns is None:
             t_start_ns = t_ns - round(self.client.time_step_s * 1e9)
-        q_a, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_start_ns - t0) / 1e9)
+        t_ref, q_ref = self._ref
+        if t_ref == t_start_ns:  # the last step's end: evaluated already
+            q_a = q_ref
+        else:
+            q_a, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_start_ns - t0) / 1e9)
         q_b, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_ns - t0) / 1e9)
+        self._ref = (t_ns, q_b)
         dt = (t_ns - t_start_ns) / 1e9
         v_b = (q_b - q_a) / dt
         # once the reference has stopped, the goal is held as stiffly as the joints are
@@ -263,6 +284,7 @@ class PusherArm:
 
     def set_joint_state(self, q: tuple[float, ...], qd: tuple[float, ...]) -> None:
         """Set every joint's position and velocity (motor commands unchanged)."""
+        self._resets += 1
         self.client.reset_joints(self.body, self.joints, [[a] for a in q], [[v] for v in qd])
 
     def move_rest(self, rest_offset: float) -> None:
@@ -275,16 +297,28 @@ class PusherArm:
         """The paddle's centre now. (Without ``computeForwardKinematics`` PyBullet returns
         the link pose it computed at the start of the last step: one step stale, which made
         every crossing measured that late.)"""
-        return self.client.link_state(self.body, self.pusher_link, 0, 1)[0]
+        key = (self.client.steps, self._resets)
+        fk = self._fk
+        if fk is None or fk[0] != key:
+            fk = self._fk = (key, self.client.link_state(self.body, self.pusher_link, 0, 1)[0])
+        return fk[1]
+
+    def _joint_states(self) -> tuple:
+        """``getJointStates`` of the six joints, read once per state."""
+        key = (self.client.steps, self._resets)
+        cached = self._states
+        if cached is None or cached[0] != key:
+            cached = self._states = (key, self.client.joint_states(self.body, self.joints))
+        return cached[1]
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
-        states = self.client.joint_states(self.body, self.joints)
+        states = self._joint_states()
         return (JOINT_NAMES, [s[0] for s in states], [s[1] for s in states], [s[3] for s in states])
 
     def settled(self, tol_rad: float = 1e-3, tol_rad_s: float = 1e-2) -> bool:
         """At rest in the rest pose: every joint within ``tol_rad`` of it (the pan of its
         target) and slower than ``tol_rad_s``."""
-        states = self.client.joint_states(self.body, self.joints)
+        states = self._joint_states()
         if abs(states[0][0] - self._pan_target) > tol_rad:
             return False
         hold = zip(states[1:], self.centre_pose[1:], strict=True)

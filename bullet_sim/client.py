@@ -96,6 +96,9 @@ class PhysicsClient:
         self.joint_states = partial(pybullet.getJointStates, physicsClientId=cid)
         self.link_state = partial(pybullet.getLinkState, physicsClientId=cid)
         self.change_dynamics = partial(pybullet.changeDynamics, physicsClientId=cid)
+        self.closest_points = partial(pybullet.getClosestPoints, physicsClientId=cid)
+        self.motor_array = partial(pybullet.setJointMotorControlArray, physicsClientId=cid)
+        self._engine = partial(pybullet.setPhysicsEngineParameter, physicsClientId=cid)
 
     def load_urdf(
         self,
@@ -128,9 +131,9 @@ class PhysicsClient:
 
     def step_for(self, seconds: float) -> None:
         """One step of a different length (to land exactly on an instant), then back."""
-        self.bullet.setPhysicsEngineParameter(fixedTimeStep=seconds)
-        self.bullet.stepSimulation()
-        self.bullet.setPhysicsEngineParameter(fixedTimeStep=self.time_step_s)
+        self._engine(fixedTimeStep=seconds)
+        self._step()
+        self._engine(fixedTimeStep=self.time_step_s)
         self.steps += 1
 
     def save_state(self) -> int:

@@ -606,18 +606,22 @@ class BulletConveyor(Task):
         qb, vb, tau = b
         span = t_b - t_a
         tau = tuple(tau)
-        while self._js_next < t_b:
-            f = (self._js_next - t_a) / span
-            self._js_samples.append(
+        q_pairs = list(zip(qa, qb, strict=True))
+        v_pairs = list(zip(va, vb, strict=True))
+        append, period, stamp = self._js_samples.append, self._js_period_ns, self._js_next
+        while stamp < t_b:
+            f = (stamp - t_a) / span
+            append(
                 (
-                    self._js_next,
+                    stamp,
                     names,
-                    tuple(x + f * (y - x) for x, y in zip(qa, qb, strict=True)),
-                    tuple(x + f * (y - x) for x, y in zip(va, vb, strict=True)),
+                    tuple([x + f * (y - x) for x, y in q_pairs]),
+                    tuple([x + f * (y - x) for x, y in v_pairs]),
                     tau,
                 )
             )
-            self._js_next += self._js_period_ns
+            stamp += period
+        self._js_next = stamp
 
     def _sample_replay(self, start_ns: int, states: tuple) -> None:
         """The samples of a replayed approach, from the states its integration recorded."""
@@ -662,7 +666,7 @@ class BulletConveyor(Task):
             return None
         v_cap = 1.02 * VELOCITY_LIMIT * arm.push_radius + self._belt_v  # closing speed bound
         reach = v_cap * self.dt_ns / NS_PER_S
-        closest = self.client.bullet.getClosestPoints
+        closest = self.client.closest_points
         cubes = self.cubes
         cubes.sync(self._t_phys)
         cubes.pin_carried(self._t_phys)  # where the lattice puts them now

@@ -72,6 +72,7 @@ class CubeLedger:
         self.one_push_rule = one_push_rule
         self.cube_file = cube_file
         self.bodies: list[int] = []  # every cube body, in creation order
+        self._pinned: tuple[int, float] | None = None
         self.table: int | None = None  # the table cubes fall onto (None: parked at once)
 
     # -- bodies -----------------------------------------------------------------------
@@ -98,6 +99,7 @@ class CubeLedger:
     def make_static(self) -> None:
         """Make every cube static (mass 0), as restoring a snapshot does not."""
         b = self.client.bullet
+        self._pinned = None
         for body in self.bodies:
             b.changeDynamics(body, -1, mass=0.0)
 
@@ -128,6 +130,9 @@ class CubeLedger:
         self.touched: set[int] = set()  # bodies the paddle's face met in this push
         self.blocks_pushed = 0
         self.blocks_missed = 0
+        #: (instant, belt speed) of the last placement of every riding cube, None once anything
+        #: changed since: placing them again then would set the same poses (a no-op)
+        self._pinned: tuple[int, float] | None = None
 
     # -- riding cubes -------------------------------------------------------------------
     def riding_position(self, j: int, t_ns: int) -> float:
@@ -150,7 +155,9 @@ class CubeLedger:
             body = self.pool.pop() if self.pool else self.new_body()
             self.generation[body] = self.generation.get(body, 0) + 1
             self.carried[j] = body  # static until it comes near the moving arm
+            self._pinned = None
         for j in [j for j in self.carried if self.riding_position(j, t_ns) >= self.belt_length]:
+            self._pinned = None
             body = self.carried.pop(j)
             self.offsets.pop(j, None)
             self.dynamic.discard(body)
@@ -162,9 +169,16 @@ class CubeLedger:
 
     def pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
         """Place riding cubes (all, or those in ``bodies``) where the lattice puts them."""
+        speed = self.belt.speed
+        if bodies is None:
+            if self._pinned == (t_ns, speed):
+                return  # placed there already, and nothing changed since
+            self._pinned = (t_ns, speed)
+        else:
+            self._pinned = None
         set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
         position = self.belt.block_position
-        v = self.belt.speed * self.space_length_m
+        v = speed * self.space_length_m
         z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
         x0, space = scene.BELT_START_X, self.space_length_m
         offsets = self.offsets
@@ -189,6 +203,7 @@ class CubeLedger:
                 if lo - 1.5 <= self.riding_position(j, t_ns) < hi + 1.0:
                     want.add(body)
         if want != self.dynamic:
+            self._pinned = None
             for body in want - self.dynamic:
                 self.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
             for body in self.dynamic - want:
@@ -198,6 +213,8 @@ class CubeLedger:
 
     def dynamic_to_static(self) -> None:
         """Make the simulated riding cubes static again (the push is decided)."""
+        if self.dynamic:
+            self._pinned = None
         for body in self.dynamic:
             self.client.change_dynamics(body, -1, mass=0.0)
         self.dynamic = set()
@@ -231,6 +248,7 @@ class CubeLedger:
             if body in self.dynamic:
                 kind = contact(body)
                 if kind:
+                    self._pinned = None
                     del self.carried[j]
                     self.offsets.pop(j, None)
                     self._sync_until = -math.inf
@@ -307,6 +325,7 @@ class CubeLedger:
             self._park(body)
 
     def _park(self, body: int) -> None:
+        self._pinned = None
         c = self.client
         c.change_dynamics(body, -1, mass=0.0)
         i = self.bodies.index(body)
@@ -346,6 +365,7 @@ class CubeLedger:
     def _recapture(self, body: int, t_ns: int) -> None:
         """Carry the cube kinematically again, from where it is (offset from its lattice
         place) and as it is oriented."""
+        self._pinned = None
         cube = self.free.pop(body)
         (x, _, _), orn = self.client.get_pose(body)
         lattice = self.belt.block_position(cube.block, t_ns)
