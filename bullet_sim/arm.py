@@ -51,7 +51,15 @@ def step_gain(rate: float, dt_s: float) -> float:
     """PyBullet's per-step position gain that makes a position error decay as
     ``exp(-rate t)`` over a step of ``dt_s``: ``1 - exp(-rate dt)``. (A fixed gain is a decay
     per *step*: its rate in time changes with the step.)"""
-    return 1.0 - math.exp(-rate * dt_s)
+    gain = _GAINS.get((rate, dt_s))
+    if gain is None:
+        gain = 1.0 - math.exp(-rate * dt_s)
+        if len(_GAINS) < 4096:  # the steps' lengths repeat: the regular one, landings
+            _GAINS[(rate, dt_s)] = gain
+    return gain
+
+
+_GAINS: dict[tuple[float, float], float] = {}
 
 
 def trapezoid_duration(distance: float, v_max: float, accel: float, decel: float) -> float:
@@ -133,7 +141,7 @@ class PusherArm:
         #: same PyBullet query twice in one state costs a server round trip for nothing
         self._resets = 0
         self._fk: tuple[tuple[int, int], tuple[float, float, float]] | None = None
-        self._states: tuple[tuple[int, int], tuple] | None = None
+        self._states: tuple[tuple[int, int], tuple, tuple | None] | None = None
 
     # -- geometry -------------------------------------------------------------------
     def _solve_push_pose(self, push_x: float) -> np.ndarray:
@@ -308,12 +316,26 @@ class PusherArm:
         key = (self.client.steps, self._resets)
         cached = self._states
         if cached is None or cached[0] != key:
-            cached = self._states = (key, self.client.joint_states(self.body, self.joints))
+            states = self.client.joint_states(self.body, self.joints)
+            cached = self._states = (key, states, None)
         return cached[1]
 
-    def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
+    def joint_tuple(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """(position, velocity, effort) of the six joints now, as tuples (read once per
+        state, like :meth:`joint_state`)."""
         states = self._joint_states()
-        return (JOINT_NAMES, [s[0] for s in states], [s[1] for s in states], [s[3] for s in states])
+        cached = self._states
+        assert cached is not None
+        if cached[2] is None:
+            q = tuple([s[0] for s in states])
+            qd = tuple([s[1] for s in states])
+            tau = tuple([s[3] for s in states])
+            self._states = cached = (cached[0], states, (q, qd, tau))
+        return cached[2]
+
+    def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
+        q, qd, tau = self.joint_tuple()
+        return (JOINT_NAMES, list(q), list(qd), list(tau))
 
     def settled(self, tol_rad: float = 1e-3, tol_rad_s: float = 1e-2) -> bool:
         """At rest in the rest pose: every joint within ``tol_rad`` of it (the pan of its
@@ -321,10 +343,13 @@ class PusherArm:
         states = self._joint_states()
         if abs(states[0][0] - self._pan_target) > tol_rad:
             return False
-        hold = zip(states[1:], self.centre_pose[1:], strict=True)
-        if any(abs(s[0] - q) > tol_rad for s, q in hold):
-            return False
-        return all(abs(s[1]) < tol_rad_s for s in states)
+        for s, q in zip(states[1:], self._hold_targets):
+            if abs(s[0] - q) > tol_rad:
+                return False
+        for s in states:
+            if not abs(s[1]) < tol_rad_s:
+                return False
+        return True
 
     def contact(self, body: int) -> int:
         """How the pusher pressed on ``body`` in the last step: ``NONE``, ``SIDE`` or ``FACE``.

@@ -102,6 +102,8 @@ EDGE_BAND_M = 0.003
 MAX_BELT_SPEED = 20.0
 LABEL_TOLERANCE = 0.05
 MAX_LANDINGS = 10  # landing steps per sweep, at most
+#: spare distance added to the bodies' bounding radii (:meth:`BulletConveyor._reach_margin`)
+REACH_SPARE_M = 0.01
 
 
 #: the name tests/test_bullet_world.py imports the free-cube state by
@@ -303,6 +305,7 @@ class BulletConveyor(Task):
             self.camera.paint_static_background([(self.belt_body, BELT_LINK)])
             self.camera.cull_if_unseen(self.arm.body)
             self.camera.cull_if_unseen(self.stand_body)
+        self._reach_margin = self._bounding_margin()
         self._planner = SweepPlanner(
             arm_file,
             self.arm.push_radius,
@@ -311,6 +314,32 @@ class BulletConveyor(Task):
             self.fidelity.planned_sweep,
         )
         self._plan_for(cfg.belt_speed)  # fails early if the arm cannot push in time
+
+    def _bounding_margin(self) -> float:
+        """The paddle's and a cube's bounding radii about the points the world reads for them
+        (the paddle link's centre of mass, the cube's base position) plus ``REACH_SPARE_M``:
+        a cube farther than this plus a step's reach from the paddle along the belt has no
+        point within that reach, so :meth:`_contact_event` need not ask (inf if the paddle's
+        shape is not a box: then it asks about every cube)."""
+        b = self.client.bullet
+        shapes = b.getCollisionShapeData(self.arm.body, self.arm.pusher_link)
+        if len(shapes) != 1 or shapes[0][2] != b.GEOM_BOX:
+            return math.inf
+        _, _, _, dims, _, frame_pos, _ = shapes[0]
+        com = b.getDynamicsInfo(self.arm.body, self.arm.pusher_link)[3]
+        r_paddle = math.hypot(*dims) / 2 + math.hypot(*frame_pos) + math.hypot(*com)
+        cube = self.cubes.bodies[0]
+        base, orn = b.getBasePositionAndOrientation(cube)
+        if tuple(orn) != (0.0, 0.0, 0.0, 1.0):
+            return math.inf
+        lo, hi = b.getAABB(cube)
+        r_cube = max(
+            math.dist(base, (x, y, z))
+            for x in (lo[0], hi[0])
+            for y in (lo[1], hi[1])
+            for z in (lo[2], hi[2])
+        )
+        return r_paddle + r_cube + REACH_SPARE_M
 
     # -- Task interface -------------------------------------------------------------
     def reset(self, seed: int | None = None) -> None:
@@ -533,16 +562,17 @@ class BulletConveyor(Task):
 
     def _physics_step(self, dt_ns: int) -> None:
         t, cubes = self._t_phys, self.cubes
+        arm = self.arm
         sampled = self._js_period_ns and self._js_next < t + dt_ns
         if sampled:
-            before = self.arm.joint_state()
+            before = arm.joint_tuple()
         if self._paddle_on:  # else only the arm moves, and it touches nothing
             cubes.sync(t)
             cubes.update_dynamic(t, self._sweeping)
             cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
         self._pin_belt()
-        self.arm.track(t + dt_ns, t)
-        self.arm.hold_for_step(dt_ns / NS_PER_S)
+        arm.track(t + dt_ns, t)
+        arm.hold_for_step(dt_ns / NS_PER_S)
         if dt_ns == self.dt_ns:
             self.client.step()
         else:
@@ -551,7 +581,7 @@ class BulletConveyor(Task):
         if self._sweep is not None and (dt_ns != self.dt_ns or cubes.free or cubes.touched):
             self._sweep = None  # it met something, or a step landed: it is not the free one
         if sampled:
-            self._sample_between(t, t + dt_ns, before[1:], self.arm.joint_state()[1:])
+            self._sample_between(t, t + dt_ns, before, arm.joint_tuple())
         if self._sweeping:
             if cubes.dynamic or cubes.free:
                 cubes.check_contacts(self.arm.contact)
@@ -668,11 +698,18 @@ class BulletConveyor(Task):
         reach = v_cap * self.dt_ns / NS_PER_S
         closest = self.client.closest_points
         cubes = self.cubes
-        cubes.sync(self._t_phys)
-        cubes.pin_carried(self._t_phys)  # where the lattice puts them now
+        t = self._t_phys
+        cubes.sync(t)
+        cubes.pin_carried(t)  # where the lattice puts them now
+        # a cube whose centre is farther along the belt from the paddle's than the two boxes'
+        # half-diagonals plus ``reach`` has no point within ``reach``: not asked
+        x_p = arm.pusher_position()[0]
+        far = reach + self._reach_margin
+        x0, space = scene.BELT_START_X, self.config.space_length_m
         gaps = [
             p[8]
-            for body in cubes.carried.values()
+            for j, body in cubes.carried.items()
+            if abs(x0 + cubes.riding_position(j, t) * space - x_p) <= far
             for p in closest(arm.body, body, reach, arm.pusher_link, -1)
         ]
         apart = [d for d in gaps if d > 0.0]

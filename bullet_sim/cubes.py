@@ -47,6 +47,8 @@ GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8
 #: a cube that left the belt over a side is collected once it touches the table, or this long
 #: after it left (it fell off the table)
 FALL_TIMEOUT_NS = 500_000_000
+_UPRIGHT = (0.0, 0.0, 0.0, 1.0)
+_ZERO = (0.0, 0.0, 0.0)
 RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
 
 
@@ -177,19 +179,20 @@ class CubeLedger:
         else:
             self._pinned = None
         set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
-        position = self.belt.block_position
-        v = speed * self.space_length_m
+        d, ibd = self.belt.displacement(t_ns), self.belt.inter_block_distance
+        velocity = (speed * self.space_length_m, 0.0, 0.0)
         z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
         x0, space = scene.BELT_START_X, self.space_length_m
         offsets = self.offsets
         for j, body in self.carried.items():
             if bodies is None or body in bodies:
+                position = d - j * ibd  # BeltKinematics.block_position
                 if j in offsets:
                     dx, orn = offsets[j]
-                    set_pose(body, (x0 + (position(j, t_ns) + dx) * space, 0.0, z), orn)
+                    set_pose(body, (x0 + (position + dx) * space, 0.0, z), orn)
                 else:
-                    set_pose(body, (x0 + position(j, t_ns) * space, 0.0, z), (0.0, 0.0, 0.0, 1.0))
-                set_velocity(body, (v, 0.0, 0.0), (0.0, 0.0, 0.0))
+                    set_pose(body, (x0 + position * space, 0.0, z), _UPRIGHT)
+                set_velocity(body, velocity, _ZERO)
 
     def update_dynamic(self, t_ns: int, sweeping: bool) -> None:
         """Riding cubes near C_a are simulated while the arm sweeps; the others are static
