@@ -11,8 +11,17 @@
    the same process, the same trained layer (copied) for each: the world before them
    (``Fidelity.legacy()``), each fix alone on top of it, and all of them (the default), with
    the real-time factor of the task and its price (RTF before / RTF with the fix).
+5. ``--baseline TREE``: the task's real-time factor of this tree and of another source tree
+   (e.g. a ``git worktree`` of main before a change), each in a fresh process with its tree
+   first on ``PYTHONPATH``, alternating ``--repeats`` times so that both see the same machine
+   load; the medians, their ratio, and the load average and steal time (``/proc/stat``) over
+   each measurement. Equal ``physics_steps`` and rewards show the two ran the same world.
+
+Every figure is process CPU time; the load average and the steal over the whole run are
+printed with it (the host is shared: absolute speeds are only comparable side by side).
 
     .venv/bin/python benchmarks/sim_speed.py [--train 5000] [--decisions 2500] [--no-fixes]
+        [--baseline TREE [--repeats 3]]
 """
 
 from __future__ import annotations
@@ -23,7 +32,11 @@ import dataclasses
 import json
 import os
 import platform
+import statistics
+import subprocess
+import sys
 import time
+from pathlib import Path
 
 from decision.layer import DecisionLayer
 from tasks.conveyor import ConveyorConfig, ReferenceConveyor
@@ -49,6 +62,69 @@ def drive(layer, task, n):
     return task_s, time.process_time() - t_loop, total
 
 
+def cpu_jiffies() -> tuple[int, int]:
+    """(steal, total) jiffies of all CPUs, from the first line of /proc/stat."""
+    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    return fields[7], sum(fields[:8])
+
+
+def steal_pct(before: tuple[int, int], after: tuple[int, int]) -> float:
+    """Share of all CPU time the hypervisor gave to others between two readings, %."""
+    total = after[1] - before[1]
+    return round(100.0 * (after[0] - before[0]) / total, 2) if total else 0.0
+
+
+def task_only(train: int, decisions: int) -> dict:
+    """The task's real-time factor of the default world, trained MF (mode ``--task-only``)."""
+    from bullet_sim.conveyor_world import BulletConveyor
+
+    layer = DecisionLayer.build("mf", 3, seed=0)
+    drive(layer, ReferenceConveyor(ConveyorConfig()), train)
+    world = BulletConveyor(ConveyorConfig(), seed=0)
+    steps0 = world.client.steps
+    task_s, _, reward = drive(layer, world, decisions)
+    out = {
+        "rtf_task": round(world.sim_time_ns / 1e9 / task_s, 1),
+        "task_cpu_s": round(task_s, 3),
+        "physics_steps": world.client.steps - steps0,
+        "reward_per_decision": round(reward / decisions, 4),
+        "task_cpu_per_physics_step_us": round(task_s / (world.client.steps - steps0) * 1e6, 2),
+    }
+    world.close()
+    return out
+
+
+def side_by_side(baseline: str, train: int, decisions: int, repeats: int) -> dict:
+    """This tree against ``baseline``, alternating fresh processes (see the module doc)."""
+    trees = {"this": str(Path(__file__).resolve().parents[1]), "baseline": baseline}
+    runs: dict[str, list[dict]] = {name: [] for name in trees}
+    for _ in range(repeats):
+        for name, tree in trees.items():
+            env = dict(os.environ, PYTHONPATH=tree)
+            cmd = [sys.executable, __file__, "--task-only", "--train", str(train)]
+            cmd += ["--decisions", str(decisions)]
+            j0, load0 = cpu_jiffies(), os.getloadavg()[0]
+            proc = subprocess.run(cmd, cwd=tree, env=env, capture_output=True, text=True)
+            if proc.returncode:
+                raise SystemExit(f"{name} ({tree}) failed: {proc.stderr.strip()[-400:]}")
+            run = json.loads(proc.stdout)
+            run["steal_pct"] = steal_pct(j0, cpu_jiffies())
+            run["load_average_1min"] = [round(load0, 2), round(os.getloadavg()[0], 2)]
+            runs[name].append(run)
+    median = {n: statistics.median(r["rtf_task"] for r in rs) for n, rs in runs.items()}
+    return {
+        "trees": trees,
+        "runs": runs,
+        "median_rtf_task": median,
+        "speedup_this_over_baseline": round(median["this"] / median["baseline"], 3),
+        "same_world": all(
+            a["physics_steps"] == b["physics_steps"]
+            and a["reward_per_decision"] == b["reward_per_decision"]
+            for a, b in zip(runs["this"], runs["baseline"], strict=True)
+        ),
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--train", type=int, default=5000, help="MF training decisions (reference)")
@@ -56,7 +132,14 @@ def main() -> None:
     ap.add_argument("--bare-steps", type=int, default=3000)
     ap.add_argument("--frames", type=int, default=100)
     ap.add_argument("--no-fixes", action="store_true", help="skip the before/after table")
+    ap.add_argument("--baseline", metavar="TREE", help="another source tree, side by side")
+    ap.add_argument("--repeats", type=int, default=3, help="alternations with --baseline")
+    ap.add_argument("--task-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.task_only:
+        print(json.dumps(task_only(args.train, args.decisions)))
+        return
+    jiffies0, load0 = cpu_jiffies(), os.getloadavg()[0]
 
     from bullet_sim.conveyor_world import BulletConveyor, Fidelity
 
@@ -118,6 +201,11 @@ def main() -> None:
     frame_ms = (time.process_time() - t0) / args.frames * 1e3
 
     task_rtf = sim_s / task_s
+    side = (
+        side_by_side(str(Path(args.baseline).resolve()), args.train, args.decisions, args.repeats)
+        if args.baseline
+        else None
+    )
     print(
         json.dumps(
             {
@@ -145,10 +233,12 @@ def main() -> None:
                 "camera_ms_per_frame": round(frame_ms, 3),
                 "camera_ms_per_frame_in_task": round(camera_s[0] / max(looks, 1) * 1e3, 3),
                 "camera_share_of_task": round(camera_s[0] / task_s, 3),
-                "load_average_1min": round(os.getloadavg()[0], 2),
+                "load_average_1min": [round(load0, 2), round(os.getloadavg()[0], 2)],
+                "steal_pct": steal_pct(jiffies0, cpu_jiffies()),
                 "cpus": os.cpu_count(),
                 "task_cpu_per_physics_step_us": round(task_s / max(steps, 1) * 1e6, 2),
                 "fixes": fixes,
+                "side_by_side": side,
             },
             indent=2,
         )

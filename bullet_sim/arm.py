@@ -60,6 +60,8 @@ def step_gain(rate: float, dt_s: float) -> float:
 
 
 _GAINS: dict[tuple[float, float], float] = {}
+#: (position, velocity, effort) of the six joints
+_JointTuple = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
 
 
 def trapezoid_duration(distance: float, v_max: float, accel: float, decel: float) -> float:
@@ -141,7 +143,7 @@ class PusherArm:
         #: same PyBullet query twice in one state costs a server round trip for nothing
         self._resets = 0
         self._fk: tuple[tuple[int, int], tuple[float, float, float]] | None = None
-        self._states: tuple[tuple[int, int], tuple, tuple | None] | None = None
+        self._states: tuple[tuple[int, int], tuple, _JointTuple | None] | None = None
 
     # -- geometry -------------------------------------------------------------------
     def _solve_push_pose(self, push_x: float) -> np.ndarray:
@@ -320,18 +322,20 @@ class PusherArm:
             cached = self._states = (key, states, None)
         return cached[1]
 
-    def joint_tuple(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    def joint_tuple(self) -> _JointTuple:
         """(position, velocity, effort) of the six joints now, as tuples (read once per
         state, like :meth:`joint_state`)."""
         states = self._joint_states()
         cached = self._states
         assert cached is not None
-        if cached[2] is None:
+        split = cached[2]
+        if split is None:
             q = tuple([s[0] for s in states])
             qd = tuple([s[1] for s in states])
             tau = tuple([s[3] for s in states])
-            self._states = cached = (cached[0], states, (q, qd, tau))
-        return cached[2]
+            split = (q, qd, tau)
+            self._states = (cached[0], states, split)
+        return split
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
         q, qd, tau = self.joint_tuple()
@@ -343,7 +347,7 @@ class PusherArm:
         states = self._joint_states()
         if abs(states[0][0] - self._pan_target) > tol_rad:
             return False
-        for s, q in zip(states[1:], self._hold_targets):
+        for s, q in zip(states[1:], self._hold_targets, strict=True):
             if abs(s[0] - q) > tol_rad:
                 return False
         for s in states:

@@ -134,7 +134,7 @@ class CubeLedger:
         self.blocks_missed = 0
         #: (instant, belt speed) of the last placement of every riding cube, None once anything
         #: changed since: placing them again then would set the same poses (a no-op)
-        self._pinned: tuple[int, float] | None = None
+        self._pinned = None
 
     # -- riding cubes -------------------------------------------------------------------
     def riding_position(self, j: int, t_ns: int) -> float:
