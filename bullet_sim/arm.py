@@ -78,22 +78,37 @@ def trapezoid(
     """Position and velocity at ``t`` s of a rest-to-rest move over ``distance`` >= 0 at speed
     ``v_max``, accelerating at ``accel`` and braking at ``decel`` (a triangle when too short
     to reach ``v_max``)."""
-    reach = v_max * v_max * (1 / accel + 1 / decel) / 2
-    if distance < reach:
-        v_max = math.sqrt(2 * distance / (1 / accel + 1 / decel))
-    ta, td = v_max / accel, v_max / decel
-    tc = (distance - v_max * (ta + td) / 2) / v_max
-    total = ta + tc + td
-    if t <= 0:
-        return 0.0, 0.0
-    if t < ta:
-        return 0.5 * accel * t * t, accel * t
-    if t < ta + tc:
-        return 0.5 * accel * ta * ta + v_max * (t - ta), v_max
-    if t < total:
-        r = total - t
-        return distance - 0.5 * decel * r * r, decel * r
-    return distance, 0.0
+    return Trapezoid(distance, v_max, accel, decel).at(t)
+
+
+class Trapezoid:
+    """The move of :func:`trapezoid`, its phases computed once (a sweep evaluates its
+    reference at every step): the same arithmetic, in the same order."""
+
+    __slots__ = ("distance", "v_max", "accel", "decel", "ta", "ta_tc", "total", "q_ta")
+
+    def __init__(self, distance: float, v_max: float, accel: float, decel: float) -> None:
+        reach = v_max * v_max * (1 / accel + 1 / decel) / 2
+        if distance < reach:
+            v_max = math.sqrt(2 * distance / (1 / accel + 1 / decel))
+        ta, td = v_max / accel, v_max / decel
+        tc = (distance - v_max * (ta + td) / 2) / v_max
+        self.distance, self.v_max, self.accel, self.decel = distance, v_max, accel, decel
+        self.ta, self.ta_tc, self.total = ta, ta + tc, ta + tc + td
+        self.q_ta = 0.5 * accel * ta * ta
+
+    def at(self, t: float) -> tuple[float, float]:
+        """Position and velocity at ``t`` s."""
+        if t <= 0:
+            return 0.0, 0.0
+        if t < self.ta:
+            return 0.5 * self.accel * t * t, self.accel * t
+        if t < self.ta_tc:
+            return self.q_ta + self.v_max * (t - self.ta), self.v_max
+        if t < self.total:
+            r = self.total - t
+            return self.distance - 0.5 * self.decel * r * r, self.decel * r
+        return self.distance, 0.0
 
 
 class PusherArm:
@@ -138,6 +153,7 @@ class PusherArm:
         #: a planned sweep under way: (start ns, start angle, signed distance, speed)
         self._profile: tuple[int, float, float, float] | None = None
         self._profile_end: int | None = None  # its end, ns (computed once per profile)
+        self._move: Trapezoid | None = None  # its reference
         self._ref: tuple[int, float] = (-1, 0.0)  # the last reference evaluated: (ns, angle)
         #: reads of the arm's state cached until it changes (a step, or a joint reset): the
         #: same PyBullet query twice in one state costs a server round trip for nothing
@@ -241,10 +257,12 @@ class PusherArm:
         self._ref = (-1, 0.0)
         if profile is None:
             self._profile_end = None
+            self._move = None
         else:
             t0, _, dist, omega = profile
             duration = trapezoid_duration(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL)
             self._profile_end = t0 + round(duration * 1e9)
+            self._move = Trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL)
 
     def profile_end_ns(self) -> int | None:
         """When the planned sweep's profile reaches its goal (None without one)."""
@@ -260,9 +278,10 @@ class PusherArm:
         motor instead corrects a fraction of the error *per step* (a gain that scales with
         1/dt). After the profile's end the same law holds the goal.
         """
-        if self._profile is None:
+        move = self._move
+        if self._profile is None or move is None:
             return
-        t0, q0, dist, omega = self._profile
+        t0, q0, dist, _ = self._profile
         sign = 1.0 if dist >= 0 else -1.0
         if t_start_ns is None:
             t_start_ns = t_ns - round(self.client.time_step_s * 1e9)
@@ -270,13 +289,13 @@ class PusherArm:
         if t_ref == t_start_ns:  # the last step's end: evaluated already
             q_a = q_ref
         else:
-            q_a, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_start_ns - t0) / 1e9)
-        q_b, _ = trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL, (t_ns - t0) / 1e9)
+            q_a = move.at((t_start_ns - t0) / 1e9)[0]
+        q_b = move.at((t_ns - t0) / 1e9)[0]
         self._ref = (t_ns, q_b)
         dt = (t_ns - t_start_ns) / 1e9
         v_b = (q_b - q_a) / dt
         # once the reference has stopped, the goal is held as stiffly as the joints are
-        gain = TRACK_GAIN if q_a < abs(dist) else ARRIVE_GAIN
+        gain = TRACK_GAIN if q_a < move.distance else ARRIVE_GAIN
         # PyBullet's position motor asks for the velocity v_target + kp (q_target - q) / dt
         # by the step's end: with kp = step_gain(TRACK_GAIN, dt) the error decays as
         # exp(-TRACK_GAIN t) whatever the step's length
