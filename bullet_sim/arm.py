@@ -145,6 +145,7 @@ class PusherArm:
         self.push_radius = push_x
         self.centre_pose = self._solve_push_pose(push_x)
         self._hold_targets = [float(v) for v in self.centre_pose[1:]]
+        self._centre_pan = float(self.centre_pose[0])
         self.side = 1  # +1: paddle rests at +y; each sweep flips it
         self.rest_offset = 0.05
         self.omega = VELOCITY_LIMIT
@@ -184,7 +185,7 @@ class PusherArm:
 
     def pan_for_offset(self, y: float) -> float:
         """Pan angle that puts the paddle at lateral offset ``y`` (m) on the push circle."""
-        return float(self.centre_pose[0] + math.atan2(y, self.push_radius))
+        return self._centre_pan + math.atan2(y, self.push_radius)
 
     # -- commands -------------------------------------------------------------------
     def place_at_rest(self, side: int, rest_offset: float, command_hold: bool = True) -> None:
@@ -195,15 +196,14 @@ class PusherArm:
         """
         self.side = side
         self.rest_offset = rest_offset
-        q = self.centre_pose.copy()
-        q[0] = self.pan_for_offset(side * rest_offset)
-        self.set_joint_state(tuple(float(v) for v in q), (0.0,) * 6)
-        self._pan_target = float(q[0])
+        pan = self.pan_for_offset(side * rest_offset)
+        self.set_joint_state((pan, *self._hold_targets), (0.0,) * 6)
+        self._pan_target = pan
         self._set_profile(None)
         if command_hold:
             self._hold_dt = 0.0
             self.hold_for_step(self.client.time_step_s)
-        self._command_pan(q[0], VELOCITY_LIMIT)
+        self._command_pan(pan, VELOCITY_LIMIT)
 
     def hold_for_step(self, dt_s: float) -> None:
         """Set the five holding joints' gains for a step of ``dt_s`` (when it changes)."""
