@@ -11,7 +11,13 @@
    the same process, the same trained layer (copied) for each: the world before them
    (``Fidelity.legacy()``), each fix alone on top of it, and all of them (the default), with
    the real-time factor of the task and its price (RTF before / RTF with the fix).
-5. ``--baseline TREE``: the task's real-time factor of this tree and of another source tree
+5. Where the task's time goes (``split``, the same world and layer in the same process):
+   ``stepSimulation`` alone (wall clock around each call: 60 ns to read, so it does not
+   disturb; on a loaded host preemption inflates it) against everything else the task does
+   per physics step (placing riding cubes, the trajectory command, joint-state and contact
+   queries, bookkeeping), and the task with its driver-rate joint sampling off (what
+   ``--record decisions`` runs: the samples are not recorded, so not taken).
+6. ``--baseline TREE``: the task's real-time factor of this tree and of another source tree
    (e.g. a ``git worktree`` of main before a change), each in a fresh process with its tree
    first on ``PYTHONPATH``, alternating ``--repeats`` times so that both see the same machine
    load; the medians, their ratio, and the load average and steal time (``/proc/stat``) over
@@ -72,6 +78,43 @@ def steal_pct(before: tuple[int, int], after: tuple[int, int]) -> float:
     """Share of all CPU time the hypervisor gave to others between two readings, %."""
     total = after[1] - before[1]
     return round(100.0 * (after[0] - before[0]) / total, 2) if total else 0.0
+
+
+def time_split(layer, decisions: int) -> dict:
+    """Physics against the rest of the task, and the task without joint sampling (item 5)."""
+    from bullet_sim.conveyor_world import BulletConveyor
+
+    world = BulletConveyor(ConveyorConfig(), seed=0)
+    client = world.client
+    inner_step, inner_for = client.step, client.step_for
+    physics = [0.0]
+
+    def step() -> None:
+        t = time.perf_counter()
+        inner_step()
+        physics[0] += time.perf_counter() - t
+
+    def step_for(seconds: float) -> None:
+        t = time.perf_counter()
+        inner_for(seconds)
+        physics[0] += time.perf_counter() - t
+
+    client.step, client.step_for = step, step_for  # type: ignore[method-assign]
+    steps0 = client.steps
+    task_s, _, _ = drive(copy.deepcopy(layer), world, decisions)
+    steps = client.steps - steps0
+    out = {
+        "physics_us_per_step": round(physics[0] / steps * 1e6, 2),
+        "rest_us_per_step": round((task_s - physics[0]) / steps * 1e6, 2),
+        "physics_share_of_task": round(physics[0] / task_s, 3),
+    }
+    world.close()
+    world = BulletConveyor(ConveyorConfig(), seed=0)
+    world.record_per_step(False)
+    task_s, _, _ = drive(copy.deepcopy(layer), world, decisions)
+    out["rtf_task_without_joint_sampling"] = round(world.sim_time_ns / 1e9 / task_s, 1)
+    world.close()
+    return out
 
 
 def task_only(train: int, decisions: int) -> dict:
@@ -166,6 +209,7 @@ def main() -> None:
         base = fixes["before (legacy)"]["rtf_task"]
         for v in fixes.values():
             v["price_x"] = round(base / v["rtf_task"], 3)
+    split = time_split(layer, args.decisions)
     world = BulletConveyor(ConveyorConfig(), seed=0)
     camera_s = [0.0]
     capture = world.camera.capture
@@ -237,6 +281,7 @@ def main() -> None:
                 "steal_pct": steal_pct(jiffies0, cpu_jiffies()),
                 "cpus": os.cpu_count(),
                 "task_cpu_per_physics_step_us": round(task_s / max(steps, 1) * 1e6, 2),
+                "split": split,
                 "fixes": fixes,
                 "side_by_side": side,
             },
