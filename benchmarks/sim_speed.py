@@ -12,10 +12,10 @@
    (``Fidelity.legacy()``), each fix alone on top of it, and all of them (the default), with
    the real-time factor of the task and its price (RTF before / RTF with the fix).
 5. Where the task's time goes (``split``, the same world and layer in the same process):
-   ``stepSimulation`` alone (wall clock around each call: 60 ns to read, so it does not
-   disturb; on a loaded host preemption inflates it) against everything else the task does
-   per physics step (placing riding cubes, the trajectory command, joint-state and contact
-   queries, bookkeeping), and the task with its driver-rate joint sampling off (what
+   ``stepSimulation`` alone (this thread's CPU clock around each call, ~1 µs to read, counted
+   in the rest; a wall clock would count other processes' time slices on a loaded host)
+   against everything else the task does per physics step (placing riding cubes, the
+   trajectory command, joint-state and contact queries, bookkeeping), and the task with its driver-rate joint sampling off (what
    ``--record decisions`` runs: the samples are not recorded, so not taken).
 6. ``--baseline TREE``: the task's real-time factor of this tree and of another source tree
    (e.g. a ``git worktree`` of main before a change), each in a fresh process with its tree
@@ -89,15 +89,17 @@ def time_split(layer, decisions: int) -> dict:
     inner_step, inner_for = client.step, client.step_for
     physics = [0.0]
 
+    clock = time.thread_time
+
     def step() -> None:
-        t = time.perf_counter()
+        t = clock()
         inner_step()
-        physics[0] += time.perf_counter() - t
+        physics[0] += clock() - t
 
     def step_for(seconds: float) -> None:
-        t = time.perf_counter()
+        t = clock()
         inner_for(seconds)
-        physics[0] += time.perf_counter() - t
+        physics[0] += clock() - t
 
     client.step, client.step_for = step, step_for  # type: ignore[method-assign]
     steps0 = client.steps
