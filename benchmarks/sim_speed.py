@@ -15,8 +15,9 @@
    ``stepSimulation`` alone (this thread's CPU clock around each call, ~1 µs to read, counted
    in the rest; a wall clock would count other processes' time slices on a loaded host)
    against everything else the task does per physics step (placing riding cubes, the
-   trajectory command, joint-state and contact queries, bookkeeping), and the task with its driver-rate joint sampling off (what
-   ``--record decisions`` runs: the samples are not recorded, so not taken).
+   trajectory command, joint-state and contact queries, bookkeeping), and the task with its
+   driver-rate joint sampling off (what ``--record decisions`` runs: the samples are not
+   recorded, so not taken).
 6. ``--baseline TREE``: the task's real-time factor of this tree and of another source tree
    (e.g. a ``git worktree`` of main before a change), each in a fresh process with its tree
    first on ``PYTHONPATH``, alternating ``--repeats`` times so that both see the same machine

@@ -349,9 +349,7 @@ class PusherArm:
         assert cached is not None
         split = cached[2]
         if split is None:
-            q = tuple([s[0] for s in states])
-            qd = tuple([s[1] for s in states])
-            tau = tuple([s[3] for s in states])
+            q, qd, _, tau = zip(*states, strict=True)  # (position, velocity, reaction, torque)
             split = (q, qd, tau)
             self._states = (cached[0], states, split)
         return split
