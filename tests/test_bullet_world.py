@@ -318,3 +318,77 @@ def test_rgb_detection_agrees_with_the_segmentation_mask():
         finally:
             w.close()
     assert images > 150  # most images show a cube
+
+
+def test_cached_arm_reads_follow_every_step_and_reset():
+    """The arm's joint states and paddle pose are read once per physics state: a read after a
+    step, a shorter step or a joint reset sees the new state, never the cached one."""
+    w = BulletConveyor(ConveyorConfig(**PHASE_LOCKED))
+    try:
+        arm, c = w.arm, w.client
+
+        def fresh():
+            states = c.joint_states(arm.body, arm.joints)
+            return (
+                [s[0] for s in states],
+                [s[1] for s in states],
+                c.link_state(arm.body, arm.pusher_link, 0, 1)[0],
+            )
+
+        w.step(2)  # a sweep: the arm moves
+        arm.start_sweep(arm.omega, arm.rest_offset, w._t_phys)
+        seen = []
+        for change in ("step", "step_for", "reset", "step"):
+            before = arm.joint_state()[1]
+            if change == "step":
+                arm.track(w._t_phys + w.dt_ns, w._t_phys)
+                c.step()
+                w._t_phys += w.dt_ns
+            elif change == "step_for":
+                arm.track(w._t_phys + w.dt_ns // 3, w._t_phys)
+                c.step_for(w.dt_ns / 3 / 1e9)
+                w._t_phys += w.dt_ns // 3
+            else:
+                q = list(arm.centre_pose)
+                q[0] += 0.01
+                arm.set_joint_state(tuple(q), (0.0,) * 6)
+            q, qd, paddle = fresh()
+            assert arm.joint_state()[1] == q and arm.joint_state()[2] == qd
+            assert arm.joint_tuple()[0] == tuple(q)
+            assert arm.pusher_position() == paddle
+            seen.append(q != before)
+        assert all(seen)  # each change moved the arm: a stale read would have failed
+    finally:
+        w.close()
+
+
+def test_landing_query_skips_only_cubes_that_cannot_be_within_reach():
+    """The contact landing asks PyBullet for closest points only about cubes within the
+    paddle's and cube's bounding radii (plus a step's reach) along the belt: for cubes in any
+    orientation around the paddle, the true distance is never below the along-belt distance
+    minus those radii, so a skipped cube could not have had a point within reach."""
+    from bullet_sim.conveyor_world import REACH_SPARE_M
+
+    w = BulletConveyor(ConveyorConfig(**PHASE_LOCKED))
+    try:
+        b, arm, c = w.client.bullet, w.arm, w.client
+        radii = w._reach_margin - REACH_SPARE_M
+        assert 0.04 < radii < 0.2  # a finite bound: the query is filtered
+        cube = w.cubes.bodies[0]
+        x_p, y_p, z_p = arm.pusher_position()
+        rng = np.random.default_rng(16)
+        closest_ratio = 0.0
+        for _ in range(400):
+            dx = float(rng.uniform(-0.12, 0.12))
+            pos = (x_p + dx, y_p + float(rng.uniform(-0.03, 0.03)), z_p + rng.uniform(-0.04, 0.0))
+            orn = b.getQuaternionFromEuler(rng.uniform(-np.pi, np.pi, 3).tolist())
+            c.set_pose(cube, pos, orn)
+            b.performCollisionDetection()
+            points = b.getClosestPoints(arm.body, cube, 1.0, arm.pusher_link, -1)
+            distance = min(p[8] for p in points)
+            assert distance >= abs(dx) - radii - 1e-9
+            if abs(dx) > 0.03:
+                closest_ratio = max(closest_ratio, (abs(dx) - max(distance, 0.0)) / radii)
+        assert closest_ratio > 0.3  # the bound is not vacuous: some cubes came close to it
+    finally:
+        w.close()
