@@ -5,8 +5,6 @@ read into numbers."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 from rosutil import requires_ros, wait_for
@@ -96,22 +94,3 @@ def test_a_decide_node_killed_with_kill_9_leaves_a_sim_a_new_node_joins(ros_mast
     sim_rec = read_run(tmp_path / "sim.bag")
     rows = np.isin(sim_rec.indices, joined.indices)
     np.testing.assert_array_equal(sim_rec.latencies[rows], joined.latencies)
-
-
-def test_a_master_killed_mid_run_leaves_a_whole_bag_or_a_named_one(ros_master, tmp_path):
-    """The master dies mid-run and comes back: the sim's bag holds the whole run; the master
-    gone for good: the bag is closed and names its early stop."""
-    m = ros_master
-    bag = tmp_path / "sim.bag"
-    sim = m.habitbench("ros", "sim", "--master-timeout", "1", "--record", str(bag), name="sim")
-    sim.wait_log("lockstep mode")
-    r = m.run(["rostopic", "pub", "-1", T.ACTION_CMD, "std_msgs/String", "LC"], timeout_s=30)
-    assert r.returncode == 0, r.stderr
-    m.kill()
-    sim.wait_log("lost the ROS master")
-    assert sim.wait(30) == 1
-    rec = read_run(bag)
-    assert rec.decisions == 1 and rec.status == "stopped"
-    assert any("ROS master gone" in p for p in rec.problems), rec.problems
-    summary = json.loads(sim.stdout.strip().splitlines()[-1])
-    assert summary["decisions"] == 1

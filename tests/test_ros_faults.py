@@ -111,6 +111,8 @@ def test_master_killed_and_restarted_mid_run(ros_master, tmp_path):
 
 
 def test_master_gone_for_good_stops_cleanly_with_bag_closed(ros_master, tmp_path):
+    """The master gone for good: the sim exits with a failure status, the bag closed and
+    naming its early stop (the master coming back is the test above)."""
     m = ros_master
     bag = tmp_path / "sim.bag"
     sim = m.habitbench("ros", "sim", "--master-timeout", "1", "--record", str(bag), name="sim")
@@ -122,7 +124,13 @@ def test_master_gone_for_good_stops_cleanly_with_bag_closed(ros_master, tmp_path
     assert sim.wait(30) == 1  # a run that could not finish: failure status, clean exit
     assert "gone for more than 1 s" in sim.stderr and "bag closed" in sim.stderr
     assert "Traceback" not in sim.stderr
-    assert read_run(bag).actions == ["LC"]
+    rec = read_run(bag)
+    assert rec.actions == ["LC"]
+    # the bag names its early stop (issue 13: never a silent partial run)
+    assert rec.decisions == 1 and rec.status == "stopped"
+    assert any("ROS master gone" in p for p in rec.problems), rec.problems
+    summary = json.loads(sim.stdout.strip().splitlines()[-1])
+    assert summary["decisions"] == 1
 
 
 def test_controller_dies_lockstep_sim_waits_then_continues(ros_master, tmp_path):
