@@ -51,15 +51,9 @@ def step_gain(rate: float, dt_s: float) -> float:
     """PyBullet's per-step position gain that makes a position error decay as
     ``exp(-rate t)`` over a step of ``dt_s``: ``1 - exp(-rate dt)``. (A fixed gain is a decay
     per *step*: its rate in time changes with the step.)"""
-    gain = _GAINS.get((rate, dt_s))
-    if gain is None:
-        gain = 1.0 - math.exp(-rate * dt_s)
-        if len(_GAINS) < 4096:  # the steps' lengths repeat: the regular one, landings
-            _GAINS[(rate, dt_s)] = gain
-    return gain
+    return 1.0 - math.exp(-rate * dt_s)
 
 
-_GAINS: dict[tuple[float, float], float] = {}
 #: (position, velocity, effort) of the six joints
 _JointTuple = tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
 
