@@ -262,7 +262,10 @@ def _by_index(
     recs = [rows[i][1] for i in order]
     n = len(recs)
     task_topics = sorted({k for r in recs for k in (r.get("task") or {})})
-    per_topic = [*VALUE_TOPICS, *task_topics]
+    # a ``decisions`` recording leaves out the value topics: its records hold their values
+    spec = info.get("spec")
+    level = spec.get("record") if isinstance(spec, dict) else None
+    per_topic = [] if level == "decisions" else [*VALUE_TOPICS, *task_topics]
     missing = [t for t in per_topic if counts.get(t, 0) == 0]
     short = {t: counts[t] for t in per_topic if 0 < counts.get(t, 0) < n}
 

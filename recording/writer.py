@@ -34,9 +34,11 @@ DEFAULT_COMPRESSION = "lz4"
 #: a live recording still holds little in memory (docs/paper.md "Bags").
 CHUNK_BYTES = 1 << 20
 
-#: recording levels: ``full`` every topic the live bridge publishes; ``decisions`` only the
-#: per-decision topics (and ``/clock``, the run info), without the per-physics-step joint
-#: states and the camera's messages (``STEP_TYPES``), for sweeps
+#: recording levels: ``full`` every topic the live bridge publishes; ``decisions`` what the
+#: analysis reads, for sweeps: the decision records (which hold every per-decision value),
+#: ``/clock``, the run info and any task datum a record does not hold, without the value
+#: topics that repeat the records and without the per-physics-step joint states and the
+#: camera's messages (``STEP_TYPES``)
 RECORD_LEVELS = ("full", "decisions")
 
 #: message types a ``decisions`` recording leaves out: several per decision, or large, and
@@ -93,7 +95,8 @@ class BagRecorder:
         path: the bag to create.
         compression: chunk compression, one of :data:`COMPRESSIONS` (LZ4 by default: a
             2,500-decision run's bag is about a quarter of its uncompressed size).
-        level: one of :data:`RECORD_LEVELS`; ``decisions`` leaves :data:`STEP_TYPES` out.
+        level: one of :data:`RECORD_LEVELS`; ``decisions`` leaves :data:`STEP_TYPES` and
+            the value topics that repeat the decision records out.
     """
 
     def __init__(
@@ -255,9 +258,19 @@ class BagRecorder:
         """
         write, conn = self._writer.write, self._topic_connection
         dn, an, en = int(d.decided_ns), int(d.action_ns), int(d.done_ns)
-        text = decision_json(d)
-        self.records.update(text.encode() + b"\n")
-        write(conn(T.DECISION), dn, _string_bytes(text))
+        text = decision_json(d).encode()
+        self.records.update(text + b"\n")
+        write(conn(T.DECISION), dn, _U32.pack(len(text)) + text)
+        if self.level == "decisions":
+            # the record holds every value the value topics would repeat; a task's datum it
+            # does not hold (a type it does not copy) is still written, per-step ones not
+            self.count += 1
+            for datum in d.task_data:
+                if datum.msgtype not in RECORDED_TASK_TYPES:
+                    self.write_datum(datum, d.stamp_of(datum))
+            write(conn(T.CLOCK), en, _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000))
+            self.count += 1
+            return
         state = np.ascontiguousarray(d.state, dtype=np.uint8).tobytes()
         write(conn(T.STATE), dn, self._state_prefix(d.state_dims) + _U32.pack(len(state)) + state)
         write(conn(T.EXPERT), dn, _string_bytes(d.expert))

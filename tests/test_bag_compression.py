@@ -2,8 +2,9 @@
 
 ``rosbag info``, ``rostopic echo -b`` and Debian's ``rosbag`` Python API read LZ4 and BZ2
 bags (LZ4 through ``python3-roslz4``); the project's reader gives the same run from each
-compression; a ``decisions`` recording drops the per-step and camera topics and nothing the
-analysis reads.
+compression; a ``decisions`` recording keeps the decision records, the clock and the run
+info (what the analysis reads) and drops the value topics that repeat the records and the
+per-step and camera topics.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from habitbench.protocol import Protocol, write_protocol_file
 from habitbench.runner import RunSpec, run
 from recording import BagRecorder, Messages, read_run
 from recording import topics as T
+from recording.reader import RECORD_TOPICS
 
 DECISIONS = 300
 
@@ -135,10 +137,51 @@ def test_debian_rosbag_reads_an_lz4_bag_of_a_live_recorder(tmp_path: Path) -> No
     assert out["comp"] == "lz4" and out["rewards"] == [i / 8 for i in range(2000)]
 
 
+#: what a ``decisions`` recording holds: the records, the clock and the run info
+DECISIONS_LEVEL_TOPICS = {T.DECISION, T.CLOCK, T.RUN_INFO}
+
+
+def _same_analysis(full: Path, dec: Path) -> None:
+    """Every column the reader fills, the records' bytes and the summary are the same."""
+    topics = (*RECORD_TOPICS, T.STATE)
+    a, b = read_run(full, topics), read_run(dec, topics)
+    assert a.texts == b.texts and a.states == b.states and len(a.texts) > 0
+    for name in ("rewards", "latencies", "belt_speed", "expert_cost", "blocks", "clock_ns"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    assert (a.actions, a.experts, a.cost_roles) == (b.actions, b.experts, b.cost_roles)
+    assert np.array_equal(a.decision_times_ns, b.decision_times_ns)
+    assert a.problems == b.problems == [] and a.topics_missing == b.topics_missing == []
+    assert b.report() == a.report()
+    ra, rb = read_record(full.parent), read_record(dec.parent)
+    assert ra.summary == rb.summary and ra.spec["record"] == "full"
+    assert rb.spec["record"] == "decisions"
+
+
+def test_a_decisions_recording_holds_the_records_and_reads_as_the_full_one(
+    tmp_path: Path,
+) -> None:
+    """Reference backend: ``decisions`` keeps the decision records (which hold every value
+    the value topics repeat), ``/clock`` and the run info, message for message as ``full``
+    has them; the reader gives the same run from both."""
+    kw = {"controller": "random", "case": "speed-shift", "sets": {"task.shift_decision": "150"}}
+    full = _run(tmp_path, "full", **kw)
+    dec = _run(tmp_path, "dec", record="decisions", **kw)
+    with Reader(dec) as r:
+        dec_counts = {c.topic: c.msgcount for c in r.connections}
+    assert dec_counts == {T.DECISION: DECISIONS, T.CLOCK: DECISIONS + 1, T.RUN_INFO: 2}
+    kept = [m for m in _raw(full) if m[0] in DECISIONS_LEVEL_TOPICS - {T.RUN_INFO}]
+    assert [m for m in _raw(dec) if m[0] != T.RUN_INFO] == kept
+    assert dec.stat().st_size < full.stat().st_size / 2
+    _same_analysis(full, dec)
+
+
 @pytest.mark.bullet
-def test_a_decisions_recording_keeps_what_the_analysis_reads(tmp_path: Path) -> None:
+def test_a_decisions_recording_of_the_pybullet_world_leaves_out_per_step_topics(
+    tmp_path: Path,
+) -> None:
     """PyBullet world: ``full`` records joint states at the driver's rate and the camera's
-    frames; ``decisions`` leaves exactly those out; the analysis of both is the same."""
+    frames; ``decisions`` leaves those and the value topics out; the analysis of both is
+    the same."""
     pytest.importorskip("pybullet")
     kw = {"backend": "bullet", "decisions": 40, "camera_images": True}
     full = _run(tmp_path, "full", **kw)
@@ -147,16 +190,13 @@ def test_a_decisions_recording_keeps_what_the_analysis_reads(tmp_path: Path) -> 
         full_counts = {c.topic: c.msgcount for c in r.connections}
     with Reader(dec) as r:
         dec_counts = {c.topic: c.msgcount for c in r.connections}
-    dropped = {T.JOINT_STATES, T.IMAGE, T.CAMERA_INFO}
-    assert dropped <= set(full_counts)  # the full recording has them ...
-    assert full_counts[T.JOINT_STATES] > 40  # ... joint states several per decision
-    assert {t: n for t, n in full_counts.items() if t not in dropped} == dec_counts
-    kept = [m for m in _raw(full) if m[0] not in dropped and m[0] != T.RUN_INFO]
-    # all but the run info (start and end), whose spec names the level
+    assert {T.JOINT_STATES, T.IMAGE, T.CAMERA_INFO} <= set(full_counts)
+    assert full_counts[T.JOINT_STATES] > 40  # several joint states per decision
+    assert set(dec_counts) == DECISIONS_LEVEL_TOPICS
+    assert {t: full_counts[t] for t in DECISIONS_LEVEL_TOPICS} == dec_counts
+    kept = [m for m in _raw(full) if m[0] in DECISIONS_LEVEL_TOPICS - {T.RUN_INFO}]
     assert [m for m in _raw(dec) if m[0] != T.RUN_INFO] == kept
-    a, b = read_record(full.parent), read_record(dec.parent)
-    assert a.summary == b.summary and a.spec["record"] == "full"
-    assert np.array_equal(read_run(full).rewards, read_run(dec).rewards)
+    _same_analysis(full, dec)
 
 
 def test_recording_options_are_not_part_of_a_protocols_identity(tmp_path: Path) -> None:

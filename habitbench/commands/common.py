@@ -187,9 +187,11 @@ def add_recording_options(
             "--record",
             choices=RECORD_LEVELS,
             default=record_default,
-            help="full: every topic the live bridge publishes; decisions: the per-decision "
-            "topics only, without the per-physics-step /joint_states and the camera's "
-            "messages (what a sweep's analysis reads) (default: %(default)s)",
+            help="full: every topic the live bridge publishes; decisions: what the analysis "
+            "reads, the decision records (every per-decision value, one JSON message each), "
+            "/clock and the run info, without the value topics that repeat the records, "
+            "the per-physics-step /joint_states and the camera's messages "
+            "(default: %(default)s)",
         )
 
 
