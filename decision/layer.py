@@ -206,7 +206,7 @@ class DecisionLayer:
             raise PluginFault(f"{label} returned {type(p).__name__}, not a Proposal")
         if not _valid_action(p.action, self.n_actions):
             raise PluginFault(f"{label} proposed invalid action {p.action!r}")
-        if not np.all(np.isfinite(p.values)):
+        if not np.isfinite(p.values).all():  # (np.all's dispatch costs twice the check)
             raise PluginFault(f"{label} returned non-finite action values {p.values!r}")
         if not (math.isfinite(p.modelled_s) and p.modelled_s >= 0):
             raise PluginFault(f"{label} reported an invalid cost {p.modelled_s!r}")
@@ -221,7 +221,7 @@ class DecisionLayer:
             isinstance(d.latency_s, int | float) and math.isfinite(d.latency_s) and d.latency_s >= 0
         ):
             raise PluginFault(f"{label} returned an invalid latency {d.latency_s!r}")
-        if d.probs is not None and not np.all(np.isfinite(d.probs)):
+        if d.probs is not None and not np.isfinite(d.probs).all():
             raise PluginFault(f"{label} returned non-finite probabilities {d.probs!r}")
 
 

@@ -197,15 +197,14 @@ class FlexibleExpert(Expert):
             return np.arange(max(n, current + 1))
         visits = self.visits.view[:n]
         k = focus_size(visits, self.params.sigma)
-        if k >= n:
-            top = np.arange(n)
-        else:
-            # stable ranking: most visits first, lower id first among ties (deterministic)
-            order = np.lexsort((np.arange(n), -visits))
-            top = np.sort(order[:k])
-        if current not in top:
-            top = np.sort(np.append(top, current))
-        return top
+        if k >= n and current < n:
+            return np.arange(n)
+        # stable ranking: most visits first, lower id first among ties (deterministic);
+        # the ids in ascending order, as a mask (cheaper than sorting and searching)
+        chosen = np.zeros(max(n, current + 1), dtype=bool)
+        chosen[np.argsort(-visits, kind="stable")[:k]] = True
+        chosen[current] = True
+        return np.flatnonzero(chosen)
 
     def plan(self, current: int) -> dict[str, float]:
         """Value iteration on the focused sub-model, bounded by the planning budget."""
@@ -235,6 +234,7 @@ class FlexibleExpert(Expert):
         printed = prm.backup == "printed"
         t_prev = t0
         self._last_sweep_ns = 0.0
+        previous = q[sa_focus]  # what each sweep's values are compared with
         while sweeps < prm.max_sweeps:
             if measured:
                 # no sweep starts unless the time spent plus one more sweep, as estimated
@@ -250,8 +250,8 @@ class FlexibleExpert(Expert):
             v = q2.max(axis=1)
             future = np.bincount(src, weights=prob * v[dst], minlength=len(sa_focus))
             new = np.maximum(r, prm.gamma * future) if printed else r + prm.gamma * future
-            delta = float(np.abs(new - q[sa_focus]).max()) if len(new) else 0.0
-            q[sa_focus] = new
+            delta = float(np.abs(new - previous).max()) if len(new) else 0.0
+            q[sa_focus] = previous = new
             sweeps += 1
             spent += sweep_cost
             if delta < prm.tolerance:
