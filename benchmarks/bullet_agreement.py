@@ -11,7 +11,9 @@ and kind, for docs/bullet.md.
 With ``--convergence N``: instead, the total reward of DN-DN-PA, DN x4-PA and a random
 sequence (seed 1), N decisions each, at BS 8 and 13.2, on the reference and on the PyBullet
 world at 240, 480 and 960 Hz (the physics rate is ``BulletConveyor(physics_hz=...)``), and the
-largest relative spread between the rates.
+largest relative spread between the rates; ``--timing phase-locked`` runs them under that
+timing preset (``tasks.conveyor.TIMING_PRESETS``) instead of the default ``paper``, and
+``--random-seeds K`` adds random sequences of seeds 2 .. K.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from collections import Counter
 
 import numpy as np
 
-from tasks.conveyor import ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
 
 NAMES = ("DN", "LC", "PA")
 
@@ -47,18 +49,21 @@ def compare(world, actions, shift_at):
     return same / len(actions), dict(kinds), world.stats(), ref.stats()
 
 
-def convergence(n: int) -> dict:
-    """Rewards of fixed sequences at 240, 480 and 960 Hz (and on the reference)."""
+def convergence(n: int, timing: str = "paper", random_seeds: int = 1) -> dict:
+    """Rewards of fixed sequences at 240, 480 and 960 Hz (and on the reference), under the
+    timing preset ``timing``; random sequences of seeds 1 .. ``random_seeds`` (the first is
+    the row ``random``, the others ``random seed k``)."""
     from bullet_sim.conveyor_world import BulletConveyor
 
     sequences = {"DN-DN-PA": [0, 0, 2], "DNx4-PA": [0, 0, 0, 0, 2]}
+    randoms = {"random" if k == 1 else f"random seed {k}": k for k in range(1, random_seeds + 1)}
     out: dict = {}
     for speed in (8.0, 13.2):
-        cfg = ConveyorConfig(belt_speed=speed)
-        for name in [*sequences, "random"]:
+        cfg = ConveyorConfig(belt_speed=speed, **TIMING_PRESETS[timing])
+        for name in [*sequences, *randoms]:
             acts = (
-                [int(a) for a in np.random.default_rng(1).integers(0, 3, n)]
-                if name == "random"
+                [int(a) for a in np.random.default_rng(randoms[name]).integers(0, 3, n)]
+                if name in randoms
                 else [sequences[name][i % len(sequences[name])] for i in range(n)]
             )
             ref = ReferenceConveyor(cfg)
@@ -84,11 +89,29 @@ def main() -> None:
         metavar="N",
         help="rewards at 240/480/960 Hz of fixed sequences of N decisions",
     )
+    ap.add_argument(
+        "--timing",
+        choices=sorted(TIMING_PRESETS),
+        default="paper",
+        help="timing preset of --convergence (default: paper)",
+    )
+    ap.add_argument(
+        "--random-seeds",
+        type=int,
+        default=1,
+        metavar="K",
+        help="random sequences of seeds 1..K in --convergence (default 1)",
+    )
     args = ap.parse_args()
     if args.convergence:
         print(
             json.dumps(
-                {"decisions": args.convergence, "runs": convergence(args.convergence)}, indent=1
+                {
+                    "decisions": args.convergence,
+                    "timing": args.timing,
+                    "runs": convergence(args.convergence, args.timing, args.random_seeds),
+                },
+                indent=1,
             )
         )
         return
