@@ -250,27 +250,35 @@ class BagRecorder:
 
     def write_decision(self, d: DecisionRecord) -> None:
         """Write one decision's topics: its record (:data:`recording.topics.DECISION`), the
-        generic value topics, then the task's, then ``/clock``.
+        generic value topics, then the task's, then ``/clock``. A ``decisions`` recording
+        leaves out the value topics and the task's data the record holds (it repeats them).
 
         Why serialized here: ten small messages per decision; building each as a rosbags
         message object and serializing it (or even looking it up in a memo) cost more than
         the bag writing itself. The bytes are those rosbags gives (tests/test_bag.py).
         """
         write, conn = self._writer.write, self._topic_connection
-        dn, an, en = int(d.decided_ns), int(d.action_ns), int(d.done_ns)
+        en = int(d.done_ns)
         text = decision_json(d).encode()
         self.records.update(text + b"\n")
-        write(conn(T.DECISION), dn, _U32.pack(len(text)) + text)
-        if self.level == "decisions":
-            # the record holds every value the value topics would repeat; a task's datum it
-            # does not hold (a type it does not copy) is still written, per-step ones not
-            self.count += 1
-            for datum in d.task_data:
-                if datum.msgtype not in RECORDED_TASK_TYPES:
-                    self.write_datum(datum, d.stamp_of(datum))
-            write(conn(T.CLOCK), en, _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000))
-            self.count += 1
-            return
+        write(conn(T.DECISION), int(d.decided_ns), _prefixed(text))
+        self.count += 1
+        full = self.level == "full"
+        if full:
+            self._write_values(d)
+        for datum in d.task_data:
+            if (datum.msgtype in IMAGE_TYPES and not d.images) or (
+                not full and datum.msgtype in RECORDED_TASK_TYPES
+            ):
+                continue
+            self.write_datum(datum, d.stamp_of(datum))
+        write(conn(T.CLOCK), en, _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000))
+        self.count += 1
+
+    def _write_values(self, d: DecisionRecord) -> None:
+        """The generic value topics of a decision (what its record holds, in standard types)."""
+        write, conn = self._writer.write, self._topic_connection
+        dn, an, en = int(d.decided_ns), int(d.action_ns), int(d.done_ns)
         state = np.ascontiguousarray(d.state, dtype=np.uint8).tobytes()
         write(conn(T.STATE), dn, self._state_prefix(d.state_dims) + _U32.pack(len(state)) + state)
         write(conn(T.EXPERT), dn, _string_bytes(d.expert))
@@ -292,13 +300,7 @@ class BagRecorder:
             self._prefix(_U8S, "perception", n) + _U32.pack(n) + perceptions,
         )
         write(conn(T.REWARD), en, _F64.pack(float(d.reward)))
-        self.count += 8  # the record and seven value topics
-        for datum in d.task_data:
-            if datum.msgtype in IMAGE_TYPES and not d.images:
-                continue
-            self.write_datum(datum, d.stamp_of(datum))
-        write(conn(T.CLOCK), en, _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000))
-        self.count += 1
+        self.count += 7
 
 
 _F64 = struct.Struct("<d")
@@ -313,7 +315,11 @@ _SIZES = {_F64S: 8, "std_msgs/msg/UInt32MultiArray": 4, _U8S: 1}
 
 def _string_bytes(text: str) -> bytes:
     """std_msgs/String: a uint32 length, then the UTF-8 bytes."""
-    data = text.encode()
+    return _prefixed(text.encode())
+
+
+def _prefixed(data: bytes) -> bytes:
+    """``data`` after its uint32 length (a std_msgs/String of UTF-8 ``data``)."""
     return _U32.pack(len(data)) + data
 
 
