@@ -43,6 +43,13 @@ def _docs(text: str) -> list[dict]:
     return [d for d in yaml.safe_load_all(text) if d]
 
 
+def _complete_docs(text: str) -> list[dict]:
+    """The messages printed in full so far: ``rostopic echo`` ends each with ``---``, so
+    what follows the last separator may be a message still being written."""
+    head, sep, _ = text.rpartition("\n---")
+    return _docs(head + sep) if sep else []
+
+
 def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tmp_path):
     m, n, seed = ros_master, 40, 3
     bag = tmp_path / "sim.bag"
@@ -99,12 +106,6 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
     assert rsp.p.poll() is None  # it accepted the URDF
 
     # markers: the last message is the world after decision n; rebuild it from the sim's bag
-    wait_for(lambda: echo_markers.stdout.count("markers:") >= 2, 20.0, "marker messages")
-    echo_markers.interrupt()
-    echo_markers.wait(20)
-    last = _docs(echo_markers.stdout)[-1]["markers"]
-    cubes = [mk for mk in last if mk["ns"] == "cubes"]
-    assert {mk["ns"] for mk in last} >= {"belt", "zones", "cubes"}
     rec = read_run(bag)
     assert rec.decisions == n
     world = Episode("conveyor", "bullet", "regular", {}, seed, n, images=False)
@@ -112,11 +113,33 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
         world.begin()
         for a, lat in zip(rec.actions, rec.latencies, strict=True):
             world.step(world.actions.index(a), float(lat))
-        expected = scene_of(world.task).cubes
+        expected = sorted(c[0] for c in scene_of(world.task).cubes)
     finally:
         world.close()
     assert len(expected) > 0
-    assert len(cubes) == len(expected)  # one marker per cube on the belt
-    got = sorted(mk["pose"]["position"]["x"] for mk in cubes)
-    assert got == pytest.approx(sorted(c[0] for c in expected), abs=1e-6)
+
+    def cube_xs(markers: list[dict]) -> list[float]:
+        return sorted(mk["pose"]["position"]["x"] for mk in markers if mk["ns"] == "cubes")
+
+    def last_markers() -> list[dict]:
+        docs = _complete_docs(echo_markers.stdout)
+        return docs[-1]["markers"] if docs else []
+
+    # the sim wrote its last (latched) message before it exited; wait until rostopic echo has
+    # printed it: the event is the final world arriving, not a count of messages
+    try:
+        wait_for(
+            lambda: cube_xs(last_markers()) == pytest.approx(expected, abs=1e-6),
+            30.0,
+            "rostopic echo to print the markers of the world after the last decision",
+        )
+    except AssertionError as exc:
+        raise AssertionError(
+            f"{exc}: last printed cubes at x={cube_xs(last_markers())}, expected {expected}"
+        ) from None
+    echo_markers.interrupt()
+    echo_markers.wait(20)
+    last = last_markers()
+    assert {mk["ns"] for mk in last} >= {"belt", "zones", "cubes"}
+    assert len(cube_xs(last)) == len(expected)  # one marker per cube on the belt
     assert all(mk["header"]["frame_id"] == "base_link" for mk in last)
