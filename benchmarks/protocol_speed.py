@@ -1,9 +1,17 @@
 """Wall time of a protocol with 1 and with 2 parallel jobs, measured side by side.
 
-Prints JSON. The two runs use fresh output directories and the same protocol, one after the
-other in this process, so the ratio is measured under the same machine load::
+Prints JSON. The runs use fresh output directories and the same protocol, one after the
+other in this process, so the ratio is measured under the same machine load; ``--repeat N``
+alternates the job counts N times and gives every round's ratio::
 
-    .venv/bin/python benchmarks/protocol_speed.py [--seeds 4] [--decisions 1000]
+    .venv/bin/python benchmarks/protocol_speed.py [--seeds 4] [--decisions 1000] [--repeat 3]
+
+What limits the ratio is split in two: ``work_inflation`` is how much longer the jobs
+themselves took with 2 at once than alone (the machine: two busy vCPUs slow each other), and
+``executor_efficiency`` is the share of ``jobs x wall`` the workers spent in jobs (what the
+executor costs: start-up, handing out, the last job's tail, checks before the first run).
+``speedup_if_no_inflation`` is the ratio the executor would give on cores that did not
+slow each other.
 """
 
 from __future__ import annotations
@@ -26,7 +34,10 @@ def main() -> None:
     ap.add_argument("--decisions", type=int, default=1000)
     ap.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--executor", default="local", choices=("local", "ray"))
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of every job count")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be at least 1")
     proto = Protocol(
         seeds=args.seeds,
         decisions=args.decisions,
@@ -42,23 +53,37 @@ def main() -> None:
         },
         "executor": args.executor,
         "cpus": os.cpu_count(),
-        "wall_s": {},
+        "rounds": [],
     }
-    out["steal_pct"] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for jobs in args.jobs:
-            before = steal()
-            t0 = time.perf_counter()
-            result = run_protocol(
-                proto, Path(tmp) / f"jobs{jobs}", n_jobs=jobs, executor=args.executor
-            )
-            out["wall_s"][str(jobs)] = round(time.perf_counter() - t0, 3)
-            out["steal_pct"][str(jobs)] = steal_pct(before, steal())
-            out.setdefault("load_average_1min", {})[str(jobs)] = load_average_1min()
-            assert result.computed == 6 * args.seeds and not result.failures
-    w = out["wall_s"]
-    if "1" in w and "2" in w:
-        out["speedup_1_to_2"] = round(w["1"] / w["2"], 3)
+        for r in range(args.repeat):
+            rnd: dict = {"wall_s": {}, "work_s": {}, "steal_pct": {}, "load_average_1min": {}}
+            for jobs in args.jobs:
+                before = steal()
+                t0 = time.perf_counter()
+                result = run_protocol(
+                    proto, Path(tmp) / f"round{r}-jobs{jobs}", n_jobs=jobs, executor=args.executor
+                )
+                wall = time.perf_counter() - t0
+                assert result.computed == 6 * args.seeds and not result.failures
+                key = str(jobs)
+                rnd["wall_s"][key] = round(wall, 3)
+                rnd["work_s"][key] = round(result.work_wall_s, 3)
+                rnd["steal_pct"][key] = steal_pct(before, steal())
+                rnd["load_average_1min"][key] = load_average_1min()
+                rnd.setdefault("executor_efficiency", {})[key] = round(
+                    result.work_wall_s / (jobs * wall), 3
+                )
+            w, work = rnd["wall_s"], rnd["work_s"]
+            if "1" in w and "2" in w:
+                rnd["speedup_1_to_2"] = round(w["1"] / w["2"], 3)
+                rnd["work_inflation_2_vs_1"] = round(work["2"] / work["1"], 3)
+                rnd["speedup_if_no_inflation"] = round(
+                    rnd["speedup_1_to_2"] * rnd["work_inflation_2_vs_1"], 3
+                )
+            out["rounds"].append(rnd)
+    if all("speedup_1_to_2" in rnd for rnd in out["rounds"]):
+        out["speedup_1_to_2"] = [rnd["speedup_1_to_2"] for rnd in out["rounds"]]
     print(json.dumps(out, indent=2))
 
 

@@ -24,6 +24,7 @@ import os
 import shutil
 import signal
 import sys
+import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
@@ -51,6 +52,10 @@ class Outcome:
     error: str = ""
     warnings: list[str] = field(default_factory=list)
     result: Any = None  # habitbench.analysis.RunResult when ok
+    #: the worker's wall and CPU seconds for the job (run and read back, or reuse): what the
+    #: executor had to do, against which its own wall time and overhead are measured
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -108,10 +113,17 @@ def complete_job(spec: RunSpec, run_dir: Path | str) -> Outcome:
     Never raises for a failing run: the failure comes back in the outcome (and in
     ``run_dir/failed.json``).
     """
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    outcome = _complete(spec, Path(run_dir))
+    outcome.wall_s = time.perf_counter() - wall0
+    outcome.cpu_s = time.process_time() - cpu0
+    return outcome
+
+
+def _complete(spec: RunSpec, run_dir: Path) -> Outcome:
     from habitbench.analysis import read_record
     from recording import BagError
 
-    run_dir = Path(run_dir)
     warnings: list[str] = []
     if finished_summary(run_dir) is not None:
         try:

@@ -139,12 +139,18 @@ class Protocol:
             raise ConfigError(f"unknown phase(s) {bad}; choose from {', '.join(PHASES)}")
         if "best" in self.phases and "search" not in self.phases:
             raise ConfigError("phase 'best' needs phase 'search'")
-        # every grid point and the extra settings, as each run would check them, before any
-        # run starts (a bad value must not fail after the good ones ran)
-        for expert, grid in self.grid.items():
-            for point in grid_points(grid):
+        # every setting a phase will run, with the extra settings, as each run would check
+        # it, before any run starts (a bad value must not fail after the good ones ran); the
+        # grid only if it is searched (phase 'best' runs grid points too, and needs 'search')
+        if "search" in self.phases:
+            for expert, grid in self.grid.items():
+                for point in grid_points(grid):
+                    for case in CASES:
+                        self.spec(expert, case, 0, {expert: point}).check()
+        if "paper" in self.phases:
+            for controller in CONTROLLERS:
                 for case in CASES:
-                    self.spec(expert, case, 0, {expert: point}).check()
+                    self.spec(controller, case, 0, PAPER_PARAMS).check()
         for case in CASES:
             self.spec("random", case, 0, {}).check()
 
@@ -264,12 +270,17 @@ class ProtocolResult:
     warnings: list[str] = field(default_factory=list)
     computed: int = 0
     reused: int = 0
+    #: the workers' wall and CPU seconds summed over every job (see ``Outcome.wall_s``)
+    work_wall_s: float = 0.0
+    work_cpu_s: float = 0.0
 
 
 def _collect(outcomes: Sequence[Outcome], result: ProtocolResult) -> list[RunResult]:
     good = []
     for o in outcomes:
         result.warnings.extend(o.warnings)
+        result.work_wall_s += o.wall_s
+        result.work_cpu_s += o.cpu_s
         if o.ok:
             good.append(o.result)
             result.reused += int(o.reused)

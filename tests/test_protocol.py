@@ -97,6 +97,14 @@ def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path, monkeypatc
     with pytest.raises(ConfigError, match="alpha"):
         run_protocol(tiny(phases=("paper",), seeds=1, sets={"mb.alpha": "2"}), tmp_path / "p")
     assert not (tmp_path / "p").exists()
+    # what is checked up front is what the phases run: a grid point is refused when the
+    # grid is searched, not when only the paper's settings run
+    bad_grid = {"mf": {"alpha": (2.0,)}}
+    with pytest.raises(ConfigError, match="alpha"):
+        tiny(grid=bad_grid).validate()
+    tiny(grid=bad_grid, phases=("paper",)).validate()
+    with pytest.raises(ConfigError, match="tau"):  # the paper's settings with the extra sets
+        tiny(phases=("paper",), sets={"mf.tau": "-1"}).validate()
     # ... an expert failing at run time in a protocol: its runs are listed, the report is
     # still written (in this process: n_jobs 1)
     import habitbench.runner as runner
