@@ -49,3 +49,22 @@ def test_the_pool_is_handed_the_dearest_run_first_and_outcomes_keep_job_order(
     assert [o.run_dir for o in outcomes] == [str(d) for _, d in jobs]
     assert all(o.ok for o in outcomes)
     assert [o.result.summary["decisions"] for o in outcomes] == [40, 40, 40, 200, 40]
+
+
+def test_each_outcome_carries_its_workers_time_and_a_protocol_sums_them(tmp_path: Path) -> None:
+    """What the executor had to do (benchmarks/protocol_speed.py's work inflation and
+    efficiency): the worker's time for each job, a reused run's too."""
+    from habitbench.protocol import Protocol, run_protocol
+
+    jobs = _jobs(tmp_path)[3:4] + _jobs(tmp_path)[:1]  # 200 and 40 MF decisions
+    first = par.run_many(jobs, n_jobs=2)
+    assert all(o.ok and o.wall_s > 0 and o.cpu_s > 0 for o in first)
+    assert first[0].cpu_s > first[1].cpu_s  # five times the decisions
+    again = par.run_many(jobs, n_jobs=1)
+    assert all(o.reused and 0 < o.wall_s for o in again)
+    proto = Protocol(seeds=1, decisions=30, shift_decision=15, phases=("paper",))
+    result = run_protocol(proto, tmp_path / "p", n_jobs=1)
+    assert result.computed == 6
+    outcomes = par.run_many(proto.eval_jobs(tmp_path / "p", "paper", ("mf",), {}), n_jobs=1)
+    assert result.work_wall_s > 0
+    assert result.work_cpu_s > sum(o.cpu_s for o in outcomes) > 0  # 6 runs vs 2 re-read
