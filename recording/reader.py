@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 from rosbags.rosbag1 import Reader
 
 from recording import topics as T
@@ -212,6 +213,16 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
     return rec
 
 
+def _json_record(text: str) -> Any:
+    """A decision record's JSON. orjson (4x faster than ``json.loads``, one record per
+    decision); a record it refuses is read by ``json`` (older records may spell a
+    non-finite float ``NaN``), so what only ``json`` reads still counts."""
+    try:
+        return orjson.loads(text)
+    except orjson.JSONDecodeError:
+        return json.loads(text)
+
+
 def _json_messages(items: list[tuple[int, Any]], problems: list[str], what: str) -> list[dict]:
     out = []
     for _, m in items:
@@ -239,7 +250,7 @@ def _by_index(
     bad = twice = 0
     for t_ns, m in items:
         try:
-            r = json.loads(m.data)
+            r = _json_record(m.data)
             i = int(r["i"])
             float(r["reward"])
         except (ValueError, KeyError, TypeError):

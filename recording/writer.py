@@ -7,7 +7,6 @@ so their bags are analysed alike.
 from __future__ import annotations
 
 import hashlib
-import json
 import struct
 from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
@@ -16,6 +15,7 @@ from typing import Any
 
 import lz4.frame
 import numpy as np
+import orjson
 from rosbags.rosbag1 import Writer
 
 from recording import topics as T
@@ -259,7 +259,7 @@ class BagRecorder:
         """
         write, conn = self._writer.write, self._topic_connection
         en = int(d.done_ns)
-        text = decision_json(d).encode()
+        text = decision_record_bytes(d)
         self.records.update(text + b"\n")
         write(conn(T.DECISION), int(d.decided_ns), _prefixed(text))
         self.count += 1
@@ -355,17 +355,27 @@ def records_digest(records: Any, clock_ns: int) -> str:
 
 
 def decision_json(d: DecisionRecord) -> str:
-    """The JSON of a decision's record: its index and every value analysis reads, in one
-    message, so that a reader joins by index and a lost or shifted message shows.
+    """The JSON text of a decision's record (see :func:`decision_record_bytes`)."""
+    return decision_record_bytes(d).decode()
+
+
+def decision_record_bytes(d: DecisionRecord) -> bytes:
+    """The JSON of a decision's record, UTF-8: its index and every value analysis reads, in
+    one message, so that a reader joins by index and a lost or shifted message shows.
 
     Why one message: the value topics (reward, expert, ...) are standard types without a
     field for an index; a bag that misses some of them (a late ``rosbag record``) used to
     be joined by position without notice.
+
+    Why orjson: one record per decision, and ``json.dumps`` was most of what writing a
+    ``decisions`` bag costs (3x slower). Its text is compact JSON in the fields' order, as
+    ``json.dumps`` with tight separators writes it, but for the shortest spelling of a
+    float's exponent (``4e-6``, not ``4e-06``): the values read back are the same.
     """
     if d.index < 0:
         raise ValueError("a decision record needs its index (DecisionRecord.index)")
     extra = {"by": d.by} if d.by else {}
-    return json.dumps(
+    return orjson.dumps(
         {
             **extra,
             "i": int(d.index),
@@ -378,7 +388,7 @@ def decision_json(d: DecisionRecord) -> str:
             "latency": float(d.latency_s),
             "cost": [float(c) for c in d.expert_cost],
             "roles": d.cost_label,
-            "state": np.asarray(d.state, dtype=np.int64).ravel().tolist(),
+            "state": np.asarray(d.state, dtype=np.int64).ravel(),
             "perception": [int(x) for x in d.perceptions],
             "task": {
                 datum.topic: _task_value(datum.msgtype, datum.value)
@@ -386,7 +396,7 @@ def decision_json(d: DecisionRecord) -> str:
                 if datum.msgtype in RECORDED_TASK_TYPES
             },
         },
-        separators=(",", ":"),
+        option=orjson.OPT_SERIALIZE_NUMPY,
     )
 
 

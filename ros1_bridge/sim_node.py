@@ -41,7 +41,7 @@ from decision.layer import PLANNING_ROLE
 from habitbench.episode import Episode, Step
 from recording import BagRecorder, Messages
 from recording import topics as T
-from recording.writer import IMAGE_TYPES, decision_json, records_digest
+from recording.writer import IMAGE_TYPES, decision_record_bytes, records_digest
 from ros1_bridge.protocol import STEP_KIND_STEP, ActionQueue, MonotonicClock, encode_step
 from ros1_bridge.sim_clock import RealtimeClock
 from ros1_bridge.sim_control import EpisodeControl
@@ -375,9 +375,9 @@ class SimNode:
             self.bag.write_decision(record)
         # publish: outcome first, then clock, then marker and state (what a controller waits
         # for)
-        text = decision_json(record)
-        self._records.update(text.encode() + b"\n")
-        pub[T.DECISION].publish(L.String(data=text))
+        text = decision_record_bytes(record)
+        self._records.update(text + b"\n")
+        pub[T.DECISION].publish(L.String(data=text.decode()))
         pub[T.ACTION].publish(L.String(data=self.actions[action]))
         pub[T.PERCEPTION].publish(
             L.uint8_array(

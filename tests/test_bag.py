@@ -4,6 +4,7 @@ reads equal full ones."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -105,6 +106,46 @@ def test_memoized_decisions_are_the_messages_serialized_afresh(
         got = sorted((c.topic, t, bytes(raw)) for c, t, raw in reader.messages())
     want = sorted(m for d in decisions for m in _expected(d))
     assert got == want
+
+
+def test_a_decision_record_is_compact_json_of_its_values_that_reads_back_exactly(
+    tmp_path: Path,
+) -> None:
+    """The record is written with orjson: the text ``json.dumps`` gives with tight separators
+    but for a float's exponent (``4e-6`` for ``4e-06``), and the same values read back, by
+    ``json`` and by the reader."""
+    d = replace(
+        _decision(5, "mb", -0.03, [0, 2, 1]),
+        decided_ns=257_516_524_745,
+        done_ns=257_621_238_358,
+        latency_s=4e-06,
+        expert_cost=[4e-06, -1.0],
+    )
+    text = bag_module.decision_record_bytes(d)
+    want = {
+        "i": 5,
+        "episode": 0,
+        "t0": 257_516_524_745,
+        "t1": 257_621_238_358,
+        "reward": -0.03,
+        "action": "PA",
+        "expert": "mb",
+        "latency": 4e-06,
+        "cost": [4e-06, -1.0],
+        "roles": "mf,mb",
+        "state": [0, 2, 1],
+        "perception": [1, 0],
+        "task": {T.BLOCKS: [2, 1], T.BELT_SPEED: 9.0, T.BELT_ESTIMATE: [8.0, 0.5]},
+    }
+    assert json.loads(text) == want
+    assert text == json.dumps(want, separators=(",", ":")).replace("e-06", "e-6").encode()
+    assert bag_module.decision_json(d) == text.decode()
+    with BagRecorder(tmp_path / "a.bag") as bag:
+        bag.write_decision(d)
+    rec = read_run(tmp_path / "a.bag")
+    assert rec.texts == [text.decode()]
+    assert rec.latencies.tolist() == [4e-06] and rec.rewards.tolist() == [-0.03]
+    assert rec.expert_cost.tolist() == [[4e-06, -1.0]]
 
 
 def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) -> None:

@@ -66,8 +66,9 @@ LAYERS: tuple[Layer, ...] = (
         ("bullet_sim", "urdf"),
         frozenset({"numpy", "pybullet", "pybullet_utils", "filterpy"}),
     ),
-    # lz4: the chunk compressor rosbags itself uses, called with frames roslz4 reads
-    Layer(3, "recording", ("recording",), frozenset({"numpy", "rosbags", "lz4"})),
+    # lz4: the chunk compressor rosbags itself uses, called with frames roslz4 reads;
+    # orjson: the decision records' JSON, one per decision
+    Layer(3, "recording", ("recording",), frozenset({"numpy", "rosbags", "lz4", "orjson"})),
     Layer(
         4,
         "orchestration",
