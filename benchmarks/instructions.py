@@ -1,0 +1,118 @@
+"""Instructions per decision of a run, counted by valgrind's callgrind: a cost that the
+host's speed from minute to minute does not change.
+
+Wall and CPU times on a shared VM vary by 20-40 % from one minute to the next, more than many
+changes save. The instructions a run executes vary by a fraction of a per cent. For each
+tree and controller this counts a paper-protocol run of ``--decisions`` decisions and one of
+10; their difference over the decisions between is the cost of a decision (start-up,
+imports and bytecode compilation cancel out). Needs valgrind (``apt-get install
+valgrind``); ~100 s per 2,500-decision run under callgrind, two at a time. Prints JSON::
+
+    .venv/bin/python benchmarks/instructions.py [--baseline TREE] [--controllers mf mb random]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SHORT = 10  # decisions of the run whose count is subtracted
+
+#: one run of the paper phase's settings, as the protocol's workers run it
+RUN = """
+import sys, tempfile
+from pathlib import Path
+from habitbench.parallel import complete_job
+from habitbench.protocol import PAPER_PARAMS, Protocol
+controller, n = sys.argv[1], int(sys.argv[2])
+proto = Protocol(seeds=1, decisions=n, shift_decision=n // 2, phases=("paper",))
+root = Path(tempfile.mkdtemp())
+spec, run_dir = proto.eval_jobs(root, "paper", (controller,), PAPER_PARAMS)[0]
+assert complete_job(spec, run_dir).ok
+"""
+
+
+def count(tree: Path, controller: str, decisions: int, tmp: Path) -> int:
+    """Instructions (callgrind's Ir) of one run of ``controller`` in ``tree``."""
+    out = tmp / f"cg-{abs(hash((str(tree), controller, decisions)))}.out"
+    proc = subprocess.run(
+        [
+            "valgrind",
+            "--tool=callgrind",
+            f"--callgrind-out-file={out}",
+            sys.executable,
+            "-c",
+            RUN,
+            controller,
+            str(decisions),
+        ],
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(tmp)},
+        cwd=tmp,
+    )
+    found = re.search(r"Collected : (\d+)", proc.stderr)
+    if proc.returncode != 0 or found is None:
+        raise SystemExit(f"instructions.py: run failed in {tree}: {proc.stderr.strip()[-400:]}")
+    return int(found.group(1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", type=Path, help="another source tree, counted alike")
+    ap.add_argument("--controllers", nargs="+", default=["mf", "mb", "random"])
+    ap.add_argument("--decisions", type=int, default=2500)
+    ap.add_argument("--jobs", type=int, default=2)
+    args = ap.parse_args()
+    if shutil.which("valgrind") is None:
+        raise SystemExit("instructions.py: needs valgrind (apt-get install valgrind)")
+    if args.decisions <= SHORT:
+        ap.error(f"--decisions must exceed {SHORT}")
+    trees = {"this": HERE.parent}
+    if args.baseline is not None:
+        trees["baseline"] = args.baseline.resolve()
+    tasks = [
+        (name, c, n) for name in trees for c in args.controllers for n in (args.decisions, SHORT)
+    ]
+    with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
+        counts = dict(
+            zip(
+                tasks,
+                pool.map(lambda t: count(trees[t[0]], t[1], t[2], Path(tmp)), tasks),
+                strict=True,
+            )
+        )
+    per_decision = {
+        name: {
+            c: round(
+                (counts[(name, c, args.decisions)] - counts[(name, c, SHORT)])
+                / (args.decisions - SHORT)
+            )
+            for c in args.controllers
+        }
+        for name in trees
+    }
+    out: dict = {
+        "decisions": args.decisions,
+        "trees": {k: str(v) for k, v in trees.items()},
+        "instructions_per_decision": per_decision,
+        "instructions_per_run": {f"{k[0]}/{k[1]}/{k[2]}": v for k, v in counts.items()},
+    }
+    if "baseline" in trees:
+        out["baseline_over_this"] = {
+            c: round(per_decision["baseline"][c] / per_decision["this"][c], 3)
+            for c in args.controllers
+        }
+    print(json.dumps(out, indent=2))
+
+
+if __name__ == "__main__":
+    main()
