@@ -21,6 +21,8 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
+from physics_clock import time_steps
+
 from habitbench.protocol import CONTROLLERS, PAPER_PARAMS, Protocol
 from habitbench.runner import Run, RunSpec
 
@@ -32,21 +34,7 @@ def measure(spec: RunSpec, run_dir: str) -> dict[str, Any]:
     """Run ``spec`` as the protocol does, timing every physics step of its world."""
     run = Run(spec)
     client = run.episode.task.client
-    inner_step, inner_for = client.step, client.step_for
-    physics = [0.0]
-    clock = time.thread_time
-
-    def step() -> None:
-        t = clock()
-        inner_step()
-        physics[0] += clock() - t
-
-    def step_for(seconds: float) -> None:
-        t = clock()
-        inner_for(seconds)
-        physics[0] += clock() - t
-
-    client.step, client.step_for = step, step_for
+    physics = time_steps(client)
     steps0 = client.steps
     cpu0 = time.process_time()
     run.execute(Path(run_dir))

@@ -45,6 +45,8 @@ import sys
 import time
 from pathlib import Path
 
+from physics_clock import time_steps
+
 from decision.layer import DecisionLayer
 from tasks.conveyor import ConveyorConfig, ReferenceConveyor
 from tasks.perception import MemoryStates
@@ -87,22 +89,7 @@ def time_split(layer, decisions: int) -> dict:
 
     world = BulletConveyor(ConveyorConfig(), seed=0)
     client = world.client
-    inner_step, inner_for = client.step, client.step_for
-    physics = [0.0]
-
-    clock = time.thread_time
-
-    def step() -> None:
-        t = clock()
-        inner_step()
-        physics[0] += clock() - t
-
-    def step_for(seconds: float) -> None:
-        t = clock()
-        inner_for(seconds)
-        physics[0] += clock() - t
-
-    client.step, client.step_for = step, step_for  # type: ignore[method-assign]
+    physics = time_steps(client)
     steps0 = client.steps
     task_s, _, _ = drive(copy.deepcopy(layer), world, decisions)
     steps = client.steps - steps0
