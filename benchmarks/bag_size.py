@@ -32,7 +32,7 @@ from rosbags.rosbag1 import Writer
 
 from habitbench.runner import Run, RunSpec
 from recording import topics as T
-from recording.writer import CHUNK_BYTES, roslz4_frame
+from recording.writer import bag_writer
 
 Message = tuple[str, int, bytes]
 
@@ -60,10 +60,7 @@ def run_and_capture(spec: RunSpec, out: Path) -> tuple[dict[str, Any], list[Mess
 def rewrite(conns: dict[str, Any], msgs: Iterable[Message], path: Path) -> int:
     """Bytes of a bag holding ``msgs``, written as the project writes LZ4 bags."""
     path.unlink(missing_ok=True)
-    writer = Writer(path)
-    writer.set_compression(Writer.CompressionFormat.LZ4)
-    writer.compressor = roslz4_frame
-    writer.chunk_threshold = CHUNK_BYTES
+    writer = bag_writer(path, "lz4")
     writer.open()
     added: dict[str, Any] = {}
     for topic, c in conns.items():

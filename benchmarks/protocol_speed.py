@@ -57,7 +57,16 @@ def main() -> None:
     }
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeat):
-            rnd: dict = {"wall_s": {}, "work_s": {}, "steal_pct": {}, "load_average_1min": {}}
+            rnd: dict = {
+                k: {}
+                for k in (
+                    "wall_s",
+                    "work_s",
+                    "executor_efficiency",
+                    "steal_pct",
+                    "load_average_1min",
+                )
+            }
             for jobs in args.jobs:
                 before = steal()
                 t0 = time.perf_counter()
@@ -71,9 +80,7 @@ def main() -> None:
                 rnd["work_s"][key] = round(result.work_wall_s, 3)
                 rnd["steal_pct"][key] = steal_pct(before, steal())
                 rnd["load_average_1min"][key] = load_average_1min()
-                rnd.setdefault("executor_efficiency", {})[key] = round(
-                    result.work_wall_s / (jobs * wall), 3
-                )
+                rnd["executor_efficiency"][key] = round(result.work_wall_s / (jobs * wall), 3)
             w, work = rnd["wall_s"], rnd["work_s"]
             if "1" in w and "2" in w:
                 rnd["speedup_1_to_2"] = round(w["1"] / w["2"], 3)

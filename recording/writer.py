@@ -75,6 +75,18 @@ def roslz4_frame(data: bytes) -> bytes:
     )
 
 
+def bag_writer(path: Path, compression: str = DEFAULT_COMPRESSION) -> Writer:
+    """A rosbags writer (not yet opened) configured as every bag of the project is written:
+    the chunk compression, LZ4 in the frames ``roslz4`` reads, :data:`CHUNK_BYTES` chunks."""
+    writer = Writer(path)
+    if compression != "none":
+        writer.set_compression(Writer.CompressionFormat[compression.upper()])
+    if compression == "lz4":
+        writer.compressor = roslz4_frame
+    writer.chunk_threshold = CHUNK_BYTES
+    return writer
+
+
 def check_recording(compression: str, level: str = "full") -> None:
     """Refuse an unknown compression or recording level (a user error)."""
     if compression not in COMPRESSIONS:
@@ -106,12 +118,7 @@ class BagRecorder:
         self.path = Path(path)
         self.compression = compression
         self.level = level
-        self._writer = Writer(self.path)
-        if compression != "none":
-            self._writer.set_compression(Writer.CompressionFormat[compression.upper()])
-        if compression == "lz4":
-            self._writer.compressor = roslz4_frame
-        self._writer.chunk_threshold = CHUNK_BYTES
+        self._writer = bag_writer(self.path, compression)
         self._conns: dict[str, Any] = {}
         self._memo: dict[str, dict[Hashable, bytes]] = {}
         self._prefixes: dict[Hashable, bytes] = {}
@@ -248,10 +255,11 @@ class BagRecorder:
             conn = self._generic_conns[topic] = self._connection(topic, T.TYPES[topic])
         return conn
 
-    def write_decision(self, d: DecisionRecord) -> None:
+    def write_decision(self, d: DecisionRecord) -> bytes:
         """Write one decision's topics: its record (:data:`recording.topics.DECISION`), the
         generic value topics, then the task's, then ``/clock``. A ``decisions`` recording
         leaves out the value topics and the task's data the record holds (it repeats them).
+        Returns the record's JSON (a live sim publishes the same bytes).
 
         Why serialized here: ten small messages per decision; building each as a rosbags
         message object and serializing it (or even looking it up in a memo) cost more than
@@ -274,6 +282,7 @@ class BagRecorder:
             self.write_datum(datum, d.stamp_of(datum))
         write(conn(T.CLOCK), en, _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000))
         self.count += 1
+        return text
 
     def _write_values(self, d: DecisionRecord) -> None:
         """The generic value topics of a decision (what its record holds, in standard types)."""
@@ -352,11 +361,6 @@ def records_digest(records: Any, clock_ns: int) -> str:
     plausible wrong numbers. The reader recomputes this and names a mismatch.
     """
     return hashlib.sha256(records.digest() + f"clock_ns={int(clock_ns)}".encode()).hexdigest()
-
-
-def decision_json(d: DecisionRecord) -> str:
-    """The JSON text of a decision's record (see :func:`decision_record_bytes`)."""
-    return decision_record_bytes(d).decode()
 
 
 def decision_record_bytes(d: DecisionRecord) -> bytes:

@@ -372,10 +372,11 @@ class SimNode:
             if info_text is not None and info_text != self._controller_info_written:
                 self.bag.write(T.CONTROLLER_INFO, t0, Messages.string(info_text))
                 self._controller_info_written = info_text
-            self.bag.write_decision(record)
+            text = self.bag.write_decision(record)
+        else:
+            text = decision_record_bytes(record)
         # publish: outcome first, then clock, then marker and state (what a controller waits
         # for)
-        text = decision_record_bytes(record)
         self._records.update(text + b"\n")
         pub[T.DECISION].publish(L.String(data=text.decode()))
         pub[T.ACTION].publish(L.String(data=self.actions[action]))

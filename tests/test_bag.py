@@ -139,7 +139,6 @@ def test_a_decision_record_is_compact_json_of_its_values_that_reads_back_exactly
     }
     assert json.loads(text) == want
     assert text == json.dumps(want, separators=(",", ":")).replace("e-06", "e-6").encode()
-    assert bag_module.decision_json(d) == text.decode()
     with BagRecorder(tmp_path / "a.bag") as bag:
         bag.write_decision(d)
     rec = read_run(tmp_path / "a.bag")
