@@ -245,6 +245,8 @@ class SimNode:
             control.watch_controllers()
             wait = tick_s if realtime else 0.2
             ev = self.queue.take(wait, accept_actions=not control.paused)
+            if ev is None and self._scene_stale:
+                self.publish_scene(always=True)  # idle: the world as it is now, not as throttled
             if ev is not None:
                 kind, payload = ev
                 if kind == "stop":
@@ -301,6 +303,9 @@ class SimNode:
     #: actions a second, and every subscriber, ``rosbag record -a`` too, would take them all)
     MARKER_HZ = 30.0
     _scene_wall = -1e9
+    #: a scene was left unpublished by the rate limit: the loop publishes it when idle, so
+    #: the latched markers (what RViz and late subscribers get) never show a past world
+    _scene_stale = False
 
     def publish_scene(self, always: bool = False) -> None:
         """The scene's markers now, while someone listens and at most :attr:`MARKER_HZ` a
@@ -312,8 +317,10 @@ class SimNode:
         if not always and (
             not pub.get_num_connections() or now - self._scene_wall < 1.0 / self.MARKER_HZ
         ):
+            self._scene_stale = True
             return
         self._scene_wall = now
+        self._scene_stale = False
         scene = self._scene_of(self.task)
         if scene is not None:
             pub.publish(self.wiring.L.marker_array(scene))

@@ -7,6 +7,7 @@ Against a real rosmaster and Debian's ``robot_state_publisher``; every wait is o
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import pytest
@@ -58,8 +59,6 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
         "sim",
         "--backend",
         "bullet",
-        "--decisions",
-        str(n),
         "--seed",
         str(seed),
         "--start-paused",
@@ -78,24 +77,34 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
     echo_tf = m.spawn(["rostopic", "echo", "-n", "1", "/tf"], name="echo_tf")
     echo_static = m.spawn(["rostopic", "echo", "-n", "1", "/tf_static"], name="echo_static")
     echo_markers = m.spawn(["rostopic", "echo", T.MARKERS], name="echo_markers")
+    echo_records = m.spawn(["rostopic", "echo", "-n", str(n), T.DECISION], name="echo_records")
     wait_for(
         lambda: (
             any("rostopic" in s for s in m.connected_subscribers("/tf"))
             and any("rostopic" in s for s in m.connected_subscribers(T.MARKERS))
+            and any("rostopic" in s for s in m.connected_subscribers(T.DECISION))
         ),
         20.0,
-        "rostopic echo to connect to /tf and the markers",
+        "rostopic echo to connect to /tf, the markers and the decision records",
     )
     decide = m.habitbench(
-        "ros", "decide", "--controller", "random", "--seed", str(seed), name="decide"
+        "ros",
+        "decide",
+        "--controller",
+        "random",
+        "--seed",
+        str(seed),
+        "--decisions",
+        str(n),
+        name="decide",
     )
     decide.wait_log("deciding", timeout_s=60)
     r = m.run(["rosservice", "call", T.PAUSE_SERVICE, "data: false"], timeout_s=30)
     assert r.returncode == 0, r.stdout + r.stderr
     assert echo_tf.wait(60) == 0, echo_tf.stderr
     assert echo_static.wait(60) == 0, echo_static.stderr
-    assert sim.wait(120) == 0, sim.stderr
-    assert decide.wait(30) == 0, decide.stderr
+    assert decide.wait(120) == 0, decide.stderr
+    assert echo_records.wait(60) == 0, echo_records.stderr
 
     # TF: the UR5's link frames, from the URDF the sim set and its joint states
     tf = _docs(echo_tf.stdout)[0]
@@ -105,14 +114,15 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
     assert static >= FIXED_LINKS, static
     assert rsp.p.poll() is None  # it accepted the URDF
 
-    # markers: the last message is the world after decision n; rebuild it from the sim's bag
-    rec = read_run(bag)
-    assert rec.decisions == n
+    # markers: the world after decision n, which the sim shows while it waits for the next
+    # action; rebuilt from the decision records it published (then checked against its bag)
+    records = [json.loads(doc["data"]) for doc in _docs(echo_records.stdout)]
+    assert [r["i"] for r in records] == list(range(n))
     world = Episode("conveyor", "bullet", "regular", {}, seed, n, images=False)
     try:
         world.begin()
-        for a, lat in zip(rec.actions, rec.latencies, strict=True):
-            world.step(world.actions.index(a), float(lat))
+        for r in records:
+            world.step(world.actions.index(r["action"]), float(r["latency"]))
         expected = sorted(c[0] for c in scene_of(world.task).cubes)
     finally:
         world.close()
@@ -125,8 +135,8 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
         docs = _complete_docs(echo_markers.stdout)
         return docs[-1]["markers"] if docs else []
 
-    # the sim wrote its last (latched) message before it exited; wait until rostopic echo has
-    # printed it: the event is the final world arriving, not a count of messages
+    # the sim, idle, publishes the world the rate limit held back; wait until rostopic echo
+    # has printed it: the event is the final world arriving, not a count of messages
     try:
         wait_for(
             lambda: cube_xs(last_markers()) == pytest.approx(expected, abs=1e-6),
@@ -139,6 +149,11 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
         ) from None
     echo_markers.interrupt()
     echo_markers.wait(20)
+    sim.interrupt()
+    assert sim.wait(60) == 0, sim.stderr
+    rec = read_run(bag)
+    assert rec.decisions == n
+    assert rec.actions == [r["action"] for r in records]
     last = last_markers()
     assert {mk["ns"] for mk in last} >= {"belt", "zones", "cubes"}
     assert len(cube_xs(last)) == len(expected)  # one marker per cube on the belt
