@@ -35,7 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from habitbench.errors import HabitbenchError, Interrupted
-from habitbench.runner import SUMMARY_NAME, RunSpec, run
+from habitbench.runner import SUMMARY_NAME, Run, RunSpec, prepare_output
 
 Job = tuple[RunSpec, Path]
 FAILED_NAME = "failed.json"
@@ -122,7 +122,8 @@ def complete_job(spec: RunSpec, run_dir: Path | str) -> Outcome:
 
 def _complete(spec: RunSpec, run_dir: Path) -> Outcome:
     from habitbench.analysis import read_record
-    from recording import BagError
+    from habitbench.analysis.runs import ANALYSED_TOPICS, result_of
+    from recording import BagError, read_written
 
     warnings: list[str] = []
     if finished_summary(run_dir) is not None:
@@ -133,8 +134,12 @@ def _complete(spec: RunSpec, run_dir: Path) -> Outcome:
     if run_dir.exists():
         shutil.rmtree(run_dir)
     try:
-        run(spec, run_dir)
-        result = read_record(run_dir)
+        runner = Run(spec)  # validates everything before touching the output directory
+        runner.execute(prepare_output(run_dir), keep=True)
+        # the result from the bytes the run wrote to its bag, decoded and checked as a
+        # reader of the bag would (tests/test_parallel_order.py compares the two)
+        assert runner.recorder is not None
+        result = result_of(read_written(runner.recorder, ANALYSED_TOPICS))
     except Interrupted:
         raise
     except Exception as exc:  # noqa: BLE001 - any failure of one run is recorded, not fatal

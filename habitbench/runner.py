@@ -151,6 +151,7 @@ class Run:
             self.episode.close()
             raise
         self.roles = self.agent.roles
+        self.recorder: BagRecorder | None = None  # the run's bag writer, once it has run
 
     def run_info(self) -> dict[str, Any]:
         return {
@@ -161,15 +162,17 @@ class Run:
             "experts": {r: type(e).name for r, e in self.agent.layer.experts.items()},
         }
 
-    def execute(self, out_dir: Path, progress: bool = False) -> dict[str, Any]:
+    def execute(self, out_dir: Path, progress: bool = False, keep: bool = False) -> dict[str, Any]:
         """Run all decisions, recording to ``out_dir/run.bag``; return the summary. The task
-        is closed whatever happens (a PyBullet client must not leak)."""
+        is closed whatever happens (a PyBullet client must not leak). ``keep``: the
+        recorder (``self.recorder``) keeps what the run's record is read from
+        (:func:`recording.reader.read_written`)."""
         try:
-            return self._execute(out_dir, progress)
+            return self._execute(out_dir, progress, keep)
         finally:
             self.episode.close()
 
-    def _execute(self, out_dir: Path, progress: bool) -> dict[str, Any]:
+    def _execute(self, out_dir: Path, progress: bool, keep: bool) -> dict[str, Any]:
         spec, episode, agent = self.spec, self.episode, self.agent
         n = spec.decisions
         rewards = np.zeros(n)
@@ -180,7 +183,8 @@ class Run:
         done = 0
         bar = _progress(n, progress, f"{spec.controller} s{spec.seed}")
         state = episode.begin()
-        with BagRecorder(bag_path, spec.bag_compression, spec.record) as bag, watch():
+        self.recorder = BagRecorder(bag_path, spec.bag_compression, spec.record, keep)
+        with self.recorder as bag, watch():
             bag.write(T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True)))
             bag.write(T.CLOCK, 0, Messages.clock(0))
             try:

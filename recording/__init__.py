@@ -6,7 +6,7 @@ A run's bag holds the topics and types the live bridge publishes (:mod:`recordin
 
 from recording.errors import BagError, IncompleteBag
 from recording.messages import Messages, deserialize, serialize
-from recording.reader import RECORD_TOPICS, RunRecord, read_run
+from recording.reader import RECORD_TOPICS, RunRecord, read_run, read_written
 from recording.writer import (
     COMPRESSIONS,
     DEFAULT_COMPRESSION,
@@ -29,6 +29,7 @@ __all__ = [
     "RunRecord",
     "deserialize",
     "read_run",
+    "read_written",
     "check_recording",
     "serialize",
 ]

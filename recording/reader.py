@@ -18,7 +18,7 @@ from rosbags.rosbag1 import Reader
 from recording import topics as T
 from recording.errors import BagError
 from recording.messages import _M, deserialize
-from recording.writer import records_digest
+from recording.writer import BagRecorder, records_digest
 
 
 @dataclass
@@ -168,23 +168,65 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
     path = Path(path)
     if not path.is_file():
         raise BagError(f"{path}: no such bag")
-    chosen = {T.REWARD, *topics}
-    unknown = chosen - set(RECORD_TOPICS) - {T.STATE}
-    if unknown:
-        raise ValueError(f"not per-decision topics of a run record: {sorted(unknown)}")
+    chosen = _chosen(topics)
     try:
         with Reader(path) as reader:
             counts: dict[str, int] = {}
             for c in reader.connections:
                 counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-            by_index = counts.get(T.DECISION, 0) > 0
-            wanted = [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO]
-            wanted += [T.DECISION] if by_index else sorted(chosen)
-            msgs = _messages(reader, wanted)
+            msgs = _messages(reader, _wanted(counts, chosen))
     except BagError:
         raise
     except Exception as exc:  # rosbags raises several types for damaged files
         raise BagError(f"{path}: unreadable bag ({type(exc).__name__}: {exc})") from None
+    return _assemble(path, counts, msgs, chosen)
+
+
+def read_written(recorder: BagRecorder, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
+    """The run a closed :class:`BagRecorder` (made with ``keep=True``) wrote, as
+    :func:`read_run` would read it from the bag: the same decoding and checks, applied to
+    the very bytes written, without reading the file back.
+
+    Why: a sweep's worker reads every fresh run for its result; reading the bag it has just
+    written through rosbags cost a fifth of a reference run. A resumed run, an analysed
+    directory or a live bag is still read from its file.
+    """
+    if recorder.kept is None:
+        raise ValueError("the recorder was made without keep=True: nothing kept to read")
+    chosen = _chosen(topics)
+    counts = recorder.counts()
+    msgs: dict[str, list[tuple[int, Any]]] = {t: [] for t in _wanted(counts, chosen)}
+    for topic, items in recorder.kept.items():
+        if topic in msgs:
+            decode = _DECODERS[T.TYPES[topic]]
+            msgs[topic] = [(t_ns, decode(raw)) for t_ns, raw in items]
+    if not counts.get(T.DECISION):
+        raise BagError(f"{recorder.path}: no {T.DECISION} records, not a habitbench run")
+    return _assemble(recorder.path, counts, msgs, chosen)
+
+
+def _chosen(topics: Iterable[str]) -> set[str]:
+    chosen = {T.REWARD, *topics}
+    unknown = chosen - set(RECORD_TOPICS) - {T.STATE}
+    if unknown:
+        raise ValueError(f"not per-decision topics of a run record: {sorted(unknown)}")
+    return chosen
+
+
+def _wanted(counts: dict[str, int], chosen: set[str]) -> list[str]:
+    """The topics to read: the run's descriptions and clock, then its decision records (or,
+    in a bag without them, the chosen value topics)."""
+    by_index = counts.get(T.DECISION, 0) > 0
+    return [T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO, *([T.DECISION] if by_index else sorted(chosen))]
+
+
+def _assemble(
+    path: Path,
+    counts: dict[str, int],
+    msgs: dict[str, list[tuple[int, Any]]],
+    chosen: set[str],
+) -> RunRecord:
+    """The record of a run from its messages by topic (and every topic's message count)."""
     problems: list[str] = []
     infos = _json_messages(msgs[T.RUN_INFO], problems, "run_info")
     info = infos[0] if infos else {}
@@ -197,7 +239,7 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
         [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in msgs[T.CLOCK]],
         dtype=np.int64,
     )
-    if by_index:
+    if counts.get(T.DECISION, 0) > 0:
         rec = _by_index(path, info, msgs[T.DECISION], chosen, counts, problems)
     else:
         rec = _by_position(path, info, msgs, chosen, counts, problems)

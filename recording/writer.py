@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import struct
-from collections.abc import Callable, Hashable, Sequence
+from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -87,6 +87,10 @@ def bag_writer(path: Path, compression: str = DEFAULT_COMPRESSION) -> Writer:
     return writer
 
 
+#: what a run's record is read from (:func:`recording.reader.read_written`)
+KEPT_TOPICS = (T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO, T.DECISION)
+
+
 def check_recording(compression: str, level: str = "full") -> None:
     """Refuse an unknown compression or recording level (a user error)."""
     if compression not in COMPRESSIONS:
@@ -109,10 +113,17 @@ class BagRecorder:
             2,500-decision run's bag is about a quarter of its uncompressed size).
         level: one of :data:`RECORD_LEVELS`; ``decisions`` leaves :data:`STEP_TYPES` and
             the value topics that repeat the decision records out.
+        keep: also keep the bytes of what a run's record is read from (:data:`KEPT_TOPICS`),
+            so that :func:`recording.reader.read_written` gives the run without reading
+            the bag back.
     """
 
     def __init__(
-        self, path: str | Path, compression: str = DEFAULT_COMPRESSION, level: str = "full"
+        self,
+        path: str | Path,
+        compression: str = DEFAULT_COMPRESSION,
+        level: str = "full",
+        keep: bool = False,
     ) -> None:
         check_recording(compression, level)
         self.path = Path(path)
@@ -120,13 +131,16 @@ class BagRecorder:
         self.level = level
         self._writer = bag_writer(self.path, compression)
         self._conns: dict[str, Any] = {}
-        self._memo: dict[str, dict[Hashable, bytes]] = {}
         self._prefixes: dict[Hashable, bytes] = {}
         self._generic_conns: dict[str, Any] = {}
         self._open = False
         self.count = 0
         #: the digest of the decision records written, in order (see :func:`records_digest`)
         self.records = hashlib.sha256()
+        #: with ``keep``: every message written on :data:`KEPT_TOPICS`, (stamp, bytes)
+        self.kept: dict[str, list[tuple[int, bytes]]] | None = (
+            {t: [] for t in KEPT_TOPICS} if keep else None
+        )
 
     def __enter__(self) -> BagRecorder:
         self.open()
@@ -144,6 +158,14 @@ class BagRecorder:
             self._writer.close()
             self._open = False
 
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic (what a reader finds in the bag's index)."""
+        by_id: dict[int, int] = {}
+        for chunk in self._writer.chunks:
+            for cid, items in chunk.connections.items():
+                by_id[cid] = by_id.get(cid, 0) + len(items)
+        return {c.topic: by_id.get(c.id, 0) for c in self._conns.values()}
+
     def _connection(self, topic: str, msgtype: str, ours: bool = True) -> Any:
         """The topic's connection, added on first use; ``ours``: published by habitbench
         (caller id, latched run info), else recorded from the wire as it came."""
@@ -159,40 +181,11 @@ class BagRecorder:
     def write(self, topic: str, t_ns: int, msg: Any, msgtype: str | None = None) -> None:
         """Write ``msg`` on ``topic`` (its type from the topic table unless given)."""
         msgtype = msgtype or T.TYPES[topic]
-        self._writer.write(self._connection(topic, msgtype), int(t_ns), serialize(msg, msgtype))
-        self.count += 1
-
-    def write_string(self, topic: str, t_ns: int, text: str) -> None:
-        """Write a ``std_msgs/String`` serialized here (a uint32 length, then UTF-8), the
-        bytes ``serialize`` gives, without building a message (one per decision)."""
-        data = text.encode()
-        raw = len(data).to_bytes(4, "little") + data
-        self._writer.write(self._connection(topic, "std_msgs/msg/String"), int(t_ns), raw)
-        self.count += 1
-
-    def write_memo(
-        self,
-        topic: str,
-        t_ns: int,
-        key: Hashable,
-        build: Callable[[], Any],
-        msgtype: str | None = None,
-    ) -> None:
-        """Write the message ``build()``, whose content ``key`` determines, serializing each
-        distinct content once per topic.
-
-        Why: most per-decision messages repeat (an expert's name, an action, a reward, the
-        belt speed, a state), and building and serializing them dominated a run's time.
-        """
-        msgtype = msgtype or T.TYPES[topic]
-        memo = self._memo.setdefault(topic, {})
-        raw = memo.get(key)
-        if raw is None:
-            if len(memo) >= _MEMO_LIMIT:
-                memo.clear()
-            raw = memo[key] = serialize(build(), msgtype)
+        raw = serialize(msg, msgtype)
         self._writer.write(self._connection(topic, msgtype), int(t_ns), raw)
         self.count += 1
+        if self.kept is not None and topic in self.kept:
+            self.kept[topic].append((int(t_ns), bytes(raw)))
 
     def write_raw(self, topic: str, msgtype: str, t_ns: int, raw: bytes) -> None:
         """Write already-serialized data (used by the live bridge's recorder)."""
@@ -269,7 +262,8 @@ class BagRecorder:
         en = int(d.done_ns)
         text = decision_record_bytes(d)
         self.records.update(text + b"\n")
-        write(conn(T.DECISION), int(d.decided_ns), _prefixed(text))
+        record = _prefixed(text)
+        write(conn(T.DECISION), int(d.decided_ns), record)
         self.count += 1
         full = self.level == "full"
         if full:
@@ -280,8 +274,12 @@ class BagRecorder:
             ):
                 continue
             self.write_datum(datum, d.stamp_of(datum))
-        write(conn(T.CLOCK), en, _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000))
+        clock = _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000)
+        write(conn(T.CLOCK), en, clock)
         self.count += 1
+        if self.kept is not None:
+            self.kept[T.DECISION].append((int(d.decided_ns), record))
+            self.kept[T.CLOCK].append((en, clock))
         return text
 
     def _write_values(self, d: DecisionRecord) -> None:
@@ -406,10 +404,6 @@ def decision_record_bytes(d: DecisionRecord) -> bytes:
 
 #: camera messages, left out of a recording made without images
 IMAGE_TYPES = frozenset({"sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"})
-
-
-#: distinct contents remembered per topic before the memo starts afresh
-_MEMO_LIMIT = 4096
 
 
 @dataclass(frozen=True)

@@ -90,11 +90,9 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
     return [(topic, t, serialize(m, T.TYPES[topic])) for topic, t, m in msgs]
 
 
-@pytest.mark.parametrize("memo_limit", [4096, 2])
-def test_memoized_decisions_are_the_messages_serialized_afresh(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, memo_limit: int
+def test_decisions_serialized_directly_are_the_messages_rosbags_serializes(
+    tmp_path: Path,
 ) -> None:
-    monkeypatch.setattr(bag_module, "_MEMO_LIMIT", memo_limit)  # 2: the memo keeps restarting
     decisions = [
         _decision(i, ("mf", "mb")[i % 2], (0.0, 0.97, -0.03)[i % 3], [i % 2, (i // 2) % 3])
         for i in range(12)

@@ -111,10 +111,10 @@ def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path, monkeypatc
 
     real = runner.Run.execute
 
-    def execute(self, out_dir, progress=False):
+    def execute(self, out_dir, progress=False, keep=False):
         if "mb" in self.roles:
             raise RuntimeError("MB lost its alpha")
-        return real(self, out_dir, progress)
+        return real(self, out_dir, progress, keep)
 
     monkeypatch.setattr(runner.Run, "execute", execute)
     result = run_protocol(tiny(phases=("paper",), seeds=1), tmp_path / "p")

@@ -6,7 +6,9 @@ place a run's metrics are computed from a bag: :func:`recording.read_run`, then
 :func:`habitbench.metrics.summarize` on the recorded rewards, experts and latencies, plus the
 comparison's ``post_shift_250`` and the curves the figures need. ``habitbench analyze``,
 ``compare``, ``paper`` (through :func:`habitbench.parallel.complete_job`) and ``sweep`` all
-use it.
+use it. A sweep's worker computes a run it has just made with :func:`result_of` on
+:func:`recording.read_written`: the same decoding and checks applied to the bytes it wrote
+to the bag, without reading the file back (a reused run is read from its bag).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy as np
 from habitbench.episode import config_of, shift_of
 from habitbench.errors import ConfigError
 from habitbench.metrics import slope_over_time, summarize
-from recording import BagError, read_run
+from recording import BagError, RunRecord, read_run
 from recording import topics as T
 from recording.errors import IncompleteBag
 from tasks.registry import get_case, get_task
@@ -94,7 +96,14 @@ def read_record(path: str | Path, include_incomplete: bool = False) -> RunResult
     """
     path = Path(path)
     bag = path / "run.bag" if path.is_dir() else path
-    rec = read_run(bag, topics=ANALYSED_TOPICS)
+    return result_of(read_run(bag, topics=ANALYSED_TOPICS), include_incomplete)
+
+
+def result_of(rec: RunRecord, include_incomplete: bool = False) -> RunResult:
+    """A run's metrics from its record (:func:`read_record` without the reading: for a
+    record read otherwise, e.g. :func:`recording.reader.read_written`). Raises
+    :class:`IncompleteBag` as :func:`read_record` does."""
+    bag = rec.path
     if rec.problems and not include_incomplete:
         raise IncompleteBag(
             f"{bag}: {'; '.join(rec.problems)} ({rec.report()}); left out of the statistics"

@@ -1,0 +1,86 @@
+"""A fresh run's result comes from the bytes it wrote (``read_written``), not from reading
+its bag back; it must be exactly what a reader of the bag gets, field by field."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import habitbench.parallel as par
+from habitbench.analysis import read_record
+from habitbench.analysis.runs import ANALYSED_TOPICS, result_of
+from habitbench.runner import Run, RunSpec, prepare_output
+from recording import RECORD_TOPICS, BagRecorder, read_run, read_written
+
+
+def _differences(a: object, b: object) -> list[str]:
+    out = []
+    for f in dataclasses.fields(a):  # type: ignore[arg-type]
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray):
+            same = x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y, True)
+        else:
+            same = x == y
+        if not same:
+            out.append(f.name)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("controller", "record", "case", "topics"),
+    [
+        ("mf", "full", "regular", RECORD_TOPICS),
+        ("mb", "decisions", "speed-shift", ANALYSED_TOPICS),
+        ("keramati", "full", "speed-shift", ANALYSED_TOPICS),
+    ],
+)
+def test_the_written_run_reads_as_its_bag_does(
+    tmp_path: Path, controller: str, record: str, case: str, topics: tuple[str, ...]
+) -> None:
+    spec = RunSpec(
+        controller=controller,
+        record=record,
+        case=case,
+        decisions=120,
+        sets={"task.shift_decision": "60"} if case == "speed-shift" else {},
+    )
+    runner = Run(spec)
+    runner.execute(prepare_output(tmp_path / "run"), keep=True)
+    assert runner.recorder is not None
+    written = read_written(runner.recorder, topics)
+    from_bag = read_run(tmp_path / "run" / "run.bag", topics)
+    assert written.decisions == 120 and written.complete
+    assert _differences(written, from_bag) == []
+    fresh, read = (
+        result_of(read_written(runner.recorder, ANALYSED_TOPICS)),
+        read_record(tmp_path / "run"),
+    )
+    assert fresh.path == read.path and fresh.spec == read.spec
+    assert fresh.summary.keys() == read.summary.keys()
+    for key, value in fresh.summary.items():  # NaN where the bag cannot tell: equal too
+        other = read.summary[key]
+        assert value == other or (value != value and other != other), key
+    assert np.array_equal(fresh.cumulative, read.cumulative)
+    assert np.array_equal(fresh.slopes, read.slopes)
+
+
+def test_a_recorder_that_kept_nothing_says_so(tmp_path: Path) -> None:
+    with BagRecorder(tmp_path / "x.bag") as bag:
+        pass
+    with pytest.raises(ValueError, match="keep=True"):
+        read_written(bag)
+
+
+def test_a_fresh_outcome_is_what_a_resumed_one_reads_from_the_bag(tmp_path: Path) -> None:
+    jobs = [(RunSpec(controller=c, decisions=80, seed=1), tmp_path / c) for c in ("mf", "random")]
+    fresh = par.run_many(jobs, n_jobs=1)
+    again = par.run_many(jobs, n_jobs=1)
+    assert [o.reused for o in fresh] == [False, False]
+    assert [o.reused for o in again] == [True, True]
+    for a, b in zip(fresh, again, strict=True):
+        assert a.result is not None and b.result is not None
+        assert a.result.summary == b.result.summary
+        assert np.array_equal(a.result.cumulative, b.result.cumulative)
