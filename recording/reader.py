@@ -188,8 +188,8 @@ def read_written(recorder: BagRecorder, topics: Iterable[str] = RECORD_TOPICS) -
     the very bytes written, without reading the file back.
 
     Why: a sweep's worker reads every fresh run for its result; reading the bag it has just
-    written through rosbags cost a fifth of a reference run. A resumed run, an analysed
-    directory or a live bag is still read from its file.
+    written through rosbags cost ~13 % of a reference MF run's instructions. A resumed run,
+    an analysed directory or a live bag is still read from its file.
     """
     if recorder.kept is None:
         raise ValueError("the recorder was made without keep=True: nothing kept to read")
@@ -200,8 +200,6 @@ def read_written(recorder: BagRecorder, topics: Iterable[str] = RECORD_TOPICS) -
         if topic in msgs:
             decode = _DECODERS[T.TYPES[topic]]
             msgs[topic] = [(t_ns, decode(raw)) for t_ns, raw in items]
-    if not counts.get(T.DECISION):
-        raise BagError(f"{recorder.path}: no {T.DECISION} records, not a habitbench run")
     return _assemble(recorder.path, counts, msgs, chosen)
 
 

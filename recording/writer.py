@@ -191,6 +191,8 @@ class BagRecorder:
         """Write already-serialized data (used by the live bridge's recorder)."""
         self._writer.write(self._connection(topic, msgtype, ours=False), int(t_ns), raw)
         self.count += 1
+        if self.kept is not None and topic in self.kept:
+            self.kept[topic].append((int(t_ns), bytes(raw)))
 
     def write_datum(self, datum: TopicDatum, t_ns: int) -> None:
         """Write a task's per-decision datum: numbers and strings serialized directly
