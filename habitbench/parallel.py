@@ -246,8 +246,9 @@ def _run_pool(
             for fut in finished:
                 done(pending.pop(fut), fut.result())
     except BaseException:
-        for fut in pending:
-            fut.cancel()
+        # the workers are stopped and the pool, broken, fails every pending future itself;
+        # they are not cancelled here: Python 3.11's pool then raises InvalidStateError in
+        # its manager thread (a traceback under the user's one-line message)
         procs = list(getattr(pool, "_processes", {}).values())
         for proc in procs:
             proc.terminate()  # a run cut short has no summary: it is redone next time
@@ -255,7 +256,7 @@ def _run_pool(
             proc.join(5.0)
             if proc.is_alive():
                 proc.kill()
-        pool.shutdown(wait=True, cancel_futures=True)
+        pool.shutdown(wait=True)
         raise
     pool.shutdown(wait=True)
 
