@@ -9,6 +9,7 @@ call: an exception, an invalid action, NaN values or a hung call become a
 from __future__ import annotations
 
 import math
+import zlib
 from collections.abc import Hashable, Mapping
 from typing import Any
 
@@ -28,6 +29,23 @@ PLANNING_ROLE = "mb"
 def planning_time(decision: Decision) -> float:
     """Sim seconds the planning role spent on a decision (0 when it was not consulted)."""
     return float(decision.info.get("consulted", {}).get(PLANNING_ROLE, 0.0))
+
+
+#: the random stream of each role: fixed numbers for the built-in roles (those the layer
+#: gave them before streams were keyed by role, but MF alone's), a number from the name for
+#: any other role
+ROLE_STREAMS = {"meta": 0, "mb": 1, "mf": 2}
+
+
+def stream(seed: int, role: str) -> np.random.SeedSequence:
+    """The random stream of ``role`` for a run's ``seed``: a child of the seed that depends
+    on the seed and the role only, never on which other experts the controller has, so that
+    every controller's MF draws what MF alone draws (common random numbers: runs of two
+    controllers with one seed are paired)."""
+    key = ROLE_STREAMS.get(role)
+    if key is None:
+        key = (1 << 32) + zlib.crc32(role.encode())
+    return np.random.SeedSequence(seed, spawn_key=(key,))
 
 
 class DecisionLayer:
@@ -89,16 +107,16 @@ class DecisionLayer:
                 f"no component {sorted(unknown)[0]!r} in controller {controller!r}; "
                 f"components: meta, {', '.join(sorted(roles))}"
             )
-        seeds = np.random.SeedSequence(seed).spawn(1 + len(roles))
         experts: dict[str, Expert] = {}
         labels = {}
-        for (role, expert_name), ss in zip(sorted(roles.items()), seeds[1:], strict=True):
+        for role, expert_name in sorted(roles.items()):
             ecls = load_expert(expert_name)
             eparams = build_params(ecls.Params, params.get(role, {}), role)
-            experts[role] = ecls(n_actions, eparams, np.random.default_rng(ss), time_model)
+            rng = np.random.default_rng(stream(seed, role))
+            experts[role] = ecls(n_actions, eparams, rng, time_model)
             labels[role] = f"expert {role!r} ({expert_name})"
         mparams = build_params(meta_cls.Params, params.get("meta", {}), "meta")
-        meta = meta_cls(experts, mparams, np.random.default_rng(seeds[0]), n_actions)
+        meta = meta_cls(experts, mparams, np.random.default_rng(stream(seed, "meta")), n_actions)
         labels["meta"] = f"meta-controller {controller!r}"
         return cls(meta, experts, time_model, n_actions, timeout_s, labels)
 

@@ -35,7 +35,13 @@ RC: dict[RcKeyType, Any] = {
     "svg.hashsalt": "habitbench",
 }
 COLORS = {"MF": "#1f77b4", "MB": "#d62728", "MB+MF": "#2ca02c"}
-LABELS = {"mf": "MF", "mb": "MB", "random": "MB+MF"}
+LABELS = {
+    "mf": "MF",
+    "mb": "MB",
+    "random": "MB+MF",
+    "always-push": "always-PushArm",
+    "uniform": "uniform random",
+}
 METADATA = {"Software": None}
 
 
@@ -181,4 +187,53 @@ def paper_figures(
                     groups, out_dir / name, title, shift_decision if case == "speed-shift" else None
                 )
             )
+    shifted = {
+        LABELS.get(c, c): g[(c, "speed-shift")]
+        for c in ("mf", "mb", "random", "always-push", "uniform")
+        if g.get((c, "speed-shift"))
+    }
+    if shifted:
+        paths.append(fig_per_seed(shifted, out_dir / "fig6_slope_per_seed.png"))
     return paths
+
+
+def fig_per_seed(
+    groups: Mapping[str, Sequence[RunResult]], path: Path, margin: float = 0.01
+) -> Path:
+    """Every seed's CR slope just before vs just after the shift, one panel per group: a
+    mean hides a bimodal outcome (some seeds break, others gain). Below the band: the seed
+    broke (its loss exceeds ``margin``)."""
+    with plt.rc_context(RC):
+        fig, axes = plt.subplots(
+            1,
+            len(groups),
+            figsize=(3.2 * len(groups), 3.4),
+            squeeze=False,
+            sharex=True,
+            sharey=True,
+        )
+        values = [
+            v
+            for runs in groups.values()
+            for r in runs
+            for v in (r.summary.get("slope_before_shift"), r.summary.get("slope_after_shift"))
+            if v is not None and np.isfinite(v)
+        ]
+        lo, hi = (min(values), max(values)) if values else (0.0, 0.3)
+        pad = 0.05 * (hi - lo or 1.0)
+        line = np.array([lo - pad, hi + pad])
+        for i, (ax, (label, runs)) in enumerate(zip(axes[0], groups.items(), strict=True)):
+            before = np.array([r.summary.get("slope_before_shift", np.nan) for r in runs])
+            after = np.array([r.summary.get("slope_after_shift", np.nan) for r in runs])
+            broke = before - after > margin
+            ax.fill_between(line, line - margin, line + margin, color="0.9", linewidth=0)
+            ax.plot(line, line, color="0.5", linewidth=0.8)
+            ax.scatter(before[~broke], after[~broke], s=14, color=_color(label, i))
+            ax.scatter(before[broke], after[broke], s=18, marker="x", color="k")
+            ax.set_title(f"{label}: {int(broke.sum())} of {len(runs)} break", fontsize=9)
+            ax.set_xlabel("slope just before the shift")
+            ax.set_xlim(line)
+            ax.set_ylim(line)
+        axes[0][0].set_ylabel("slope just after the shift")
+        fig.tight_layout()
+        return _save(fig, path)

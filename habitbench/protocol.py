@@ -5,7 +5,8 @@ Three phases:
 1. ``search``: each expert alone in the Regular case on the paper's grid (5 seeds per point),
    ranked by mean cumulative reward, then by its sd (lower first);
 2. ``paper``: MF alone, MB alone and MB+MF (random meta-controller), Regular and Speed Shift,
-   with the paper's chosen parameters;
+   with the paper's chosen parameters, and beside them the negative controls
+   (always-PushArm, a uniformly random policy);
 3. ``best``: MF alone and MB alone, both cases, with the best point of the search.
 
 Layout of ``OUT`` (every run directory holds ``run.bag`` and ``summary.json``)::
@@ -70,6 +71,9 @@ QUICK_GRID: dict[str, dict[str, tuple[float, ...]]] = {
 PHASES = ("search", "paper", "best")
 EXPERTS = ("mf", "mb")
 CONTROLLERS = ("mf", "mb", "random")
+#: the negative controls run beside them in phase 2 (policies that ignore every input:
+#: docs/paper.md, "The claims, fixed before the runs")
+NEGATIVE_CONTROLS = ("always-push", "uniform")
 SEARCH_SEED_BASE = 1000
 
 
@@ -148,7 +152,7 @@ class Protocol:
                     for case in CASES:
                         self.spec(expert, case, 0, {expert: point}).check()
         if "paper" in self.phases:
-            for controller in CONTROLLERS:
+            for controller in CONTROLLERS + NEGATIVE_CONTROLS:
                 for case in CASES:
                     self.spec(controller, case, 0, PAPER_PARAMS).check()
         for case in CASES:
@@ -349,7 +353,7 @@ def run_protocol(
     }
     search = protocol.search_jobs(root) if "search" in protocol.phases else []
     paper = (
-        protocol.eval_jobs(root, "paper", CONTROLLERS, PAPER_PARAMS)
+        protocol.eval_jobs(root, "paper", CONTROLLERS + NEGATIVE_CONTROLS, PAPER_PARAMS)
         if "paper" in protocol.phases
         else []
     )

@@ -14,13 +14,16 @@ from typing import TYPE_CHECKING
 
 from decision.experts.flexible import FlexibleParams
 from habitbench.analysis.findings import (
-    ALIKE_MARGIN,
-    HARDLY_MARGIN,
+    BREAK_THRESHOLD,
+    CONTROLS,
+    FRACTION,
+    MARGIN,
+    SPREAD_RATIO,
     Finding,
     evaluate_findings,
 )
 from habitbench.analysis.runs import RunResult, group_by, metric
-from habitbench.analysis.stats import describe
+from habitbench.analysis.stats import ALPHA_LEVEL, MIN_POWER, TARGET_POWER, Claim, describe
 from habitbench.episode import config_of
 from habitbench.plots import LABELS
 
@@ -93,6 +96,21 @@ def metrics_table(groups: Mapping[str, Sequence[RunResult]]) -> list[str]:
     return lines
 
 
+def _seeds(n: float) -> str:
+    if math.isnan(n):
+        return "–"
+    return "> 100,000" if math.isinf(n) else f"{int(n)}"
+
+
+def _controls_cell(c: Claim) -> str:
+    if not c.controls:
+        return "–"
+    held = c.controls_hold
+    if not held:
+        return "holds for no control"
+    return "**holds for the control too**: " + ", ".join(CONTROLS.get(h, h) for h in held)
+
+
 def findings_section(findings: Sequence[Finding]) -> list[str]:
     lines = []
     for f in findings:
@@ -101,16 +119,59 @@ def findings_section(findings: Sequence[Finding]) -> list[str]:
             "",
             f"> {f.text}",
             "",
-            "| claim | source | test | statistic | p | p (opposite) | observed | verdict |",
-            "|---|---|---|---|---|---|---|---|",
+            "| claim | source | test | p | p (opposite) | observed | power at the margin | "
+            f"seeds for {TARGET_POWER:.0%} power | verdict | negative controls | "
+            f"{FRACTION} (sensitivity) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for c in f.claims:
+            margin = "" if math.isnan(c.margin) else f" (margin {c.margin:.4g})"
             lines.append(
-                f"| {c.text} | {c.source} | {c.test} | {_num(c.statistic)} | "
-                f"{_p(c.p_value)} | {_p(c.p_opposite)} | {c.detail} | {c.verdict} |"
+                f"| {c.text} | {c.source} | {c.test}{margin} | {_p(c.p_value)} | "
+                f"{_p(c.p_opposite)} | {c.detail} | {_num(c.power, 2)} | "
+                f"{_seeds(c.seeds_needed)} | {c.verdict} | {_controls_cell(c)} | "
+                f"{c.sensitivity.get(FRACTION, '–')} |"
             )
         lines.append("")
+        if f.breaks:
+            cells = "; ".join(
+                f"{CONTROLS.get(k, LABELS.get(k, k))} {v.cell()}" for k, v in f.breaks.items()
+            )
+            lines += [
+                f"Per seed (a seed breaks when its loss_at_shift > {BREAK_THRESHOLD}; "
+                f"Clopper-Pearson 95 % interval of the fraction): {cells}.",
+                "",
+            ]
     return lines
+
+
+TESTS_TEXT = (
+    "Tests on the `paper`-parameter runs, level {alpha}, as the claims table of "
+    "docs/paper.md fixes them before the runs; one measure for every claim, the paper's "
+    "(section 4.4): the slope of a least-squares line through raw CR over the last 15 % of "
+    "decisions (`slope_last15`) and, in the Speed Shift case, over the same length just before "
+    "and just after the shift; `loss_at_shift` is the drop from the one to the other. Welch "
+    "t-tests one-sided in the claimed direction; spread by the Brown-Forsythe test, one-sided "
+    'by the mean deviation from the median it compares; "alike" by two one-sided Welch tests '
+    "(TOST) within ±{margin}; \"MF's loss more than twice MB's\" as loss(MF) > 2·max(loss(MB), "
+    "0), i.e. both loss(MF) > 2·loss(MB) and loss(MF) > 0 (intersection-union; when MB gains, "
+    'twice its loss is no loss); "hardly affected" as loss(MB+MF) < {margin} (one-sided '
+    "one-sample t). The margin {margin} reward per decision is 5 % of the Regular case's best "
+    "rate (0.194); a larger spread means an sd ratio of at least {ratio}. Power: statsmodels' "
+    "t-test power at the margin with the observed sds and these seeds (TOST: both one-sided "
+    "tests at a true difference of 0; spread: the F-test of variances, an upper bound of "
+    "Brown-Forsythe's; intersection-union: the smallest part's, an upper bound). Verdicts: "
+    "*reproduced* (the test is significant), *underpowered* (it is not, and its power at the "
+    "margin is below {min_power}: it could not have come out reproduced at these seeds; the "
+    "opposite's p still shows the lean), *contradicted* (the test of the opposite is "
+    "significant), *not reproduced* (neither). A finding is contradicted when one of the "
+    "paper's claims is, else not reproduced when one is, else underpowered when one is, else "
+    "reproduced; claims we add (source `added`) decide nothing. **Negative controls** "
+    "(always-PushArm, a uniformly random policy, both ignoring every input) are tested in the "
+    "place of each claim's subject: a claim a control satisfies is flagged. The fraction "
+    "reading (each slope as a fraction of the best rate the belt allows at its speed) is a "
+    "sensitivity column, never the verdict."
+)
 
 
 def by_controller_case(runs: Sequence[RunResult]) -> dict[tuple[str, str], list[RunResult]]:
@@ -187,19 +248,9 @@ def write_report(
     lines += [
         "## The paper's findings",
         "",
-        "Tests on the `paper`-parameter runs, level 0.05: Welch t-tests one-sided in the "
-        "claimed direction; spread by the Brown-Forsythe test, one-sided by the mean "
-        'deviation from the median it compares; "alike" by two one-sided tests with a '
-        f'margin of ±{ALIKE_MARGIN} reward per decision; "hardly affected" by paired '
-        "two one-sided tests on the slope as a fraction of the optimum (the best rate "
-        "the belt allows, which rises with its speed), just after vs just before the "
-        f"shift, margin ±{HARDLY_MARGIN}. A claim is *reproduced* when its test is "
-        "significant, *contradicted* when the test of the opposite is, else *not "
-        "reproduced*. Only the paper's own statements (source `paper`) decide a "
-        "finding: reproduced when all are, contradicted when one is; claims we add "
-        "(source `added`) are shown beside them. `loss_at_shift` = slope of CR over the "
-        "15 % window just before the shift minus the slope over the same length just "
-        "after it.",
+        TESTS_TEXT.format(
+            alpha=ALPHA_LEVEL, margin=MARGIN, ratio=SPREAD_RATIO, min_power=MIN_POWER
+        ),
         "",
     ]
     lines += findings_section(evaluate_findings(groups))
@@ -207,7 +258,8 @@ def write_report(
         "## Runs with the paper's parameters",
         "",
         "MF: α=0.1, γ=0.9999, τ=0.05; MB: α=0.5, γ=0.5, τ=0.1; MB+MF: both, random "
-        "meta-controller (p_MB = 0.5). Cells: mean ± sd [95 % CI of the mean].",
+        "meta-controller (p_MB = 0.5); the negative controls always-PushArm and uniform "
+        "random ignore every input. Cells: mean ± sd [95 % CI of the mean].",
         "",
     ]
     lines += metrics_table(labelled(groups)) + [""]
@@ -227,7 +279,7 @@ def write_report(
         ]
         lines += [
             line.replace("### Finding", "#### Best parameters: finding")
-            for line in findings_section(evaluate_findings(best_groups)[:2])
+            for line in findings_section(evaluate_findings(best_groups, numbers=(1, 2)))
         ]
     if result.search:
         lines += [

@@ -66,7 +66,7 @@ def test_claims_go_the_claimed_way():
 def test_findings_reproduced_on_runs_that_behave_like_the_paper():
     rng = np.random.default_rng(1)
     runs = []
-    for _ in range(10):
+    for _ in range(40):  # enough seeds for every claim's power at its margin
         e = rng.standard_normal(4)
         runs += [
             fake("mf", "regular", slope_last15=0.18 + 0.02 * e[0]),
@@ -258,6 +258,7 @@ def test_figures_are_byte_identical_for_identical_runs(shift_run, tmp_path):
         "fig4b_slope_over_time.png",
         "fig5a_cr_regular.png",
         "fig5b_cr_speed_shift.png",
+        "fig6_slope_per_seed.png",
     ]
     for pa, pb in zip(a, b, strict=True):
         assert pa.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

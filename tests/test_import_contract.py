@@ -77,6 +77,7 @@ LAYERS: tuple[Layer, ...] = (
             {
                 "numpy",
                 "scipy",
+                "statsmodels",
                 "matplotlib",
                 "tqdm",
                 "gymnasium",

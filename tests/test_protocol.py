@@ -38,19 +38,22 @@ def summaries(root: Path) -> dict[str, bytes]:
 def test_layout_and_resume_without_recomputing(tmp_path):
     out = tmp_path / "p"
     first = run_protocol(tiny(), out)
-    # 3 search points x 1 seed; paper 3 controllers x 2 cases x 2 seeds; best 2 x 2 x 2
-    assert (first.computed, first.reused, first.failures) == (3 + 12 + 8, 0, [])
+    # 3 search points x 1 seed; paper (3 controllers + 2 controls) x 2 cases x 2 seeds;
+    # best 2 x 2 x 2
+    assert (first.computed, first.reused, first.failures) == (3 + 20 + 8, 0, [])
     assert (out / "runs/search/mf/alpha=0.1,gamma=0.9999,tau=0.05/seed-1000/run.bag").is_file()
     assert (out / "runs/paper/random/speed-shift/seed-001/summary.json").is_file()
     assert (out / "runs/best/mb/regular/seed-000/summary.json").is_file()
     assert first.best_params["mb"] == {"alpha": 0.5, "gamma": 0.5, "tau": 0.1}
     before = {p: p.stat().st_mtime_ns for p in out.rglob("summary.json")}
     again = run_protocol(tiny(), out)
-    assert (again.computed, again.reused) == (0, 23)
+    assert (again.computed, again.reused) == (0, 31)
     assert {p: p.stat().st_mtime_ns for p in out.rglob("summary.json")} == before
     paper = again.phases["paper"]
     assert sorted({(r.controller, r.case) for r in paper}) == [
-        (c, k) for c in ("mb", "mf", "random") for k in ("regular", "speed-shift")
+        (c, k)
+        for c in ("always-push", "mb", "mf", "random", "uniform")
+        for k in ("regular", "speed-shift")
     ]
 
 
@@ -236,7 +239,7 @@ def test_signal_mid_protocol_keeps_finished_runs_and_rerun_completes_bit_for_bit
     assert proc.returncode == 128 + signum, err
     assert "rerun the same command" in err
     finished = sorted(out.rglob("summary.json"))
-    assert 6 <= len(finished) < 46  # stopped part-way
+    assert 6 <= len(finished) < 58  # stopped part-way
     for s in finished:  # every finished run is intact and readable
         assert json.loads(s.read_text())["status"] == "ok"
         assert read_record(s.parent).summary["decisions"] == 400
@@ -245,7 +248,7 @@ def test_signal_mid_protocol_keeps_finished_runs_and_rerun_completes_bit_for_bit
         _paper(tmp_path), cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=300
     )
     assert done.returncode == 0, done.stderr
-    assert f"{46 - len(finished)} runs computed, {len(finished)} reused" in done.stderr
+    assert f"{58 - len(finished)} runs computed, {len(finished)} reused" in done.stderr
     assert {p: p.stat().st_mtime_ns for p in finished} == mtimes  # not recomputed
     # the interrupted-then-completed protocol equals an uninterrupted one, byte for byte
     assert (out / "report.md").read_bytes() == (fresh_quick / "report.md").read_bytes()
@@ -268,7 +271,7 @@ def test_sigterm_in_a_single_process_protocol_is_an_interrupt_not_a_failed_run(t
     assert proc.returncode == 128 + signal.SIGTERM, err
     assert "rerun the same command" in err
     finished = list(out.rglob("summary.json"))
-    assert 3 <= len(finished) < 46
+    assert 3 <= len(finished) < 58
     assert all(json.loads(s.read_text())["status"] == "ok" for s in finished)
     assert not list(out.rglob(FAILED_NAME)) and not (out / "failures.json").exists()
 

@@ -154,7 +154,7 @@ def test_a_separate_ray_head_gives_the_local_pools_summaries_and_report(
     workers = [p for p in _descendants(head) if _cmdline(p).startswith("ray::")]
     assert workers, "no Ray worker process under the head"
     local, ray_ = _summaries(tmp_path / "local"), _summaries(tmp_path / "ray")
-    assert len(local) == 46  # --quick: 16 search + 18 paper + 12 best runs
+    assert len(local) == 58  # --quick: 16 search + 30 paper (12 of them controls) + 12 best
     assert ray_ == local
     report = {d: (tmp_path / d / "report.md").read_text() for d in ("local", "ray")}
     # the report names its command (and so the executor) in its first lines; the rest is equal
