@@ -17,11 +17,22 @@ The bar (:func:`check_bar`), per case against the best single expert *in that ca
 better of ``mf`` and ``mb`` by ``window_reward``): a controller **keeps** ``1 + (W − B)/|B|``
 of the best single expert's reward B (``W/B`` when B > 0; rewards can be negative after a
 devaluation, where keeping 95 % means at most 5 % worse), and spends ``deciding_s`` relative
-to MB alone's. It **meets the bar** when it keeps ≥ 95 % in every case at ≤ 50 % of MB's
-deliberation in every case. It **beats both single experts** in a case when its
-``window_reward`` is greater than each one's by a one-sided Welch test
-(``scipy.stats.ttest_ind(equal_var=False, alternative="greater")``) at p < 0.05 over the
-seeds (20 by default).
+to MB alone's. It is **non-inferior** in a case when a one-sided paired t-test over the seeds
+(every expert draws from a stream of the seed and its role, so runs of one seed are paired)
+rejects "it keeps less than 95 %": H0 ``mean(W − B) ≤ −0.05·|mean B|``. It **meets the bar**
+when it is non-inferior in every case (an intersection-union test: no correction) at ≤ 50 %
+of MB's deliberation in every case. It **beats both single experts** in a case when paired
+one-sided t-tests find its ``window_reward`` greater than each one's (the larger p of the
+two), Holm-corrected across the cases (statsmodels ``multipletests``).
+
+Ceiling and floor: the oracles (:mod:`decision.meta.oracle`; ``oracle`` knows each case's
+change and the better expert on each side of it, ``oracle-switch`` gives MB the ``k``
+decisions from the change on) and the floor (``always-push``, a policy that ignores every
+input) are marked in every table and are not criteria. The **normalised score** of a case is
+``(W − worse)/(oracle − worse)``: 0 at the worse single expert, 1 at the oracle. The bar's
+**power** per case: that of the non-inferiority test for a criterion whose mean equals the
+best expert's, as variable as it and independent of it (sd of the differences √2·sd(B));
+across cases, the product (the chance such a criterion meets the reward part everywhere).
 """
 
 from __future__ import annotations
@@ -39,6 +50,7 @@ METRICS = (
     "window_reward",
     "slope_last15",
     "post_shift_250",
+    "slope_before_shift",
     "loss_at_shift",
     "deciding_s",
     "deciding_share",
@@ -49,9 +61,13 @@ METRICS = (
 KEEP_BAR = 0.95
 #: ... at most this share of MB alone's deliberation, in every case
 DELIBERATION_BAR = 0.5
-#: the one-sided Welch test's level for "beats both single experts"
+#: the level of the non-inferiority tests and of "beats both single experts" (Holm)
 ALPHA = 0.05
 SINGLE_EXPERTS = ("mf", "mb")
+#: the ceiling: oracles, not criteria (decision/meta/oracle.py)
+ORACLES = ("oracle", "oracle-switch")
+#: the floor: a policy that ignores every input (tasks/controls.py)
+FLOOR = "always-push"
 
 
 def comparison_row(result: RunResult) -> dict[str, float]:
@@ -70,7 +86,9 @@ def comparison_row(result: RunResult) -> dict[str, float]:
         "planning_s": s["planning_time_s"],
         "mb_share": float(s["expert_share"].get("mb", 0.0)),
         "post_shift_250": post,
+        "slope_before_shift": s.get("slope_before_shift", math.nan),
         "loss_at_shift": s.get("loss_at_shift", math.nan),
+        "shift_decision": float(s.get("shift_decision", math.nan)),
     }
 
 
@@ -87,7 +105,7 @@ def tabulate(rows: dict[tuple[str, str], list[dict[str, float]]]) -> dict[str, A
     for (case, ctrl), runs in rows.items():
         entry: dict[str, float] = {"runs": len(runs)}
         for m in METRICS:
-            mean, sd = _mean_sd([r[m] for r in runs])
+            mean, sd = _mean_sd([r.get(m, math.nan) for r in runs])
             entry[m] = mean
             entry[m + "_sd"] = sd
         table.setdefault(case, {})[ctrl] = entry
@@ -102,17 +120,65 @@ def kept(value: float, best: float) -> float:
     return 1.0 + (value - best) / abs(best)
 
 
-def welch_greater(a: list[float], b: list[float]) -> float:
-    """p-value of the one-sided Welch test that mean(a) > mean(b) (NaN with < 2 values)."""
-    from scipy.stats import ttest_ind
+def role_of(controller: str) -> str:
+    """``single expert``, ``oracle``, ``floor`` or ``criterion``: how tables mark a row."""
+    if controller in SINGLE_EXPERTS:
+        return "single expert"
+    if controller in ORACLES:
+        return "oracle"
+    if controller == FLOOR:
+        return "floor"
+    return "criterion"
 
-    x = np.array([v for v in a if not math.isnan(v)], dtype=float)
-    y = np.array([v for v in b if not math.isnan(v)], dtype=float)
-    if len(x) < 2 or len(y) < 2:
+
+def paired(
+    mine: list[dict[str, float]], theirs: list[dict[str, float]], key: str = "window_reward"
+) -> tuple[np.ndarray, np.ndarray]:
+    """The two controllers' values on the seeds both have (by ``seed``; by position when the
+    rows carry no seed), NaN pairs dropped."""
+    if mine and "seed" in mine[0] and theirs and "seed" in theirs[0]:
+        by_seed = {r["seed"]: r[key] for r in theirs}
+        pairs = [(r[key], by_seed[r["seed"]]) for r in mine if r["seed"] in by_seed]
+    else:
+        pairs = [(a[key], b[key]) for a, b in zip(mine, theirs, strict=False)]
+    pairs = [(a, b) for a, b in pairs if not (math.isnan(a) or math.isnan(b))]
+    x = np.array([a for a, _ in pairs], dtype=float)
+    y = np.array([b for _, b in pairs], dtype=float)
+    return x, y
+
+
+def paired_greater(x: np.ndarray, y: np.ndarray, shift: float = 0.0) -> float:
+    """p of the one-sided paired t-test ``mean(x − y) > shift`` (NaN with < 2 pairs; with no
+    spread of the differences, 0 or 1 by their mean)."""
+    from scipy.stats import ttest_1samp
+
+    if len(x) < 2:
         return math.nan
-    if np.ptp(x) == 0 and np.ptp(y) == 0:  # no spread: the test is undefined, the means say
-        return 0.0 if x[0] > y[0] else 1.0
-    return float(ttest_ind(x, y, equal_var=False, alternative="greater").pvalue)
+    d = x - y
+    if np.ptp(d) == 0:
+        return 0.0 if d[0] > shift else 1.0
+    return float(ttest_1samp(d, shift, alternative="greater").pvalue)
+
+
+def noninferiority_power(sd_best: float, n: int, margin: float) -> float:
+    """Power of the paired non-inferiority test at ``margin`` for a criterion equal in mean to
+    the best expert, as variable and independent (statsmodels ``TTestPower``)."""
+    from habitbench.analysis.stats import power_one_sample
+
+    return power_one_sample(math.sqrt(2) * sd_best, n, margin)
+
+
+def holm(ps: list[float]) -> list[float]:
+    """Holm-adjusted p-values (statsmodels ``multipletests``); NaN stays NaN."""
+    from statsmodels.stats.multitest import multipletests
+
+    idx = [i for i, p in enumerate(ps) if not math.isnan(p)]
+    out = [math.nan] * len(ps)
+    if idx:
+        adjusted = multipletests([ps[i] for i in idx], alpha=ALPHA, method="holm")[1]
+        for i, q in zip(idx, adjusted, strict=True):
+            out[i] = float(q)
+    return out
 
 
 def check_bar(
@@ -121,9 +187,13 @@ def check_bar(
     """The bar for every controller, case by case against the single experts mf and mb.
 
     Per case: ``best`` (which single expert), ``kept`` (share of its reward kept),
-    ``deliberation_vs_mb``, and with the per-seed ``rows`` the Welch p-values against each
-    single expert and ``beats_both``. Overall: ``meets_bar`` (only when every case has both
-    single experts), ``worst_kept``, ``max_deliberation_vs_mb``, ``beats_both_in``.
+    ``deliberation_vs_mb``, ``score`` (normalised: 0 at the worse single expert, 1 at the
+    oracle; NaN without an oracle), and with the per-seed ``rows`` the paired
+    non-inferiority test (``p_noninferior``, ``noninferior``), the paired tests against each
+    single expert (``p_vs_mf``, ``p_vs_mb``) and, Holm-corrected across the cases,
+    ``p_beats_both`` and ``beats_both``. Overall: ``role``; ``meets_bar`` (only when every
+    case has both single experts); ``worst_kept``, ``max_deliberation_vs_mb``,
+    ``beats_both_in``. ``bar_power``: per case and overall (see the module's docstring).
     """
     verdict: dict[str, dict[str, Any]] = {}
     controllers = list(dict.fromkeys(c for case in table.values() for c in case))
@@ -135,34 +205,77 @@ def check_bar(
                 complete = False
                 continue
             best = max(SINGLE_EXPERTS, key=lambda e: ctrls[e]["window_reward"])
+            worse = min(SINGLE_EXPERTS, key=lambda e: ctrls[e]["window_reward"])
+            b = ctrls[best]["window_reward"]
             v: dict[str, Any] = {
                 "best": best,
-                "kept": kept(ctrls[c]["window_reward"], ctrls[best]["window_reward"]),
+                "kept": kept(ctrls[c]["window_reward"], b),
             }
             mb_deliberation = ctrls["mb"]["deciding_s"]
             v["deliberation_vs_mb"] = (
                 ctrls[c]["deciding_s"] / mb_deliberation if mb_deliberation > 0 else math.nan
             )
-            if rows is not None and c not in SINGLE_EXPERTS:
-                mine = [r["window_reward"] for r in rows.get((case, c), [])]
-                for e in SINGLE_EXPERTS:
-                    v[f"p_vs_{e}"] = welch_greater(
-                        mine, [r["window_reward"] for r in rows.get((case, e), [])]
-                    )
-                v["beats_both"] = bool(all(v[f"p_vs_{e}"] < ALPHA for e in SINGLE_EXPERTS))
+            w0 = ctrls[worse]["window_reward"]
+            top = ctrls.get("oracle", {}).get("window_reward", math.nan)
+            v["score"] = (
+                (ctrls[c]["window_reward"] - w0) / (top - w0)
+                if not math.isnan(top) and top != w0
+                else math.nan
+            )
+            if rows is not None:
+                mine = rows.get((case, c), [])
+                margin = (1 - KEEP_BAR) * abs(b)
+                x, y = paired(mine, rows.get((case, best), []))
+                v["p_noninferior"] = (
+                    0.0 if c == best else paired_greater(x, y, -margin)
+                )  # the best expert keeps all of its own reward
+                v["noninferior"] = bool(v["p_noninferior"] < ALPHA)
+                if c not in SINGLE_EXPERTS:
+                    for e in SINGLE_EXPERTS:
+                        v[f"p_vs_{e}"] = paired_greater(*paired(mine, rows.get((case, e), [])))
             cases[case] = v
-        out: dict[str, Any] = {"cases": cases, "single_expert": c in SINGLE_EXPERTS}
+        if rows is not None and c not in SINGLE_EXPERTS and cases:
+            names = list(cases)
+            raw = [max(cases[k]["p_vs_mf"], cases[k]["p_vs_mb"]) for k in names]
+            for k, p in zip(names, holm(raw), strict=True):
+                cases[k]["p_beats_both"] = p
+                cases[k]["beats_both"] = bool(p < ALPHA)
+        out: dict[str, Any] = {"cases": cases, "role": role_of(c)}
+        out["single_expert"] = out["role"] == "single expert"
         if cases:
             out["worst_kept"] = min(v["kept"] for v in cases.values())
             out["max_deliberation_vs_mb"] = max(v["deliberation_vs_mb"] for v in cases.values())
             out["beats_both_in"] = [k for k, v in cases.items() if v.get("beats_both")]
         if complete and cases:
+            reward_part = (
+                all(v["noninferior"] for v in cases.values())
+                if rows is not None
+                else all(v["kept"] >= KEEP_BAR for v in cases.values())
+            )
             out["meets_bar"] = bool(
-                all(v["kept"] >= KEEP_BAR for v in cases.values())
+                reward_part
                 and all(v["deliberation_vs_mb"] <= DELIBERATION_BAR for v in cases.values())
             )
         verdict[c] = out
     return verdict
+
+
+def bar_power(table: dict[str, Any], seeds: int) -> dict[str, float]:
+    """Per case, and ``all`` over the cases (their product), the power of the bar's reward
+    part at ``seeds`` for a criterion equal in mean to the best expert, as variable as it and
+    independent of it."""
+    out: dict[str, float] = {}
+    for case, ctrls in table.items():
+        if not all(e in ctrls for e in SINGLE_EXPERTS):
+            continue
+        best = max(SINGLE_EXPERTS, key=lambda e: ctrls[e]["window_reward"])
+        e = ctrls[best]
+        out[case] = noninferiority_power(
+            e["window_reward_sd"], seeds, (1 - KEEP_BAR) * abs(e["window_reward"])
+        )
+    if out:
+        out["all"] = float(np.prod(list(out.values())))
+    return out
 
 
 def _fmt(mean: float, sd: float, digits: int = 3) -> str:
@@ -171,7 +284,26 @@ def _fmt(mean: float, sd: float, digits: int = 3) -> str:
     return f"{mean:.{digits}f} ± {sd:.{digits}f}"
 
 
-def markdown(table: dict[str, Any], verdict: dict[str, dict[str, Any]], command: str) -> str:
+def _label(c: str) -> str:
+    role = role_of(c)
+    return {
+        "single expert": f"({c} alone)",
+        "oracle": f"{c} (oracle)",
+        "floor": f"{c} (floor)",
+    }.get(role, c)
+
+
+def _pv(p: float) -> str:
+    return "–" if math.isnan(p) else f"{p:.2g}"
+
+
+def markdown(
+    table: dict[str, Any],
+    verdict: dict[str, dict[str, Any]],
+    command: str,
+    power: dict[str, float] | None = None,
+    seeds: int | None = None,
+) -> str:
     lines = [f"Command: `{command}`", ""]
     for case, ctrls in table.items():
         lines += [
@@ -183,7 +315,8 @@ def markdown(table: dict[str, Any], verdict: dict[str, dict[str, Any]], command:
         ]
         for c, e in ctrls.items():
             lines.append(
-                f"| {c} | {e['runs']} | {_fmt(e['window_reward'], e['window_reward_sd'])} | "
+                f"| {_label(c)} | {e['runs']} | "
+                f"{_fmt(e['window_reward'], e['window_reward_sd'])} | "
                 f"{_fmt(e['slope_last15'], e['slope_last15_sd'])} | "
                 f"{_fmt(e['post_shift_250'], e['post_shift_250_sd'])} | "
                 f"{_fmt(e['loss_at_shift'], e['loss_at_shift_sd'])} | "
@@ -194,43 +327,75 @@ def markdown(table: dict[str, Any], verdict: dict[str, dict[str, Any]], command:
             )
         lines.append("")
     cases = [k for k in table if any(k in v.get("cases", {}) for v in verdict.values())]
-    if cases:
+    if not cases:
+        return "\n".join(lines)
+    lines += [
+        "### The bar",
+        "",
+        "Per case: the share of the best single expert's reward kept over the bar's window "
+        "(the whole run without a change, the 250 decisions from the change on otherwise; "
+        "`1 + (W − B)/|B|`, = W/B for B > 0) / deliberation (total decision latency) "
+        "relative to MB alone's / normalised score (0 at the worse single expert, 1 at the "
+        "oracle) / p of the paired non-inferiority test (H0: it keeps less than "
+        f"{KEEP_BAR:.0%}; ✓ when p < {ALPHA}). **Meets the bar**: non-inferior in every "
+        f"case at ≤ {DELIBERATION_BAR:.0%} of MB's deliberation in every case. Oracles and "
+        "the floor are marked: they are the ceiling and the floor, not criteria.",
+        "",
+        "| controller | "
+        + " | ".join(f"{k} (best: {_best(verdict, k)})" for k in cases)
+        + " | meets |",
+        "|---|" + "---|" * len(cases) + "---|",
+    ]
+    for c, v in verdict.items():
+        cells = []
+        for k in cases:
+            cv = v.get("cases", {}).get(k)
+            if cv is None:
+                cells.append("–")
+                continue
+            cell = f"{cv['kept']:.2f} / {cv['deliberation_vs_mb']:.2f} / {_num(cv['score'])}"
+            if "p_noninferior" in cv:
+                cell += f" / {_pv(cv['p_noninferior'])}{' ✓' if cv['noninferior'] else ''}"
+            cells.append(cell)
+        meets = "–" if "meets_bar" not in v else ("**yes**" if v["meets_bar"] else "no")
+        if v["role"] != "criterion":
+            meets += f" ({v['role']})"
+        lines.append(f"| {_label(c)} | " + " | ".join(cells) + f" | {meets} |")
+    lines.append("")
+    if power:
         lines += [
-            "### The bar",
+            f"**The bar's power** at {seeds} seeds: the chance that a criterion equal in mean "
+            "to the best single expert, as variable as it and independent of it, is found "
+            "non-inferior: "
+            + ", ".join(f"{k} {_num(power[k], 2)}" for k in cases if k in power)
+            + f"; in every case at once {_num(power.get('all', math.nan), 2)}. A criterion "
+            "that misses the bar where this is low has not been shown worse.",
             "",
-            "Per case, the share of the best single expert's reward kept over the bar's window "
-            "(the whole run without a change, the 250 decisions from the change on otherwise; "
-            "`1 + (W − B)/|B|`, = W/B for B > 0) / deliberation (total decision latency) "
-            f"relative to MB alone's. Meets the bar: kept ≥ {KEEP_BAR:.0%} in every case at ≤ "
-            f"{DELIBERATION_BAR:.0%} of MB's deliberation in every case. **beats both**: "
-            "window reward greater than MF's and than MB's, one-sided Welch test p < "
-            f"{ALPHA} against each (p-values: the larger of the two).",
+        ]
+    if any("p_beats_both" in cv for v in verdict.values() for cv in v.get("cases", {}).values()):
+        lines += [
+            "**Beats both single experts**: window reward greater than MF's and than MB's "
+            "(paired one-sided t-tests over the seeds, the larger p of the two), "
+            f"Holm-corrected across the {len(cases)} cases; bold when the corrected p < {ALPHA}.",
             "",
-            "| controller | "
-            + " | ".join(f"{k} (best: {_best(verdict, k)})" for k in cases)
-            + " | meets | beats both single experts in |",
-            "|---|" + "---|" * len(cases) + "---|---|",
+            "| controller | " + " | ".join(cases) + " |",
+            "|---|" + "---|" * len(cases),
         ]
         for c, v in verdict.items():
+            if v["role"] == "single expert":
+                continue
             cells = []
             for k in cases:
-                cv = v.get("cases", {}).get(k)
-                if cv is None:
-                    cells.append("–")
-                    continue
-                cell = f"{cv['kept']:.2f} / {cv['deliberation_vs_mb']:.2f}"
-                if "p_vs_mf" in cv:
-                    p = max(cv["p_vs_mf"], cv["p_vs_mb"])
-                    cell += f" {'**beats both**' if cv['beats_both'] else ''} (p {p:.2g})"
-                cells.append(cell.replace("  ", " "))
-            meets = "–" if "meets_bar" not in v else ("**yes**" if v["meets_bar"] else "no")
-            if v.get("single_expert"):
-                meets += " (single expert)"
-            beats = ", ".join(v.get("beats_both_in", [])) or "–"
-            name = f"({c} alone)" if v.get("single_expert") else c
-            lines.append(f"| {name} | " + " | ".join(cells) + f" | {meets} | {beats} |")
+                cv = v.get("cases", {}).get(k, {})
+                p = cv.get("p_beats_both", math.nan)
+                cells.append(f"**{_pv(p)}**" if cv.get("beats_both") else _pv(p))
+            lines.append(f"| {_label(c)} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _num(x: float, digits: int = 2) -> str:
+    return "–" if math.isnan(x) else f"{x:.{digits}f}"
 
 
 def _best(verdict: dict[str, dict[str, Any]], case: str) -> str:

@@ -15,6 +15,8 @@ VERDICTS = {
     "reproduced": ("R", "#2e7d32"),
     "not reproduced": ("n", "#bdbdbd"),
     "contradicted": ("C", "#c62828"),
+    "underpowered": ("u", "#fbc02d"),
+    "no data": ("–", "#ffffff"),
 }
 
 
@@ -45,7 +47,10 @@ def markdown(
         "duration (columns, ms), the ROS timing jitter as a multiple of the `paper` "
         "preset's, and the scale of every decision's charged time (rows). "
         "R reproduced, n not reproduced, C contradicted (a claim significant in the "
-        "opposite direction); p is the finding's intersection-union p-value.",
+        "opposite direction), u underpowered (the tests that failed could not have come out "
+        "reproduced at these seeds: power < 0.5 at the claim's margin), – no data (no runs "
+        "to test); p is the finding's intersection-union p-value. Claims, measures, margins "
+        'and verdict rules: docs/paper.md, "The claims, fixed before the runs".',
         "",
     ]
     if wall_s is not None:
@@ -61,8 +66,9 @@ def markdown(
             "",
             f0.text,
             "",
-            f"Reproduced in {counts['reproduced']} of {len(results)} cells, "
-            f"contradicted in {counts['contradicted']}.",
+            f"Of {len(results)} cells: "
+            + ", ".join(f"{v} {counts[v]}" for v in VERDICTS if counts[v] or v != "no data")
+            + ".",
             "",
             "| jitter × | latency × | " + " | ".join(f"{d:g}" for d in spec.durations_ms) + " |",
             "|---|---|" + "---|" * len(spec.durations_ms),

@@ -1,6 +1,6 @@
-"""The comparison's bar on constructed inputs (issue 12): per case against the best single
-expert in that case, deliberation against MB alone, and "beats both" by a one-sided Welch
-test."""
+"""The comparison's bar on constructed inputs (issue 12, tests made paired and corrected by
+the verdicts issue): per case against the best single expert in that case, deliberation
+against MB alone, non-inferiority and "beats both" by paired one-sided t-tests."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import math
 
 import numpy as np
 import pytest
-from scipy.stats import ttest_ind
+from scipy.stats import ttest_rel
 
-from habitbench.comparison import check_bar, kept, markdown, tabulate, welch_greater
+from habitbench.comparison import check_bar, kept, markdown, paired_greater, tabulate
 
 
 def _rows(values: dict[tuple[str, str], tuple[list[float], float]]):
@@ -48,11 +48,16 @@ def test_kept_is_the_ratio_for_a_positive_best_and_the_shortfall_for_a_negative_
 
 
 def test_the_habit_alone_no_longer_meets_the_bar_when_a_change_needs_the_planner():
+    mf = _seeds(0.18)
     rows = _rows(
         {
-            ("regular", "mf"): (_seeds(0.18), 0.0001),
+            ("regular", "mf"): (mf, 0.0001),
             ("regular", "mb"): (_seeds(0.10), 0.2),
-            ("regular", "good"): (_seeds(0.175), 0.05),
+            # MF's own runs, 0.005 lower give or take 0.001 (paired by seed)
+            ("regular", "good"): (
+                [x - 0.005 + 0.001 * e for x, e in zip(mf, _seeds(0.0, 1.0))],
+                0.05,
+            ),
             ("regular", "slow"): (_seeds(0.18), 0.15),
             ("devaluation", "mf"): (_seeds(-0.20), 0.0001),
             ("devaluation", "mb"): (_seeds(-0.05), 0.2),
@@ -83,16 +88,17 @@ def test_the_habit_alone_no_longer_meets_the_bar_when_a_change_needs_the_planner
     assert v["mf"]["single_expert"] and "p_vs_mb" not in v["mf"]["cases"]["regular"]
     text = markdown(table, v, "habitbench compare --constructed")
     assert text.splitlines()[0] == "Command: `habitbench compare --constructed`"
-    good = [line for line in text.splitlines() if line.startswith("| good |")][-1]  # the bar
-    assert " / 0.25 (p " in good and "0.45 **beats both** (p " in good
-    assert good.endswith("| **yes** | devaluation |")
+    bar, beats = [line for line in text.splitlines() if line.startswith("| good |")][-2:]
+    assert " / 0.25 / – / " in bar and " / 0.45 / – / " in bar and " ✓" in bar
+    assert bar.endswith("| **yes** |")
+    assert beats.startswith("| good | ") and beats.count("**") == 2  # devaluation only
     assert "| (mf alone) |" in text and "regular (best: MF)" in text
 
 
-def test_beats_both_is_the_one_sided_welch_test_against_each_single_expert():
+def test_beats_both_is_the_paired_one_sided_test_against_each_single_expert():
     a, b = _seeds(0.105, 0.02), _seeds(0.1, 0.02)
-    want = ttest_ind(a, b, equal_var=False, alternative="greater").pvalue
-    assert welch_greater(a, b) == pytest.approx(want)
+    want = ttest_rel(a, b, alternative="greater").pvalue
+    assert paired_greater(np.array(a), np.array(b)) == pytest.approx(want)
     # a mean above both that is not significant is not "beats both"
     rows = _rows(
         {

@@ -269,7 +269,9 @@ def greater(
         t,
         p,
         p < ALPHA_LEVEL,
-        f"{xa.mean():.4f} vs {xb.mean():.4f}",
+        f"{xa.mean():.4f} vs {xb.mean():.4f}"
+        if b_factor == 1
+        else f"{xa.mean():.4f} vs {b_factor:g} × {xb.mean() / b_factor:.4f}",
         p_opposite=q,
         margin=margin,
     )

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -26,7 +27,17 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
-from habitbench.comparison import METRICS, check_bar, comparison_row, figure, markdown, tabulate
+from habitbench.comparison import (
+    METRICS,
+    ORACLES,
+    SINGLE_EXPERTS,
+    bar_power,
+    check_bar,
+    comparison_row,
+    figure,
+    markdown,
+    tabulate,
+)
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
 from habitbench.limits import MAX_JOBS, MAX_SEEDS
@@ -50,6 +61,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_recording_options(p, record_default="decisions")
     # --case takes a comma-separated list here
     p.set_defaults(case="regular,speed-shift,devaluation,push-cost,camera-shift")
+    p.add_argument(
+        "--floor",
+        default="always-push",
+        help="the floor row, a policy that ignores every input, added to --controllers "
+        "('none' to leave it out) (default: %(default)s)",
+    )
     p.add_argument(
         "--seeds",
         type=bounded_int(MAX_SEEDS),
@@ -116,6 +133,56 @@ def _controller_sets(items: list[str], controllers: list[str]) -> dict[str, dict
     return out
 
 
+def collect(
+    specs: list,
+    outcomes: list,
+    rows: dict[tuple[str, str], list[dict[str, float]]],
+    failed: list[str],
+) -> None:
+    """The comparison's rows of finished runs (with their seed, for pairing); failures named."""
+    for (spec, _), outcome in zip(specs, outcomes, strict=True):
+        if not outcome.ok:
+            failed.append(
+                f"{spec.case}/{spec.controller}/seed{spec.seed}: {outcome.error or 'failed'}"
+            )
+            continue
+        row = comparison_row(outcome.result)
+        row["seed"] = spec.seed
+        rows.setdefault((spec.case, spec.controller), []).append(row)
+
+
+def oracle_settings(
+    table: dict, rows: dict[tuple[str, str], list[dict[str, float]]], cases: list[str]
+) -> dict[tuple[str, str], dict[str, str]]:
+    """Per (case, oracle): what the oracle is told. The change's decision (from the single
+    experts' runs of the case; -1 without one); for ``oracle`` the better single expert before
+    it (by ``slope_before_shift``, the CR slope over the window just before) and after it (by
+    the bar's window reward), or the better over the whole run without a change."""
+    out: dict[tuple[str, str], dict[str, str]] = {}
+    for case in cases:
+        ctrls = table.get(case, {})
+        if not all(e in ctrls for e in SINGLE_EXPERTS):
+            continue
+        shifts = {
+            r.get("shift_decision", math.nan) for e in SINGLE_EXPERTS for r in rows[(case, e)]
+        }
+        shifts.discard(math.nan)
+        change = int(shifts.pop()) if len(shifts) == 1 else -1
+        after = max(SINGLE_EXPERTS, key=lambda e: ctrls[e]["window_reward"])
+        before = (
+            max(SINGLE_EXPERTS, key=lambda e: ctrls[e]["slope_before_shift"])
+            if change >= 0
+            else after
+        )
+        out[(case, "oracle")] = {
+            "meta.change_decision": str(change),
+            "meta.before": before,
+            "meta.after": after,
+        }
+        out[(case, "oracle-switch")] = {"meta.change_decision": str(change)}
+    return out
+
+
 def run_dir(out: Path, case: str, controller: str, seed: int) -> Path:
     return out / "runs" / case / controller.replace(":", "_") / f"seed{seed}"
 
@@ -126,36 +193,50 @@ def main(args: argparse.Namespace) -> int:
     from tasks.registry import get_case, get_task
 
     controllers = _split(args.controllers, "controllers")
+    if args.floor != "none" and args.floor not in controllers:
+        controllers.append(args.floor)  # the floor row of every table
+    oracles = [c for c in controllers if c in ORACLES]
+    if oracles and not all(e in controllers for e in SINGLE_EXPERTS):
+        raise ConfigError(
+            f"--controllers {','.join(oracles)} needs mf and mb beside it: the oracles take "
+            "their phases from the single experts' runs"
+        )
     cases = _split(args.case, "case")
     for case in cases:
         get_case(get_task(args.task), case)
     common = sets_of(args)
     per_ctrl = _controller_sets(args.controller_sets, controllers)
     out = Path(args.out)
-    specs = []
-    for case in cases:
-        for c in controllers:
-            for seed in range(args.seeds):
-                spec = RunSpec(
-                    controller=c,
-                    task=args.task,
-                    backend=args.backend,
-                    case=case,
-                    decisions=args.decisions,
-                    seed=seed,
-                    sets={**common, **per_ctrl[c]},
-                    time_model=args.time_model,
-                    time_scale=args.time_scale,
-                    decision_timeout_s=args.decision_timeout,
-                    camera_images=False,
-                    **recording_of(args),
-                )
-                if seed == 0:  # every controller's and case's settings, before any run
-                    spec.check()
-                specs.append((spec, run_dir(out, case, c, seed)))
+
+    def specs_for(names: list[str], extra: dict[tuple[str, str], dict[str, str]]) -> list:
+        specs = []
+        for case in cases:
+            for c in names:
+                for seed in range(args.seeds):
+                    spec = RunSpec(
+                        controller=c,
+                        task=args.task,
+                        backend=args.backend,
+                        case=case,
+                        decisions=args.decisions,
+                        seed=seed,
+                        sets={**common, **extra.get((case, c), {}), **per_ctrl[c]},
+                        time_model=args.time_model,
+                        time_scale=args.time_scale,
+                        decision_timeout_s=args.decision_timeout,
+                        camera_images=False,
+                        **recording_of(args),
+                    )
+                    if seed == 0:  # every controller's and case's settings, before any run
+                        spec.check()
+                    specs.append((spec, run_dir(out, case, c, seed)))
+        return specs
+
+    first = [c for c in controllers if c not in ORACLES]
+    specs = specs_for(first, {})
     from habitbench.config import resolve
 
-    for c in controllers:  # refuse bad controllers or options before any run starts
+    for c in first:  # refuse bad controllers or options before any run starts
         resolve(c, {**common, **per_ctrl[c]})
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -164,16 +245,21 @@ def main(args: argparse.Namespace) -> int:
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     outcomes = run_many(specs, args.jobs, progress, executor=args.executor, desc="compare")
     rows: dict[tuple[str, str], list[dict[str, float]]] = {}
-    failed = []
-    for (spec, _), outcome in zip(specs, outcomes, strict=True):
-        if not outcome.ok:
-            failed.append(
-                f"{spec.case}/{spec.controller}/seed{spec.seed}: {outcome.error or 'failed'}"
-            )
-            continue
-        rows.setdefault((spec.case, spec.controller), []).append(comparison_row(outcome.result))
+    failed: list[str] = []
+    collect(specs, outcomes, rows, failed)
+    if oracles:  # second stage: the oracles, told each case's change by the experts' runs
+        extra = oracle_settings(tabulate(rows), rows, cases)
+        more = specs_for(oracles, extra)
+        collect(
+            more,
+            run_many(more, args.jobs, progress, executor=args.executor, desc="oracles"),
+            rows,
+            failed,
+        )
+        rows = {(k, c): rows[(k, c)] for k in cases for c in controllers if (k, c) in rows}
     table = tabulate(rows)
     verdict = check_bar(table, rows)
+    power = bar_power(table, args.seeds)
     command = (
         "habitbench " + " ".join(sys.argv[1:])
         if sys.argv[0].endswith(("habitbench", "cli.py"))
@@ -181,13 +267,19 @@ def main(args: argparse.Namespace) -> int:
     )
     (out / "compare.json").write_text(
         json.dumps(
-            {"table": table, "bar": verdict, "failed": failed, "command": command},
+            {
+                "table": table,
+                "bar": verdict,
+                "bar_power": power,
+                "failed": failed,
+                "command": command,
+            },
             indent=2,
             sort_keys=True,
         )
         + "\n"
     )
-    (out / "compare.md").write_text(markdown(table, verdict, command))
+    (out / "compare.md").write_text(markdown(table, verdict, command, power, args.seeds))
     with (out / "compare.csv").open("w") as f:
         f.write("case,controller,runs," + ",".join(f"{m},{m}_sd" for m in METRICS) + "\n")
         for case, ctrls in table.items():
@@ -203,7 +295,7 @@ def main(args: argparse.Namespace) -> int:
             out / "compare.png",
             f"{args.task} / {args.backend} backend / {args.seeds} seeds / {args.time_model} time",
         )
-    print(markdown(table, verdict, command))
+    print(markdown(table, verdict, command, power, args.seeds))
     for line in failed:
         print(f"habitbench: run failed: {line}", file=sys.stderr)
     return 1 if failed else 0
