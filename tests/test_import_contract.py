@@ -84,6 +84,7 @@ LAYERS: tuple[Layer, ...] = (
                 "rosbags",
                 "PIL",
                 "imageio",
+                "statsmodels",  # the two-step study's logistic regression
             }
         ),
     ),
