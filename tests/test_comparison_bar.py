@@ -55,7 +55,7 @@ def test_the_habit_alone_no_longer_meets_the_bar_when_a_change_needs_the_planner
             ("regular", "mb"): (_seeds(0.10), 0.2),
             # MF's own runs, 0.005 lower give or take 0.001 (paired by seed)
             ("regular", "good"): (
-                [x - 0.005 + 0.001 * e for x, e in zip(mf, _seeds(0.0, 1.0))],
+                [x - 0.005 + 0.001 * e for x, e in zip(mf, _seeds(0.0, 1.0), strict=True)],
                 0.05,
             ),
             ("regular", "slow"): (_seeds(0.18), 0.15),

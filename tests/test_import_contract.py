@@ -77,7 +77,7 @@ LAYERS: tuple[Layer, ...] = (
             {
                 "numpy",
                 "scipy",
-                "statsmodels",
+                "statsmodels",  # verdict power, Holm, the two-step study's regression
                 "matplotlib",
                 "tqdm",
                 "gymnasium",
@@ -85,7 +85,6 @@ LAYERS: tuple[Layer, ...] = (
                 "rosbags",
                 "PIL",
                 "imageio",
-                "statsmodels",  # the two-step study's logistic regression
             }
         ),
     ),

@@ -44,8 +44,11 @@ def groups_like_the_audit(n: int = 20) -> dict:
     shift, MB+MF's raw slope rises while its fraction of the rising bound falls."""
     g: dict = {}
     add = g.setdefault
-    for i, (a, b, c) in enumerate(
-        zip(normal(0.176, 0.006, n, 1), normal(0.106, 0.028, n, 2), normal(0.157, 0.017, n, 3))
+    for a, b, c in zip(
+        normal(0.176, 0.006, n, 1),
+        normal(0.106, 0.028, n, 2),
+        normal(0.157, 0.017, n, 3),
+        strict=True,
     ):
         add(("mf", "regular"), []).append(run("mf", "regular", slope_last15=a))
         add(("mb", "regular"), []).append(run("mb", "regular", slope_last15=b))
