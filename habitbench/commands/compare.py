@@ -53,7 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--controllers",
-        default="mf,mb,random,keramati,uncertainty,entropy-cost,entropy,gating,change-aware",
+        default="mf,mb,random,keramati,uncertainty,entropy-cost,entropy,gating,change-aware,lee,"
+        "oracle,oracle-switch",
         help="comma-separated meta-controllers (registered names or module:Class) "
         "(default: %(default)s)",
     )
