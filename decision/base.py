@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -44,6 +45,50 @@ def param(
     return field(default=default, metadata=meta)
 
 
+#: the largest magnitude of any real-valued parameter a plugin or a task is given (a
+#: reward, a cost, an initial value, a variance, a rate): a run multiplies such values by
+#: counts of up to 10^7 decisions and 10^4 blocks a decision, and squares them (variances,
+#: least-squares slopes), so 10^6 keeps every sum of a run below ~10^40, far from the
+#: float's 1.8e308, where 1e300 overflows to Infinity and NaN within a few decisions
+MAX_MAGNITUDE = 1e6
+
+#: what a number given as text may look like: digits, one point, an exponent; no
+#: underscores (``float("0_1")`` is 1.0), no spaces inside, no ``nan``/``inf``, no hex
+_FLOAT_TEXT = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?", re.ASCII)
+_INT_TEXT = re.compile(r"[+-]?\d+", re.ASCII)
+
+
+def parse_number(name: str, text: str, typ: type = float) -> Any:
+    """``text`` as an int or a float, strictly: the one parser of numbers given as text.
+
+    Python's own ``float``/``int`` accept ``"0_1"`` (as 1), ``"1_0e-1"`` (1.0), ``" 1"`` and
+    non-ASCII digits; this accepts only plain decimal spellings, finite, and refuses the rest
+    with a :class:`ParameterError` naming ``name``.
+    """
+    pattern = _INT_TEXT if typ is int else _FLOAT_TEXT
+    if typ is float and text.lstrip("+-").lower() in ("nan", "inf", "infinity"):
+        raise ParameterError(f"{name} must be a finite number, got {text!r}")
+    if not pattern.fullmatch(text):
+        raise ParameterError(
+            f"{name} must be a {typ.__name__}, got {text!r} (plain decimal digits"
+            + (")" if typ is int else ", like 0.1 or 1e-3)")
+        )
+    out = typ(text)
+    if typ is float and not math.isfinite(out):
+        raise ParameterError(f"{name} must be a finite number, got {text!r}")
+    return out
+
+
+def check_magnitude(name: str, value: float) -> float:
+    """``value`` if ``|value| <= MAX_MAGNITUDE``, else a ParameterError naming ``name``."""
+    if not -MAX_MAGNITUDE <= value <= MAX_MAGNITUDE:
+        raise ParameterError(
+            f"{name} must be at most {MAX_MAGNITUDE:g} in magnitude (a run's sums and "
+            f"squares of it must stay finite), got {value!r}"
+        )
+    return value
+
+
 @dataclass(frozen=True)
 class NoParams:
     """For plugins without parameters."""
@@ -51,7 +96,8 @@ class NoParams:
 
 def coerce_value(name: str, value: Any, typ: type) -> Any:
     """``value`` (text from the command line, or a number) as ``typ``; booleans only from
-    true/false/yes/no/on/off/1/0, so a typo is refused rather than read as False."""
+    true/false/yes/no/on/off/1/0, so a typo is refused rather than read as False; numbers
+    strictly (:func:`parse_number`), and a float at most :data:`MAX_MAGNITUDE` in size."""
     if isinstance(value, str):
         text = value.strip()
         if typ is bool:
@@ -60,17 +106,17 @@ def coerce_value(name: str, value: Any, typ: type) -> Any:
             if text.lower() in ("0", "false", "no", "off"):
                 return False
             raise ParameterError(f"{name} must be true or false, got {value!r}")
+        if typ is float or typ is int:
+            out = parse_number(name, text, typ)
+            return check_magnitude(name, out) if typ is float else out
         try:
-            out = typ(text)
+            return typ(text)
         except ValueError:
             raise ParameterError(f"{name} must be a {typ.__name__}, got {value!r}") from None
-        if typ is float and not math.isfinite(out):
-            raise ParameterError(f"{name} must be a finite number, got {value!r}")
-        return out
     if typ is float and isinstance(value, int | float) and not isinstance(value, bool):
         if not math.isfinite(value):
             raise ParameterError(f"{name} must be a finite number, got {value!r}")
-        return float(value)
+        return check_magnitude(name, float(value))
     if typ is int and isinstance(value, int) and not isinstance(value, bool):
         return value
     if isinstance(value, typ):

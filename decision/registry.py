@@ -8,6 +8,7 @@ built-ins are declared in ``setup.cfg`` exactly as a third-party package declare
 from __future__ import annotations
 
 import importlib
+import re
 from importlib.metadata import entry_points
 
 from decision.base import Expert, MetaController
@@ -45,7 +46,16 @@ def register_kind(group: str, kind: str, base: type) -> None:
     _KIND[group] = (kind, base)
 
 
+#: ``module:attribute``: dotted Python names on both sides (no relative imports, no blanks)
+_TARGET = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*:[A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*")
+
+
 def _import(target: str, kind: str) -> type:
+    if not _TARGET.fullmatch(target):
+        raise PluginNotFound(
+            f"cannot load {kind} {target!r}: give a registered name or module:attribute "
+            "(dotted Python names, e.g. my_pkg.plugins:MyExpert)"
+        )
     module_name, _, attr = target.partition(":")
     try:
         obj = importlib.import_module(module_name)
@@ -53,6 +63,10 @@ def _import(target: str, kind: str) -> type:
             obj = getattr(obj, part)
     except (ImportError, AttributeError) as exc:
         raise PluginNotFound(f"cannot load {kind} {target!r}: {exc}") from None
+    except (Exception, SystemExit) as exc:  # the plugin module's own code failed on import
+        raise PluginNotFound(
+            f"cannot load {kind} {target!r}: importing it raised {type(exc).__name__}: {exc}"
+        ) from None
     return obj  # type: ignore[return-value]
 
 

@@ -91,6 +91,12 @@ class FindingsMap:
             raise ConfigError("action durations and latency scales must be > 0")
         if self.seeds < 2 or self.decisions < 20:
             raise ConfigError("a map needs >= 2 seeds and >= 20 decisions per run")
+        # every cell's timing is a run's settings: checked by the run's own checks (an
+        # action over 60 s, a latency scale over 10^6), so a bad cell is refused before the
+        # first run, not found out by every run of it failing
+        for cell in self.cells:
+            for spec, _ in self.jobs(Path("."), cell)[:1]:
+                spec.check()
 
     @property
     def cells(self) -> list[Cell]:
@@ -132,6 +138,13 @@ class FindingsMap:
             "backend": self.backend,
             "sets": dict(self.sets),
         }
+
+
+def verdict_of(finding: Finding) -> str | None:
+    """A map cell's verdict on ``finding``, or None when the cell has no data to test it
+    (its runs failed, or too few finished: p is NaN); such a cell is neither reproduced nor
+    not reproduced."""
+    return None if math.isnan(finding.p_value) else finding.verdict
 
 
 @dataclass

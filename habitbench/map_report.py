@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from habitbench.findings_map import CellResult, FindingsMap
+from habitbench.findings_map import CellResult, FindingsMap, verdict_of
 
 #: a verdict's letter in the tables and its colour in the heat maps
 VERDICTS = {
@@ -45,7 +45,8 @@ def markdown(
         "duration (columns, ms), the ROS timing jitter as a multiple of the `paper` "
         "preset's, and the scale of every decision's charged time (rows). "
         "R reproduced, n not reproduced, C contradicted (a claim significant in the "
-        "opposite direction); p is the finding's intersection-union p-value.",
+        "opposite direction), – no data (the cell's runs failed: no verdict); p is the "
+        "finding's intersection-union p-value.",
         "",
     ]
     if wall_s is not None:
@@ -54,15 +55,21 @@ def markdown(
     for k in range(n_findings):
         f0 = results[0].findings[k]
         counts = {v: 0 for v in VERDICTS}
+        no_data = 0
         for r in results:
-            counts[r.findings[k].verdict] += 1
+            v = verdict_of(r.findings[k])
+            if v is None:
+                no_data += 1
+            else:
+                counts[v] += 1
         lines += [
             f"## Finding {f0.number}",
             "",
             f0.text,
             "",
             f"Reproduced in {counts['reproduced']} of {len(results)} cells, "
-            f"contradicted in {counts['contradicted']}.",
+            f"contradicted in {counts['contradicted']}"
+            + (f"; {no_data} without data." if no_data else "."),
             "",
             "| jitter × | latency × | " + " | ".join(f"{d:g}" for d in spec.durations_ms) + " |",
             "|---|---|" + "---|" * len(spec.durations_ms),
@@ -75,7 +82,8 @@ def markdown(
                     cells.append("")
                     continue
                 f = here.findings[k]
-                cells.append(f"{VERDICTS[f.verdict][0]} {_fmt_p(f.p_value)}")
+                v = verdict_of(f)
+                cells.append("– no data" if v is None else f"{VERDICTS[v][0]} {_fmt_p(f.p_value)}")
             lines.append(f"| {j:g} | {s:g} | " + " | ".join(cells) + " |")
         lines.append("")
     lines += [
@@ -126,7 +134,11 @@ def heat_maps(spec: FindingsMap, results: Sequence[CellResult], out_dir: Path) -
                 if r is None:
                     continue
                 f = r.findings[k]
-                grid[i, c] = names.index(f.verdict)
+                v = verdict_of(f)
+                if v is None:  # no data: left blank (NaN), no verdict's colour
+                    ax.text(c, i, "no data", ha="center", va="center", fontsize=7)
+                    continue
+                grid[i, c] = names.index(v)
                 ax.text(c, i, _fmt_p(f.p_value), ha="center", va="center", fontsize=7)
         ax.imshow(grid, cmap=cmap, vmin=-0.5, vmax=len(names) - 0.5, aspect="auto")
         ax.set_xticks(range(len(spec.durations_ms)), [f"{d:g}" for d in spec.durations_ms])

@@ -9,8 +9,11 @@ leaves nothing behind.
 
 from __future__ import annotations
 
+import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from habitbench.errors import ConfigError, OutputExistsError
 
@@ -52,3 +55,17 @@ def check_output(path: str | Path, kind: str = "dir", option: str = "--out") -> 
     if not _writable(base):
         raise ConfigError(f"cannot write to {option} {p}: permission denied ({base})")
     return p
+
+
+def json_ready(data: Any) -> Any:
+    """``data`` with every non-finite float (NaN, ±Infinity) as None: what every JSON file a
+    command writes goes through, since ``json.dumps`` would write ``NaN``/``Infinity``, which
+    are not JSON (a strict reader, ``jq`` or a browser, refuses the file). A value without
+    data (the slope of a run too short to have one) is ``null``."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, Mapping):
+        return {k: json_ready(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [json_ready(v) for v in data]
+    return data

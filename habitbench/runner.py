@@ -33,6 +33,7 @@ from habitbench.limits import (
     check_count,
     check_number,
 )
+from habitbench.outputs import json_ready
 from recording import DEFAULT_COMPRESSION, BagRecorder, Messages, check_recording
 from recording import topics as T
 from recording.writer import records_digest
@@ -113,7 +114,7 @@ def prepare_output(out: str | Path) -> Path:
 
 def _write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    tmp.write_text(json.dumps(json_ready(data), indent=2, sort_keys=True) + "\n")
     os.replace(tmp, path)
 
 

@@ -23,9 +23,18 @@ def coerce_task_params(defaults: Any, values: Mapping[str, Any]) -> dict[str, An
             if isinstance(value, str) and isinstance(default, tuple):
                 parts = [p for p in value.replace(":", ",").split(",") if p]
                 value = tuple(coerce_value(f"task.{key}", p, type(default[0])) for p in parts)
-            elif isinstance(value, str):
+            elif isinstance(value, str) or isinstance(default, float):
                 value = coerce_value(f"task.{key}", value, type(default))
-        except ParameterError:
-            raise ConfigError(f"task.{key} must be like {default!r}, got {value!r}") from None
+        except ParameterError as exc:
+            raise ConfigError(f"{exc}; the default is {default!r}") from None
+        if isinstance(default, tuple) and (
+            not isinstance(value, tuple | list) or len(value) != len(default)
+        ):
+            # a tuple setting has the default's arity (a zone is (start, end)): checked here,
+            # once, for every way settings arrive (--set, --grid, ros sim --set, gym.make)
+            raise ConfigError(
+                f"task.{key} needs {len(default)} comma-separated values like "
+                f"{','.join(map(str, default))}, got {value!r}"
+            )
         out[key] = value
     return out

@@ -69,7 +69,9 @@ def test_a_huge_belt_speed_is_refused_not_a_hang(tmp_path: Path, speed: str) -> 
         timeout=60,
         cwd=REPO,
     )
-    assert r.returncode == 2 and "blocks per second" in one_line(r.stderr)
+    line = one_line(r.stderr)
+    # 1e300 is past every real value's magnitude bound (issue 26), 1e9 past the belt's
+    assert r.returncode == 2 and ("blocks per second" in line or "magnitude" in line)
     assert not (tmp_path / "o").exists()
 
 

@@ -59,7 +59,13 @@ class KalmanParams:
         lo_open=True,
         doc="softmax temperature 1/β of its own proposals (Keramati: β = 1)",
     )
-    eta: float = param(1e-4, 0.0, None, doc="prediction noise η: P ← P + η·P")
+    eta: float = param(
+        1e-4,
+        0.0,
+        1.0,
+        doc="prediction noise η: P ← P + η·P (at most 1: the covariance compounds by 1 + η "
+        "a decision, so 10^6 overflows within ~50 decisions)",
+    )
     obs_noise: float = param(0.05, 0.0, None, lo_open=True, doc="observation noise P_n")
     kappa: float = param(0.1, 0.0, None, lo_open=True, doc="sigma-point spread κ")
     initial_cov: float = param(1.0, 0.0, None, lo_open=True, doc="prior variance of a new Q")

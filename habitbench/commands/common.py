@@ -7,14 +7,24 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from decision.base import parse_number
+from decision.errors import ParameterError
 from decision.timing import TIME_MODELS
 from habitbench.limits import MAX_DECISIONS, MAX_TIME_SCALE, MAX_TIMEOUT_S
 
 
-def _int_at_least(text: str, low: int, what: str, high: int | None = None) -> int:
+def _number(text: str, typ: type) -> Any:
+    """``text`` parsed strictly (:func:`decision.base.parse_number`: no ``0_1``, no ``inf``),
+    or None."""
     try:
-        value = int(text)
-    except ValueError:
+        return parse_number("value", text.strip(), typ)
+    except ParameterError:
+        return None
+
+
+def _int_at_least(text: str, low: int, what: str, high: int | None = None) -> int:
+    value = _number(text, int)
+    if value is None:
         value = low - 1
     if value < low or (high is not None and value > high):
         bound = f" (at most {high})" if high is not None else ""
@@ -53,11 +63,8 @@ def bounded_float(high: float) -> Callable[[str], float]:
     """An argparse type: a finite number in (0, ``high``] (inf and nan refused)."""
 
     def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
-        if not (math.isfinite(value) and 0 < value <= high):
+        value = _number(text, float)
+        if value is None or not (math.isfinite(value) and 0 < value <= high):
             raise argparse.ArgumentTypeError(
                 f"must be a finite number > 0 and at most {high:g}, got {text!r}"
             )
@@ -67,11 +74,8 @@ def bounded_float(high: float) -> Callable[[str], float]:
 
 
 def positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number > 0, got {text!r}") from None
-    if not (value > 0 and math.isfinite(value)):
+    value = _number(text, float)
+    if value is None or not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return value
 

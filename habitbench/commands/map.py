@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 import time
 from pathlib import Path
 
+from decision.base import parse_number
+from decision.errors import ParameterError
 from habitbench.commands.common import (
     add_recording_options,
     bounded_int,
@@ -23,8 +26,8 @@ from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
 
 def _floats(text: str) -> tuple[float, ...]:
     try:
-        values = tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
+        values = tuple(parse_number("value", x.strip()) for x in text.split(",") if x.strip())
+    except ParameterError:
         raise argparse.ArgumentTypeError(f"expects comma-separated numbers, got {text!r}") from None
     if not values:
         raise argparse.ArgumentTypeError("expects at least one number")
@@ -96,7 +99,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.findings_map import FindingsMap, run_map
+    from habitbench.findings_map import FindingsMap, run_map, verdict_of
     from habitbench.map_report import heat_maps, markdown
     from habitbench.parallel import Interrupted
 
@@ -135,10 +138,17 @@ def main(args: argparse.Namespace) -> int:
             "duration_ms": r.cell.duration_ms,
             "jitter": r.cell.jitter,
             "latency_scale": r.cell.latency_scale,
-            "mb_states": r.mb_states,
+            "mb_states": None if math.isnan(r.mb_states) else r.mb_states,
             "runs": r.runs,
             "failed": r.failed,
-            "findings": {f.number: {"verdict": f.verdict, "p": f.p_value} for f in r.findings},
+            # a finding without data has no verdict and no p (null, never JSON-less NaN)
+            "findings": {
+                f.number: {
+                    "verdict": verdict_of(f),
+                    "p": None if verdict_of(f) is None else f.p_value,
+                }
+                for f in r.findings
+            },
         }
         for r in results
     ]

@@ -14,6 +14,7 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
+from habitbench.outputs import json_ready
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -78,7 +79,7 @@ def main(args: argparse.Namespace) -> int:
         "loss_at_shift",
     )
     shown = {k: summary[k] for k in keys if k in summary}
-    print(json.dumps(shown, sort_keys=True))
+    print(json.dumps(json_ready(shown), sort_keys=True))
     print(
         f"wrote {args.out}/run.bag and summary.json in {time.perf_counter() - t0:.2f} s",
         file=sys.stderr,

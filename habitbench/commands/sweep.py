@@ -17,6 +17,7 @@ from habitbench.commands.common import (
 )
 from habitbench.commands.paper import add_executor_options
 from habitbench.limits import MAX_SEEDS
+from habitbench.outputs import json_ready
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -155,16 +156,18 @@ def main(args: argparse.Namespace) -> int:
     (out / "sweep.md").write_text("\n".join(lines) + "\n")
     (out / "sweep.json").write_text(
         json.dumps(
-            [
-                {
-                    "point": r.point,
-                    "runs": r.runs,
-                    "cr_mean": r.cr_mean,
-                    "cr_sd": r.cr_sd,
-                    "slope_last15_mean": r.slope_mean,
-                }
-                for r in ranked
-            ],
+            json_ready(
+                [
+                    {
+                        "point": r.point,
+                        "runs": r.runs,
+                        "cr_mean": r.cr_mean,
+                        "cr_sd": r.cr_sd,
+                        "slope_last15_mean": r.slope_mean,
+                    }
+                    for r in ranked
+                ]
+            ),
             indent=2,
         )
         + "\n"
