@@ -24,6 +24,17 @@ from decision.timing import TimeModel
 #: the role whose deliberation is "planning" (the flexible, model-based expert)
 PLANNING_ROLE = "mb"
 
+#: the most sim seconds one decision may be charged: the longest an action may last (the
+#: tasks' bound, 60 s). The task steps its world through the latency (the belt moves while
+#: the layer thinks), so a latency of 1e12 s would step ~10^13 blocks and never end; the
+#: decision timeout bounds wall time, not this. Checked per decision, one comparison.
+MAX_LATENCY_S = 60.0
+
+#: what a plugin raises that is its fault: any exception, ``SystemExit`` included (a
+#: plugin's ``sys.exit()`` would otherwise end the run silently, with exit status 0 and no
+#: summary); not ``KeyboardInterrupt`` (the user's Ctrl-C, an interruption of the run)
+PLUGIN_ERRORS = (Exception, SystemExit)
+
 
 def planning_time(decision: Decision) -> float:
     """Sim seconds the planning role spent on a decision (0 when it was not consulted)."""
@@ -126,7 +137,7 @@ class DecisionLayer:
             raise PluginFault(
                 f"{self.labels.get(who, who)} exceeded the decision timeout of {self.timeout_s} s"
             ) from None
-        except Exception as exc:  # a plugin's own bug: name it, keep the message
+        except PLUGIN_ERRORS as exc:  # a plugin's own bug: name it, keep the message
             raise PluginFault(
                 f"{self.labels.get('meta', 'meta-controller')} raised {type(exc).__name__}: {exc}"
             ) from exc
@@ -149,7 +160,7 @@ class DecisionLayer:
             proposal = expert.propose(self._state, len(self.states))
         except (PluginFault, Timeout):
             raise
-        except Exception as exc:
+        except PLUGIN_ERRORS as exc:
             raise PluginFault(
                 f"{self.labels.get(role, role)} raised {type(exc).__name__}: {exc}"
             ) from exc
@@ -182,7 +193,7 @@ class DecisionLayer:
         for role, expert in self.experts.items():
             try:
                 expert.learn(s, action, reward, s2, terminal)
-            except Exception as exc:
+            except PLUGIN_ERRORS as exc:
                 raise PluginFault(
                     f"{self.labels.get(role, role)} raised {type(exc).__name__} while "
                     f"learning: {exc}"
@@ -190,14 +201,20 @@ class DecisionLayer:
         if decision is not None:
             try:
                 self.meta.learn(s, action, reward, s2, terminal, decision)
-            except Exception as exc:
+            except PLUGIN_ERRORS as exc:
                 raise PluginFault(
                     f"{self.labels.get('meta')} raised {type(exc).__name__} while learning: {exc}"
                 ) from exc
 
     def end_trial(self) -> None:
-        for expert in self.experts.values():
-            expert.end_trial()
+        for role, expert in self.experts.items():
+            try:
+                expert.end_trial()
+            except PLUGIN_ERRORS as exc:
+                raise PluginFault(
+                    f"{self.labels.get(role, role)} raised {type(exc).__name__} ending a "
+                    f"trial: {exc}"
+                ) from exc
 
     # -- validation -------------------------------------------------------------------
     def _check_proposal(self, role: str, p: Proposal) -> None:
@@ -208,8 +225,13 @@ class DecisionLayer:
             raise PluginFault(f"{label} proposed invalid action {p.action!r}")
         if not np.isfinite(p.values).all():  # (np.all's dispatch costs twice the check)
             raise PluginFault(f"{label} returned non-finite action values {p.values!r}")
-        if not (math.isfinite(p.modelled_s) and p.modelled_s >= 0):
-            raise PluginFault(f"{label} reported an invalid cost {p.modelled_s!r}")
+        if not (
+            isinstance(p.modelled_s, int | float) and 0 <= p.modelled_s <= MAX_LATENCY_S
+        ):  # (a NaN fails the comparison)
+            raise PluginFault(
+                f"{label} reported an invalid cost {p.modelled_s!r} (sim seconds, 0 to "
+                f"{MAX_LATENCY_S:g})"
+            )
 
     def _check_decision(self, d: Decision) -> None:
         label = self.labels.get("meta", "meta-controller")
@@ -217,12 +239,28 @@ class DecisionLayer:
             raise PluginFault(f"{label} returned {type(d).__name__}, not a Decision")
         if not _valid_action(d.action, self.n_actions):
             raise PluginFault(f"{label} chose invalid action {d.action!r}")
-        if not (
-            isinstance(d.latency_s, int | float) and math.isfinite(d.latency_s) and d.latency_s >= 0
+        if d.expert not in self.experts:
+            raise PluginFault(
+                f"{label} named expert {d.expert!r}, which the layer does not have "
+                f"(roles: {', '.join(sorted(self.experts))})"
+            )
+        if not (isinstance(d.latency_s, int | float) and 0 <= d.latency_s <= MAX_LATENCY_S):
+            # one comparison bounds it, NaN included: the charged time is stepped through
+            raise PluginFault(
+                f"{label} returned an invalid latency {d.latency_s!r} (sim seconds, 0 to "
+                f"{MAX_LATENCY_S:g}: no decision may last longer than the longest action)"
+            )
+        probs = d.probs
+        if probs is not None and not (
+            isinstance(probs, np.ndarray)
+            and probs.shape == (self.n_actions,)
+            and probs.min() >= 0  # NaN fails both comparisons; ±inf fails the sum's
+            and abs(probs.sum() - 1.0) <= 1e-6
         ):
-            raise PluginFault(f"{label} returned an invalid latency {d.latency_s!r}")
-        if d.probs is not None and not np.isfinite(d.probs).all():
-            raise PluginFault(f"{label} returned non-finite probabilities {d.probs!r}")
+            raise PluginFault(
+                f"{label} returned invalid probabilities {probs!r} (one per action, >= 0, "
+                "summing to 1)"
+            )
 
 
 def check_reward(reward: object, source: str) -> float:
