@@ -166,12 +166,46 @@ def _signals_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def _worker_signals() -> None:
+#: ``prctl`` option: the signal the kernel sends a process when its parent dies (Linux)
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent: int) -> None:
+    """Have this process die when ``parent`` dies (``kill -9`` of the command included: no
+    handler of the parent runs then, and workers would live on under PID 1). Linux's
+    ``prctl(PR_SET_PDEATHSIG)`` when ``parent`` forked this process; else (another start
+    method, another system, or the parent already gone) a thread that polls it."""
+    if sys.platform.startswith("linux") and os.getppid() == parent:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() == parent:  # else it died before the request took effect
+            return
+    import threading
+
+    def watch() -> None:
+        while True:
+            try:
+                os.kill(parent, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:
+                pass
+            time.sleep(0.5)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _worker_signals(parent: int | None = None) -> None:
     """Worker initializer: the parent decides what an interrupt means. A worker ignores
     SIGINT (sent to the whole process group by Ctrl-C) and dies at once on the SIGTERM the
-    parent stops it with: the run it leaves has no summary and is redone next time."""
+    parent stops it with: the run it leaves has no summary and is redone next time. It dies
+    with its parent (:func:`_die_with_parent`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if parent is not None:
+        _die_with_parent(parent)
 
 
 def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
@@ -237,7 +271,9 @@ def run_many(
 def _run_pool(
     jobs: Sequence[Job], n_jobs: int, done: Callable[[int, Outcome], None], order: Sequence[int]
 ) -> None:
-    pool = ProcessPoolExecutor(max_workers=n_jobs, initializer=_worker_signals)
+    pool = ProcessPoolExecutor(
+        max_workers=n_jobs, initializer=_worker_signals, initargs=(os.getpid(),)
+    )
     pending: dict[Future, int] = {}
     try:
         pending = {pool.submit(complete_job, *jobs[i]): i for i in order}

@@ -9,10 +9,13 @@ last, atomically): a directory with a summary is a finished run.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import sys
-from collections.abc import Mapping
+import threading
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +28,7 @@ from decision.faults import watch
 from decision.timing import TIME_MODELS
 from habitbench.config import resolve, with_task_defaults
 from habitbench.episode import Agent, Episode
-from habitbench.errors import ConfigError, OutputExistsError, RunFailed
+from habitbench.errors import ConfigError, Interrupted, OutputExistsError, RunFailed
 from habitbench.limits import (
     MAX_DECISIONS,
     MAX_TIME_SCALE,
@@ -163,15 +166,31 @@ class Run:
             "experts": {r: type(e).name for r, e in self.agent.layer.experts.items()},
         }
 
-    def execute(self, out_dir: Path, progress: bool = False, keep: bool = False) -> dict[str, Any]:
+    def execute(
+        self,
+        out_dir: Path,
+        progress: bool = False,
+        keep: bool = False,
+        stop_on_signals: bool = False,
+    ) -> dict[str, Any]:
         """Run all decisions, recording to ``out_dir/run.bag``; return the summary. The task
         is closed whatever happens (a PyBullet client must not leak). ``keep``: the
         recorder (``self.recorder``) keeps what the run's record is read from
-        (:func:`recording.reader.read_written`)."""
+        (:func:`recording.reader.read_written`).
+
+        ``stop_on_signals`` (a run of its own, in the main thread): SIGINT and SIGTERM end
+        the run after the decision in progress; the bag is closed with an end record of
+        status ``stopped`` (a reader sees every decision made and that the run is
+        incomplete), the summary is written, then :class:`Interrupted` is raised. Without
+        it (a sweep's worker) the parent decides what a signal means."""
         try:
-            return self._execute(out_dir, progress, keep)
+            with _stopping_on_signals(self) if stop_on_signals else contextlib.nullcontext():
+                return self._execute(out_dir, progress, keep)
         finally:
             self.episode.close()
+
+    #: the signal that asked the run to stop (set by the handler, read once per decision)
+    _stop_signal = 0
 
     def _execute(self, out_dir: Path, progress: bool, keep: bool) -> dict[str, Any]:
         spec, episode, agent = self.spec, self.episode, self.agent
@@ -190,6 +209,13 @@ class Run:
             bag.write(T.CLOCK, 0, Messages.clock(0))
             try:
                 for i in range(n):
+                    if self._stop_signal:
+                        name = signal.Signals(self._stop_signal).name
+                        status = {
+                            "status": "stopped",
+                            "stop_reason": f"interrupted by {name} at decision {done} of {n}",
+                        }
+                        break
                     decision = agent.decide(state)
                     step = episode.step(decision.action, decision.latency_s)
                     result = step.result
@@ -251,11 +277,36 @@ class Run:
             else {**status, "decisions": 0, "spec": spec.as_dict()}
         )
         _write_json_atomic(out_dir / SUMMARY_NAME, summary)
+        if status["status"] == "stopped":
+            raise Interrupted(
+                f"{status['stop_reason']}: {bag_path} holds the {done} decisions made, "
+                "marked incomplete",
+                self._stop_signal,
+            )
         if status["status"] != "ok":
             raise RunFailed(
                 f"run stopped at decision {done}: {status['error']} (bag so far: {bag_path})"
             )
         return summary
+
+
+@contextlib.contextmanager
+def _stopping_on_signals(run: Run) -> Iterator[None]:
+    """SIGINT and SIGTERM ask ``run`` to stop after its current decision (a flag, checked
+    once per decision: a record is never cut in half, the bag is always closed)."""
+
+    def handler(signum: int, frame: Any) -> None:
+        run._stop_signal = signum
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 def _progress(total: int, enabled: bool, desc: str) -> Any:
@@ -266,8 +317,11 @@ def _progress(total: int, enabled: bool, desc: str) -> Any:
     return tqdm(total=total, desc=desc, unit="dec", file=sys.stderr, leave=False)
 
 
-def run(spec: RunSpec, out: str | Path, progress: bool = False) -> dict[str, Any]:
-    """Validate, prepare ``out``, execute, and return the summary."""
+def run(
+    spec: RunSpec, out: str | Path, progress: bool = False, stop_on_signals: bool = False
+) -> dict[str, Any]:
+    """Validate, prepare ``out``, execute, and return the summary (``stop_on_signals``: see
+    :meth:`Run.execute`)."""
     runner = Run(spec)  # validates everything before touching the output directory
     out_dir = prepare_output(out)
-    return runner.execute(out_dir, progress=progress)
+    return runner.execute(out_dir, progress=progress, stop_on_signals=stop_on_signals)
