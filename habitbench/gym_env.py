@@ -60,7 +60,7 @@ if TYPE_CHECKING:
 TASK_GROUP = "habitbench.tasks"
 NAMESPACE = "habitbench"
 ENV_ID = f"{NAMESPACE}/ConveyorPush-v0"
-ENTRY_POINT = "habitbench.gym_env:TaskEnv"
+ENTRY_POINT = "habitbench.gym_env:make_env"
 _SCALARS = (bool, int, float, str, np.integer, np.floating, np.bool_)
 
 
@@ -92,6 +92,15 @@ def _check_window() -> None:
             f"got {backend!r} (install Debian's python3-tk for TkAgg, or set "
             "MPLBACKEND); render_mode='rgb_array' works without one"
         )
+
+
+def make_env(**kwargs: Any) -> TaskEnv:
+    """What ``gymnasium.make`` calls: :class:`TaskEnv` itself, given the ``render_mode``
+    as asked. Why not the class: ``gymnasium.make`` reads a creator's ``metadata``, and when
+    ``human`` is not among its modes (headless, see :attr:`TaskEnv.metadata`) it swaps the
+    mode for ``rgb_array`` and wraps the env in its HumanRendering window, which fails with
+    "pygame is not installed" instead of this project's refusal (:func:`_check_window`)."""
+    return TaskEnv(**kwargs)
 
 
 def env_id(task: str) -> str:
