@@ -13,6 +13,7 @@ below is by per-topic FIFO order, not by arrival time:
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -50,6 +51,43 @@ def parse_action(text: object, actions: Sequence[str] = ACTION_NAMES) -> int | N
         return actions.index(text)
     except ValueError:
         return None
+
+
+class RateLimitedLog:
+    """At most one line per ``interval_s`` through ``emit``; the lines held back in between
+    are counted and said with the next line that goes out. Why: a flood of refused messages
+    (36k ``PA`` in 5 s on ``action_cmd``, past the queue's cap) once wrote one stderr line
+    each; the refusals themselves are not limited, only their telling.
+
+    Args:
+        emit: writes one line.
+        interval_s: the shortest time between two lines.
+        clock: seconds, monotonic (a test's own clock).
+    """
+
+    def __init__(
+        self,
+        emit: Callable[[str], None],
+        interval_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self._emit = emit
+        self.interval_s = interval_s
+        self._clock = clock
+        self._last = -math.inf
+        self.held = 0  # lines held back since the last one written
+        self.total = 0  # every line asked for
+
+    def __call__(self, text: str) -> None:
+        self.total += 1
+        now = self._clock()
+        if now - self._last < self.interval_s:
+            self.held += 1
+            return
+        if self.held:
+            text += f" ({self.held} more refusals like it in the last {now - self._last:.1f} s)"
+        self._last, self.held = now, 0
+        self._emit(text)
 
 
 class ActionQueue:

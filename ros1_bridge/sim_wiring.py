@@ -14,7 +14,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from recording import topics as T
-from ros1_bridge.protocol import ActionQueue, PerCallerFifo, parse_action, quote
+from ros1_bridge.protocol import (
+    ActionQueue,
+    PerCallerFifo,
+    RateLimitedLog,
+    parse_action,
+    quote,
+)
 
 #: seconds the sim waits for the latency a controller published with its action
 PAIR_TIMEOUT_S = 5.0
@@ -142,12 +148,21 @@ class SimWiring:
 
         return cb
 
+    #: the refusal lines of the action topic, per caller at most one a second
+    #: (RateLimitedLog: a flooding publisher is told about once a second, with the count)
+    _refusals: dict[str, RateLimitedLog] | None = None
+
     def _on_action(self, msg: Any) -> None:
         """Accept exactly one of the action names in a std_msgs/String; refuse the rest."""
         caller = self.L.caller_of(msg)
+        if self._refusals is None:
+            self._refusals = {}
+        refuse = self._refusals.get(caller)
+        if refuse is None:
+            refuse = self._refusals[caller] = RateLimitedLog(self.log)
         msgtype = (getattr(msg, "_connection_header", None) or {}).get("type", "?")
         if msgtype != "std_msgs/String":
-            self.log(
+            refuse(
                 f"refused a {quote(msgtype)} message on {T.ACTION_CMD} from {caller}: "
                 f"expected std_msgs/String with {' or '.join(self.actions)}"
             )
@@ -157,22 +172,20 @@ class SimWiring:
 
             text = String().deserialize(msg._buff).data
         except Exception as exc:
-            self.log(
+            refuse(
                 f"refused a malformed std_msgs/String on {T.ACTION_CMD} from {caller} "
                 f"({type(exc).__name__})"
             )
             return
         action = parse_action(text, self.actions)
         if action is None:
-            self.log(
+            refuse(
                 f"refused action {quote(text)} from {caller}: expected one of "
                 f"{', '.join(self.actions)}"
             )
             return
         if not self.queue.offer(action, caller):
-            self.log(
-                f"refused action {text} from {caller}: {self.queue_size} actions already queued"
-            )
+            refuse(f"refused action {text} from {caller}: {self.queue_size} actions already queued")
 
     def paired(self, caller: str) -> tuple[float | None, str, Any]:
         """The latency, expert and cost the controller ``caller`` published for this action.
