@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from habitbench.findings_map import CellResult, FindingsMap
+from habitbench.findings_map import CellResult, FindingsMap, verdict_of
 
 #: a verdict's letter in the tables and its colour in the heat maps
 VERDICTS = {
@@ -16,7 +16,6 @@ VERDICTS = {
     "not reproduced": ("n", "#bdbdbd"),
     "contradicted": ("C", "#c62828"),
     "underpowered": ("u", "#fbc02d"),
-    "no data": ("–", "#ffffff"),
 }
 
 
@@ -48,9 +47,10 @@ def markdown(
         "preset's, and the scale of every decision's charged time (rows). "
         "R reproduced, n not reproduced, C contradicted (a claim significant in the "
         "opposite direction), u underpowered (the tests that failed could not have come out "
-        "reproduced at these seeds: power < 0.5 at the claim's margin), – no data (no runs "
-        "to test); p is the finding's intersection-union p-value. Claims, measures, margins "
-        'and verdict rules: docs/paper.md, "The claims, fixed before the runs".',
+        "reproduced at these seeds: power < 0.5 at the claim's margin), – no data (the "
+        "cell's runs failed: no verdict); p is the finding's intersection-union p-value. "
+        'Claims, measures, margins and verdict rules: docs/paper.md, "The claims, fixed '
+        'before the runs".',
         "",
     ]
     if wall_s is not None:
@@ -59,16 +59,21 @@ def markdown(
     for k in range(n_findings):
         f0 = results[0].findings[k]
         counts = {v: 0 for v in VERDICTS}
+        no_data = 0
         for r in results:
-            counts[r.findings[k].verdict] += 1
+            v = verdict_of(r.findings[k])
+            if v is None:
+                no_data += 1
+            else:
+                counts[v] += 1
         lines += [
             f"## Finding {f0.number}",
             "",
             f0.text,
             "",
             f"Of {len(results)} cells: "
-            + ", ".join(f"{v} {counts[v]}" for v in VERDICTS if counts[v] or v != "no data")
-            + ".",
+            + ", ".join(f"{v} {counts[v]}" for v in VERDICTS)
+            + (f"; {no_data} without data." if no_data else "."),
             "",
             "| jitter × | latency × | " + " | ".join(f"{d:g}" for d in spec.durations_ms) + " |",
             "|---|---|" + "---|" * len(spec.durations_ms),
@@ -81,7 +86,8 @@ def markdown(
                     cells.append("")
                     continue
                 f = here.findings[k]
-                cells.append(f"{VERDICTS[f.verdict][0]} {_fmt_p(f.p_value)}")
+                v = verdict_of(f)
+                cells.append("– no data" if v is None else f"{VERDICTS[v][0]} {_fmt_p(f.p_value)}")
             lines.append(f"| {j:g} | {s:g} | " + " | ".join(cells) + " |")
         lines.append("")
     lines += [
@@ -132,7 +138,11 @@ def heat_maps(spec: FindingsMap, results: Sequence[CellResult], out_dir: Path) -
                 if r is None:
                     continue
                 f = r.findings[k]
-                grid[i, c] = names.index(f.verdict)
+                v = verdict_of(f)
+                if v is None:  # no data: left blank (NaN), no verdict's colour
+                    ax.text(c, i, "no data", ha="center", va="center", fontsize=7)
+                    continue
+                grid[i, c] = names.index(v)
                 ax.text(c, i, _fmt_p(f.p_value), ha="center", va="center", fontsize=7)
         ax.imshow(grid, cmap=cmap, vmin=-0.5, vmax=len(names) - 0.5, aspect="auto")
         ax.set_xticks(range(len(spec.durations_ms)), [f"{d:g}" for d in spec.durations_ms])

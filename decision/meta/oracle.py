@@ -21,10 +21,9 @@ from typing import ClassVar
 
 import numpy as np
 
-from decision.base import Consult, Decision, MetaController, param
+from decision.base import OWN_DECISION, Consult, Decision, MetaController, param
 
-#: the expert name of a decision the meta-controller takes itself (the negative controls)
-OWN = "meta"
+OWN = OWN_DECISION
 
 
 @dataclass(frozen=True)

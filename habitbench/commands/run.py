@@ -14,6 +14,8 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
+from habitbench.errors import Interrupted
+from habitbench.outputs import json_ready
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,7 +67,11 @@ def main(args: argparse.Namespace) -> int:
     )
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()
-    summary = run(spec, args.out, progress=progress)
+    try:
+        summary = run(spec, args.out, progress=progress, stop_on_signals=True)
+    except Interrupted as exc:  # the bag and summary of what was done are written
+        print(f"habitbench: {exc}", file=sys.stderr)
+        return 128 + exc.signum
     keys = (
         "decisions",
         "cumulative_reward",
@@ -78,7 +84,7 @@ def main(args: argparse.Namespace) -> int:
         "loss_at_shift",
     )
     shown = {k: summary[k] for k in keys if k in summary}
-    print(json.dumps(shown, sort_keys=True))
+    print(json.dumps(json_ready(shown), sort_keys=True))
     print(
         f"wrote {args.out}/run.bag and summary.json in {time.perf_counter() - t0:.2f} s",
         file=sys.stderr,
