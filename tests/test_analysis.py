@@ -209,7 +209,9 @@ def test_comparison_columns_are_the_runs_metrics_from_the_bag(shift_run):
         "planning_s": rec.summary["planning_time_s"],
         "mb_share": float(np.mean([e == "mb" for e in bag.experts])),
         "post_shift_250": post,
+        "slope_before_shift": rec.summary["slope_before_shift"],
         "loss_at_shift": rec.summary["loss_at_shift"],
+        "shift_decision": 80.0,  # what the oracles are told
     }
     regular = RunResult(
         "r.bag",

@@ -225,4 +225,4 @@ def test_a_map_cell_without_data_has_no_verdict() -> None:
     text = markdown(spec, [empty], None)
     table_rows = [line for line in text.splitlines() if line.startswith("| 1 | 1 |")]
     assert table_rows and all("no data" in row and " n " not in row for row in table_rows[:-1])
-    assert "Reproduced in 0 of 1 cells, contradicted in 0; 1 without data." in text
+    assert "reproduced 0, not reproduced 0, contradicted 0, underpowered 0; 1 without data." in text

@@ -157,7 +157,13 @@ def test_run_records_a_bag_analyze_reads_with_the_trials(tmp_path: Path, capsys)
     assert read_run(again / "run.bag").texts == read_run(out / "run.bag").texts
 
 
-@pytest.mark.parametrize("controller", sorted(available("habitbench.meta_controllers")))
+#: registered by another task for itself: the conveyor's always-PushArm control
+TASK_CONTROLS = {"always-push"}
+
+
+@pytest.mark.parametrize(
+    "controller", sorted(set(available("habitbench.meta_controllers")) - TASK_CONTROLS)
+)
 def test_every_criterion_runs_on_it(controller: str, tmp_path: Path) -> None:
     out = tmp_path / controller
     args = ["run", "--task", "two-step", "--controller", controller, "--out", str(out)]
