@@ -17,7 +17,17 @@ from decision.errors import DecisionError
 from habitbench.errors import HabitbenchError, Interrupted, RunFailed
 
 #: subcommand modules, in the order ``--help`` lists them
-COMMANDS = ("run", "paper", "map", "sweep", "compare", "analyze", "render", "ros")
+COMMANDS = (
+    "run",
+    "paper",
+    "map",
+    "sweep",
+    "compare",
+    "two-step",
+    "analyze",
+    "render",
+    "ros",
+)
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1

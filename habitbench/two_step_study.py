@@ -269,64 +269,61 @@ def read_trials(bag: Path) -> TwoStepTrials:
     return trials_of_records(json.loads(t) for t in read_run(bag).texts)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m habitbench.two_step_study``: the signature of each controller."""
-    import argparse
+def run_study(
+    controllers: list[str],
+    agents: int,
+    case: str,
+    sets: dict[str, str],
+    out: Path,
+    n_jobs: int = 1,
+    progress: bool = False,
+    command: str = "habitbench two-step ...",
+) -> int:
+    """Run ``agents`` seeds of each controller on the two-step task (finished runs are
+    reused), then write ``two_step_<case>.{md,json,png}`` in ``out``; 1 if runs failed."""
     import sys
 
-    from habitbench.config import parse_assignments
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
 
-    p = argparse.ArgumentParser(
-        prog="python -m habitbench.two_step_study",
-        description="Run controllers on the two-step task and report their stay "
-        "probabilities and Daw et al. 2011's logistic regression.",
-    )
-    p.add_argument("--controllers", default="mf,mb,random,lee")
-    p.add_argument("--agents", type=int, default=20)
-    p.add_argument("--case", default="regular", choices=("regular", "long"))
-    p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--out", required=True)
-    args = p.parse_args(argv)
-    out = Path(args.out)
-    sets = parse_assignments(args.sets)
-    controllers = [c for c in args.controllers.split(",") if c]
     jobs = [
         (
-            RunSpec(controller=c, task="two-step", case=args.case, seed=s, sets=sets),
-            out / args.case / c / f"seed{s}",
+            RunSpec(controller=c, task="two-step", case=case, seed=s, sets=sets),
+            out / case / c / f"seed{s}",
         )
         for c in controllers
-        for s in range(args.agents)
+        for s in range(agents)
     ]
-    outcomes = run_many(jobs, args.jobs)
+    for spec, _ in jobs[::agents]:  # every controller's settings, before any run
+        spec.check()
+    outcomes = run_many(jobs, n_jobs, progress, desc="two-step")
     failed = [o.error for o in outcomes if not o.ok]
     if failed:
-        print(f"two-step: {len(failed)} runs failed: {failed[0]}", file=sys.stderr)
+        print(f"habitbench: {len(failed)} runs failed: {failed[0]}", file=sys.stderr)
         return 1
     results = {
-        c: signature(
-            [read_trials(out / args.case / c / f"seed{s}" / "run.bag") for s in range(args.agents)]
-        )
+        c: signature([read_trials(out / case / c / f"seed{s}" / "run.bag") for s in range(agents)])
         for c in controllers
     }
-    command = "python -m habitbench.two_step_study " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
-    stem = out / f"two_step_{args.case}"
+    stem = out / f"two_step_{case}"
     report = {c: vars(s) for c, s in results.items()}
     stem.with_suffix(".json").write_text(
-        json.dumps(
-            {"command": command, "case": args.case, "sets": sets, "report": report}, indent=2
-        )
+        json.dumps({"command": command, "case": case, "sets": sets, "report": report}, indent=2)
         + "\n"  # fmt: skip
     )
-    stem.with_suffix(".md").write_text(markdown(results, command, args.case))
-    figure(results, stem.with_suffix(".png"), f"two-step, {args.case}, {args.agents} agents")
-    print(markdown(results, command, args.case))
+    stem.with_suffix(".md").write_text(markdown(results, command, case))
+    figure(results, stem.with_suffix(".png"), f"two-step, {case}, {agents} agents")
+    print(markdown(results, command, case))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m habitbench.two_step_study ...`` is ``habitbench two-step ...``."""
+    import sys
+
+    from habitbench.cli import main as cli_main
+
+    return cli_main(["two-step", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":
