@@ -35,25 +35,33 @@ class OracleParams:
     after: str = param("mb", choices=("mf", "mb"), doc="the expert that controls from it on")
 
 
-class Oracle(MetaController):
-    """The better single expert of each phase, told by whoever knows the case (an oracle)."""
-
-    name = "oracle"
-    Params = OracleParams
-    roles = {"mf": "mf", "mb": "mb"}
+class _Scheduled(MetaController):
+    """A schedule of control over decisions: ``role_at(t)`` controls decision ``t``, and only
+    it is consulted (experts run in parallel; the other one's answer would be discarded)."""
 
     def __init__(self, experts, params, rng, n_actions) -> None:  # type: ignore[no-untyped-def]
         super().__init__(experts, params, rng, n_actions)
         self.t = 0
 
     def role_at(self, t: int) -> str:
-        change = self.params.change_decision
-        return self.params.after if 0 <= change <= t else self.params.before
+        raise NotImplementedError
 
     def decide(self, state: int, consult: Consult) -> Decision:
         role = self.role_at(self.t)
         self.t += 1
         return self.follow(role, consult(role))
+
+
+class Oracle(_Scheduled):
+    """The better single expert of each phase, told by whoever knows the case (an oracle)."""
+
+    name = "oracle"
+    Params = OracleParams
+    roles = {"mf": "mf", "mb": "mb"}
+
+    def role_at(self, t: int) -> str:
+        change = self.params.change_decision
+        return self.params.after if 0 <= change <= t else self.params.before
 
 
 @dataclass(frozen=True)
@@ -64,25 +72,16 @@ class OracleSwitchParams:
     k: int = param(250, 1, None, doc="decisions MB controls from the change on")
 
 
-class OracleSwitch(MetaController):
+class OracleSwitch(_Scheduled):
     """MB for ``k`` decisions from the (known) change on, MF otherwise (an oracle)."""
 
     name = "oracle-switch"
     Params = OracleSwitchParams
     roles = {"mf": "mf", "mb": "mb"}
 
-    def __init__(self, experts, params, rng, n_actions) -> None:  # type: ignore[no-untyped-def]
-        super().__init__(experts, params, rng, n_actions)
-        self.t = 0
-
     def role_at(self, t: int) -> str:
         change = self.params.change_decision
         return "mb" if 0 <= change <= t < change + self.params.k else "mf"
-
-    def decide(self, state: int, consult: Consult) -> Decision:
-        role = self.role_at(self.t)
-        self.t += 1
-        return self.follow(role, consult(role))
 
 
 @dataclass(frozen=True)

@@ -339,20 +339,25 @@ def more_spread(
     return _powered(claim, lambda n: power_spread(n, n, ratio), min(len(xa), len(xb)))
 
 
-def mean_above(x: Sequence[float], bound: float, text: str, margin: float = math.nan) -> Claim:
-    """Claim ``mean(x) > bound``: one-sample t-test, one-sided; power when the true mean is
-    ``bound + margin``."""
+def _one_sample(
+    x: Sequence[float], bound: float, side: str, text: str, test: str, margin: float
+) -> Claim:
+    """Claim ``mean(x) > bound`` (``side="greater"``) or ``< bound`` (``"less"``): the
+    one-sided one-sample t-test, its opposite, and its power at a true mean ``margin`` inside
+    the claimed side of ``bound``."""
     a = _clean(x)
-    test = "one-sample t (one-sided)"
     if len(a) < 2:
         return _too_few(text, test, margin)
-    res = stats.ttest_1samp(a, bound, alternative="greater")
+    other = "less" if side == "greater" else "greater"
+    res = stats.ttest_1samp(a, bound, alternative=side)
     p = float(res.pvalue)
-    if math.isnan(p):
-        p = 0.0 if a.mean() > bound else 1.0
-        q = 0.0 if a.mean() < bound else 1.0
+    if math.isnan(p):  # no spread: decide on the mean
+        above = a.mean() > bound
+        below = a.mean() < bound
+        p = 0.0 if (above if side == "greater" else below) else 1.0
+        q = 0.0 if (below if side == "greater" else above) else 1.0
     else:
-        q = float(stats.ttest_1samp(a, bound, alternative="less").pvalue)
+        q = float(stats.ttest_1samp(a, bound, alternative=other).pvalue)
     claim = Claim(
         text,
         test,
@@ -367,6 +372,12 @@ def mean_above(x: Sequence[float], bound: float, text: str, margin: float = math
     return _powered(claim, lambda n: power_one_sample(sd, n, margin), len(a))
 
 
+def mean_above(x: Sequence[float], bound: float, text: str, margin: float = math.nan) -> Claim:
+    """Claim ``mean(x) > bound``: one-sample t-test, one-sided; power when the true mean is
+    ``bound + margin``."""
+    return _one_sample(x, bound, "greater", text, "one-sample t (one-sided)", margin)
+
+
 def mean_positive(x: Sequence[float], text: str, margin: float = math.nan) -> Claim:
     """Claim ``mean(x) > 0`` (:func:`mean_above` with bound 0)."""
     return mean_above(x, 0.0, text, margin)
@@ -376,29 +387,8 @@ def mean_below(x: Sequence[float], bound: float, text: str, at: float = 0.0) -> 
     """Claim ``mean(x) < bound`` (non-inferiority: H0 ``mean ≥ bound``): one-sample t-test,
     one-sided; power when the true mean is ``at``. Contradicted when ``mean > bound`` is
     significant."""
-    a = _clean(x)
     test = f"one-sample t (one-sided), bound {bound}"
-    if len(a) < 2:
-        return _too_few(text, test, bound - at)
-    res = stats.ttest_1samp(a, bound, alternative="less")
-    p = float(res.pvalue)
-    if math.isnan(p):
-        p = 0.0 if a.mean() < bound else 1.0
-        q = 0.0 if a.mean() > bound else 1.0
-    else:
-        q = float(stats.ttest_1samp(a, bound, alternative="greater").pvalue)
-    claim = Claim(
-        text,
-        test,
-        float(res.statistic),
-        p,
-        p < ALPHA_LEVEL,
-        f"mean {a.mean():+.4f}",
-        p_opposite=q,
-        margin=bound - at,
-    )
-    sd = _sd(a)
-    return _powered(claim, lambda n: power_one_sample(sd, n, bound - at), len(a))
+    return _one_sample(x, bound, "less", text, test, bound - at)
 
 
 def all_of(parts: Sequence[Claim], text: str) -> Claim:
