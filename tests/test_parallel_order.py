@@ -64,7 +64,7 @@ def test_each_outcome_carries_its_workers_time_and_a_protocol_sums_them(tmp_path
     assert all(o.reused and 0 < o.wall_s for o in again)
     proto = Protocol(seeds=1, decisions=30, shift_decision=15, phases=("paper",))
     result = run_protocol(proto, tmp_path / "p", n_jobs=1)
-    assert result.computed == 6
+    assert result.computed == 10  # 3 controllers and 2 negative controls, 2 cases
     outcomes = par.run_many(proto.eval_jobs(tmp_path / "p", "paper", ("mf",), {}), n_jobs=1)
     assert result.work_wall_s > 0
-    assert result.work_cpu_s > sum(o.cpu_s for o in outcomes) > 0  # 6 runs vs 2 re-read
+    assert result.work_cpu_s > sum(o.cpu_s for o in outcomes) > 0  # 10 runs vs 2 re-read

@@ -74,7 +74,7 @@ def test_corrupt_and_truncated_bags_are_named_and_rerun(tmp_path):
     truncated.write_bytes(truncated.read_bytes()[:3000])
     garbage.write_bytes(b"\x00garbage" * 100)
     result = run_protocol(proto, tmp_path)
-    assert result.computed == 2 and result.reused == 4 and not result.failures
+    assert result.computed == 2 and result.reused == 8 and not result.failures  # 3 + 2 controls
     assert len(result.warnings) == 2
     assert any(str(truncated) in w for w in result.warnings)
     assert any(str(garbage) in w for w in result.warnings)
@@ -123,7 +123,7 @@ def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path, monkeypatc
     result = run_protocol(tiny(phases=("paper",), seeds=1), tmp_path / "p")
     assert len(result.failures) == 4  # mb and random, both cases
     assert all("alpha" in e for _, e in result.failures)
-    assert len(result.phases["paper"]) == 2  # the MF runs
+    assert len(result.phases["paper"]) == 6  # the MF runs and the 2 controls, both cases
     text = write_report(result, tmp_path / "p" / "report.md", "cmd").read_text()
     assert "## Failed runs" in text and "runs/paper/mb/regular/seed-000" in text
     assert json.loads((tmp_path / "p" / "failures.json").read_text())[0]["error"]
@@ -283,7 +283,9 @@ def test_quick_report_content(fresh_quick):
         assert f"### Finding {n}: **" in text
     assert text.count("| MF regular | 3 |") == 2  # paper and best tables
     assert "## Settings that differ from the paper" in text
-    assert len(list((fresh_quick / "figures").glob("*.png"))) == 4
+    assert (
+        len(list((fresh_quick / "figures").glob("*.png"))) == 5
+    )  # figs. 4a, 4b, 5a, 5b and the per-seed slopes (fig6)
 
 
 def test_bad_protocol_options_are_one_line_errors(tmp_path):
