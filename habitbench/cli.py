@@ -7,6 +7,7 @@ line, ``habitbench: error: ...``, and exit with status 2; nothing is overwritten
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
 from collections.abc import Sequence
@@ -15,12 +16,15 @@ from typing import NoReturn
 import habitbench
 from decision.errors import DecisionError
 from habitbench.errors import HabitbenchError, Interrupted, RunFailed
+from recording.errors import WriteFailed
 
 #: subcommand modules, in the order ``--help`` lists them
 COMMANDS = ("run", "paper", "map", "sweep", "compare", "analyze", "render", "ros")
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
+#: what a full disk (or quota, or file size limit) raises: a fault, not a bad input
+_NO_ROOM = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,6 +68,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except RunFailed as exc:
         print(f"habitbench: run failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
+    except WriteFailed as exc:  # a full disk: a fault met during the work, not a bad input
+        print(f"habitbench: error: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except (HabitbenchError, DecisionError) as exc:
         print(f"habitbench: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -79,6 +86,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         # place changed, or a path inside the output): one line, not a traceback
         print(f"habitbench: error: {exc.strerror or exc}: {exc.filename}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:
+        if exc.errno not in _NO_ROOM:
+            raise
+        # a write no owner of an output foresaw (a report, a figure) met a full disk
+        print(f"habitbench: error: {exc.strerror}: {exc.filename or 'an output'}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("habitbench: interrupted", file=sys.stderr)
         return 130

@@ -9,6 +9,7 @@ leaves nothing behind.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from habitbench.errors import ConfigError, OutputExistsError
+from recording.errors import WriteFailed
 
 
 def _nearest_existing(path: Path) -> Path:
@@ -69,3 +71,26 @@ def json_ready(data: Any) -> Any:
     if isinstance(data, list | tuple):
         return [json_ready(v) for v in data]
     return data
+
+
+def write_json_atomic(path: str | Path, data: Any) -> None:
+    """Write ``data`` (:func:`json_ready`) to ``path`` as a whole or not at all: to a
+    temporary file beside it, then renamed over it. The one way a command writes a JSON file
+    that marks a state (a run's summary, a failed run's ``failed.json``, a protocol).
+
+    Raises:
+        WriteFailed: the file could not be written (a full disk): the temporary file is
+            removed (never a 0-byte ``.tmp`` left), ``path`` keeps its old content if any.
+    """
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    text = json.dumps(json_ready(data), indent=2, sort_keys=True) + "\n"
+    try:
+        tmp.write_bytes(text.encode())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if isinstance(exc, PermissionError | IsADirectoryError | NotADirectoryError):
+            raise  # a refusal of the place, told as such by the CLI
+        what = exc.strerror or type(exc).__name__
+        raise WriteFailed(f"{what} writing {path} (nothing partial left)") from None

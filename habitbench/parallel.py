@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from habitbench.errors import HabitbenchError, Interrupted
+from habitbench.outputs import write_json_atomic
 from habitbench.runner import SUMMARY_NAME, Run, RunSpec, prepare_output
 
 Job = tuple[RunSpec, Path]
@@ -73,14 +74,9 @@ def finished_summary(run_dir: Path) -> dict[str, Any] | None:
 
 def _record_failure(run_dir: Path, spec: RunSpec, error: str) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
-    tmp = run_dir / (FAILED_NAME + ".tmp")
-    tmp.write_text(
-        json.dumps(
-            {"status": "failed", "error": error, "spec": spec.as_dict()}, indent=2, sort_keys=True
-        )
-        + "\n"
+    write_json_atomic(
+        run_dir / FAILED_NAME, {"status": "failed", "error": error, "spec": spec.as_dict()}
     )
-    os.replace(tmp, run_dir / FAILED_NAME)
 
 
 #: relative cost of a decision by controller: MB plans at every decision it makes; a

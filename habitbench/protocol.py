@@ -27,7 +27,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -35,6 +34,7 @@ from typing import Any, TypedDict
 
 from habitbench.analysis import RunResult, describe, metric
 from habitbench.errors import ConfigError
+from habitbench.outputs import write_json_atomic
 from habitbench.parallel import Job, Outcome, run_many
 from habitbench.runner import RunSpec
 from recording import DEFAULT_COMPRESSION
@@ -317,9 +317,7 @@ def write_protocol_file(protocol: Protocol, root: Path, command: str | None) -> 
                 "choose a new --out or rerun with the same options"
             )
     data = {"protocol": new, "command": command}
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    write_json_atomic(path, data)
 
 
 class _RunOptions(TypedDict):

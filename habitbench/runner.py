@@ -36,8 +36,8 @@ from habitbench.limits import (
     check_count,
     check_number,
 )
-from habitbench.outputs import json_ready
-from recording import DEFAULT_COMPRESSION, BagRecorder, Messages, check_recording
+from habitbench.outputs import write_json_atomic
+from recording import DEFAULT_COMPRESSION, BagRecorder, Messages, WriteFailed, check_recording
 from recording import topics as T
 from recording.writer import records_digest
 
@@ -113,12 +113,6 @@ def prepare_output(out: str | Path) -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise ConfigError(f"cannot write to --out {path}: permission denied")
     return path
-
-
-def _write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(json_ready(data), indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
 
 
 class Run:
@@ -204,65 +198,70 @@ class Run:
         bar = _progress(n, progress, f"{spec.controller} s{spec.seed}")
         state = episode.begin()
         self.recorder = BagRecorder(bag_path, spec.bag_compression, spec.record, keep)
-        with self.recorder as bag, watch():
-            bag.write(T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True)))
-            bag.write(T.CLOCK, 0, Messages.clock(0))
-            try:
-                for i in range(n):
-                    if self._stop_signal:
-                        name = signal.Signals(self._stop_signal).name
-                        status = {
-                            "status": "stopped",
-                            "stop_reason": f"interrupted by {name} at decision {done} of {n}",
-                        }
-                        break
-                    decision = agent.decide(state)
-                    step = episode.step(decision.action, decision.latency_s)
-                    result = step.result
-                    agent.learn(
-                        state,
-                        decision,
-                        result.reward,
-                        step.next_state,
-                        result.terminal,
-                        step.signals,
-                    )
-                    rewards[i] = result.reward
-                    latencies[i] = decision.latency_s
-                    experts.append(decision.expert)
-                    bag.write_decision(
-                        episode.record(
-                            step,
-                            decision.expert,
-                            decision.latency_s,
-                            agent.costs(decision),
-                            agent.cost_label,
-                            index=i,
+        try:
+            with self.recorder as bag, watch():
+                bag.write(
+                    T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True))
+                )
+                bag.write(T.CLOCK, 0, Messages.clock(0))
+                try:
+                    for i in range(n):
+                        if self._stop_signal:
+                            name = signal.Signals(self._stop_signal).name
+                            status = {
+                                "status": "stopped",
+                                "stop_reason": f"interrupted by {name} at decision {done} of {n}",
+                            }
+                            break
+                        decision = agent.decide(state)
+                        step = episode.step(decision.action, decision.latency_s)
+                        result = step.result
+                        agent.learn(
+                            state,
+                            decision,
+                            result.reward,
+                            step.next_state,
+                            result.terminal,
+                            step.signals,
                         )
-                    )
-                    state = episode.next_trial() if result.terminal else step.next_state
-                    done = i + 1
+                        rewards[i] = result.reward
+                        latencies[i] = decision.latency_s
+                        experts.append(decision.expert)
+                        bag.write_decision(
+                            episode.record(
+                                step,
+                                decision.expert,
+                                decision.latency_s,
+                                agent.costs(decision),
+                                agent.cost_label,
+                                index=i,
+                            )
+                        )
+                        state = episode.next_trial() if result.terminal else step.next_state
+                        done = i + 1
+                        if bar is not None:
+                            bar.update(1)
+                        if episode.finished:  # trial-based tasks end after their last trial
+                            break
+                except (PluginFault, NonFiniteReward) as exc:
+                    status = {"status": "failed", "error": str(exc), "failed_at_decision": done}
+                finally:
                     if bar is not None:
-                        bar.update(1)
-                    if episode.finished:  # trial-based tasks end after their last trial
-                        break
-            except (PluginFault, NonFiniteReward) as exc:
-                status = {"status": "failed", "error": str(exc), "failed_at_decision": done}
-            finally:
-                if bar is not None:
-                    bar.close()
-            # the end of the run, in the bag itself (not written when an exception passes):
-            # a reader compares the decisions it holds with it; a bag without it is of a run
-            # killed or crashed before its end
-            t_end = episode.task.sim_time_ns
-            end = {
-                **self.run_info(),
-                **status,
-                "decisions_done": done,
-                "clock_ns": t_end,
-                "records_sha256": records_digest(bag.records, t_end),
-            }
-            bag.write(T.RUN_INFO, t_end, Messages.string(json.dumps(end, sort_keys=True)))
+                        bar.close()
+                # the end of the run, in the bag itself (not written when an exception passes):
+                # a reader compares the decisions it holds with it; a bag without it is of a run
+                # killed or crashed before its end
+                t_end = episode.task.sim_time_ns
+                end = {
+                    **self.run_info(),
+                    **status,
+                    "decisions_done": done,
+                    "clock_ns": t_end,
+                    "records_sha256": records_digest(bag.records, t_end),
+                }
+                bag.write(T.RUN_INFO, t_end, Messages.string(json.dumps(end, sort_keys=True)))
+        except WriteFailed as exc:  # a full disk: the recorder closed the bag as it could
+            raise RunFailed(f"run stopped at decision {done}: {exc}") from None
         extra = {**status, "spec": spec.as_dict(), "task_stats": episode.task.stats()}
         summary = (
             episode.summary(
@@ -276,7 +275,7 @@ class Run:
             if done
             else {**status, "decisions": 0, "spec": spec.as_dict()}
         )
-        _write_json_atomic(out_dir / SUMMARY_NAME, summary)
+        write_json_atomic(out_dir / SUMMARY_NAME, summary)
         if status["status"] == "stopped":
             raise Interrupted(
                 f"{status['stop_reason']}: {bag_path} holds the {done} decisions made, "

@@ -4,7 +4,7 @@ A run's bag holds the topics and types the live bridge publishes (:mod:`recordin
 :class:`BagRecorder` writes it, :func:`read_run` reads it back for analysis.
 """
 
-from recording.errors import BagError, IncompleteBag
+from recording.errors import BagError, IncompleteBag, WriteFailed
 from recording.messages import Messages, deserialize, serialize
 from recording.reader import RECORD_TOPICS, RunRecord, read_run, read_written
 from recording.writer import (
@@ -32,4 +32,5 @@ __all__ = [
     "read_written",
     "check_recording",
     "serialize",
+    "WriteFailed",
 ]

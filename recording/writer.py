@@ -6,7 +6,9 @@ so their bags are analysed alike.
 
 from __future__ import annotations
 
+import errno
 import hashlib
+import io
 import struct
 from collections.abc import Hashable, Sequence
 from dataclasses import dataclass, field
@@ -19,6 +21,7 @@ import orjson
 from rosbags.rosbag1 import Writer
 
 from recording import topics as T
+from recording.errors import WriteFailed
 from recording.messages import _STORE, Messages, build, serialize
 from tasks.base import TopicDatum
 from tasks.errors import ConfigError
@@ -75,10 +78,156 @@ def roslz4_frame(data: bytes) -> bytes:
     )
 
 
+class BagFile:
+    """The one place a bag's bytes reach the disk: an unbuffered file whose every write is
+    whole or raises ``OSError`` where it happens (a full disk: ``ENOSPC``).
+
+    Why: rosbags writes through a buffered file and passes over short writes, so a full
+    disk showed late (at the bag's close, a 43-line traceback) and left a cut, unindexed
+    bag. Here a failed write is met at the chunk that failed, and :class:`SafeWriter` closes
+    the bag as far as it got.
+    """
+
+    def __init__(self, path: Path, mode: str = "r+b") -> None:
+        self.path = path
+        self._f = open(path, mode, buffering=0)  # noqa: SIM115 - closed by close()
+
+    def write(self, data: bytes | memoryview) -> int:
+        view = memoryview(data).cast("B")
+        total = len(view)
+        while view:
+            n = self._f.write(view)
+            if not n:  # a regular file writes nothing only when it cannot grow
+                raise OSError(errno.ENOSPC, "No space left on device", str(self.path))
+            view = view[n:]
+        return total
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def seek(self, offset: int, whence: int = io.SEEK_SET) -> int:
+        return self._f.seek(offset, whence)
+
+    def truncate(self, size: int) -> int:
+        return self._f.truncate(size)
+
+    def flush(self) -> None:
+        """Nothing buffered."""
+
+    def close(self) -> None:
+        self._f.close()
+
+
+class _At(io.BytesIO):
+    """A chunk's bytes gathered in memory, telling the file offset they will be written at
+    (rosbags' ``write_chunk`` notes the chunk's position with ``tell``)."""
+
+    def __init__(self, base: int) -> None:
+        super().__init__()
+        self.base = base
+
+    def tell(self) -> int:
+        return self.base + super().tell()
+
+
+class SafeWriter(Writer):
+    """rosbags' bag writer, writing through a :class:`BagFile`, one write per chunk (with
+    its index data), so that a failed write (a full disk) leaves the bag closed and indexed
+    as far as it got: the file cut back to its last whole chunk, then the index of the
+    chunks before it (the last chunks dropped until the index fits), then
+    :class:`~recording.errors.WriteFailed` naming the path, the condition and the decision
+    records kept. An index that fits nowhere leaves a bag that its header marks unindexed:
+    every reader refuses it in one line.
+    """
+
+    #: the file offset after the last chunk written whole (the header's end at first)
+    whole = 0
+
+    def open(self) -> None:
+        try:
+            super().open()  # creates the file ('xb': never overwrites), writes the header
+            assert self.bio is not None
+            self.bio.close()
+        except OSError as exc:
+            if self.bio is None:  # not created (a refusal of the place: the caller's)
+                raise
+            self.bio = None  # created, then its header did not fit: nothing of a run yet
+            self.path.unlink(missing_ok=True)
+            what = exc.strerror or type(exc).__name__
+            raise WriteFailed(f"{what} writing {self.path}: the bag could not be begun") from None
+        bio = BagFile(self.path)
+        bio.seek(0, io.SEEK_END)
+        self.bio = bio  # type: ignore[assignment]
+        self.whole = bio.tell()
+
+    def write_chunk(self, chunk: Any) -> None:
+        file = self.bio
+        assert file is not None
+        buf = _At(file.tell())
+        self.bio = buf
+        try:
+            super().write_chunk(chunk)
+        finally:
+            self.bio = file
+        data = buf.getbuffer()
+        if not data.nbytes:
+            return
+        try:
+            file.write(data)
+        except OSError as exc:
+            self._fail(exc)
+        self.whole = file.tell()
+
+    def close(self) -> None:
+        if self.bio is None:  # closed already (or closed as far as it got after a fault)
+            return
+        try:
+            super().close()
+        except OSError as exc:
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        """Close the bag as far as it got, then raise :class:`WriteFailed`."""
+        file = self.bio
+        assert file is not None
+        kept = [c for c in self.chunks if 0 <= c.pos < self.whole]
+        indexed = False
+        while not indexed:
+            file.truncate(self.whole)
+            file.seek(self.whole)
+            self.chunks = list(kept)
+            try:
+                super().close()  # the index and the header (the file is closed after them)
+                indexed = True
+            except OSError:
+                if not kept:
+                    break
+                self.whole = kept.pop().pos
+        if not indexed:  # the header still says "not indexed" (index_pos 0)
+            file.truncate(self.whole)
+            file.close()
+            self.bio = None
+        what = exc.strerror or type(exc).__name__
+        n = 0
+        if indexed:
+            ids = {c.id for c in self.connections if c.topic == T.DECISION}
+            n = sum(len(items) for c in kept for i, items in c.connections.items() if i in ids)
+            held = (
+                f"the bag is closed and indexed with the {n} decision records written before "
+                f"({len(kept)} of its chunks; the rest is lost), readable as an incomplete run"
+            )
+        if indexed and not n:
+            held = "the bag is closed and indexed, without a decision record (none fitted)"
+        elif not indexed:
+            held = "nothing of the bag could be kept (not even its index fitted)"
+        raise WriteFailed(f"{what} writing {self.path}: {held}") from None
+
+
 def bag_writer(path: Path, compression: str = DEFAULT_COMPRESSION) -> Writer:
     """A rosbags writer (not yet opened) configured as every bag of the project is written:
-    the chunk compression, LZ4 in the frames ``roslz4`` reads, :data:`CHUNK_BYTES` chunks."""
-    writer = Writer(path)
+    the chunk compression, LZ4 in the frames ``roslz4`` reads, :data:`CHUNK_BYTES` chunks,
+    a failed write closing the bag as far as it got (:class:`SafeWriter`)."""
+    writer = SafeWriter(path)
     if compression != "none":
         writer.set_compression(Writer.CompressionFormat[compression.upper()])
     if compression == "lz4":
