@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     from habitbench.episode import config_of
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
-    from recording import read_run
+    from recording import read_whole_run
 
     p = argparse.ArgumentParser(
         prog="python -m habitbench.lever_press_study",
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     for case, case_params in CASES.items():
         tables = []
         for s in range(args.seeds):
-            rec = read_run(out / case / f"seed{s}" / "run.bag")
+            rec = read_whole_run(out / case / f"seed{s}" / "run.bag")
             config = config_of(rec.info.get("spec", {}))
             tables.append(trial_table_of(rec.actions, rec.experts, config))
         report[case] = devaluation_report(

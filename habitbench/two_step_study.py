@@ -264,9 +264,9 @@ def figure(results: dict[str, Signature], path: Path, title: str) -> None:
 
 def read_trials(bag: Path) -> TwoStepTrials:
     """One agent's trials, from its bag's decision records."""
-    from recording import read_run
+    from recording import read_whole_run
 
-    return trials_of_records(json.loads(t) for t in read_run(bag).texts)
+    return trials_of_records(json.loads(t) for t in read_whole_run(bag).texts)
 
 
 def main(argv: list[str] | None = None) -> int:

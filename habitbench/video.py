@@ -46,11 +46,7 @@ class Frame:
 def bag_of(path: str | Path) -> Path:
     """A run directory's ``run.bag``, or the bag itself."""
     path = Path(path)
-    if path.is_dir():
-        path = path / "run.bag"
-    if not path.is_file():
-        raise ConfigError(f"{path}: no such bag (give a run directory or a .bag file)")
-    return path
+    return path / "run.bag" if path.is_dir() else path
 
 
 def check_output(out: str | Path) -> Path:
@@ -73,10 +69,11 @@ class Replay:
     """
 
     def __init__(self, bag: str | Path, size: tuple[int, int] = (480, 320)) -> None:
-        from recording import read_run
+        from recording import read_whole_run
         from recording import topics as T
 
-        self.record = rec = read_run(bag_of(bag), topics=(T.ACTION, T.EXPERT, T.LATENCY))
+        # the one check of every reader: a bag analyze refuses is refused here alike
+        self.record = rec = read_whole_run(bag_of(bag), topics=(T.ACTION, T.EXPERT, T.LATENCY))
         spec = dict(rec.info.get("spec") or {})
         if not spec:
             raise ConfigError(

@@ -6,7 +6,14 @@ A run's bag holds the topics and types the live bridge publishes (:mod:`recordin
 
 from recording.errors import BagError, IncompleteBag, WriteFailed
 from recording.messages import Messages, deserialize, serialize
-from recording.reader import RECORD_TOPICS, RunRecord, read_run, read_written
+from recording.reader import (
+    RECORD_TOPICS,
+    RunRecord,
+    check_whole,
+    read_run,
+    read_whole_run,
+    read_written,
+)
 from recording.writer import (
     COMPRESSIONS,
     DEFAULT_COMPRESSION,
@@ -29,6 +36,8 @@ __all__ = [
     "RunRecord",
     "deserialize",
     "read_run",
+    "read_whole_run",
+    "check_whole",
     "read_written",
     "check_recording",
     "serialize",

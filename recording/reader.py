@@ -16,7 +16,7 @@ import orjson
 from rosbags.rosbag1 import Reader
 
 from recording import topics as T
-from recording.errors import BagError
+from recording.errors import BagError, IncompleteBag
 from recording.messages import _M, deserialize
 from recording.writer import BagRecorder, records_digest
 
@@ -180,6 +180,32 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
     except Exception as exc:  # rosbags raises several types for damaged files
         raise BagError(f"{path}: unreadable bag ({type(exc).__name__}: {exc})") from None
     return _assemble(path, counts, msgs, chosen)
+
+
+def check_whole(rec: RunRecord) -> RunRecord:
+    """The one check every reader of a run applies to what it read: ``rec`` if its bag holds
+    a whole run, else :class:`IncompleteBag` with the one line every reader gives (analyze,
+    compare, paper and sweep through :func:`habitbench.analysis.runs.read_record`, render's
+    replay, the studies): the bag, that it is an incomplete run, how many decisions it
+    holds, why (stopped by a signal, failed, cut, gaps, mixed controllers, joined by
+    position) and its report. A bag that is not readable or not a run at all is refused
+    earlier, by :func:`read_run` (:class:`BagError`)."""
+    if rec.problems:
+        raise IncompleteBag(
+            f"{rec.path}: an incomplete run holding {rec.decisions} decisions: "
+            f"{'; '.join(rec.problems)} ({rec.report()})"
+        )
+    return rec
+
+
+def read_whole_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
+    """:func:`read_run`, then :func:`check_whole`: a whole run, or one line saying why not.
+
+    Raises:
+        BagError: the bag is missing, unreadable or not a run (:func:`read_run`).
+        IncompleteBag: it does not hold a whole run (:func:`check_whole`).
+    """
+    return check_whole(read_run(path, topics))
 
 
 def read_written(recorder: BagRecorder, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:

@@ -87,7 +87,8 @@ def test_a_failed_run_is_named_and_left_out(
     assert read_run(bad).decisions == 40  # the bag holds what was done
     rc, out, err = analyze(capsys, good, bad)
     assert rc == 0 and len(rows(out)) == 1 and "| 1 |" in rows(out)[0]  # the good run only
-    assert f"{bad}: the run failed at decision 40" in err and "left out" in err
+    assert f"{bad}: an incomplete run holding 40 decisions: the run failed at decision 40" in err
+    assert "left out" in err
     assert "Traceback" not in err
 
 

@@ -24,7 +24,7 @@ import numpy as np
 from habitbench.episode import config_of, shift_of
 from habitbench.errors import ConfigError
 from habitbench.metrics import slope_over_time, summarize
-from recording import BagError, RunRecord, read_run
+from recording import BagError, RunRecord, check_whole, read_run
 from recording import topics as T
 from recording.errors import IncompleteBag
 from tasks.registry import get_case, get_task
@@ -104,10 +104,8 @@ def result_of(rec: RunRecord, include_incomplete: bool = False) -> RunResult:
     record read otherwise, e.g. :func:`recording.reader.read_written`). Raises
     :class:`IncompleteBag` as :func:`read_record` does."""
     bag = rec.path
-    if rec.problems and not include_incomplete:
-        raise IncompleteBag(
-            f"{bag}: {'; '.join(rec.problems)} ({rec.report()}); left out of the statistics"
-        )
+    if not include_incomplete:
+        check_whole(rec)  # the one check of every reader of a run (recording.reader)
     spec = dict(rec.info.get("spec", {}))
     n = rec.decisions
     shift = shift_of(spec)
@@ -170,6 +168,9 @@ def read_records(
     for bag in find_bags(paths):
         try:
             r = read_record(bag, include_incomplete)
+        except IncompleteBag as exc:
+            warnings.append(f"{exc}; left out of the statistics")
+            continue
         except BagError as exc:
             warnings.append(str(exc))
             continue
