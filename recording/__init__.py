@@ -4,9 +4,16 @@ A run's bag holds the topics and types the live bridge publishes (:mod:`recordin
 :class:`BagRecorder` writes it, :func:`read_run` reads it back for analysis.
 """
 
-from recording.errors import BagError, IncompleteBag
+from recording.errors import BagError, IncompleteBag, WriteFailed
 from recording.messages import Messages, deserialize, serialize
-from recording.reader import RECORD_TOPICS, RunRecord, read_run, read_written
+from recording.reader import (
+    RECORD_TOPICS,
+    RunRecord,
+    check_whole,
+    read_run,
+    read_whole_run,
+    read_written,
+)
 from recording.writer import (
     COMPRESSIONS,
     DEFAULT_COMPRESSION,
@@ -29,7 +36,10 @@ __all__ = [
     "RunRecord",
     "deserialize",
     "read_run",
+    "read_whole_run",
+    "check_whole",
     "read_written",
     "check_recording",
     "serialize",
+    "WriteFailed",
 ]
