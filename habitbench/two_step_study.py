@@ -315,16 +315,3 @@ def run_study(
     figure(results, stem.with_suffix(".png"), f"two-step, {case}, {agents} agents")
     print(markdown(results, command, case))
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m habitbench.two_step_study ...`` is ``habitbench two-step ...``."""
-    import sys
-
-    from habitbench.cli import main as cli_main
-
-    return cli_main(["two-step", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

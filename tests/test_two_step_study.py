@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from habitbench.two_step_study import main, signature, stay_design, stay_probabilities
+from habitbench.cli import main
+from habitbench.two_step_study import signature, stay_design, stay_probabilities
 from tasks.two_step import TwoStep, TwoStepConfig, TwoStepTrials
 
 
@@ -76,7 +77,7 @@ def test_an_mf_like_chooser_gives_the_reward_main_effect_only() -> None:
 
 
 def test_the_study_reads_its_bags_and_writes_a_deterministic_figure(tmp_path: Path) -> None:
-    args = ["--controllers", "mb,random", "--agents", "3", "--set", "task.trials=40"]
+    args = ["two-step", "--controllers", "mb,random", "--agents", "3", "--set", "task.trials=40"]
     assert main([*args, "--out", str(tmp_path / "a")]) == 0
     assert main([*args, "--out", str(tmp_path / "b")]) == 0
     for suffix in (".png", ".json"):
@@ -84,3 +85,28 @@ def test_the_study_reads_its_bags_and_writes_a_deterministic_figure(tmp_path: Pa
         b = (tmp_path / "b" / "two_step_regular").with_suffix(suffix).read_bytes()
         assert a.replace(b"/a", b"/b") == b  # (the JSON names its --out)
     assert "| MB |" in (tmp_path / "a" / "two_step_regular.md").read_text()
+
+
+def test_the_command_refuses_bad_input_in_one_line_before_any_run(tmp_path: Path, capsys) -> None:
+    bad_inputs = (
+        ["--agents", "0"],
+        ["--agents", str(10**9)],
+        ["--controllers", "mb,mb"],
+        ["--controllers", "nosuch"],
+        ["--set", "mf.alpha=0_1"],
+    )
+    for bad in bad_inputs:
+        assert _rc(["two-step", *bad, "--out", str(tmp_path / "x")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err, (bad, err)
+        assert not (tmp_path / "x").exists()
+    (tmp_path / "file").write_text("")
+    assert _rc(["two-step", "--out", str(tmp_path / "file")]) == 2
+
+
+def _rc(argv: list[str]) -> int:
+    """The exit status, whether argparse refuses (SystemExit) or the command returns it."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code or 0)

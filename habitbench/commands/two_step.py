@@ -81,7 +81,7 @@ def main(args: argparse.Namespace) -> int:
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     command = (
         "habitbench " + " ".join(sys.argv[1:])
-        if sys.argv[0].endswith(("habitbench", "cli.py", "two_step_study.py"))
+        if sys.argv[0].endswith(("habitbench", "cli.py"))
         else "habitbench two-step ..."
     )
     return run_study(controllers, args.agents, args.case, sets, out, args.jobs, progress, command)
