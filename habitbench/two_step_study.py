@@ -278,6 +278,8 @@ def run_study(
     n_jobs: int = 1,
     progress: bool = False,
     command: str = "habitbench two-step ...",
+    executor: str = "local",
+    address: str | None = None,
 ) -> int:
     """Run ``agents`` seeds of each controller on the two-step task (finished runs are
     reused), then write ``two_step_<case>.{md,json,png}`` in ``out``; 1 if runs failed."""
@@ -296,7 +298,7 @@ def run_study(
     ]
     for spec, _ in jobs[::agents]:  # every controller's settings, before any run
         spec.check()
-    outcomes = run_many(jobs, n_jobs, progress, desc="two-step")
+    outcomes = run_many(jobs, n_jobs, progress, executor=executor, address=address, desc="two-step")
     failed = [o.error for o in outcomes if not o.ok]
     if failed:
         print(f"habitbench: {len(failed)} runs failed: {failed[0]}", file=sys.stderr)

@@ -10,7 +10,7 @@ from typing import Any
 from decision.base import parse_number
 from decision.errors import ParameterError
 from decision.timing import TIME_MODELS
-from habitbench.limits import MAX_DECISIONS, MAX_TIME_SCALE, MAX_TIMEOUT_S
+from habitbench.limits import MAX_DECISIONS, MAX_JOBS, MAX_TIME_SCALE, MAX_TIMEOUT_S
 
 
 def _number(text: str, typ: type) -> Any:
@@ -205,3 +205,32 @@ def recording_of(args: argparse.Namespace) -> dict[str, Any]:
     if hasattr(args, "record"):
         out["record"] = args.record
     return out
+
+
+def add_executor_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--jobs",
+        type=bounded_int(MAX_JOBS),
+        default=1,
+        help=f"runs in parallel, at most {MAX_JOBS} (default: %(default)s)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a pool of processes on this machine; ray: tasks on a Ray "
+        "cluster, same results for the same seeds (default: %(default)s)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        metavar="ADDR",
+        help="Ray cluster address (with --executor ray; default: start a local "
+        "Ray instance). The output directory must be shared with the nodes.",
+    )
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar over runs (default: when stderr is a terminal)",
+    )

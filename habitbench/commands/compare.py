@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 from habitbench.commands.common import (
+    add_executor_options,
     add_recording_options,
     add_world_options,
     bounded_int,
@@ -40,7 +41,7 @@ from habitbench.comparison import (
 )
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
-from habitbench.limits import MAX_JOBS, MAX_SEEDS
+from habitbench.limits import MAX_SEEDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -82,29 +83,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="CONTROLLER:KEY=VALUE",
         help="like --set, for one controller only (e.g. keramati:meta.beta=20); repeatable",
     )
-    p.add_argument(
-        "--jobs",
-        type=bounded_int(MAX_JOBS),
-        default=1,
-        help=f"parallel runs, at most {MAX_JOBS} (default: %(default)s)",
-    )
-    p.add_argument(
-        "--executor",
-        default="local",
-        choices=("local", "ray"),
-        help="local processes or a Ray instance (default: %(default)s)",
-    )
+    add_executor_options(p)
     p.add_argument(
         "--out",
         required=True,
         metavar="DIR",
         help="directory for runs/ and the table and figure (reused runs are kept)",
-    )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar (default: when stderr is a terminal)",
     )
     p.set_defaults(handler=main)
 
@@ -244,7 +228,9 @@ def main(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise ConfigError(f"cannot create --out {out}: {exc.strerror}") from None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
-    outcomes = run_many(specs, args.jobs, progress, executor=args.executor, desc="compare")
+    outcomes = run_many(
+        specs, args.jobs, progress, executor=args.executor, address=args.address, desc="compare"
+    )
     rows: dict[tuple[str, str], list[dict[str, float]]] = {}
     failed: list[str] = []
     collect(specs, outcomes, rows, failed)
@@ -253,7 +239,14 @@ def main(args: argparse.Namespace) -> int:
         more = specs_for(oracles, extra)
         collect(
             more,
-            run_many(more, args.jobs, progress, executor=args.executor, desc="oracles"),
+            run_many(
+                more,
+                args.jobs,
+                progress,
+                executor=args.executor,
+                address=args.address,
+                desc="oracles",
+            ),
             rows,
             failed,
         )

@@ -13,12 +13,12 @@ from pathlib import Path
 from decision.base import parse_number
 from decision.errors import ParameterError
 from habitbench.commands.common import (
+    add_executor_options,
     add_recording_options,
     bounded_int,
     decisions_count,
     recording_of,
 )
-from habitbench.commands.paper import add_executor_options
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
 from habitbench.limits import MAX_DECISIONS, MAX_SEEDS

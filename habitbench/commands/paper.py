@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from habitbench.commands.common import (
+    add_executor_options,
     add_recording_options,
     add_timing_option,
     bounded_int,
@@ -16,36 +17,7 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
-from habitbench.limits import MAX_DECISIONS, MAX_JOBS, MAX_SEEDS
-
-
-def add_executor_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--jobs",
-        type=bounded_int(MAX_JOBS),
-        default=1,
-        help=f"runs in parallel, at most {MAX_JOBS} (default: %(default)s)",
-    )
-    p.add_argument(
-        "--executor",
-        choices=("local", "ray"),
-        default="local",
-        help="local: a pool of processes on this machine; ray: tasks on a Ray "
-        "cluster, same results for the same seeds (default: %(default)s)",
-    )
-    p.add_argument(
-        "--address",
-        default=None,
-        metavar="ADDR",
-        help="Ray cluster address (with --executor ray; default: start a local "
-        "Ray instance). The output directory must be shared with the nodes.",
-    )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar over runs (default: when stderr is a terminal)",
-    )
+from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from habitbench.commands.common import (
+    add_executor_options,
     add_recording_options,
     add_world_options,
     bounded_int,
@@ -15,7 +16,6 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
-from habitbench.commands.paper import add_executor_options
 from habitbench.limits import MAX_SEEDS
 from habitbench.outputs import json_ready
 

@@ -11,8 +11,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import bounded_int
-from habitbench.limits import MAX_JOBS, MAX_SEEDS
+from habitbench.commands.common import add_executor_options, bounded_int
+from habitbench.limits import MAX_SEEDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,19 +49,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="KEY=VALUE",
         help="override a parameter (as for habitbench run); repeatable",
     )
-    p.add_argument(
-        "--jobs",
-        type=bounded_int(MAX_JOBS),
-        default=1,
-        help=f"parallel runs, at most {MAX_JOBS} (default: %(default)s)",
-    )
+    add_executor_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="directory for runs and results")
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar (default: when stderr is a terminal)",
-    )
     p.set_defaults(handler=main)
 
 
@@ -84,4 +73,15 @@ def main(args: argparse.Namespace) -> int:
         if sys.argv[0].endswith(("habitbench", "cli.py"))
         else "habitbench two-step ..."
     )
-    return run_study(controllers, args.agents, args.case, sets, out, args.jobs, progress, command)
+    return run_study(
+        controllers,
+        args.agents,
+        args.case,
+        sets,
+        out,
+        args.jobs,
+        progress,
+        command,
+        executor=args.executor,
+        address=args.address,
+    )
