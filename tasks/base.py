@@ -25,6 +25,14 @@ def seconds_to_ns(seconds: float) -> int:
     return int(round(seconds * NS_PER_S))
 
 
+def timed_action(start_ns: int, decision_time_s: float, action_ns: int) -> tuple[int, int]:
+    """``(action_start_ns, end_ns)`` of an action that lasts ``action_ns`` once the decision's
+    latency has been charged to the clock: the world keeps time while the agent deliberates
+    (the trial-based tasks' one timing rule)."""
+    act_start = start_ns + seconds_to_ns(decision_time_s)
+    return act_start, act_start + action_ns
+
+
 @dataclass(frozen=True, slots=True)
 class StepResult:
     """What one executed action produced.

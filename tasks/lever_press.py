@@ -55,6 +55,7 @@ from tasks.base import (
     Task,
     TaskPlugin,
     seconds_to_ns,
+    timed_action,
 )
 from tasks.errors import ConfigError
 
@@ -144,8 +145,7 @@ class LeverPress(Task):
         if self.finished:
             raise RuntimeError("all trials are done; reset the task")
         start = self._t_ns
-        act_start = start + seconds_to_ns(decision_time_s)
-        end = act_start + self._action_ns
+        act_start, end = timed_action(start, decision_time_s, self._action_ns)
         self._t_ns = end
         cfg = self.config
         reward = 0.0

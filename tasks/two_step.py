@@ -59,6 +59,7 @@ from tasks.base import (
     TaskPlugin,
     TopicDatum,
     seconds_to_ns,
+    timed_action,
 )
 from tasks.errors import ConfigError
 
@@ -182,8 +183,7 @@ class TwoStep(Task):
         if self.finished:
             raise RuntimeError("all trials are done; reset the task")
         start = self._t_ns
-        act_start = start + seconds_to_ns(decision_time_s)
-        end = act_start + self._action_ns
+        act_start, end = timed_action(start, decision_time_s, self._action_ns)
         self._t_ns = end
         t = self.trial
         stage = 1 if self.state == S0 else 2
