@@ -3,6 +3,7 @@ checked before any work starts; one line, exit 2, nothing left behind (issue 13)
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import shutil
@@ -161,6 +162,20 @@ def _as_nobody() -> list[str] | None:
     return [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups"]
 
 
+@functools.cache
+def _nobody_can_import(prefix: tuple[str, ...]) -> bool:
+    """Can the unprivileged user run this checkout at all (its path readable by others)?"""
+    env = {**os.environ, "HOME": "/tmp", "PYTHONPATH": str(REPO)}
+    r = subprocess.run(
+        [*prefix, sys.executable, "-c", "import habitbench.cli"],
+        env=env,
+        capture_output=True,
+        cwd="/tmp",
+        timeout=120,
+    )
+    return r.returncode == 0
+
+
 @pytest.mark.parametrize("command", sorted(OUT_COMMANDS))
 def test_out_in_a_directory_the_user_cannot_write_is_refused_in_one_line(
     tmp_path: Path, command: str
@@ -168,6 +183,11 @@ def test_out_in_a_directory_the_user_cannot_write_is_refused_in_one_line(
     prefix = _as_nobody()
     if prefix is None:
         pytest.skip("running as root without setpriv: no unprivileged user to test with")
+    if prefix and not _nobody_can_import(tuple(prefix)):
+        pytest.skip(
+            f"the unprivileged user cannot import habitbench from {REPO} (a parent directory "
+            "is not readable by others, e.g. a mktemp -d clone): nothing of --out is tested"
+        )
     # pytest's tmp_path lies under a 0700 directory of root's: the unprivileged user could
     # not even reach it. A directory of its own under /tmp, readable by all, writable by root
     # only, is what the test is about.
