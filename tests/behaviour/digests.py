@@ -72,6 +72,51 @@ def cases() -> dict[str, list[str]]:
                 "--seed",
                 "3",
             ]
+    out.update(more_cases())
+    return out
+
+
+#: the conveyor's other cases (recorded with the first 42 runs' code, before round three's
+#: restructuring): their change is placed inside the run like the speed shift's
+OTHER_CASES = ("devaluation", "camera-shift", "push-cost")
+
+
+def more_cases() -> dict[str, list[str]]:
+    """Every case of every task at both record levels: the conveyor's other cases with four
+    controllers at ``full``; every conveyor case with MF, MB and random at ``decisions``; the
+    lever press and the two-step task at ``decisions``; the two-step task at ``full``."""
+    out: dict[str, list[str]] = {}
+    for backend in ("reference", "bullet"):
+        base = ["--backend", backend, "--decisions", str(DECISIONS), "--seed", "7"]
+        for case in OTHER_CASES:
+            for controller in ("mf", "mb", "random", "keramati"):
+                out[f"conveyor/{backend}/{case}/{controller}"] = [
+                    *base,
+                    "--case",
+                    case,
+                    "--controller",
+                    controller,
+                    *shift_args(DECISIONS // 2),
+                ]
+        for case in ("regular", "speed-shift", *OTHER_CASES):
+            for controller in ("mf", "mb", "random"):
+                args = [*base, "--case", case, "--controller", controller, "--record", "decisions"]
+                if case != "regular":
+                    args += shift_args(DECISIONS // 2)
+                out[f"conveyor/{backend}/{case}/{controller}/decisions"] = args
+    for case in ("moderate", "extensive"):
+        for controller in ("keramati", "mb"):
+            out[f"lever-press/reference/{case}/{controller}/decisions"] = [
+                "--task", "lever-press", "--case", case, "--controller", controller,
+                "--seed", "3", "--record", "decisions",
+            ]  # fmt: skip
+    for case in ("regular", "long"):
+        for controller in ("mf", "mb", "lee", "random"):
+            for level in ("full", "decisions"):
+                out[f"two-step/reference/{case}/{controller}/{level}"] = [
+                    "--task", "two-step", "--case", case, "--controller", controller,
+                    "--seed", "5", "--record", level,
+                ]  # fmt: skip
     return out
 
 
