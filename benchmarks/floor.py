@@ -1,0 +1,240 @@
+#!/usr/bin/env python3
+"""The floor: what a decision of the reference conveyor with MF costs when nothing else runs.
+
+``floor_mf`` is a self-contained loop of the task as SPEC.md states it (the belt's lattice,
+the ``paper`` timing's jitter, the two 8-element memories, the state index, Q-learning with a
+softmax, the decision's 4 µs charged to sim time), written apart from ``tasks/`` and
+``decision/``: it imports no project code but for the constants it reads. For a seed it must
+give the project's run exactly (every reward, action and the final clock; ``tests/test_floor.py``
+asserts it), which checks the task's rules a second way; its cost per decision is the floor
+the project's one loop is measured against.
+
+Prints one JSON object: in-process CPU per decision (``time.process_time``, minimum over
+``--repeats``, the floor and the project alternating in one process) of the floor and of
+``habitbench.runner.run`` at ``--record decisions`` and ``full``, and each as a multiple of
+the floor, with the host's steal and load beside them.
+
+    .venv/bin/python benchmarks/floor.py [--decisions 2500] [--repeats 3] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from hoststat import load_average_1min, steal, steal_pct  # noqa: E402
+
+# The numbers the floor takes from the paper's settings (SPEC.md §2-§5), by value:
+ACTION_NS = 100_000_000  # every action lasts State Max Duration under the paper timing
+LATENCY_MEAN_NS, LATE_END_MEAN_NS = 2_000_000, 1_000_000  # the ROS jitter's means
+JITTER_SHAPE, JITTER_STREAM = 2.0, 0x7113  # Gamma(2) delays, drawn from the seed's own stream
+MF_STREAM = 2  # the role key of MF's random stream (common random numbers across controllers)
+MF_DECISION_NS = 4_000  # one habitual decision's modelled cost (decision/timing.py)
+BELT_SPEED, IBD, BELT_LENGTH = 8.0, 4.0, 8.0  # spaces/s, spaces, spaces
+CAMERA_ZONE, ARM_ZONE = (1.5, 2.5), (5.5, 6.5)
+COST, PUSH_REWARD = 0.03, 1.0
+MEMORY, STATE_MAX_NS = 8, 100_000_000
+ALPHA, GAMMA, TAU = 0.1, 0.9999, 0.05
+DN, LC, PA = 0, 1, 2
+ACTIONS = ("DN", "LC", "PA")
+
+
+@dataclass
+class FloorRun:
+    rewards: list[float]
+    actions: list[int]
+    clock_ns: int
+    pushed: int
+    missed: int
+
+
+def floor_mf(seed: int, decisions: int) -> FloorRun:
+    """MF alone on the reference conveyor, Regular case, paper timing and parameters."""
+    # every draw made up front: Generator.gamma(k, θ) is θ·standard_gamma(k), and an array of
+    # draws is the stream of single ones, so the values are those the task draws one by one
+    jitter = np.random.default_rng([seed, JITTER_STREAM]).standard_gamma(
+        JITTER_SHAPE, 2 * decisions
+    )
+    lat_scale, end_scale = LATENCY_MEAN_NS / JITTER_SHAPE, LATE_END_MEAN_NS / JITTER_SHAPE
+    late_starts = [int(round(lat_scale * g)) for g in jitter[0::2].tolist()]
+    late_ends = [int(round(end_scale * g)) for g in jitter[1::2].tolist()]
+    uniforms = (
+        np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(MF_STREAM,)))
+        .random(decisions)
+        .tolist()
+    )
+    exp = math.exp  # equal to numpy's exp on this task's arguments (the test compares runs)
+    mask = (1 << MEMORY) - 1
+    t = 0
+    m_bs = m_bt = 0
+    last_shift = 0
+    ids: dict[int, int] = {0: 0}
+    q: list[list[float]] = [[0.0, 0.0, 0.0]]
+    passed = 0  # blocks that reached the belt's end (pushed or missed)
+    pending: list[int] = []  # pushed blocks not yet past the end, ascending
+    pushed = missed = 0
+    rewards: list[float] = []
+    actions: list[int] = []
+    s = 0
+    for i in range(decisions):
+        # decide: softmax over the state's Q row, one uniform draw, inverse CDF
+        row = q[s]
+        top = max(row)
+        e0, e1, e2 = exp((row[0] - top) / TAU), exp((row[1] - top) / TAU), exp((row[2] - top) / TAU)
+        total = e0 + e1 + e2
+        p0 = e0 / total
+        c1 = p0 + e1 / total
+        x = uniforms[i] * (c1 + e2 / total)
+        a = 0 if x < p0 else (1 if x < c1 else 2)
+        # act: the decision's charge, the transport's delay, the action, its late end
+        start = t + MF_DECISION_NS + late_starts[i]
+        sense = start + ACTION_NS // 2
+        end = start + ACTION_NS + late_ends[i]
+        r = 0.0
+        perceived = -1
+        datum = 0
+        if a != DN:
+            d = BELT_SPEED * (sense / 1e9)
+            lo, hi = CAMERA_ZONE if a == LC else ARM_ZONE
+            inside = [
+                j
+                for j in range(
+                    max(math.floor((d - hi) / IBD) + 1, 0), math.floor((d - lo) / IBD) + 1
+                )
+                if j >= passed and j not in pending
+            ]
+            if a == LC:
+                r, perceived, datum = -COST, 0, int(bool(inside))
+            else:
+                pending.extend(inside)
+                pushed += len(inside)
+                r, perceived, datum = -COST + PUSH_REWARD * len(inside), 1, int(bool(inside))
+        t = end
+        reached = math.floor((BELT_SPEED * (t / 1e9) - BELT_LENGTH) / IBD) + 1
+        while passed < reached:
+            if pending and pending[0] == passed:
+                pending.pop(0)
+            else:
+                missed += 1
+            passed += 1
+        # perceive: memories shift every State Max Duration, and at a perception's instant
+        if perceived >= 0:
+            elapsed = sense - last_shift
+            n = elapsed // STATE_MAX_NS
+            if n > 0 and elapsed % STATE_MAX_NS == 0:
+                n -= 1  # a shift due at the sense instant is the perception's own
+            if n > 0:
+                m_bs, m_bt = (m_bs << n) & mask, (m_bt << n) & mask
+                last_shift += n * STATE_MAX_NS
+            m_bs = ((m_bs << 1) & mask) | (datum if perceived == 0 else 0)
+            m_bt = ((m_bt << 1) & mask) | (datum if perceived == 1 else 0)
+            last_shift = sense
+        n = (t - last_shift) // STATE_MAX_NS
+        if n > 0:
+            n = min(n, MEMORY)
+            m_bs, m_bt = (m_bs << n) & mask, (m_bt << n) & mask
+            last_shift += ((t - last_shift) // STATE_MAX_NS) * STATE_MAX_NS
+        key = m_bs | (m_bt << MEMORY)
+        s2 = ids.get(key)
+        if s2 is None:
+            s2 = ids[key] = len(q)
+            q.append([0.0, 0.0, 0.0])
+        # learn: one-hot Q-learning, Eqs. (2)-(3)
+        row = q[s]
+        row[a] += ALPHA * (r + GAMMA * max(q[s2]) - row[a])
+        rewards.append(r)
+        actions.append(a)
+        s = s2
+    return FloorRun(rewards, actions, t, pushed, missed)
+
+
+def project_run(seed: int, decisions: int, record: str, out: Path, controller: str = "mf"):
+    """The project's own run (``habitbench run`` in-process), its bag read back."""
+    from habitbench.runner import RunSpec, run
+    from recording import read_run
+
+    summary = run(
+        RunSpec(controller=controller, decisions=decisions, seed=seed, record=record), out
+    )
+    return summary, read_run(out / "run.bag")
+
+
+def matches(floor: FloorRun, rec) -> bool:
+    """Whether the floor's run is the project's: every reward and action, and the clock."""
+    return (
+        rec.rewards.tolist() == floor.rewards
+        and [ACTIONS.index(x) for x in rec.actions] == floor.actions
+        and rec.end_clock_ns == floor.clock_ns
+    )
+
+
+def _cpu(fn) -> float:
+    t0 = time.process_time()
+    fn()
+    return time.process_time() - t0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--decisions", type=int, default=2500)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    if a.decisions < 1 or a.repeats < 1:
+        ap.error("--decisions and --repeats must be >= 1")
+    from habitbench.runner import RunSpec, run
+
+    floor = floor_mf(a.seed, a.decisions)
+    with tempfile.TemporaryDirectory() as tmp:
+        _, rec = project_run(a.seed, a.decisions, "decisions", Path(tmp) / "check")
+        same = matches(floor, rec)
+        before = steal()
+        times: dict[str, list[float]] = {"floor": [], "decisions": [], "full": [], "mb": []}
+        for k in range(a.repeats):
+            times["floor"].append(_cpu(lambda: floor_mf(a.seed, a.decisions)))
+            for level in ("decisions", "full"):
+                out = Path(tmp) / f"{level}{k}"
+                spec = RunSpec(decisions=a.decisions, seed=a.seed, record=level)
+                times[level].append(_cpu(lambda spec=spec, out=out: run(spec, out)))
+            out = Path(tmp) / f"mb{k}"
+            spec = RunSpec(controller="mb", decisions=a.decisions, seed=a.seed, record="decisions")
+            times["mb"].append(_cpu(lambda spec=spec, out=out: run(spec, out)))
+        stolen = steal_pct(before, steal())
+    us = {k: round(min(v) / a.decisions * 1e6, 2) for k, v in times.items()}
+    print(
+        json.dumps(
+            {
+                "decisions": a.decisions,
+                "seed": a.seed,
+                "reproduces_project_run": bool(same),
+                "floor_reward": round(sum(floor.rewards), 6),
+                "us_per_decision": us,
+                "multiple_of_floor": {
+                    "mf_decisions": round(us["decisions"] / us["floor"], 1),
+                    "mf_full": round(us["full"] / us["floor"], 1),
+                },
+                "mb_decisions_us": us["mb"],
+                "host": {
+                    "steal_pct": stolen,
+                    "load_1min": load_average_1min(),
+                    "python": platform.python_version(),
+                },
+            },
+            indent=1,
+        )
+    )
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
