@@ -24,6 +24,10 @@ from bullet_sim.client import PhysicsClient
 from urdf import scene
 
 RASTER_BIAS_PX = 1.0
+#: the light the zone camera's frames are lit by: TinyRenderer's own default for a z-up scene.
+#: Given with every frame, because a light direction that any frame gives (the overview
+#: camera's, :mod:`bullet_sim.overview`) stays the renderer's from then on
+LIGHT_DIRECTION = (-50.0, 30.0, 100.0)
 #: a pixel is a cube's when its red channel exceeds green and blue by this much: cube pixels
 #: are (129..202, 15..23, 15..23) as shaded by TinyRenderer, the belt (23, 23, 23)
 RED_MARGIN = 50
@@ -138,6 +142,7 @@ class ZoneCamera:
             self.view,
             self.projection,
             shadow=0,
+            lightDirection=LIGHT_DIRECTION,
             renderer=b.ER_TINY_RENDERER,
         )
         self.frames += 1

@@ -81,24 +81,58 @@ class PhysicsClient:
         )
         self.bullet.setGravity(0.0, 0.0, GRAVITY)
         self.steps = 0  # stepSimulation calls, for benchmarks
+        #: changes of the bodies' state made through this facade (a step, a pose, velocity,
+        #: joint or dynamics reset, a body loaded or removed, a snapshot restored): a cache of
+        #: anything read from, or written to, the physics is valid while this is unchanged
+        self.writes = 0
         # hot-path calls bound to this client once (BulletClient re-binds on every access)
         cid = self.bullet._client
         self.id = cid
         self._step = partial(pybullet.stepSimulation, physicsClientId=cid)
-        self.set_pose = partial(pybullet.resetBasePositionAndOrientation, physicsClientId=cid)
-        self.set_velocity = partial(pybullet.resetBaseVelocity, physicsClientId=cid)
+        self._set_pose = partial(pybullet.resetBasePositionAndOrientation, physicsClientId=cid)
+        self._set_velocity = partial(pybullet.resetBaseVelocity, physicsClientId=cid)
         self.get_pose = partial(pybullet.getBasePositionAndOrientation, physicsClientId=cid)
-        self.reset_joints = partial(pybullet.resetJointStatesMultiDof, physicsClientId=cid)
+        self._reset_joints = partial(pybullet.resetJointStatesMultiDof, physicsClientId=cid)
         self.motor = partial(pybullet.setJointMotorControl2, physicsClientId=cid)
-        self.reset_joint = partial(pybullet.resetJointState, physicsClientId=cid)
+        self._reset_joint = partial(pybullet.resetJointState, physicsClientId=cid)
         self.get_velocity = partial(pybullet.getBaseVelocity, physicsClientId=cid)
         self.contact_points = partial(pybullet.getContactPoints, physicsClientId=cid)
         self.joint_states = partial(pybullet.getJointStates, physicsClientId=cid)
         self.link_state = partial(pybullet.getLinkState, physicsClientId=cid)
-        self.change_dynamics = partial(pybullet.changeDynamics, physicsClientId=cid)
+        self._change_dynamics = partial(pybullet.changeDynamics, physicsClientId=cid)
         self.closest_points = partial(pybullet.getClosestPoints, physicsClientId=cid)
         self.motor_array = partial(pybullet.setJointMotorControlArray, physicsClientId=cid)
         self._engine = partial(pybullet.setPhysicsEngineParameter, physicsClientId=cid)
+
+    # -- writes (each counted in ``writes``) -------------------------------------------
+    def set_pose(self, body: int, position: Sequence[float], orientation: Sequence[float]) -> None:
+        """Place a body's base (``resetBasePositionAndOrientation``)."""
+        self.writes += 1
+        self._set_pose(body, position, orientation)
+
+    def set_velocity(self, body: int, linear: Sequence[float], angular: Sequence[float]) -> None:
+        """Set a body's base velocity (``resetBaseVelocity``)."""
+        self.writes += 1
+        self._set_velocity(body, linear, angular)
+
+    def reset_joints(self, body: int, joints: Sequence[int], *states: Sequence) -> None:
+        """Set several joints' positions (and velocities) (``resetJointStatesMultiDof``)."""
+        self.writes += 1
+        self._reset_joints(body, joints, *states)
+
+    def reset_joint(self, body: int, joint: int, position: float, velocity: float = 0.0) -> None:
+        """Set one joint's position and velocity (``resetJointState``)."""
+        self.writes += 1
+        self._reset_joint(body, joint, position, velocity)
+
+    def change_dynamics(self, body: int, link: int, **dynamics: float) -> None:
+        """Change a link's dynamics, its mass for instance (``changeDynamics``)."""
+        self.writes += 1
+        self._change_dynamics(body, link, **dynamics)
+
+    def remove_body(self, body: int) -> None:
+        self.writes += 1
+        self.bullet.removeBody(body)
 
     def load_urdf(
         self,
@@ -124,10 +158,13 @@ class PhysicsClient:
                 )
         except pybullet.error as exc:
             raise UrdfError(f"PyBullet cannot load URDF file {path}: {exc}") from None
+        finally:
+            self.writes += 1
 
     def step(self) -> None:
         self._step()
         self.steps += 1
+        self.writes += 1
 
     def step_for(self, seconds: float) -> None:
         """One step of a different length (to land exactly on an instant), then back."""
@@ -135,11 +172,13 @@ class PhysicsClient:
         self._step()
         self._engine(fixedTimeStep=self.time_step_s)
         self.steps += 1
+        self.writes += 1
 
     def save_state(self) -> int:
         return self.bullet.saveState()
 
     def restore_state(self, state_id: int) -> None:
+        self.writes += 1
         self.bullet.restoreState(stateId=state_id)
 
     def close(self) -> None:

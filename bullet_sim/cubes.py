@@ -74,7 +74,9 @@ class CubeLedger:
         self.one_push_rule = one_push_rule
         self.cube_file = cube_file
         self.bodies: list[int] = []  # every cube body, in creation order
-        self._pinned: tuple[int, float] | None = None
+        #: the inputs of the last placement of every riding cube, and the client's write count
+        #: just after it (:meth:`pin_carried`)
+        self._placed: tuple[tuple, int] | None = None
         self.table: int | None = None  # the table cubes fall onto (None: parked at once)
 
     # -- bodies -----------------------------------------------------------------------
@@ -94,16 +96,13 @@ class CubeLedger:
 
     def remove_after(self, n: int) -> None:
         """Remove the bodies beyond the first ``n`` (a snapshot cannot restore them)."""
-        b = self.client.bullet
         while len(self.bodies) > n:
-            b.removeBody(self.bodies.pop())
+            self.client.remove_body(self.bodies.pop())
 
     def make_static(self) -> None:
         """Make every cube static (mass 0), as restoring a snapshot does not."""
-        b = self.client.bullet
-        self._pinned = None
         for body in self.bodies:
-            b.changeDynamics(body, -1, mass=0.0)
+            self.client.change_dynamics(body, -1, mass=0.0)
 
     def reset(self, cfg: ConveyorConfig, belt: BeltKinematics) -> None:
         """Start a run: every cube parked, no block entered yet.
@@ -132,9 +131,7 @@ class CubeLedger:
         self.touched: set[int] = set()  # bodies the paddle's face met in this push
         self.blocks_pushed = 0
         self.blocks_missed = 0
-        #: (instant, belt speed) of the last placement of every riding cube, None once anything
-        #: changed since: placing them again then would set the same poses (a no-op)
-        self._pinned = None
+        self._placed = None
 
     # -- riding cubes -------------------------------------------------------------------
     def riding_position(self, j: int, t_ns: int) -> float:
@@ -157,9 +154,7 @@ class CubeLedger:
             body = self.pool.pop() if self.pool else self.new_body()
             self.generation[body] = self.generation.get(body, 0) + 1
             self.carried[j] = body  # static until it comes near the moving arm
-            self._pinned = None
         for j in [j for j in self.carried if self.riding_position(j, t_ns) >= self.belt_length]:
-            self._pinned = None
             body = self.carried.pop(j)
             self.offsets.pop(j, None)
             self.dynamic.discard(body)
@@ -171,13 +166,20 @@ class CubeLedger:
 
     def pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
         """Place riding cubes (all, or those in ``bodies``) where the lattice puts them."""
-        speed = self.belt.speed
-        if bodies is None:
-            if self._pinned == (t_ns, speed):
-                return  # placed there already, and nothing changed since
-            self._pinned = (t_ns, speed)
-        else:
-            self._pinned = None
+        belt, speed = self.belt, self.belt.speed
+        # the placement's every input: placing again with the same inputs, the physics untouched
+        # since (the client's write count), would set the same poses (a no-op): only then it
+        # is skipped
+        placing = (
+            t_ns,
+            speed,
+            belt.segment_start_ns,
+            belt.segment_start_displacement,
+            tuple(self.carried.items()),
+            tuple(self.offsets.items()),
+        )
+        if bodies is None and self._placed == (placing, self.client.writes):
+            return
         set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
         d, ibd = self.belt.displacement(t_ns), self.belt.inter_block_distance
         velocity = (speed * self.space_length_m, 0.0, 0.0)
@@ -193,6 +195,7 @@ class CubeLedger:
                 else:
                     set_pose(body, (x0 + position * space, 0.0, z), _UPRIGHT)
                 set_velocity(body, velocity, _ZERO)
+        self._placed = (placing, self.client.writes) if bodies is None else None
 
     def update_dynamic(self, t_ns: int, sweeping: bool) -> None:
         """Riding cubes near C_a are simulated while the arm sweeps; the others are static
@@ -206,7 +209,6 @@ class CubeLedger:
                 if lo - 1.5 <= self.riding_position(j, t_ns) < hi + 1.0:
                     want.add(body)
         if want != self.dynamic:
-            self._pinned = None
             for body in want - self.dynamic:
                 self.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
             for body in self.dynamic - want:
@@ -216,8 +218,6 @@ class CubeLedger:
 
     def dynamic_to_static(self) -> None:
         """Make the simulated riding cubes static again (the push is decided)."""
-        if self.dynamic:
-            self._pinned = None
         for body in self.dynamic:
             self.client.change_dynamics(body, -1, mass=0.0)
         self.dynamic = set()
@@ -251,7 +251,6 @@ class CubeLedger:
             if body in self.dynamic:
                 kind = contact(body)
                 if kind:
-                    self._pinned = None
                     del self.carried[j]
                     self.offsets.pop(j, None)
                     self._sync_until = -math.inf
@@ -328,7 +327,6 @@ class CubeLedger:
             self._park(body)
 
     def _park(self, body: int) -> None:
-        self._pinned = None
         c = self.client
         c.change_dynamics(body, -1, mass=0.0)
         i = self.bodies.index(body)
@@ -368,7 +366,6 @@ class CubeLedger:
     def _recapture(self, body: int, t_ns: int) -> None:
         """Carry the cube kinematically again, from where it is (offset from its lattice
         place) and as it is oriented."""
-        self._pinned = None
         cube = self.free.pop(body)
         (x, _, _), orn = self.client.get_pose(body)
         lattice = self.belt.block_position(cube.block, t_ns)

@@ -91,6 +91,28 @@ def test_cube_moves_at_belt_speed_seen_by_the_camera(world):
     assert x == pytest.approx(world._x(world.belt.block_position(0, sense)), abs=1e-6)
 
 
+def test_riding_cubes_are_placed_after_a_render_at_the_same_instant():
+    """A render places the riding cubes for its frame and puts them back where they were; a
+    placement at the render's instant then still moves every one to its lattice place (the
+    old cache claimed the instant placed and did nothing: cubes stood 1.43 m off)."""
+    from bullet_sim.overview import OverviewCamera
+
+    w = BulletConveyor(ConveyorConfig(action_jitter_ns=0, latency_jitter_ns=0))
+    try:
+        for _ in range(7):
+            w.step(0)
+        OverviewCamera(w, 32, 24).render()
+        t = w.sim_time_ns
+        w.cubes.pin_carried(t)
+        assert w.cubes.carried
+        space = w.config.space_length_m
+        for j, body in w.cubes.carried.items():
+            x = w.client.get_pose(body)[0][0]
+            assert x == pytest.approx(scene.BELT_START_X + w.cubes.riding_position(j, t) * space)
+    finally:
+        w.close()
+
+
 def test_released_cube_is_dragged_by_belt_friction_and_rides_again(world):
     from bullet_sim.conveyor_world import _FreeCube
 

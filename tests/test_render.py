@@ -228,3 +228,39 @@ def test_human_mode_on_the_pybullet_backend_opens_pybullet_s_window(tmp_path):
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["human"]["gui"] is True and out["None"]["gui"] is False
     assert out["human"]["rewards"] == out["None"]["rewards"]
+
+
+def _bag_messages(bag) -> list[tuple[str, int, bytes]]:
+    from rosbags.rosbag1 import Reader
+
+    with Reader(bag) as reader:
+        return [
+            (conn.topic, t_ns, bytes(raw))
+            for conn, t_ns, raw in reader.messages()
+            if conn.topic != "/habitbench/run_info"  # names the --out directory
+        ]
+
+
+def test_a_rendered_run_records_the_same_bag_as_an_unrendered_one(tmp_path, monkeypatch):
+    """Rendering the overview after every decision (what ``render_mode='rgb_array'`` and
+    ``habitbench render`` do) leaves every bag message byte for byte as it was: with zero
+    jitter and zero decision latency a render and the next action share their instant, where
+    a stale pose cache left the riding cubes where the render had found them."""
+    from bullet_sim.conveyor_world import BulletConveyor
+    from bullet_sim.overview import OverviewCamera
+
+    args = ["run", "--backend", "bullet", "--controller", "random", "--decisions", "120"]
+    args += ["--seed", "3", "--timing", "phase-locked", "--time-model", "none", "--no-progress"]
+    assert cli([*args, "--out", str(tmp_path / "plain")]) == 0
+    step = BulletConveyor.step
+
+    def rendered_step(self, action, decision_time_s=0.0):
+        result = step(self, action, decision_time_s)
+        OverviewCamera(self, 64, 48).render()
+        return result
+
+    monkeypatch.setattr(BulletConveyor, "step", rendered_step)
+    assert cli([*args, "--out", str(tmp_path / "rendered")]) == 0
+    plain = _bag_messages(tmp_path / "plain" / "run.bag")
+    rendered = _bag_messages(tmp_path / "rendered" / "run.bag")
+    assert len(plain) > 120 and rendered == plain
