@@ -7,7 +7,7 @@
 3. In the same process, time bare ``stepSimulation`` calls of the same scene (arm holding,
    cubes on the belt) and the camera's frames.
 
-4. Before/after the physics fixes (``bullet_sim.conveyor_world.Fidelity``), side by side in
+4. Before/after the physics fixes (``bullet_sim.world.Fidelity``), side by side in
    the same process, the same trained layer (copied) for each: the world before them
    (``Fidelity.legacy()``), each fix alone on top of it, and all of them (the default), with
    the real-time factor of the task and its price (RTF before / RTF with the fix).
@@ -174,7 +174,8 @@ def main() -> None:
         return
     jiffies0, load0 = cpu_jiffies(), os.getloadavg()[0]
 
-    from bullet_sim.conveyor_world import BulletConveyor, Fidelity
+    from bullet_sim.conveyor_world import BulletConveyor
+    from bullet_sim.world import Fidelity
 
     layer = DecisionLayer.build("mf", 3, seed=0)
     _, _, train_reward = drive(layer, ReferenceConveyor(ConveyorConfig()), args.train)

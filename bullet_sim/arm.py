@@ -258,6 +258,11 @@ class PusherArm:
             self._profile_end = t0 + round(duration * 1e9)
             self._move = Trapezoid(abs(dist), omega, SWEEP_ACCEL, SWEEP_DECEL)
 
+    @property
+    def profile(self) -> tuple[int, float, float, float] | None:
+        """The planned sweep under way: (start ns, pan at its start, pan distance, top speed)."""
+        return self._profile
+
     def profile_end_ns(self) -> int | None:
         """When the planned sweep's profile reaches its goal (None without one)."""
         return self._profile_end

@@ -40,7 +40,7 @@ from urdf import scene
 
 PARK_Z = -2.0  # where collected cubes wait, far below everything
 #: a cube's friction coefficient (PyBullet multiplies it with the other body's: see
-#: ``BELT_FRICTION`` in :mod:`bullet_sim.conveyor_world`)
+#: ``BELT_FRICTION`` in :mod:`bullet_sim.world`)
 CUBE_FRICTION = 0.6
 #: collision filter groups: in this scene everything collides only with cubes
 GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8

@@ -7,6 +7,9 @@ re-acquires a visible one (its position becomes the new ``x``, uncorrelated with
 the speed estimate is carried across blocks. Each re-sighting is a measurement whose
 innovation tests the speed estimate: after a speed shift the *normalized innovation*
 ``y / sqrt(S)`` leaves its N(0, 1) band, which a change-aware meta-controller can use.
+
+The identities come from the images alone (:class:`CubeLabeller`), as a vision pipeline's
+tracker would give them: the tracker and what labels its sightings stay together here.
 """
 
 from __future__ import annotations
@@ -17,6 +20,46 @@ from collections.abc import Sequence
 import numpy as np
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
+
+from tasks.base import NS_PER_S
+
+#: identities of detected cubes (:class:`CubeLabeller`): the fastest belt the tracker follows
+#: (spaces/s) and the detection error tolerated (spaces)
+MAX_BELT_SPEED = 20.0
+LABEL_TOLERANCE = 0.05
+
+
+class CubeLabeller:
+    """Identities of the cubes a camera detects, frame after frame."""
+
+    def __init__(self) -> None:
+        self._last_frame: tuple[int, list[tuple[int, float]]] = (0, [])
+        self._next_label = 0
+
+    def label(self, t_ns: int, xs: Sequence[float]) -> list[tuple[int, float]]:
+        """Give each cube detected at ``t_ns`` (belt positions, left to right) an identity:
+        the one it had in the previous frame if it can be the same cube (at most
+        ``MAX_BELT_SPEED`` x dt downstream of it, and not upstream by more than
+        ``LABEL_TOLERANCE``; belts run one way), else a new one."""
+        prev_t, prev = self._last_frame
+        dt = (t_ns - prev_t) / NS_PER_S
+        out: list[tuple[int, float]] = []
+        free = list(prev)
+        for x in xs:
+            match = None
+            for label, x_prev in free:
+                if -LABEL_TOLERANCE <= x - x_prev <= MAX_BELT_SPEED * dt + LABEL_TOLERANCE:
+                    match = (label, x_prev)
+                    break
+            if match is None:
+                self._next_label += 1
+                label = self._next_label
+            else:
+                free.remove(match)
+                label = match[0]
+            out.append((label, x))
+        self._last_frame = (t_ns, out)
+        return out
 
 
 class BeltTracker:

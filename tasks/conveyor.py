@@ -340,12 +340,45 @@ class BeltKinematics:
 
 
 @dataclass
-class ConveyorCounters:
-    blocks_pushed: int = 0
-    blocks_missed: int = 0
+class ActionCounts:
+    """The action counts of a run, and the task's reward rule: one for every backend, which
+    each feeds with what its world decided (how many blocks a PushArm pushed)."""
+
     looks: int = 0
     pushes: int = 0
     empty_pushes: int = 0
+
+    def settle(self, cfg: ConveyorConfig, action: int, hits: int = 0) -> float:
+        """Count ``action`` and return its reward: a LookCam costs ``action_cost``; a PushArm
+        costs it and ``push_surcharge`` and earns ``push_reward`` per pushed block (``hits``;
+        none: an empty push); a DoNothing is free."""
+        if action == LC:
+            self.looks += 1
+            return -cfg.action_cost
+        if action == PA:
+            self.pushes += 1
+            if hits == 0:
+                self.empty_pushes += 1
+            return -cfg.action_cost - cfg.push_surcharge + cfg.push_reward * hits
+        return 0.0
+
+    def stats(self, blocks_pushed: int, blocks_missed: int) -> dict[str, Any]:
+        """The task's ``stats()``: the block counts (the backend's own) and these."""
+        return {
+            "blocks_pushed": blocks_pushed,
+            "blocks_missed": blocks_missed,
+            "looks": self.looks,
+            "pushes": self.pushes,
+            "empty_pushes": self.empty_pushes,
+        }
+
+
+@dataclass
+class ConveyorCounters(ActionCounts):
+    """The reference's counts: the actions' and the blocks' (which it decides itself)."""
+
+    blocks_pushed: int = 0
+    blocks_missed: int = 0
     pushed_ids: list[int] = field(default_factory=list)
 
 
@@ -401,25 +434,19 @@ class ReferenceConveyor(Task):
         cfg = self.config
         timing = action_timing(cfg, self._t, action, decision_time_s, self._jitter)
         start, action_start, end = timing.start, timing.action_start, timing.end
-        p_bs = p_bt = 0
+        p_bs = p_bt = hits = 0
         perceived: int | None = None
         sense: int | None = None
-        reward = 0.0
         if action == LC:
             sense = timing.sense
             perceived = BS_MODALITY
             p_bs = int(self.block_in_zone(cfg.camera_zone, sense))
-            reward = -cfg.action_cost
-            self.counters.looks += 1
         elif action == PA:
             sense = timing.sense
             perceived = BT_MODALITY
             hits = self._push(sense)
             p_bt = int(hits > 0)
-            reward = -cfg.action_cost - cfg.push_surcharge + cfg.push_reward * hits
-            self.counters.pushes += 1
-            if hits == 0:
-                self.counters.empty_pushes += 1
+        reward = self.counters.settle(cfg, action, hits)
         self._t = end
         self._update_missed(end)
         return StepResult(
@@ -434,13 +461,8 @@ class ReferenceConveyor(Task):
         )
 
     def stats(self) -> dict[str, Any]:
-        return {
-            "blocks_pushed": self.counters.blocks_pushed,
-            "blocks_missed": self.counters.blocks_missed,
-            "looks": self.counters.looks,
-            "pushes": self.counters.pushes,
-            "empty_pushes": self.counters.empty_pushes,
-        }
+        c = self.counters
+        return c.stats(c.blocks_pushed, c.blocks_missed)
 
     def set_parameter(self, name: str, value: Any) -> None:
         """A case's change: ``belt_speed`` (the lattice stays continuous), ``push_reward``

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from bullet_sim.conveyor_world import JOINT_STATE_HZ, BulletConveyor
+from bullet_sim.conveyor_world import BulletConveyor
+from bullet_sim.joints import JOINT_STATE_HZ
 from tasks.conveyor import TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
 from urdf import scene
 from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT
@@ -32,11 +33,11 @@ def audited():
             seen["ghost_contacts"] += p[2] not in simulated
         # every riding cube is where the lattice says whenever the paddle can meet it; while
         # the paddle brakes away from the belt it is out of the cubes' collision group
-        for j, body in world.cubes.carried.items() if world._paddle_on else ():
+        for j, body in world.cubes.carried.items() if world.clock.contacts.paddle_on else ():
             x = b.getBasePositionAndOrientation(body)[0][0]
             lattice = (
                 scene.BELT_START_X
-                + world.cubes.riding_position(j, world._t_phys) * world.config.space_length_m
+                + world.cubes.riding_position(j, world.clock.t_ns) * world.config.space_length_m
             )
             # pinned at the step's start: at most one step of belt travel (2.8 mm at 13.2)
             seen["stale_cubes"] += abs(x - lattice) > 0.004
@@ -260,7 +261,7 @@ def test_pan_tracks_its_planned_profile_exactly_and_stops_one_step_after_it(hz):
         offset = rest_offset(VELOCITY_LIMIT)
         arm.place_at_rest(1, offset)
         arm.start_sweep(VELOCITY_LIMIT, offset, 0)
-        t0, q0, dist, omega = arm._profile
+        t0, q0, dist, omega = arm.profile
         end = arm.profile_end_ns()
         t, errors, at_rest = 0, [], None
         while t < end + 4 * dt:
@@ -290,7 +291,7 @@ def test_free_sweeps_stop_within_a_step_of_their_profile_under_the_paper_timing(
 
     def record(side, offset, command_hold=True):
         if not command_hold:
-            stops.append(world._t_phys)
+            stops.append(world.clock.t_ns)
         return place(side, offset, command_hold)
 
     world.arm.place_at_rest = record

@@ -54,14 +54,14 @@ def test_pushed_cube_leaves_the_belt(world):
     assert result.reward == pytest.approx(0.97)
     assert world.stats()["blocks_pushed"] == 1
     # the cube was released by the contact and collected only once off the belt
-    assert not world._free and 0 not in world._carried
+    assert not world.cubes.free and 0 not in world.cubes.carried
 
 
 def test_empty_push_earns_minus_003_and_senses_no_contact(world):
     result = _pa_with_block_at(world, 4.0)  # block 0 well upstream of C_a
     assert result.perceptions == (0, 0)
     assert result.reward == pytest.approx(-0.03)
-    assert world.stats()["empty_pushes"] == 1 and not world._free
+    assert world.stats()["empty_pushes"] == 1 and not world.cubes.free
 
 
 @pytest.mark.parametrize(
@@ -86,9 +86,9 @@ def test_cube_moves_at_belt_speed_seen_by_the_camera(world):
     speed = (second[label] - first[label]) / dt
     assert speed == pytest.approx(8.0, rel=0.01)
     # and the kinematic cube body really is where the lattice puts it
-    x = world.client.bullet.getBasePositionAndOrientation(world._carried[0])[0][0]
+    x = world.client.bullet.getBasePositionAndOrientation(world.cubes.carried[0])[0][0]
     sense = world.sim_time_ns - 98_484_848 // 2 - 98_484_848 % 2
-    assert x == pytest.approx(world._x(world.belt.block_position(0, sense)), abs=1e-6)
+    assert x == pytest.approx(world.belt_x(world.belt.block_position(0, sense)), abs=1e-6)
 
 
 def test_riding_cubes_are_placed_after_a_render_at_the_same_instant():
@@ -114,25 +114,25 @@ def test_riding_cubes_are_placed_after_a_render_at_the_same_instant():
 
 
 def test_released_cube_is_dragged_by_belt_friction_and_rides_again(world):
-    from bullet_sim.conveyor_world import _FreeCube
+    from bullet_sim.cubes import FreeCube
 
     world.reset(0)
     world.step(0, 0.2)
-    world._pin_carried(world._t_phys)
-    body = world._carried.pop(0)
+    world.cubes.pin_carried(world.clock.t_ns)
+    body = world.cubes.carried.pop(0)
     world.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
-    world._free[body] = _FreeCube(0)
+    world.cubes.free[body] = FreeCube(0)
     b = world.client.bullet
     b.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))  # a cube at rest on the moving belt
     speeds = []
     for _ in range(120):
-        world._physics_step(world.dt_ns)
-        if body not in world._free:
+        world.clock.step(world.dt_ns)
+        if body not in world.cubes.free:
             break
         speeds.append(b.getBaseVelocity(body)[0][0])
     assert speeds[0] < 0.1 and max(speeds) > 0.35  # friction accelerates it towards 0.4 m/s
-    assert world._carried.get(0) == body  # it rides the belt again, behind its lattice place
-    assert world._offsets[0][0] < 0
+    assert world.cubes.carried.get(0) == body  # it rides the belt again, behind its lattice place
+    assert world.cubes.offsets[0][0] < 0
 
 
 @pytest.mark.parametrize("rotation", range(5))
@@ -358,18 +358,18 @@ def test_cached_arm_reads_follow_every_step_and_reset():
             )
 
         w.step(2)  # a sweep: the arm moves
-        arm.start_sweep(arm.omega, arm.rest_offset, w._t_phys)
+        arm.start_sweep(arm.omega, arm.rest_offset, w.clock.t_ns)
         seen = []
         for change in ("step", "step_for", "reset", "step"):
             before = arm.joint_state()[1]
             if change == "step":
-                arm.track(w._t_phys + w.dt_ns, w._t_phys)
+                arm.track(w.clock.t_ns + w.dt_ns, w.clock.t_ns)
                 c.step()
-                w._t_phys += w.dt_ns
+                w.clock.t_ns += w.dt_ns
             elif change == "step_for":
-                arm.track(w._t_phys + w.dt_ns // 3, w._t_phys)
+                arm.track(w.clock.t_ns + w.dt_ns // 3, w.clock.t_ns)
                 c.step_for(w.dt_ns / 3 / 1e9)
-                w._t_phys += w.dt_ns // 3
+                w.clock.t_ns += w.dt_ns // 3
             else:
                 q = list(arm.centre_pose)
                 q[0] += 0.01
@@ -389,12 +389,12 @@ def test_landing_query_skips_only_cubes_that_cannot_be_within_reach():
     paddle's and cube's bounding radii (plus a step's reach) along the belt: for cubes in any
     orientation around the paddle, the true distance is never below the along-belt distance
     minus those radii, so a skipped cube could not have had a point within reach."""
-    from bullet_sim.conveyor_world import REACH_SPARE_M
+    from bullet_sim.contacts import REACH_SPARE_M
 
     w = BulletConveyor(ConveyorConfig(**PHASE_LOCKED))
     try:
         b, arm, c = w.client.bullet, w.arm, w.client
-        radii = w._reach_margin - REACH_SPARE_M
+        radii = w.clock.contacts.reach_margin - REACH_SPARE_M
         assert 0.04 < radii < 0.2  # a finite bound: the query is filtered
         cube = w.cubes.bodies[0]
         x_p, y_p, z_p = arm.pusher_position()
@@ -414,3 +414,26 @@ def test_landing_query_skips_only_cubes_that_cannot_be_within_reach():
         assert closest_ratio > 0.3  # the bound is not vacuous: some cubes came close to it
     finally:
         w.close()
+
+
+def test_both_backends_pay_by_the_one_reward_rule_of_the_task(monkeypatch):
+    """The reward of every step, on either backend, is what the task's rule
+    (:meth:`tasks.conveyor.ActionCounts.settle`) says, given what the world decided."""
+    from tasks.conveyor import ActionCounts
+
+    seen = []
+
+    def settle(self, cfg, action, hits=0):
+        seen.append((action, hits))
+        return 10.0 * action + hits
+
+    monkeypatch.setattr(ActionCounts, "settle", settle)
+    cfg = ConveyorConfig(**PHASE_LOCKED)
+    bullet = BulletConveyor(cfg)
+    try:
+        for task in (ReferenceConveyor(cfg), bullet):
+            seen.clear()
+            rewards = [task.step(a).reward for a in (0, 1, 2, 0, 0, 2)]
+            assert rewards == [10.0 * a + hits for a, hits in seen] and len(seen) == 6
+    finally:
+        bullet.close()

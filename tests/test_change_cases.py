@@ -94,7 +94,7 @@ def test_camera_shift_moves_the_camera_zone_exactly_at_its_decision(backend):
             world = ep.task
             # the moved camera looks at the new zone's centre, and its frame (painted
             # background) is the frame of a camera that rasterizes everything
-            assert world.camera.centre_x == pytest.approx(world._x(3.0))
+            assert world.camera.centre_x == pytest.approx(world.belt_x(3.0))
             painted, _ = world.camera.capture()
             world.camera.show_all()
             full, _ = world.camera.capture()

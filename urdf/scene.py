@@ -16,9 +16,9 @@ much upstream of C_a's centre. ``PUSH_LEAD_M`` is computed for a sweep speed pro
 belt speed (pi rad/s at ``SWEEP_REFERENCE_SPEED``), which would keep it constant; the push
 controller sweeps at full speed instead (a harder push, a shorter crossing) and shifts the
 crossing instant by ``T/2 - PUSH_LEAD_M / v_belt`` to compensate
-(``bullet_sim.conveyor_world``). A cube just upstream of the window runs into the paddle's narrow
-side instead of being met by its face: it is bumped, not pushed, and the face-contact sensor
-does not report it (see ``bullet_sim.arm.PusherArm.face_contact``).
+(``bullet_sim.clock.WorldClock.push``). A cube just upstream of the window runs into the
+paddle's narrow side instead of being met by its face: it is bumped, not pushed, and the
+face-contact sensor does not report it (see ``bullet_sim.arm.PusherArm.face_contact``).
 """
 
 from __future__ import annotations
