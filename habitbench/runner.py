@@ -10,7 +10,6 @@ last, atomically): a directory with a summary is a finished run.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import sys
@@ -19,8 +18,6 @@ from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 import habitbench
 from decision.errors import NonFiniteReward, PluginFault
@@ -37,9 +34,8 @@ from habitbench.limits import (
     check_number,
 )
 from habitbench.outputs import write_json_atomic
-from recording import DEFAULT_COMPRESSION, BagRecorder, Messages, WriteFailed, check_recording
-from recording import topics as T
-from recording.writer import records_digest
+from recording import DEFAULT_COMPRESSION, BagRecorder, WriteFailed, check_recording
+from recording.run_log import RunLog
 
 BAG_NAME = "run.bag"
 SUMMARY_NAME = "summary.json"
@@ -189,21 +185,16 @@ class Run:
     def _execute(self, out_dir: Path, progress: bool, keep: bool) -> dict[str, Any]:
         spec, episode, agent = self.spec, self.episode, self.agent
         n = spec.decisions
-        rewards = np.zeros(n)
-        latencies = np.zeros(n)
-        experts: list[str] = []
         bag_path = out_dir / BAG_NAME
         status: dict[str, Any] = {"status": "ok"}
         done = 0
         bar = _progress(n, progress, f"{spec.controller} s{spec.seed}")
         state = episode.begin()
         self.recorder = BagRecorder(bag_path, spec.bag_compression, spec.record, keep)
+        log = RunLog(self.run_info, self.recorder)
         try:
-            with self.recorder as bag, watch():
-                bag.write(
-                    T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True))
-                )
-                bag.write(T.CLOCK, 0, Messages.clock(0))
+            with self.recorder, watch():
+                log.begin()
                 try:
                     for i in range(n):
                         if self._stop_signal:
@@ -224,10 +215,7 @@ class Run:
                             result.terminal,
                             step.signals,
                         )
-                        rewards[i] = result.reward
-                        latencies[i] = decision.latency_s
-                        experts.append(decision.expert)
-                        bag.write_decision(
+                        log.decision(
                             episode.record(
                                 step,
                                 decision.expert,
@@ -248,26 +236,17 @@ class Run:
                 finally:
                     if bar is not None:
                         bar.close()
-                # the end of the run, in the bag itself (not written when an exception passes):
-                # a reader compares the decisions it holds with it; a bag without it is of a run
-                # killed or crashed before its end
-                t_end = episode.task.sim_time_ns
-                end = {
-                    **self.run_info(),
-                    **status,
-                    "decisions_done": done,
-                    "clock_ns": t_end,
-                    "records_sha256": records_digest(bag.records, t_end),
-                }
-                bag.write(T.RUN_INFO, t_end, Messages.string(json.dumps(end, sort_keys=True)))
+                # not written when an exception passes: a bag without it is of a run killed
+                # or crashed before its end
+                log.end(episode.task.sim_time_ns, **status, decisions_done=done)
         except WriteFailed as exc:  # a full disk: the recorder closed the bag as it could
             raise RunFailed(f"run stopped at decision {done}: {exc}") from None
         extra = {**status, "spec": spec.as_dict(), "task_stats": episode.task.stats()}
         summary = (
             episode.summary(
-                rewards[:done].tolist(),
-                experts,
-                latencies[:done].tolist(),
+                log.rewards,
+                log.experts,
+                log.latencies,
                 agent.planning_s,
                 episode.task.sim_time_ns * 1e-9,
                 extra,

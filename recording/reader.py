@@ -3,7 +3,6 @@ wrote it or ``rosbag record`` did, into per-decision arrays for offline analysis
 
 from __future__ import annotations
 
-import hashlib
 import json
 import struct
 from collections.abc import Iterable
@@ -18,7 +17,8 @@ from rosbags.rosbag1 import Reader
 from recording import topics as T
 from recording.errors import BagError, IncompleteBag
 from recording.messages import _M, deserialize
-from recording.writer import BagRecorder, records_digest
+from recording.run_log import RecordsDigest
+from recording.writer import BagRecorder
 
 
 @dataclass
@@ -512,10 +512,8 @@ def _judge(
         digest = end.get("records_sha256")
         first = int(rec.indices[0]) if rec.indices.size else -1
         if rec.joined == "index" and isinstance(digest, str) and first == 0 and rec.texts:
-            h = hashlib.sha256()
-            for text in rec.texts:
-                h.update(text.encode() + b"\n")
-            if records_digest(h, int(clock if isinstance(clock, int) else -1)) != digest:
+            records = RecordsDigest(text.encode() for text in rec.texts)
+            if records.hexdigest(int(clock if isinstance(clock, int) else -1)) != digest:
                 p.append("the decision records do not match the run's digest (a damaged bag)")
     if end is None:
         p.append("no end record: the run did not finish (killed, crashed or still running)")

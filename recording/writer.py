@@ -7,7 +7,6 @@ so their bags are analysed alike.
 from __future__ import annotations
 
 import errno
-import hashlib
 import io
 import struct
 from collections.abc import Hashable, Sequence
@@ -284,8 +283,6 @@ class BagRecorder:
         self._generic_conns: dict[str, Any] = {}
         self._open = False
         self.count = 0
-        #: the digest of the decision records written, in order (see :func:`records_digest`)
-        self.records = hashlib.sha256()
         #: with ``keep``: every message written on :data:`KEPT_TOPICS`, (stamp, bytes)
         self.kept: dict[str, list[tuple[int, bytes]]] | None = (
             {t: [] for t in KEPT_TOPICS} if keep else None
@@ -412,7 +409,6 @@ class BagRecorder:
         write, conn = self._writer.write, self._topic_connection
         en = int(d.done_ns)
         text = decision_record_bytes(d)
-        self.records.update(text + b"\n")
         record = _prefixed(text)
         write(conn(T.DECISION), int(d.decided_ns), record)
         self.count += 1
@@ -500,16 +496,6 @@ def _task_value(msgtype: str, value: Any) -> Any:
     if msgtype == "std_msgs/msg/Float64":
         return float(value)
     return str(value)
-
-
-def records_digest(records: Any, clock_ns: int) -> str:
-    """What a run's end record says of its decision records: a SHA-256 over every record's
-    JSON (each followed by a newline, in index order) and the run's final sim time.
-
-    Why: a bag has no checksums; a flipped byte in a record or in the final clock would give
-    plausible wrong numbers. The reader recomputes this and names a mismatch.
-    """
-    return hashlib.sha256(records.digest() + f"clock_ns={int(clock_ns)}".encode()).hexdigest()
 
 
 def decision_record_bytes(d: DecisionRecord) -> bytes:

@@ -26,7 +26,6 @@ and realtime sim time (:mod:`ros1_bridge.sim_clock`).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import sys
 import threading
@@ -41,7 +40,8 @@ from decision.layer import PLANNING_ROLE
 from habitbench.episode import Episode, Step
 from recording import BagRecorder, Messages
 from recording import topics as T
-from recording.writer import IMAGE_TYPES, decision_record_bytes, records_digest
+from recording.run_log import RunLog
+from recording.writer import IMAGE_TYPES
 from ros1_bridge.protocol import STEP_KIND_STEP, ActionQueue, MonotonicClock, encode_step
 from ros1_bridge.sim_clock import RealtimeClock
 from ros1_bridge.sim_control import EpisodeControl
@@ -87,9 +87,6 @@ class SimNode:
         self.total = 0  # decisions in the whole run (--decisions counts these)
         self.stop_reason = ""
         self._stop = threading.Event()
-        self.rewards: list[float] = []
-        self.expert_names: list[str] = []
-        self.charged_s: list[float] = []
         self.planning_s = 0.0
         self.round_trip_s: list[float] = []
         self.execute_s: list[float] = []  # wall time the sim spent on each action
@@ -113,7 +110,8 @@ class SimNode:
             self.log,
         )
         self.queued_max = 0  # most actions seen waiting behind the one taken
-        self._records = hashlib.sha256()  # the decision records published (their digest)
+        #: the run's books (run info, records digest, series); its bag is set when it runs
+        self.log_book = RunLog(self.run_info)
 
     # -- logging ----------------------------------------------------------------------
     def log(self, text: str) -> None:
@@ -148,33 +146,23 @@ class SimNode:
         )
         self.watch.start()
         bag = BagRecorder(self.opts.record, self.opts.bag_compression) if self.opts.record else None
+        self.log_book.bag = bag
         try:
             if bag is not None:
                 bag.open()
-                bag.write(
-                    T.RUN_INFO, 0, Messages.string(json.dumps(self.run_info(), sort_keys=True))
-                )
-                bag.write(T.CLOCK, 0, Messages.clock(0))
+            self.log_book.begin()  # the run info and /clock 0 (into the bag, if any)
             self.bag = bag
             self.looping = True
             self._loop()
             self.publish_scene(always=True)  # the world as the run left it (latched)
         finally:
             self.watch.stop()
+            self.log_book.end(  # the run's end, into the bag (if any)
+                self.clock.last_ns,
+                status="finished" if not self.stop_reason else "stopped",
+                stop_reason=self.stop_reason,
+            )
             if bag is not None:
-                # the run's end in the bag: a reader compares the decisions it holds with it
-                end = {
-                    **self.run_info(),
-                    "status": "finished" if not self.stop_reason else "stopped",
-                    "stop_reason": self.stop_reason,
-                    "clock_ns": self.clock.last_ns,
-                    "records_sha256": records_digest(self._records, self.clock.last_ns),
-                }
-                bag.write(
-                    T.RUN_INFO,
-                    self.clock.last_ns,
-                    Messages.string(json.dumps(end, sort_keys=True)),
-                )
                 bag.close()
                 self.log(f"bag closed: {self.opts.record} ({bag.count} messages)")
         summary = self.summary()
@@ -221,13 +209,7 @@ class SimNode:
     def _publish_info(self, status: str) -> None:
         # clock_ns: the last /clock published, so that a recorder on another connection can
         # wait for it before it closes (topics travel on separate connections)
-        info = {
-            **self.run_info(),
-            "status": status,
-            "clock_ns": self.clock.last_ns,
-            "stop_reason": self.stop_reason,
-            "records_sha256": records_digest(self._records, self.clock.last_ns),
-        }
+        info = self.log_book.status(self.clock.last_ns, status=status, stop_reason=self.stop_reason)
         w = self.wiring
         w.pub[T.RUN_INFO].publish(w.L.String(data=json.dumps(info, sort_keys=True)))
 
@@ -379,12 +361,9 @@ class SimNode:
             if info_text is not None and info_text != self._controller_info_written:
                 self.bag.write(T.CONTROLLER_INFO, t0, Messages.string(info_text))
                 self._controller_info_written = info_text
-            text = self.bag.write_decision(record)
-        else:
-            text = decision_record_bytes(record)
+        text = self.log_book.decision(record)
         # publish: outcome first, then clock, then marker and state (what a controller waits
         # for)
-        self._records.update(text + b"\n")
         pub[T.DECISION].publish(L.String(data=text.decode()))
         pub[T.ACTION].publish(L.String(data=self.actions[action]))
         pub[T.PERCEPTION].publish(
@@ -395,9 +374,6 @@ class SimNode:
         pub[T.REWARD].publish(L.Float64(data=float(result.reward)))
         self._publish_task_data(step, task_data, t1)
         pub[T.CLOCK].publish(L.Clock(clock=L.stamp(self.clock.at(result.end_ns))))
-        self.rewards.append(float(result.reward))
-        self.expert_names.append(expert)
-        self.charged_s.append(decision_s)
         self.total += 1
         control.state = step.next_state
         data, label = encode_step(
@@ -437,7 +413,8 @@ class SimNode:
         Returns:
             A JSON-able dict (``decisions`` 0 and the timings when no action was taken).
         """
-        n = len(self.rewards)
+        book = self.log_book
+        n = book.decisions
         stats = self.task.stats()
         rt = np.asarray(self.round_trip_s[1:] or [0.0]) * 1e3  # first waits for start-up
         wall = self._last_wall - self._first_wall if self._first_wall is not None else 0.0
@@ -465,7 +442,7 @@ class SimNode:
         if not n:
             return {"decisions": 0, **extra}
         return self.world.summary(
-            self.rewards, self.expert_names, self.charged_s, self.planning_s, sim_s, extra
+            book.rewards, book.experts, book.latencies, self.planning_s, sim_s, extra
         )
 
     def close(self) -> None:

@@ -185,3 +185,32 @@ def test_the_readers_own_decoders_give_what_rosbags_gives() -> None:
         _DECODERS["std_msgs/msg/String"](
             serialize(Messages.string("abc"), "std_msgs/msg/String")[:-1]
         )
+
+
+def test_the_run_log_keeps_one_digest_with_or_without_a_bag(tmp_path: Path) -> None:
+    """A live sim publishes its status from the same books it writes to its bag: the digest
+    it publishes (no bag) is the one in the bag's end record, which the reader checks."""
+    from recording.run_log import RunLog
+
+    info = {"spec": {"decisions": 3}}
+    with BagRecorder(tmp_path / "a.bag") as bag:
+        logs = RunLog(lambda: info, bag), RunLog(lambda: info)
+        for log in logs:
+            log.begin()
+            texts = [log.decision(_decision(i, "mb", 0.25 * i, [i])) for i in range(3)]
+        logs[0].end(29, status="ok", decisions_done=3)
+    rec = read_run(tmp_path / "a.bag")
+    assert rec.complete and rec.texts == [t.decode() for t in texts]
+    assert logs[1].status(29, status="ok", decisions_done=3) == json.loads(
+        _end_record(tmp_path / "a.bag")
+    )
+    assert logs[1].rewards == rec.rewards.tolist() == [0, 0.25, 0.5]
+    assert logs[1].experts == ["mb"] * 3 and logs[1].latencies == rec.latencies.tolist()
+
+
+def _end_record(bag: Path) -> str:
+    with Reader(bag) as reader:
+        *_, (conn, _, raw) = reader.messages(
+            [c for c in reader.connections if c.topic == T.RUN_INFO]
+        )
+        return str(deserialize(raw, conn.msgtype).data)

@@ -517,7 +517,7 @@ def test_the_scan_sees_the_project():
     tree = project()
     assert len(tree.modules) > 50
     runner = {imp.target for imp in tree.modules["habitbench.runner"].imports}
-    assert {"decision.faults", "recording.topics", "tqdm", "numpy"} <= runner
+    assert {"decision.faults", "recording.run_log", "tqdm"} <= runner
     assert any(
         imp.lazy and imp.target == "rospy" for imp in tree.modules["ros1_bridge.ros_env"].imports
     )

@@ -1,0 +1,111 @@
+"""The run protocol, written once: what every run (a headless runner's, a live sim node's)
+records of itself besides its decisions.
+
+A run's bag opens with its run info (:data:`recording.topics.RUN_INFO`, then ``/clock`` at 0)
+and ends with an end record: the run info again, its status, its final sim time and the
+digest of its decision records (:class:`RecordsDigest`), which a reader recomputes. Between
+them, each decision's record goes to the bag (or only into the digest, when nothing is
+recorded), and the reward, expert and latency series of the run's summary are taken from it.
+
+Why here: the runner and the sim node each kept these books, in two copies that had to stay
+alike for their bags to read alike.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from recording import topics as T
+from recording.messages import Messages
+from recording.writer import BagRecorder, DecisionRecord, decision_record_bytes
+
+
+class RecordsDigest:
+    """What a run's end record says of its decision records: a SHA-256 over every record's
+    JSON (each followed by a newline, in index order) and the run's final sim time.
+
+    Why: a bag has no checksums; a flipped byte in a record or in the final clock would give
+    plausible wrong numbers. The reader recomputes this and names a mismatch.
+    """
+
+    def __init__(self, texts: Iterable[bytes] = ()) -> None:
+        self._records = hashlib.sha256()
+        for text in texts:
+            self.add(text)
+
+    def add(self, text: bytes) -> None:
+        """Count one decision record's JSON (the next in index order)."""
+        self._records.update(text + b"\n")
+
+    def hexdigest(self, clock_ns: int) -> str:
+        """The digest of the records counted so far, ending at sim time ``clock_ns``."""
+        return hashlib.sha256(
+            self._records.digest() + f"clock_ns={int(clock_ns)}".encode()
+        ).hexdigest()
+
+
+class RunLog:
+    """One run's books: its run info at the start and at the end, the digest of its decision
+    records, and the series its summary is computed from.
+
+    Args:
+        info: the run's description now (called at the start, at the end, and for every
+            status the caller reports: a live sim's changes as it runs).
+        bag: where the run is recorded; None: nothing is written (the digest and the series
+            are kept all the same: a live sim publishes them).
+    """
+
+    def __init__(self, info: Callable[[], dict[str, Any]], bag: BagRecorder | None = None) -> None:
+        self.info = info
+        self.bag = bag
+        self.digest = RecordsDigest()
+        self.rewards: list[float] = []
+        self.experts: list[str] = []
+        self.latencies: list[float] = []
+
+    @property
+    def decisions(self) -> int:
+        """Decisions recorded so far."""
+        return len(self.rewards)
+
+    def begin(self) -> None:
+        """Write the run info at sim time 0, then ``/clock`` 0 (the bag's first messages)."""
+        if self.bag is not None:
+            self.bag.write(T.RUN_INFO, 0, _json_string(self.info()))
+            self.bag.write(T.CLOCK, 0, Messages.clock(0))
+
+    def decision(self, record: DecisionRecord) -> bytes:
+        """Record one decision (to the bag, the digest and the series); returns its record's
+        JSON (what a live sim publishes)."""
+        if self.bag is not None:
+            text = self.bag.write_decision(record)
+        else:
+            text = decision_record_bytes(record)
+        self.digest.add(text)
+        self.rewards.append(float(record.reward))
+        self.experts.append(record.expert)
+        self.latencies.append(float(record.latency_s))
+        return text
+
+    def status(self, clock_ns: int, **fields: Any) -> dict[str, Any]:
+        """The run info with ``fields`` (its status), the sim time ``clock_ns`` and the
+        digest of the records so far at it."""
+        return {
+            **self.info(),
+            **fields,
+            "clock_ns": clock_ns,
+            "records_sha256": self.digest.hexdigest(clock_ns),
+        }
+
+    def end(self, clock_ns: int, **fields: Any) -> None:
+        """Write the end record (:meth:`status`) at ``clock_ns``: a reader compares the
+        decisions it holds with it; a bag without one is of a run that did not end."""
+        if self.bag is not None:
+            self.bag.write(T.RUN_INFO, clock_ns, _json_string(self.status(clock_ns, **fields)))
+
+
+def _json_string(value: dict[str, Any]) -> Any:
+    return Messages.string(json.dumps(value, sort_keys=True))
