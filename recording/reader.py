@@ -19,6 +19,8 @@ from recording.errors import BagError, IncompleteBag
 from recording.messages import _M, deserialize
 from recording.run_log import RecordsDigest
 from recording.writer import BagRecorder
+from tasks.base import Column
+from tasks.registry import task_columns
 
 
 @dataclass
@@ -28,7 +30,8 @@ class RunRecord:
     ``problems`` names what makes the bag not a whole run (incomplete, failed, gaps, mixed
     controllers, joined by position); analysis leaves such a bag out of its statistics.
     ``unknown``: per-decision topics the bag does not hold (their columns are not zeros but
-    unknown: analysis shows them as unknown).
+    unknown: analysis shows them as unknown). ``columns``: the task's own columns, as its
+    plugin declares them (:attr:`tasks.base.TaskPlugin.columns`), by name.
     """
 
     path: Path
@@ -37,13 +40,14 @@ class RunRecord:
     actions: list[str]
     experts: list[str]
     latencies: np.ndarray
-    blocks: np.ndarray  # (decisions, 2) cumulative pushed, missed
-    belt_speed: np.ndarray
     expert_cost: np.ndarray  # (decisions, n_roles), −1 when not consulted, NaN when unknown
     cost_roles: list[str]
     clock_ns: np.ndarray  # sim time of every /clock message (its content), in bag order
     decision_times_ns: np.ndarray  # bag stamps of the records (receive time in live bags)
     extra_topics: dict[str, int] = field(default_factory=dict)
+    #: the task's columns by name: (decisions,) floats or (decisions, width) integers, empty
+    #: when not read (their topic not asked for); unknown values NaN or -1
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
     #: each decision's state, as its bytes (read only when asked for: topic ``T.STATE``)
     states: list[bytes] = field(default_factory=list)
     #: the decision indices held, ascending (what the rows are)
@@ -144,8 +148,9 @@ def _merge_controller(info: dict[str, Any], controller: dict[str, Any]) -> dict[
     return info
 
 
-#: the per-decision topics a :class:`RunRecord` holds (state and perception it does not)
-RECORD_TOPICS = (T.REWARD, T.ACTION, T.EXPERT, T.LATENCY, T.BLOCKS, T.BELT_SPEED, T.EXPERT_COST)
+#: the generic per-decision topics a :class:`RunRecord` holds as columns (state and
+#: perception it does not; a task adds its own, :attr:`tasks.base.TaskPlugin.columns`)
+RECORD_TOPICS = (T.REWARD, T.ACTION, T.EXPERT, T.LATENCY, T.EXPERT_COST)
 
 
 #: run_info statuses that end a run (the runner's ok/failed, the live sim's finished/stopped)
@@ -154,13 +159,14 @@ END_STATUSES = ("ok", "failed", "finished", "stopped")
 VALUE_TOPICS = (T.STATE, T.ACTION, T.EXPERT, T.LATENCY, T.EXPERT_COST, T.PERCEPTION, T.REWARD)
 
 
-def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
+def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunRecord:
     """Read a habitbench run from any ROS 1 bag holding its topics.
 
     The rows are the bag's decision records (:data:`recording.topics.DECISION`), joined by
     their index; a bag without them (an old or filtered one) is read by position and says
     so in ``problems``. ``topics``: the per-decision columns to fill (of
-    :data:`RECORD_TOPICS`; rewards always); the others are left empty.
+    :data:`RECORD_TOPICS`, :data:`recording.topics.STATE` and the topics of the tasks'
+    columns; rewards always; None: all but the states); the others are left empty.
 
     Raises:
         BagError: the file is missing, unreadable (truncated, corrupt), or not a run.
@@ -179,7 +185,7 @@ def read_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunReco
         raise
     except Exception as exc:  # rosbags raises several types for damaged files
         raise BagError(f"{path}: unreadable bag ({type(exc).__name__}: {exc})") from None
-    return _assemble(path, counts, msgs, chosen)
+    return _assemble(path, counts, msgs, chosen, topics is None)
 
 
 def check_whole(rec: RunRecord) -> RunRecord:
@@ -198,7 +204,7 @@ def check_whole(rec: RunRecord) -> RunRecord:
     return rec
 
 
-def read_whole_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
+def read_whole_run(path: str | Path, topics: Iterable[str] | None = None) -> RunRecord:
     """:func:`read_run`, then :func:`check_whole`: a whole run, or one line saying why not.
 
     Raises:
@@ -208,7 +214,7 @@ def read_whole_run(path: str | Path, topics: Iterable[str] = RECORD_TOPICS) -> R
     return check_whole(read_run(path, topics))
 
 
-def read_written(recorder: BagRecorder, topics: Iterable[str] = RECORD_TOPICS) -> RunRecord:
+def read_written(recorder: BagRecorder, topics: Iterable[str] | None = None) -> RunRecord:
     """The run a closed :class:`BagRecorder` (made with ``keep=True``) wrote, as
     :func:`read_run` would read it from the bag: the same decoding and checks, applied to
     the very bytes written, without reading the file back.
@@ -226,12 +232,15 @@ def read_written(recorder: BagRecorder, topics: Iterable[str] = RECORD_TOPICS) -
         if topic in msgs:
             decode = _DECODERS[T.TYPES[topic]]
             msgs[topic] = [(t_ns, decode(raw)) for t_ns, raw in items]
-    return _assemble(recorder.path, counts, msgs, chosen)
+    return _assemble(recorder.path, counts, msgs, chosen, topics is None)
 
 
-def _chosen(topics: Iterable[str]) -> set[str]:
+def _chosen(topics: Iterable[str] | None) -> set[str]:
+    every = {c.topic for c in task_columns(None)}
+    if topics is None:
+        return {*RECORD_TOPICS, *every}
     chosen = {T.REWARD, *topics}
-    unknown = chosen - set(RECORD_TOPICS) - {T.STATE}
+    unknown = chosen - set(RECORD_TOPICS) - {T.STATE} - every
     if unknown:
         raise ValueError(f"not per-decision topics of a run record: {sorted(unknown)}")
     return chosen
@@ -249,8 +258,10 @@ def _assemble(
     counts: dict[str, int],
     msgs: dict[str, list[tuple[int, Any]]],
     chosen: set[str],
+    every_column: bool = False,
 ) -> RunRecord:
-    """The record of a run from its messages by topic (and every topic's message count)."""
+    """The record of a run from its messages by topic (and every topic's message count);
+    ``every_column``: all the task's columns are filled, not only the ``chosen`` ones."""
     problems: list[str] = []
     infos = _json_messages(msgs[T.RUN_INFO], problems, "run_info")
     info = infos[0] if infos else {}
@@ -263,16 +274,23 @@ def _assemble(
         [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in msgs[T.CLOCK]],
         dtype=np.int64,
     )
+    spec = info.get("spec")
+    task = spec.get("task") if isinstance(spec, dict) else None
+    columns = task_columns(task if isinstance(task, str) else None)
+    if every_column:  # the run's task's too (a task not registered, named module:attribute)
+        chosen = chosen | {c.topic for c in columns}
     if counts.get(T.DECISION, 0) > 0:
-        rec = _by_index(path, info, msgs[T.DECISION], chosen, counts, problems)
+        rows = _by_index(path, info, msgs[T.DECISION], columns, counts, problems)
     else:
-        rec = _by_position(path, info, msgs, chosen, counts, problems)
+        rows = _by_position(path, msgs, chosen, columns, counts, problems)
+    rec = _record(path, info, rows, chosen, columns, problems)
     rec.clock_ns = clock_ns
+    per_decision = {T.DECISION, *VALUE_TOPICS, *(c.topic for c in columns)}
     rec.extra_topics = {
         k: v
         for k, v in counts.items()
         if k not in (T.RUN_INFO, T.CLOCK, T.CONTROLLER_INFO)
-        and k not in T.PER_DECISION
+        and k not in per_decision
         and k not in rec.topics_short
     }
     _judge(rec, infos[0] if infos else {}, end, controllers)
@@ -302,14 +320,31 @@ def _json_messages(items: list[tuple[int, Any]], problems: list[str], what: str)
     return out
 
 
+@dataclass
+class _Rows:
+    """A run's decisions as decision records (dicts of :func:`writer.decision_record_bytes`'s
+    fields), in row order, and what their bag says of them: what both ways of reading a bag
+    (:func:`_by_index`, :func:`_by_position`) give the one construction, :func:`_record`."""
+
+    records: list[dict[str, Any]]
+    stamps: list[int]  # bag stamp of each row
+    indices: list[int]
+    joined: str
+    texts: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    short: dict[str, int] = field(default_factory=dict)
+    #: per-decision topics the bag does not hold
+    unknown: set[str] = field(default_factory=set)
+
+
 def _by_index(
     path: Path,
     info: dict[str, Any],
     items: list[tuple[int, Any]],
-    chosen: set[str],
+    columns: tuple[Column, ...],
     counts: dict[str, int],
     problems: list[str],
-) -> RunRecord:
+) -> _Rows:
     """Rows from the decision records, joined by their index."""
     rows: dict[int, tuple[int, dict[str, Any]]] = {}
     texts: dict[int, str] = {}
@@ -337,14 +372,94 @@ def _by_index(
         raise BagError(f"{path}: no readable {T.DECISION} records, not a habitbench run")
     order = sorted(rows)
     recs = [rows[i][1] for i in order]
+    for r in recs:
+        r.setdefault("state", [])  # a record without a state holds the empty one
     n = len(recs)
     task_topics = sorted({k for r in recs for k in (r.get("task") or {})})
     # a ``decisions`` recording leaves out the value topics: its records hold their values
     spec = info.get("spec")
     level = spec.get("record") if isinstance(spec, dict) else None
     per_topic = [] if level == "decisions" else [*VALUE_TOPICS, *task_topics]
+    return _Rows(
+        records=recs,
+        stamps=[rows[i][0] for i in order],
+        indices=order,
+        joined="index",
+        texts=[texts[i] for i in order],
+        missing=[t for t in per_topic if counts.get(t, 0) == 0],
+        short={t: counts[t] for t in per_topic if 0 < counts.get(t, 0) < n},
+        unknown={c.topic for c in columns if c.topic not in task_topics},
+    )
+
+
+def _by_position(
+    path: Path,
+    msgs: dict[str, list[tuple[int, Any]]],
+    chosen: set[str],
+    columns: tuple[Column, ...],
+    counts: dict[str, int],
+    problems: list[str],
+) -> _Rows:
+    """The records of a bag without decision records (an old or filtered one): its value
+    topics joined by position, into records as the runner writes them; the topics it lacks
+    are unknown, never zeros (a row a topic does not reach lacks that field)."""
+    if not msgs[T.REWARD]:
+        raise BagError(f"{path}: no {T.REWARD} messages, not a habitbench run")
+    n = len(msgs[T.REWARD])
+    per_topic = (*VALUE_TOPICS, *(c.topic for c in columns))
     missing = [t for t in per_topic if counts.get(t, 0) == 0]
-    short = {t: counts[t] for t in per_topic if 0 < counts.get(t, 0) < n}
+    short = {t: counts[t] for t in per_topic if counts.get(t, 0) and counts[t] != n}
+    problems.append(
+        f"no decision records ({T.DECISION}): an old or filtered bag, its topics joined by position"
+    )
+    if short:
+        problems.append(
+            "topics of different lengths ("
+            + ", ".join(f"{t} {c}" for t, c in short.items())
+            + f" against {n} rewards): rows may be shifted"
+        )
+    recs: list[dict[str, Any]] = [{"reward": m.data, "task": {}} for _, m in msgs[T.REWARD]]
+
+    def fill(topic: str, put: Any) -> None:
+        for r, (_, m) in zip(recs, msgs.get(topic, ()), strict=False):
+            put(r, m)
+
+    fill(T.ACTION, lambda r, m: r.update(action=m.data))
+    fill(T.EXPERT, lambda r, m: r.update(expert=m.data))
+    fill(T.LATENCY, lambda r, m: r.update(latency=m.data))
+    fill(T.STATE, lambda r, m: r.update(state=m.data))
+    if msgs.get(T.EXPERT_COST):  # the roles of the first message, for every row
+        dims = msgs[T.EXPERT_COST][0][1].layout.dim
+        label = dims[0].label if dims and dims[0].label else ""
+        width = len(label.split(",")) if label else 0
+        for r in recs:
+            r["roles"] = label
+        fill(T.EXPERT_COST, lambda r, m: r.update(cost=m.data) if len(m.data) == width else None)
+    for c in columns:
+        fill(c.topic, lambda r, m, topic=c.topic: r["task"].update({topic: m.data}))
+    return _Rows(
+        records=recs,
+        stamps=[t for t, _ in msgs[T.REWARD]],
+        indices=list(range(n)),
+        joined="position",
+        missing=missing,
+        short=short,
+        unknown={t for t in chosen if counts.get(t, 0) == 0},
+    )
+
+
+def _record(
+    path: Path,
+    info: dict[str, Any],
+    rows: _Rows,
+    chosen: set[str],
+    columns: tuple[Column, ...],
+    problems: list[str],
+) -> RunRecord:
+    """The one construction of a :class:`RunRecord`: its columns from the rows' records
+    (only the ``chosen`` ones filled), and the controllers that made them."""
+    recs, order = rows.records, rows.indices
+    n = len(recs)
 
     def col(topic: str, get: Any) -> list[Any]:
         return [get(r) for r in recs] if topic in chosen else []
@@ -360,14 +475,6 @@ def _by_index(
         for k, (label, r) in enumerate(zip(role_labels, recs, strict=True)):
             for role, c in zip(label.split(",") if label else [], r.get("cost", []), strict=False):
                 costs[k, cost_roles.index(role)] = float(c)
-    unknown = set()
-    if T.BLOCKS not in task_topics:
-        unknown.add(T.BLOCKS)
-    if T.BELT_SPEED not in task_topics:
-        unknown.add(T.BELT_SPEED)
-    blocks = col(
-        T.BLOCKS, lambda r: list((r.get("task") or {}).get(T.BLOCKS, [-1, -1])[:2]) or [-1, -1]
-    )
     drivers = sorted({str(r["by"]) for r in recs if r.get("by")})
     if len(drivers) > 1:
         problems.append(
@@ -387,103 +494,32 @@ def _by_index(
         actions=col(T.ACTION, lambda r: str(r.get("action", ""))),
         experts=col(T.EXPERT, lambda r: str(r.get("expert", ""))),
         latencies=np.array(col(T.LATENCY, lambda r: float(r.get("latency", np.nan))), float),
-        blocks=np.array(blocks, dtype=np.int64).reshape(len(blocks), 2),
-        belt_speed=np.array(
-            col(T.BELT_SPEED, lambda r: (r.get("task") or {}).get(T.BELT_SPEED, np.nan)), float
-        ),
+        columns={c.name: _column(c, col(c.topic, lambda r: r.get("task") or {})) for c in columns},
         expert_cost=costs,
         cost_roles=cost_roles,
         clock_ns=np.zeros(0, dtype=np.int64),
-        decision_times_ns=np.array([rows[i][0] for i in order], dtype=np.int64),
-        states=[bytes(np.asarray(r.get("state", []), dtype=np.uint8)) for r in recs]
+        decision_times_ns=np.array(rows.stamps, dtype=np.int64),
+        states=[bytes(np.asarray(r["state"], dtype=np.uint8)) for r in recs if "state" in r]
         if T.STATE in chosen
         else [],
         indices=np.array(order, dtype=np.int64),
         start_ns=int(recs[0].get("t0", 0)) if order[0] > 0 else 0,
-        texts=[texts[i] for i in order],
-        topics_missing=missing,
-        topics_short=short,
-        joined="index",
-        unknown=unknown,
+        texts=rows.texts,
+        topics_missing=rows.missing,
+        topics_short=rows.short,
+        joined=rows.joined,
+        unknown=rows.unknown,
         problems=problems,
     )
 
 
-def _by_position(
-    path: Path,
-    info: dict[str, Any],
-    msgs: dict[str, list[tuple[int, Any]]],
-    chosen: set[str],
-    counts: dict[str, int],
-    problems: list[str],
-) -> RunRecord:
-    """Rows of a bag without decision records (an old or filtered one), by position; the
-    topics it lacks are unknown, never zeros."""
-    if not msgs[T.REWARD]:
-        raise BagError(f"{path}: no {T.REWARD} messages, not a habitbench run")
-    n = len(msgs[T.REWARD])
-    missing = [t for t in (*VALUE_TOPICS, T.BLOCKS, T.BELT_SPEED) if counts.get(t, 0) == 0]
-    short = {
-        t: counts[t]
-        for t in (*VALUE_TOPICS, T.BLOCKS, T.BELT_SPEED)
-        if counts.get(t, 0) and counts[t] != n
-    }
-    problems.append(
-        f"no decision records ({T.DECISION}): an old or filtered bag, its topics joined by position"
-    )
-    if short:
-        problems.append(
-            "topics of different lengths ("
-            + ", ".join(f"{t} {c}" for t, c in short.items())
-            + f" against {n} rewards): rows may be shifted"
-        )
-    unknown = {t for t in chosen if counts.get(t, 0) == 0}
-
-    def col(topic: str, conv: Any, default: Any) -> list[Any]:
-        if topic not in chosen:
-            return []
-        vals = [conv(m) for _, m in msgs[topic]]
-        if len(vals) < n:
-            vals += [default] * (n - len(vals))
-        return vals[:n]
-
-    cost_roles: list[str] = []
-    if msgs.get(T.EXPERT_COST):
-        dims = msgs[T.EXPERT_COST][0][1].layout.dim
-        cost_roles = dims[0].label.split(",") if dims and dims[0].label else []
-    width = len(cost_roles)
-
-    def cost_row(m: Any) -> np.ndarray:
-        row = np.asarray(m.data, dtype=float)
-        return row if row.size == width else np.full(width, np.nan)
-
-    costs = col(T.EXPERT_COST, cost_row, np.full(width, np.nan))
-    blocks = col(T.BLOCKS, lambda m: list(m.data[:2]), [-1, -1])
-    return RunRecord(
-        path=path,
-        info=info,
-        rewards=np.array(col(T.REWARD, lambda m: m.data, np.nan), dtype=float),
-        actions=col(T.ACTION, lambda m: m.data, ""),
-        experts=col(T.EXPERT, lambda m: m.data, ""),
-        latencies=np.array(col(T.LATENCY, lambda m: m.data, np.nan), dtype=float),
-        blocks=np.array(blocks, dtype=np.int64).reshape(len(blocks), 2),
-        belt_speed=np.array(col(T.BELT_SPEED, lambda m: m.data, np.nan), dtype=float),
-        expert_cost=np.array(costs, dtype=float).reshape(len(costs), width),
-        cost_roles=cost_roles,
-        clock_ns=np.zeros(0, dtype=np.int64),
-        decision_times_ns=np.array([t for t, _ in msgs[T.REWARD]], dtype=np.int64),
-        states=[
-            bytes(np.asarray(m.data, dtype=np.uint8))
-            for m in col(T.STATE, lambda m: m, None)
-            if m is not None
-        ],
-        indices=np.arange(n, dtype=np.int64),
-        topics_missing=missing,
-        topics_short=short,
-        joined="position",
-        unknown=unknown,
-        problems=problems,
-    )
+def _column(column: Column, data: list[dict[str, Any]]) -> np.ndarray:
+    """A task's column from each row's task data (its values, or unknown where absent)."""
+    if not column.width:
+        return np.array([d.get(column.topic, np.nan) for d in data], dtype=float)
+    none = [-1] * column.width
+    values = [list(d.get(column.topic, none)[: column.width]) or none for d in data]
+    return np.array(values, dtype=np.int64).reshape(len(values), column.width)
 
 
 def _judge(

@@ -166,6 +166,26 @@ class TopicDatum:
 
 
 @dataclass(frozen=True, slots=True)
+class Column:
+    """A per-decision column of a run read back from its bag, filled from one of the task's
+    topics (a number datum, or the first ``width`` numbers of an array datum).
+
+    Why the task declares it: the reader of bags is generic; which of a task's data an
+    analysis takes as columns (and their shapes) is the task's to say.
+
+    Attributes:
+        name: the column's name in the run's record (``RunRecord.columns``).
+        topic: the task's topic whose datum fills it (one of :attr:`TaskPlugin.topics`).
+        width: 0: one float per decision (NaN where unknown); N: the first N values of the
+            datum's array as integers (-1 where unknown), a ``(decisions, N)`` column.
+    """
+
+    name: str
+    topic: str
+    width: int = 0
+
+
+@dataclass(frozen=True, slots=True)
 class ObservationSpec:
     """The shape of a task's observation (the Perception Module's state array), which the
     Gymnasium env turns into a space: every element an integer in ``[0, high]``."""
@@ -193,6 +213,8 @@ class TaskPlugin(ABC):
     cases: ClassVar[Mapping[str, Case]]
     #: per-decision topics the task adds to the record: name -> ROS message type
     topics: ClassVar[Mapping[str, str]] = {}
+    #: the columns a run's record read back from its bag takes from those topics
+    columns: ClassVar[tuple[Column, ...]] = ()
     #: settings a controller takes on this task unless the user sets them (``--set``
     #: wins), e.g. keramati's published goal-directed expert on the lever press
     controller_defaults: ClassVar[Mapping[str, Mapping[str, str]]] = {}

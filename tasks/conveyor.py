@@ -49,6 +49,7 @@ from tasks.base import (
     NS_PER_S,
     Case,
     Change,
+    Column,
     ObservationSpec,
     Perception,
     StepResult,
@@ -606,6 +607,8 @@ class ConveyorTask(TaskPlugin):
         CAMERA_INFO_TOPIC: _CAMERA_INFO,
         BELT_ESTIMATE_TOPIC: _FLOAT64S,
     }
+    #: the blocks pushed and missed so far (cumulative) and the true belt speed
+    columns = (Column("blocks", BLOCKS_TOPIC, width=2), Column("belt_speed", BELT_SPEED_TOPIC))
 
     def make_reference(self, config: ConveyorConfig, seed: int) -> Task:
         return ReferenceConveyor(config, seed)

@@ -302,6 +302,8 @@ class LeverPressTask(TaskPlugin):
         )
         for name, p in CASES.items()
     }
+    #: none: the lever press records no topic of its own (the generic columns tell its run)
+    columns = ()
 
     #: keramati as published on this task: the depth-3 tree as its goal-directed expert, τ
     #: as the replication computes it (the running mean of 0.08 s x the exploration cost of

@@ -16,7 +16,7 @@ from typing import Any
 
 from decision.errors import PluginNotFound
 from decision.registry import available, load, register_kind
-from tasks.base import Case, Task, TaskPlugin
+from tasks.base import Case, Column, Task, TaskPlugin
 from tasks.errors import ConfigError
 from tasks.params import coerce_task_params
 
@@ -44,6 +44,26 @@ def get_task(name: str) -> TaskPlugin:
         except PluginNotFound as exc:
             raise ConfigError(str(exc)) from None
     return plugin
+
+
+def task_columns(name: str | None) -> tuple[Column, ...]:
+    """The per-decision columns of task ``name`` (:attr:`TaskPlugin.columns`); ``None`` or
+    a task not installed: those of every registered task (a bag that does not name its
+    task, or names one unknown here, is read with every column a task declares)."""
+    if name is not None:
+        try:
+            return tuple(get_task(name).columns)
+        except ConfigError:
+            pass
+    out: dict[str, Column] = {}
+    for other in task_names():
+        try:
+            columns = get_task(other).columns
+        except ConfigError:  # a registered plugin that does not load: no columns of its own
+            continue
+        for column in columns:
+            out.setdefault(column.name, column)
+    return tuple(out.values())
 
 
 def backends(name: str) -> tuple[str, ...]:

@@ -284,6 +284,8 @@ class TwoStepTask(TaskPlugin):
         "long": Case("long", "1000 trials (the signature's power)", params=CASES["long"]),
     }
     topics = {TRIAL_TOPIC: _UINT32S, PROBS_TOPIC: _FLOAT64S}
+    #: none: a trial's fields are read from the decision records (:func:`trials_of_records`)
+    columns = ()
 
     def make_reference(self, config: TwoStepConfig, seed: int) -> Task:
         return TwoStep(config, seed)

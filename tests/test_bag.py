@@ -150,14 +150,16 @@ def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) ->
         bag.write(T.RUN_INFO, 0, Messages.string("{}"))
         for i in range(9):
             bag.write_decision(_decision(i, "mf", 0.97 * (i % 2), [i % 4]))
-    full = read_run(tmp_path / "a.bag")
+    full = read_run(tmp_path / "a.bag")  # its task unnamed: every task's columns
     part = read_run(tmp_path / "a.bag", topics=(T.EXPERT, T.BLOCKS))
-    assert full.actions == ["DN", "LC", "PA"] * 3 and full.belt_speed.tolist()[3:5] == [8, 9]
+    speed = full.columns["belt_speed"]
+    assert full.actions == ["DN", "LC", "PA"] * 3 and speed.tolist()[3:5] == [8, 9]
     np.testing.assert_array_equal(part.rewards, full.rewards)
-    np.testing.assert_array_equal(part.blocks, full.blocks)
+    np.testing.assert_array_equal(part.columns["blocks"], full.columns["blocks"])
     np.testing.assert_array_equal(part.clock_ns, full.clock_ns)
     assert part.experts == full.experts == ["mf"] * 9
-    assert part.actions == [] and part.belt_speed.size == 0 and part.expert_cost.size == 0
+    assert part.actions == [] and part.columns["belt_speed"].size == 0
+    assert part.expert_cost.size == 0
     # state and perception are per-decision topics, not "extra"; the belt estimate is
     assert part.extra_topics == full.extra_topics == {T.BELT_ESTIMATE: 9}
     with pytest.raises(ValueError, match="/habitbench/perception"):
@@ -185,6 +187,56 @@ def test_the_readers_own_decoders_give_what_rosbags_gives() -> None:
         _DECODERS["std_msgs/msg/String"](
             serialize(Messages.string("abc"), "std_msgs/msg/String")[:-1]
         )
+
+
+SCORE_PLUGIN = """
+from tasks.base import Column, ObservationSpec, TaskPlugin
+
+
+class ScoreTask(TaskPlugin):
+    name = "score"
+    Config = dict
+    cases = {}
+    topics = {"/habitbench/score": "std_msgs/msg/Float64"}
+    columns = (Column("score", "/habitbench/score"),)
+
+    def make_reference(self, config, seed):
+        raise NotImplementedError
+
+    def make_perception(self, task):
+        raise NotImplementedError
+
+    def observation(self, config):
+        return ObservationSpec((1,))
+"""
+
+
+def test_a_runs_task_columns_are_those_its_task_declares(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The reader names no task's data: a task from outside the project declares a column
+    and the record has it; a conveyor run's columns are the conveyor's."""
+    (tmp_path / "score_task.py").write_text(SCORE_PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for task in ("score_task:ScoreTask", "conveyor"):
+        with BagRecorder(tmp_path / f"{task[:5]}.bag") as bag:
+            bag.write(T.RUN_INFO, 0, Messages.string(json.dumps({"spec": {"task": task}})))
+            for i in range(4):
+                d = _decision(i, "mf", 1.0, [i])
+                score = TopicDatum("/habitbench/score", "std_msgs/msg/Float64", 0.5 * i)
+                bag.write_decision(replace(d, task_data=(*d.task_data, score)))
+    scored = read_run(tmp_path / "score.bag")
+    assert list(scored.columns) == ["score"] and scored.columns["score"].tolist() == [
+        0,
+        0.5,
+        1,
+        1.5,
+    ]
+    # the conveyor's data are recorded in that run too, but are not its task's columns
+    assert scored.extra_topics[T.BLOCKS] == 4
+    conveyor = read_run(tmp_path / "conve.bag")
+    assert list(conveyor.columns) == ["blocks", "belt_speed"] and conveyor.unknown == set()
+    assert conveyor.columns["blocks"].tolist() == [[0, 0], [0, 0], [1, 0], [1, 1]]
 
 
 def test_the_run_log_keeps_one_digest_with_or_without_a_bag(tmp_path: Path) -> None:

@@ -143,11 +143,14 @@ DECISIONS_LEVEL_TOPICS = {T.DECISION, T.CLOCK, T.RUN_INFO}
 
 def _same_analysis(full: Path, dec: Path) -> None:
     """Every column the reader fills, the records' bytes and the summary are the same."""
-    topics = (*RECORD_TOPICS, T.STATE)
+    topics = (*RECORD_TOPICS, T.BLOCKS, T.BELT_SPEED, T.STATE)
     a, b = read_run(full, topics), read_run(dec, topics)
     assert a.texts == b.texts and a.states == b.states and len(a.texts) > 0
-    for name in ("rewards", "latencies", "belt_speed", "expert_cost", "blocks", "clock_ns"):
+    for name in ("rewards", "latencies", "expert_cost", "clock_ns"):
         assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    assert a.columns.keys() == b.columns.keys() == {"blocks", "belt_speed"}
+    for name, column in a.columns.items():
+        assert np.array_equal(column, b.columns[name], equal_nan=True), name
     assert (a.actions, a.experts, a.cost_roles) == (b.actions, b.experts, b.cost_roles)
     assert np.array_equal(a.decision_times_ns, b.decision_times_ns)
     assert a.problems == b.problems == [] and a.topics_missing == b.topics_missing == []

@@ -20,8 +20,10 @@ def _differences(a: object, b: object) -> list[str]:
     out = []
     for f in dataclasses.fields(a):  # type: ignore[arg-type]
         x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray):
-            same = x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y, True)
+        if isinstance(x, dict) and f.name == "columns":  # the task's: arrays by name
+            same = x.keys() == y.keys() and all(_same_array(x[k], y[k]) for k in x)
+        elif isinstance(x, np.ndarray):
+            same = _same_array(x, y)
         else:
             same = x == y
         if not same:
@@ -29,16 +31,21 @@ def _differences(a: object, b: object) -> list[str]:
     return out
 
 
+def _same_array(x: np.ndarray, y: np.ndarray) -> bool:
+    return x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y, True)
+
+
 @pytest.mark.parametrize(
     ("controller", "record", "case", "topics"),
     [
+        ("mf", "full", "regular", None),
         ("mf", "full", "regular", RECORD_TOPICS),
         ("mb", "decisions", "speed-shift", ANALYSED_TOPICS),
         ("keramati", "full", "speed-shift", ANALYSED_TOPICS),
     ],
 )
 def test_the_written_run_reads_as_its_bag_does(
-    tmp_path: Path, controller: str, record: str, case: str, topics: tuple[str, ...]
+    tmp_path: Path, controller: str, record: str, case: str, topics: tuple[str, ...] | None
 ) -> None:
     spec = RunSpec(
         controller=controller,

@@ -43,7 +43,7 @@ def summary_of(rec: RunRecord) -> dict:
         rec.experts,
         rec.latencies,
         float(rec.clock_ns.max()) * 1e-9,
-        tuple(rec.blocks[-1]),
+        tuple(rec.columns["blocks"][-1]),
         None,
         planning,
     )

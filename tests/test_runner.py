@@ -49,7 +49,7 @@ def test_bag_has_the_documented_topics_one_message_per_decision(tmp_path: Path) 
         rec.experts,
         rec.latencies,
         rec.clock_ns[-1] * 1e-9,
-        tuple(rec.blocks[-1]),
+        tuple(rec.columns["blocks"][-1]),
         None,
         float(rec.expert_cost[:, rec.cost_roles.index("mb")].clip(0).sum()),
     )
@@ -106,7 +106,8 @@ def test_speed_shift_summary_fields(tmp_path: Path) -> None:
     assert s["shift_decision"] == 500
     assert s["loss_at_shift"] == pytest.approx(s["slope_before_shift"] - s["slope_after_shift"])
     rec = read_run(tmp_path / "r/run.bag")
-    assert set(rec.belt_speed[:500]) == {8.0} and set(rec.belt_speed[500:]) == {13.2}
+    speed = rec.columns["belt_speed"]
+    assert set(speed[:500]) == {8.0} and set(speed[500:]) == {13.2}
 
 
 def test_mf_learns_the_task_over_10_seeds(tmp_path: Path) -> None:

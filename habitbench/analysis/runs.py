@@ -121,8 +121,10 @@ def result_of(rec: RunRecord, include_incomplete: bool = False) -> RunResult:
     if "mb" in rec.cost_roles and n:
         costs = rec.expert_cost[:, rec.cost_roles.index("mb")]
         planning = float(costs[costs >= 0].sum())
-    known_blocks = n and T.BLOCKS not in rec.unknown and rec.blocks[-1, 0] >= 0
-    blocks = (int(rec.blocks[-1, 0]), int(rec.blocks[-1, 1])) if known_blocks else None
+    counts = rec.columns.get("blocks")  # the conveyor's (pushed, missed) so far
+    blocks = None
+    if n and counts is not None and T.BLOCKS not in rec.unknown and counts[-1, 0] >= 0:
+        blocks = (int(counts[-1, 0]), int(counts[-1, 1]))
     experts = [] if T.EXPERT in rec.unknown else rec.experts
     summary = summarize(rec.rewards, experts, rec.latencies, sim_time_s, blocks, shift, planning)
     if T.EXPERT in rec.unknown:
