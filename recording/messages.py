@@ -135,26 +135,36 @@ HEADERLESS = frozenset(
 
 
 def build(msgtype: str, value: Any, t_ns: int) -> Any:
-    """The message of type ``msgtype`` for a task datum's ``value`` stamped ``t_ns``.
+    """The message of type ``msgtype`` for a task datum's ``value`` stamped ``t_ns``
+    (:func:`build_with` the :class:`Messages` builders)."""
+    return build_with(Messages, msgtype, value, t_ns)
 
-    Values: Float64 a number; UInt32/Float64MultiArray ``(values, label)``; JointState
-    ``(names, position, velocity, effort)``; Image an RGB ``(H, W, 3)`` array; CameraInfo
-    ``(width, height, (fx, fy, cx, cy))``.
+
+def build_with(factories: Any, msgtype: str, value: Any, t_ns: int) -> Any:
+    """A task datum as a message of ``factories`` (:class:`Messages` for a bag, the live
+    bridge's rospy builders for the wire: both name their builders alike).
+
+    Values: Float64 a number; String a text; UInt32/Float64MultiArray ``(values, label)``;
+    JointState ``(names, position, velocity, effort)``; Image an RGB ``(H, W, 3)`` array;
+    CameraInfo ``(width, height, (fx, fy, cx, cy))``.
+
+    Why one list: the rosbags and the rospy builders each kept it, and had to agree on how a
+    value unpacks for every type.
     """
     if msgtype == "std_msgs/msg/Float64":
-        return Messages.float64(value)
+        return factories.float64(value)
     if msgtype == "std_msgs/msg/UInt32MultiArray":
-        return Messages.uint32_array(*value)
+        return factories.uint32_array(*value)
     if msgtype == "std_msgs/msg/Float64MultiArray":
-        return Messages.float64_array(*value)
+        return factories.float64_array(*value)
     if msgtype == "std_msgs/msg/String":
-        return Messages.string(value)
+        return factories.string(value)
     if msgtype == "sensor_msgs/msg/JointState":
-        return Messages.joint_state(t_ns, *value)
+        return factories.joint_state(t_ns, *value)
     if msgtype == "sensor_msgs/msg/Image":
-        return Messages.image(t_ns, value)
+        return factories.image(t_ns, value)
     if msgtype == "sensor_msgs/msg/CameraInfo":
-        return Messages.camera_info(t_ns, *value)
+        return factories.camera_info(t_ns, *value)
     raise ValueError(f"no builder for message type {msgtype!r}")
 
 

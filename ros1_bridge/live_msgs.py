@@ -6,6 +6,7 @@ the ROS message packages at module level.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from collections.abc import Sequence
 from typing import Any
@@ -26,6 +27,7 @@ from std_msgs.msg import (
 )
 
 from recording import topics as T
+from recording.messages import build_with
 
 # Publishers are synchronous on purpose (queue_size=None): a message is on the socket when
 # publish() returns, so per-topic order holds and nothing is lost when a node exits.
@@ -56,22 +58,17 @@ def publisher(topic: str, latch: bool = False, msgtype: str | None = None) -> An
 
 
 def build(msgtype: str, value: Any, t_ns: int) -> Any:
-    """A task's per-decision datum as a rospy message (values as in ``recording.messages``)."""
-    if msgtype == "std_msgs/msg/Float64":
-        return Float64(data=float(value))
-    if msgtype == "std_msgs/msg/String":
-        return String(data=str(value))
-    if msgtype == "std_msgs/msg/UInt32MultiArray":
-        return uint32_array(*value)
-    if msgtype == "std_msgs/msg/Float64MultiArray":
-        return float64_array(*value)
-    if msgtype == "sensor_msgs/msg/JointState":
-        return joint_state(t_ns, *value)
-    if msgtype == "sensor_msgs/msg/Image":
-        return image(t_ns, value)
-    if msgtype == "sensor_msgs/msg/CameraInfo":
-        return camera_info(t_ns, *value)
-    raise ValueError(f"no builder for message type {msgtype!r}")
+    """A task's per-decision datum as a rospy message (values as in ``recording.messages``,
+    whose one list of types this module's builders serve)."""
+    return build_with(sys.modules[__name__], msgtype, value, t_ns)
+
+
+def float64(x: float) -> Any:
+    return Float64(data=float(x))
+
+
+def string(text: str) -> Any:
+    return String(data=str(text))
 
 
 def stamp(t_ns: int) -> Any:
