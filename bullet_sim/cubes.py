@@ -78,6 +78,8 @@ class CubeLedger:
         #: just after it (:meth:`pin_carried`)
         self._placed: tuple[tuple, int] | None = None
         self.table: int | None = None  # the table cubes fall onto (None: parked at once)
+        #: (body, link) of the belt's moving surface: a static cube is out of its contacts
+        self.belt_surface: tuple[int, int] | None = None
 
     # -- bodies -----------------------------------------------------------------------
     def new_body(self) -> int:
@@ -91,8 +93,20 @@ class CubeLedger:
         b.setCollisionFilterGroupMask(
             body, -1, GROUP_CUBES, GROUP_CUBES | GROUP_BELT | GROUP_STAND | GROUP_PUSHER
         )
+        if self.belt_surface is not None:
+            b.setCollisionFilterPair(body, self.belt_surface[0], -1, self.belt_surface[1], 0)
         self.bodies.append(body)
         return body
+
+    def set_mass(self, body: int, mass: float) -> None:
+        """Make a cube static (mass 0) or simulated. A static cube rides the lattice, placed
+        every step, so its contact pair with the belt's surface is filtered out (each such
+        pair cost ~7 µs of solver work a step, docs/bullet.md "Speed"); it is switched back
+        on while the cube is simulated."""
+        self.client.change_dynamics(body, -1, mass=mass)
+        if self.belt_surface is not None:
+            belt, link = self.belt_surface
+            self.client.bullet.setCollisionFilterPair(body, belt, -1, link, int(mass > 0.0))
 
     def remove_after(self, n: int) -> None:
         """Remove the bodies beyond the first ``n`` (a snapshot cannot restore them)."""
@@ -102,7 +116,7 @@ class CubeLedger:
     def make_static(self) -> None:
         """Make every cube static (mass 0), as restoring a snapshot does not."""
         for body in self.bodies:
-            self.client.change_dynamics(body, -1, mass=0.0)
+            self.set_mass(body, 0.0)
 
     def reset(self, cfg: ConveyorConfig, belt: BeltKinematics) -> None:
         """Start a run: every cube parked, no block entered yet.
@@ -210,16 +224,16 @@ class CubeLedger:
                     want.add(body)
         if want != self.dynamic:
             for body in want - self.dynamic:
-                self.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
+                self.set_mass(body, scene.CUBE_MASS)
             for body in self.dynamic - want:
                 if body in self.carried.values():
-                    self.client.change_dynamics(body, -1, mass=0.0)
+                    self.set_mass(body, 0.0)
             self.dynamic = want
 
     def dynamic_to_static(self) -> None:
         """Make the simulated riding cubes static again (the push is decided)."""
         for body in self.dynamic:
-            self.client.change_dynamics(body, -1, mass=0.0)
+            self.set_mass(body, 0.0)
         self.dynamic = set()
 
     # -- pushes -------------------------------------------------------------------------
@@ -328,7 +342,7 @@ class CubeLedger:
 
     def _park(self, body: int) -> None:
         c = self.client
-        c.change_dynamics(body, -1, mass=0.0)
+        self.set_mass(body, 0.0)
         i = self.bodies.index(body)
         c.set_pose(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
         c.set_velocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
@@ -375,4 +389,4 @@ class CubeLedger:
         )
         self.carried[cube.block] = body
         self._sync_until = -math.inf
-        self.client.change_dynamics(body, -1, mass=0.0)
+        self.set_mass(body, 0.0)

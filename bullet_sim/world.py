@@ -122,6 +122,7 @@ class ConveyorScene:
         cam_centre = (cfg.camera_zone[0] + cfg.camera_zone[1]) / 2
         self.camera = ZoneCamera(c, self.x(cam_centre), cfg.space_length_m * 0.9, *image_size)
         self.cubes = CubeLedger(c, str(urdf_path(CUBE, urdf_dir)), fidelity.one_push_rule)
+        self.cubes.belt_surface = (self.belt_body, BELT_LINK)
         n = math.ceil(cfg.belt_length / cfg.inter_block_distance) + 6
         for _ in range(n):
             self.cubes.new_body()

@@ -120,7 +120,7 @@ def test_released_cube_is_dragged_by_belt_friction_and_rides_again(world):
     world.step(0, 0.2)
     world.cubes.pin_carried(world.clock.t_ns)
     body = world.cubes.carried.pop(0)
-    world.client.change_dynamics(body, -1, mass=scene.CUBE_MASS)
+    world.cubes.set_mass(body, scene.CUBE_MASS)
     world.cubes.free[body] = FreeCube(0)
     b = world.client.bullet
     b.resetBaseVelocity(body, (0, 0, 0), (0, 0, 0))  # a cube at rest on the moving belt
