@@ -309,3 +309,37 @@ def test_free_sweeps_stop_within_a_step_of_their_profile_under_the_paper_timing(
         world.close()
     assert len(over) >= 10
     assert max(over) <= 12.0
+
+
+def test_a_pusharm_that_starts_while_the_arm_still_brakes_starts_from_where_it_is():
+    """SPEC, "The PyBullet arm inside a PushArm": the return may end during the next action,
+    and a PushArm that starts before it has ended starts from the arm's state, integrated:
+    the new sweep's profile begins at the pan's current angle and nothing places the arm.
+    Under the paper's 100 ms PushArms the arm is at rest again when the next sweep starts
+    (none of 200 PushArm-after-PushArm sweeps began moving); at 97 ms, just above the
+    96.4 ms the sweep needs, about half do."""
+    world = BulletConveyor(
+        ConveyorConfig(action_durations_ns=(100_000_000, 100_000_000, 97_000_000))
+    )
+    arm = world.arm
+    starts = []
+    start_sweep = arm.start_sweep
+
+    def record(omega, rest_offset, t_ns=None):
+        q = arm.joint_state()[1]
+        moving = world.clock.arm_moving
+        start_sweep(omega, rest_offset, t_ns)
+        assert arm.joint_state()[1] == q  # starting a sweep moves nothing
+        starts.append((moving, q, arm.profile))
+
+    arm.start_sweep = record
+    try:
+        for _ in range(60):
+            world.step(2)
+    finally:
+        world.close()
+    moving = [(q, profile) for was_moving, q, profile in starts if was_moving]
+    assert len(starts) == 60
+    assert len(moving) >= 10  # PushArms that began while the arm was still braking
+    for q, (_, q0, _, _) in moving:
+        assert q0 == q[0]  # the pan's profile starts at its angle then
