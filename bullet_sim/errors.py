@@ -1,6 +1,6 @@
 """Errors of the PyBullet world that a user can fix (they print as one line in the CLI)."""
 
-from tasks.errors import ConfigError
+from habitbench_errors import ConfigError
 
 
 class UrdfError(ConfigError):

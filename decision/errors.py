@@ -1,15 +1,19 @@
-"""Errors of the decision layer."""
+"""Errors of the decision layer; they derive from the project's one root
+(:class:`habitbench_errors.HabitbenchError`): an unknown plugin or a bad parameter is a
+:class:`~habitbench_errors.ConfigError` as it is found, never converted."""
+
+from habitbench_errors import ConfigError, HabitbenchError
 
 
-class DecisionError(Exception):
+class DecisionError(HabitbenchError):
     """Base class of decision-layer errors."""
 
 
-class ParameterError(DecisionError, ValueError):
+class ParameterError(DecisionError, ConfigError):
     """A plugin parameter is unknown, of the wrong type, or out of its documented range."""
 
 
-class PluginNotFound(DecisionError, LookupError):
+class PluginNotFound(DecisionError, ConfigError, LookupError):
     """No expert or meta-controller is registered under that name."""
 
 

@@ -15,11 +15,11 @@ from typing import Any
 
 import numpy as np
 
-from decision.base import OWN_DECISION, Decision, Expert, MetaController, Proposal, build_params
-from decision.errors import NonFiniteReward, ParameterError, PluginFault
+from decision.base import OWN_DECISION, Decision, Expert, MetaController, Proposal
+from decision.controller import Controller, flat_assignments
+from decision.errors import NonFiniteReward, PluginFault
 from decision.faults import Timeout, deadline
 from decision.perception import StateIndex
-from decision.registry import load_expert, load_meta_controller
 from decision.timing import TimeModel
 
 #: the role whose deliberation is "planning" (the flexible, model-based expert)
@@ -85,50 +85,40 @@ class DecisionLayer:
     @classmethod
     def build(
         cls,
-        controller: str,
+        controller: str | Controller,
         n_actions: int,
         seed: int,
         params: Mapping[str, Mapping[str, Any]] | None = None,
         time_model: TimeModel | None = None,
         timeout_s: float | None = None,
     ) -> DecisionLayer:
-        """Build from registered names.
+        """Build from a resolved :class:`~decision.controller.Controller` (or a name and
+        ``params``, resolved here): nothing is loaded or validated again.
 
         Args:
-            controller: meta-controller name (or ``module:attr``).
+            controller: a resolved controller, or a meta-controller name (or ``module:attr``).
             n_actions: size of the action set.
             seed: master seed; every component gets its own independent stream.
-            params: per component: ``{"meta": {...}, "<role>": {...}, "roles": {role: expert}}``.
+            params: with a name only: ``{"meta": {...}, "<role>": {...}, "roles": {role:
+                expert}}``.
             time_model: how decisions are charged (default: modelled).
             timeout_s: wall-clock limit of one decision (None: no limit).
         """
-        params = {k: dict(v) for k, v in (params or {}).items()}
+        if isinstance(controller, str):
+            controller = Controller.resolve(controller, flat_assignments(params or {}))
+        elif params:
+            raise TypeError("params are given with a controller's name, not a resolved one")
         time_model = time_model or TimeModel()
-        meta_cls = load_meta_controller(controller)
-        roles = dict(meta_cls.roles)
-        for role, expert_name in params.pop("roles", {}).items():
-            if role not in roles:
-                raise ParameterError(
-                    f"meta-controller {controller!r} has no role {role!r}; roles: {sorted(roles)}"
-                )
-            roles[role] = str(expert_name)
-        unknown = set(params) - set(roles) - {"meta"}
-        if unknown:
-            raise ParameterError(
-                f"no component {sorted(unknown)[0]!r} in controller {controller!r}; "
-                f"components: meta, {', '.join(sorted(roles))}"
-            )
         experts: dict[str, Expert] = {}
         labels = {}
-        for role, expert_name in sorted(roles.items()):
-            ecls = load_expert(expert_name)
-            eparams = build_params(ecls.Params, params.get(role, {}), role)
+        for role, r in controller.roles.items():
             rng = np.random.default_rng(stream(seed, role))
-            experts[role] = ecls(n_actions, eparams, rng, time_model)
-            labels[role] = f"expert {role!r} ({expert_name})"
-        mparams = build_params(meta_cls.Params, params.get("meta", {}), "meta")
-        meta = meta_cls(experts, mparams, np.random.default_rng(stream(seed, "meta")), n_actions)
-        labels["meta"] = f"meta-controller {controller!r}"
+            experts[role] = r.cls(n_actions, r.params, rng, time_model)
+            labels[role] = f"expert {role!r} ({r.expert})"
+        meta = controller.meta_cls(
+            experts, controller.meta_params, np.random.default_rng(stream(seed, "meta")), n_actions
+        )
+        labels["meta"] = f"meta-controller {controller.name!r}"
         return cls(meta, experts, time_model, n_actions, timeout_s, labels)
 
     # -- the loop ---------------------------------------------------------------------

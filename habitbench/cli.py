@@ -14,7 +14,6 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 import habitbench
-from decision.errors import DecisionError
 from habitbench.errors import HabitbenchError, Interrupted, RunFailed
 from recording.errors import WriteFailed
 
@@ -81,7 +80,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WriteFailed as exc:  # a full disk: a fault met during the work, not a bad input
         print(f"habitbench: error: {exc}", file=sys.stderr)
         return EXIT_FAILED
-    except (HabitbenchError, DecisionError) as exc:
+    except HabitbenchError as exc:  # the one root of every layer's errors
         print(f"habitbench: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except Interrupted as exc:

@@ -12,17 +12,13 @@ Keys:
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from decision.base import Expert, MetaController, build_params
-from decision.errors import ParameterError
-from decision.registry import load_expert, load_meta_controller
+from decision.controller import Controller
 from habitbench.errors import ConfigError
-from tasks.params import coerce_task_params
 
-__all__ = ["coerce_task_params", "parse_assignments", "resolve"]
+__all__ = ["parse_assignments", "resolve", "with_task_defaults"]
 
 
 def parse_assignments(items: Iterable[str], option: str = "--set") -> dict[str, str]:
@@ -46,63 +42,17 @@ def with_task_defaults(task: str, controller: str, sets: Mapping[str, Any]) -> d
     return {**defaults, **dict(sets)}
 
 
-def _param_names(cls: type[Expert] | type[MetaController]) -> set[str]:
-    return {f.name for f in dataclasses.fields(cls.Params)}
+def resolve(controller: str, assignments: Mapping[str, Any]) -> tuple[Controller, dict[str, Any]]:
+    """Split assignments into the controller's and the task's; resolve the controller.
 
-
-def resolve(
-    controller: str, assignments: Mapping[str, Any]
-) -> tuple[dict[str, dict[str, Any]], dict[str, Any]]:
-    """Split assignments into decision-layer params and task params, validating each.
+    The controller's keys are loaded and validated once, by
+    :meth:`decision.controller.Controller.resolve`; the result is what
+    :meth:`decision.layer.DecisionLayer.build` builds the layer from. The task's (``task.*``,
+    without the prefix) are checked when the task's config is built.
 
     Returns:
-        ``(params, task_params)``: params is ``{"meta": {...}, role: {...}, "roles": {...}}``
-        as :meth:`decision.layer.DecisionLayer.build` takes it.
+        ``(controller, task_params)``.
     """
-    meta_cls = load_meta_controller(controller)
-    roles = dict(meta_cls.roles)
-    for key, value in assignments.items():
-        if key.startswith("roles."):
-            role = key.split(".", 1)[1]
-            if role not in roles:
-                raise ConfigError(f"controller {controller!r} has no role {role!r}: {key}")
-            roles[role] = str(value)
-    expert_cls = {role: load_expert(name) for role, name in roles.items()}
-    params: dict[str, dict[str, Any]] = {}
-    task_params: dict[str, Any] = {}
-    for key, value in assignments.items():
-        head, dot, tail = key.partition(".")
-        if head == "roles":
-            params.setdefault("roles", {})[tail] = value
-        elif head == "task" and dot:
-            task_params[tail] = value
-        elif dot and head == "meta":
-            params.setdefault("meta", {})[tail] = value
-        elif dot and head in roles:
-            params.setdefault(head, {})[tail] = value
-        elif dot:
-            raise ConfigError(
-                f"unknown component {head!r} in --set {key}; controller {controller!r} has: "
-                f"task, meta, {', '.join(sorted(roles))}"
-            )
-        else:
-            targets = [r for r, c in expert_cls.items() if key in _param_names(c)]
-            if not targets and key in _param_names(meta_cls):
-                targets = ["meta"]
-            if not targets:
-                raise ConfigError(
-                    f"no component of controller {controller!r} has a parameter {key!r} "
-                    f"(use ROLE.{key} or task.{key})"
-                )
-            for role in targets:
-                params.setdefault(role, {})[key] = value
-    # validate now, so errors surface before any work starts
-    for role, values in params.items():
-        if role == "roles":
-            continue
-        cls = meta_cls if role == "meta" else expert_cls[role]
-        try:
-            build_params(cls.Params, values, role)
-        except ParameterError as exc:
-            raise ConfigError(str(exc)) from None
-    return params, task_params
+    task_params = {k[5:]: v for k, v in assignments.items() if k.startswith("task.")}
+    rest = {k: v for k, v in assignments.items() if not k.startswith("task.")}
+    return Controller.resolve(controller, rest, others=("task",)), task_params

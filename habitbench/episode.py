@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 
 from decision.base import Decision
-from decision.errors import DecisionError
+from decision.controller import Controller
 from decision.layer import DecisionLayer, check_reward, planning_time
 from decision.timing import TimeModel
-from habitbench.errors import ConfigError
+from habitbench.errors import HabitbenchError
 from habitbench.metrics import summarize
 from recording import DecisionRecord
 from tasks.base import Change, StepResult, TopicDatum
@@ -207,27 +207,23 @@ class Agent:
     @classmethod
     def build(
         cls,
-        controller: str,
+        controller: Controller,
         n_actions: int,
         seed: int,
-        params: Mapping[str, Mapping[str, Any]],
         time_model: str,
         time_scale: float,
         timeout_s: float | None,
     ) -> Agent:
-        try:
-            return cls(
-                DecisionLayer.build(
-                    controller,
-                    n_actions,
-                    seed,
-                    params,
-                    TimeModel(time_model, time_scale),
-                    timeout_s,
-                )
+        """The agent of a resolved ``controller`` (:func:`habitbench.config.resolve`)."""
+        return cls(
+            DecisionLayer.build(
+                controller,
+                n_actions,
+                seed,
+                time_model=TimeModel(time_model, time_scale),
+                timeout_s=timeout_s,
             )
-        except DecisionError as exc:
-            raise ConfigError(str(exc)) from None
+        )
 
     def decide(self, state: Hashable, signals: Mapping[str, float] | None = None) -> Decision:
         return self.layer.decide(state, dict(self.signals if signals is None else signals))
@@ -283,6 +279,6 @@ def shift_of(spec: Mapping[str, Any]) -> int | None:
         plugin = get_task(str(spec.get("task", "conveyor")))
         case = get_case(plugin, str(spec.get("case", next(iter(plugin.cases)))))
         changes = case.schedule(config_of(spec))
-    except ConfigError:
+    except HabitbenchError:  # an unknown task or case, or settings it refuses
         return None
     return min(c.decision for c in changes) if changes else None

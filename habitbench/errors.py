@@ -1,6 +1,6 @@
 """Errors a user can fix. The CLI prints them as one line, without a traceback."""
 
-from tasks.errors import ConfigError, HabitbenchError
+from habitbench_errors import ConfigError, HabitbenchError
 
 __all__ = ["ConfigError", "HabitbenchError", "Interrupted", "OutputExistsError", "RunFailed"]
 

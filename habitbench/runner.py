@@ -118,7 +118,7 @@ class Run:
     def __init__(self, spec: RunSpec) -> None:
         spec.validate()
         self.spec = spec
-        self.params, task_settings = resolve(
+        self.controller, task_settings = resolve(
             spec.controller, with_task_defaults(spec.task, spec.controller, spec.sets)
         )
         self.episode = Episode(
@@ -133,10 +133,9 @@ class Run:
         )
         try:
             self.agent = Agent.build(
-                spec.controller,
+                self.controller,
                 len(self.episode.actions),
                 spec.seed,
-                self.params,
                 spec.time_model,
                 spec.time_scale,
                 spec.decision_timeout_s,

@@ -1,6 +1,6 @@
 """Errors of the recording layer."""
 
-from tasks.errors import HabitbenchError
+from habitbench_errors import HabitbenchError
 
 
 class BagError(HabitbenchError):

@@ -19,11 +19,11 @@ import numpy as np
 import orjson
 from rosbags.rosbag1 import Writer
 
+from habitbench_errors import ConfigError
 from recording import topics as T
 from recording.errors import WriteFailed
 from recording.messages import _STORE, Messages, build, serialize
 from tasks.base import TopicDatum
-from tasks.errors import ConfigError
 
 #: chunk compressions a bag can be written with (``rosbag`` reads all three; LZ4 needs
 #: Debian's ``python3-roslz4``)

@@ -19,10 +19,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import habitbench
+from decision.controller import Controller
 from decision.timing import TIME_MODELS
 from habitbench.config import resolve, with_task_defaults
 from habitbench.episode import Agent
-from habitbench.errors import ConfigError, RunFailed
+from habitbench.errors import ConfigError, HabitbenchError, RunFailed
 from habitbench.limits import (
     MAX_DECISIONS,
     MAX_TIME_SCALE,
@@ -50,8 +51,8 @@ class DecideOptions:
     connect_timeout_s: float = 30.0
     bag_compression: str = DEFAULT_COMPRESSION  # of the --record bag
 
-    def validate(self) -> dict[str, dict[str, Any]]:
-        """Check everything that can be checked without ROS; returns the layer's params."""
+    def validate(self) -> Controller:
+        """Check everything that can be checked without ROS; returns the resolved controller."""
         if self.time_model not in TIME_MODELS:
             raise ConfigError(
                 f"unknown time model {self.time_model!r}; choose {', '.join(TIME_MODELS)}"
@@ -65,7 +66,7 @@ class DecideOptions:
         ):
             if value is not None:
                 check_number(name, value, MAX_TIMEOUT_S)
-        params, task_params = resolve(self.controller, self.sets)
+        controller, task_params = resolve(self.controller, self.sets)
         if task_params:
             raise ConfigError(
                 f"task.{sorted(task_params)[0]} is a setting of the sim node "
@@ -73,14 +74,14 @@ class DecideOptions:
             )
         check_record_path(self.record)
         check_recording(self.bag_compression)
-        return params
+        return controller
 
 
 class DecideNode:
     """The decision layer between the sim's topics and the action topic."""
 
     def __init__(self, opts: DecideOptions) -> None:
-        self.params = opts.validate()
+        self.controller = opts.validate()
         self.opts = opts
         self._cond = threading.Condition()
         # exists from the start: latched messages arrive as soon as a subscription connects
@@ -271,18 +272,17 @@ class DecideNode:
         task = (info.get("spec") or {}).get("task")
         if isinstance(task, str):  # the controller's defaults on the sim's task
             try:
-                self.params = resolve(
+                self.controller = resolve(
                     self.opts.controller,
                     with_task_defaults(task, self.opts.controller, self.opts.sets),
                 )[0]
-            except ConfigError as exc:
+            except HabitbenchError as exc:
                 raise RunFailed(f"the sim runs task {quote(task)}: {exc}") from None
         #: the decide half of the one loop (habitbench.episode)
         self.agent = Agent.build(
-            self.opts.controller,
+            self.controller,
             len(self.actions),
             self.opts.seed,
-            self.params,
             self.opts.time_model,
             self.opts.time_scale,
             self.opts.decision_timeout_s,

@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol
 
-from tasks.errors import ConfigError
+from habitbench_errors import ConfigError
 
 NS_PER_S = 1_000_000_000
 

@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from habitbench_errors import ConfigError
 from tasks.base import (
     NS_PER_S,
     Case,
@@ -58,7 +59,6 @@ from tasks.base import (
     TopicDatum,
     seconds_to_ns,
 )
-from tasks.errors import ConfigError
 
 ACTIONS: tuple[str, ...] = ("DN", "LC", "PA")
 DN, LC, PA = 0, 1, 2

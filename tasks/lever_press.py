@@ -47,6 +47,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from habitbench_errors import ConfigError
 from tasks.base import (
     Case,
     ObservationSpec,
@@ -57,7 +58,6 @@ from tasks.base import (
     seconds_to_ns,
     timed_action,
 )
-from tasks.errors import ConfigError
 
 ACTIONS: tuple[str, ...] = ("pl", "em")
 PL, EM = 0, 1

@@ -8,7 +8,7 @@ from typing import Any
 
 from decision.base import coerce_value
 from decision.errors import ParameterError
-from tasks.errors import ConfigError
+from habitbench_errors import ConfigError
 
 
 def coerce_task_params(defaults: Any, values: Mapping[str, Any]) -> dict[str, Any]:

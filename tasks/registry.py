@@ -14,10 +14,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from decision.errors import PluginNotFound
 from decision.registry import available, load, register_kind
+from habitbench_errors import ConfigError
 from tasks.base import Case, Column, Task, TaskPlugin
-from tasks.errors import ConfigError
 from tasks.params import coerce_task_params
 
 TASK_GROUP = "habitbench.tasks"
@@ -39,10 +38,7 @@ def get_task(name: str) -> TaskPlugin:
     """The plugin of task ``name`` (one instance per process)."""
     plugin = _PLUGINS.get(name)
     if plugin is None:
-        try:
-            plugin = _PLUGINS[name] = load(TASK_GROUP, name)()
-        except PluginNotFound as exc:
-            raise ConfigError(str(exc)) from None
+        plugin = _PLUGINS[name] = load(TASK_GROUP, name)()
     return plugin
 
 
@@ -101,8 +97,5 @@ def make_task(plugin: TaskPlugin, backend: str, config: Any, seed: int, **option
     check_backend(plugin.name, backend)
     if backend == REFERENCE:
         return plugin.make_reference(config, seed)
-    try:
-        cls = load(BACKEND_GROUP, f"{plugin.name}.{backend}")
-    except PluginNotFound as exc:
-        raise ConfigError(str(exc)) from None
+    cls = load(BACKEND_GROUP, f"{plugin.name}.{backend}")
     return cls(config, seed=seed, **options)

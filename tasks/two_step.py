@@ -50,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from habitbench_errors import ConfigError
 from tasks.base import (
     Case,
     ObservationSpec,
@@ -61,7 +62,6 @@ from tasks.base import (
     seconds_to_ns,
     timed_action,
 )
-from tasks.errors import ConfigError
 
 ACTIONS: tuple[str, ...] = ("a0", "a1")
 S0, S1, S2 = 0, 1, 2

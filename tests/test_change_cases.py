@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from decision.controller import Controller
 from habitbench.episode import Agent, Episode
 from tasks.conveyor import LC, PA, ConveyorTask, ReferenceConveyor
 from tasks.registry import build_config
@@ -131,7 +132,7 @@ def test_mb_reward_model_reflects_devaluation_after_one_experience():
     devalued push in a state turns its R(s, PA) from +0.97 to −1.03 at once, and the next
     plan values PA there by Eq. (6) from that R."""
     ep = _episode("reference", "devaluation")
-    agent = Agent.build("mb", 3, 0, {}, "modelled", 1.0, None)
+    agent = Agent.build(Controller.resolve("mb", {}), 3, 0, "modelled", 1.0, None)
     mb = agent.layer.experts["mb"]
     state = ep.perception.reset(0)
     first_bad = None

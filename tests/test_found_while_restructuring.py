@@ -11,9 +11,9 @@ import pytest
 from habitbench.cli import main
 from habitbench.episode import Episode
 from habitbench.runner import Run, RunSpec, run
+from habitbench_errors import ConfigError
 from recording import topics as T
 from tasks.conveyor import ConveyorConfig, ReferenceConveyor
-from tasks.errors import ConfigError
 
 
 def test_a_reset_after_a_speed_shift_restarts_at_the_configured_speed() -> None:

@@ -76,7 +76,7 @@ def test_task_settings_as_text_or_values_and_bad_ones_refused():
     env = gym.make(ENV_ID, belt_speed="10")
     env.reset(seed=0)
     assert env.step(0)[4]["belt_speed"] == 10.0
-    from tasks.errors import ConfigError
+    from habitbench_errors import ConfigError
 
     with pytest.raises(ConfigError, match="unknown task parameter 'no_such'"):
         gym.make(ENV_ID, no_such=1)

@@ -58,6 +58,8 @@ class Layer:
 
 
 LAYERS: tuple[Layer, ...] = (
+    # the one error root every layer's errors derive from (the standard library only)
+    Layer(-1, "error root", ("habitbench_errors",), frozenset()),
     Layer(0, "decision", ("decision",), frozenset({"numpy", "scipy"})),
     Layer(1, "tasks", ("tasks",), frozenset({"numpy"})),
     Layer(

@@ -142,8 +142,8 @@ def test_keramati_on_the_lever_press_uses_the_published_tree_and_tau_by_default(
     from decision import DecisionLayer
     from habitbench.config import resolve, with_task_defaults
 
-    params, _ = resolve("keramati", with_task_defaults("lever-press", "keramati", {}))
-    layer = DecisionLayer.build("keramati", 2, 0, params)
+    controller, _ = resolve("keramati", with_task_defaults("lever-press", "keramati", {}))
+    layer = DecisionLayer.build(controller, 2, 0)
     assert type(layer.experts["mb"]).__name__ == "TreeSearchExpert"
     meta = layer.meta
     assert meta.params.tau_source == "replication" and meta.tau_s == 0.0  # mean of [0]

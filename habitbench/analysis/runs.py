@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from habitbench.episode import config_of, shift_of
-from habitbench.errors import ConfigError
+from habitbench.errors import HabitbenchError
 from habitbench.metrics import slope_over_time, summarize
 from recording import BagError, RunRecord, check_whole, read_run
 from recording import topics as T
@@ -153,7 +153,7 @@ def _optima(spec: dict[str, Any]) -> tuple[float, float]:
         config = config_of(spec)
         case = get_case(plugin, str(spec.get("case", next(iter(plugin.cases)))))
         after = plugin.config_after(case, config)
-    except ConfigError:
+    except HabitbenchError:  # an unknown task or case, or settings it refuses
         return math.nan, math.nan
     rates = (plugin.reward_rate_bound(config, False), plugin.reward_rate_bound(after, True))
     return tuple(math.nan if r is None or r <= 0 else r for r in rates)  # type: ignore[return-value]

@@ -219,10 +219,6 @@ def main(args: argparse.Namespace) -> int:
 
     first = [c for c in controllers if c not in ORACLES]
     specs = specs_for(first, {})
-    from habitbench.config import resolve
-
-    for c in first:  # refuse bad controllers or options before any run starts
-        resolve(c, {**common, **per_ctrl[c]})
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -20,7 +20,6 @@ from habitbench.commands.common import (
     recording_of,
 )
 from habitbench.config import parse_assignments
-from habitbench.errors import ConfigError
 from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
 
 
@@ -114,9 +113,7 @@ def main(args: argparse.Namespace) -> int:
         **recording_of(args),
     )
     spec.validate()
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise ConfigError(f"--out {out} exists and is not a directory")
+    out = Path(args.out)  # checked by the command line, with every command's --out
     command = "habitbench map " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()

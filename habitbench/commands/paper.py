@@ -128,7 +128,6 @@ def canonical_command(args: argparse.Namespace) -> str:
 
 
 def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
-    from habitbench.errors import ConfigError
     from habitbench.protocol import Protocol
 
     changes = {
@@ -147,10 +146,7 @@ def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
     if "decisions" in changes and "shift_decision" not in changes:
         changes["shift_decision"] = changes["decisions"] // 2
     proto = Protocol.quick_version(**changes) if args.quick else Protocol(**changes)
-    try:
-        proto.validate()
-    except ConfigError:
-        raise
+    proto.validate()
     return proto
 
 
