@@ -25,6 +25,7 @@ COMMANDS = (
     "sweep",
     "compare",
     "two-step",
+    "lever-press",
     "analyze",
     "render",
     "ros",
@@ -83,12 +84,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     except HabitbenchError as exc:  # the one root of every layer's errors
         print(f"habitbench: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except Interrupted as exc:
-        print(
-            f"habitbench: {exc}: finished runs are kept; rerun the same command to "
-            "complete the missing ones",
-            file=sys.stderr,
+    except Interrupted as exc:  # every command's interruption, told here only
+        kept = f" in {out}" if out is not None else ""
+        hint = (
+            f": finished runs are kept{kept}; rerun the same command to complete the missing ones"
+            if exc.runs_kept
+            else ""
         )
+        print(f"habitbench: {exc}{hint}", file=sys.stderr)
         return 128 + exc.signum
     except (PermissionError, FileExistsError, NotADirectoryError, IsADirectoryError) as exc:
         # a file-system refusal met during the work (the checks above were passed, then the

@@ -21,6 +21,9 @@ class Interrupted(BaseException):
     failed run.
     """
 
-    def __init__(self, message: str, signum: int) -> None:
+    def __init__(self, message: str, signum: int, *, runs_kept: bool = True) -> None:
         super().__init__(message)
         self.signum = signum
+        #: a batch's finished runs are kept and a rerun completes it (the command line says
+        #: so); False for a single run, whose message tells what its bag holds
+        self.runs_kept = runs_kept

@@ -1,12 +1,17 @@
 """The lever-press study (Keramati et al. 2011): a controller on both cases, read from the bags.
 
-``python -m habitbench.lever_press_study --seeds 20 --out DIR``: p(press), the trial at which
-control passes to the habit, and the devaluation test, as JSON, a markdown table beside the
-published numbers (``lever_press.md``, its command in its first line) and a figure.
+``habitbench lever-press --seeds 20 --out DIR`` (:mod:`habitbench.commands.lever_press`):
+p(press), the trial at which control passes to the habit, and the devaluation test, as JSON,
+a markdown table beside the published numbers (``lever_press.md``, its command in its first
+line) and a figure.
 """
 
 from __future__ import annotations
 
+import json
+import sys
+from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,49 +27,40 @@ PUBLISHED: dict[str, Any] = {
 }
 
 
-def main(argv: list[str] | None = None) -> int:
-    """``python -m habitbench.lever_press_study``: keramati on both cases, from the bags."""
-    import argparse
-    import json
-    from pathlib import Path
-
-    from habitbench.config import parse_assignments
+def run_study(
+    controller: str,
+    seeds: int,
+    sets: Mapping[str, str],
+    out: Path,
+    jobs: int = 1,
+    command: str = "habitbench lever-press ...",
+    **executor: Any,
+) -> int:
+    """``controller`` on both lever-press cases, seeds 0..``seeds``-1, read from the bags:
+    ``out/lever_press.json``, ``.md`` and ``.png``. Returns the exit status (1: a run
+    failed). ``executor``: :func:`habitbench.parallel.run_many`'s executor options."""
     from habitbench.episode import config_of
     from habitbench.parallel import run_many
     from habitbench.runner import RunSpec
     from recording import read_whole_run
 
-    p = argparse.ArgumentParser(
-        prog="python -m habitbench.lever_press_study",
-        description="Run a controller on both lever-press cases and "
-        "report p(press), the control shift and devaluation.",
-    )
-    p.add_argument("--controller", default="keramati")
-    p.add_argument("--seeds", type=int, default=20)
-    p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--out", required=True)
-    args = p.parse_args(argv)
-    out = Path(args.out)
-    sets = parse_assignments(args.sets)
-    jobs = [
-        (
-            RunSpec(controller=args.controller, task="lever-press", case=case, seed=s, sets=sets),
-            out / case / f"seed{s}",
-        )
+    specs = [
+        RunSpec(controller=controller, task="lever-press", case=case, seed=s, sets=sets)
         for case in CASES
-        for s in range(args.seeds)
+        for s in range(seeds)
     ]
-    outcomes = run_many(jobs, args.jobs)
+    specs[0].check()  # the controller and settings, before any run starts
+    jobs_ = [(spec, out / spec.case / f"seed{spec.seed}") for spec in specs]
+    outcomes = run_many(jobs_, jobs, **executor)
     failed = [o.error for o in outcomes if not o.ok]
     if failed:
-        print(f"lever-press: {len(failed)} runs failed: {failed[0]}")
+        print(f"habitbench: lever-press: {len(failed)} runs failed: {failed[0]}", file=sys.stderr)
         return 1
     report: dict[str, dict] = {}
     curves: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for case, case_params in CASES.items():
         tables = []
-        for s in range(args.seeds):
+        for s in range(seeds):
             rec = read_whole_run(out / case / f"seed{s}" / "run.bag")
             config = config_of(rec.info.get("spec", {}))
             tables.append(trial_table_of(rec.actions, rec.experts, config))
@@ -77,20 +73,15 @@ def main(argv: list[str] | None = None) -> int:
             np.array([t.first_action[:n] == PL for t in tables]).mean(0),
             np.array([[e == "mb" for e in t.first_expert[:n]] for t in tables]).mean(0),
         )
-    import sys
-
-    command = "python -m habitbench.lever_press_study " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
     (out / "lever_press.json").write_text(
         json.dumps(
-            {"command": command, "sets": sets, "report": report, "published": PUBLISHED},
+            {"command": command, "sets": dict(sets), "report": report, "published": PUBLISHED},
             indent=2,
         )
         + "\n"
     )
-    (out / "lever_press.md").write_text(markdown(report, command, args.controller))
-    _figure(curves, out / "lever_press.png", f"{args.controller} {sets}")
+    (out / "lever_press.md").write_text(markdown(report, command, controller))
+    _figure(curves, out / "lever_press.png", f"{controller} {dict(sets)}")
     print(json.dumps(report, indent=2))
     return 0
 
@@ -170,7 +161,3 @@ def _figure(curves: dict[str, tuple[np.ndarray, np.ndarray]], path: Any, title: 
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

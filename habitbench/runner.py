@@ -10,7 +10,6 @@ last, atomically): a directory with a summary is a finished run.
 from __future__ import annotations
 
 import contextlib
-import os
 import signal
 import sys
 import threading
@@ -33,7 +32,7 @@ from habitbench.limits import (
     check_count,
     check_number,
 )
-from habitbench.outputs import write_json_atomic
+from habitbench.outputs import check_output, write_json_atomic
 from recording import DEFAULT_COMPRESSION, BagRecorder, WriteFailed, check_recording
 from recording.run_log import RunLog
 
@@ -93,21 +92,20 @@ class RunSpec:
 
 
 def prepare_output(out: str | Path) -> Path:
-    """Create ``out`` for a new run; refuse a used or unwritable directory, touching nothing."""
-    path = Path(out)
-    if path.exists():
-        if not path.is_dir():
-            raise OutputExistsError(f"--out {path} exists and is not a directory")
-        if any(path.iterdir()):
-            raise OutputExistsError(
-                f"--out {path} already holds files; choose a new directory (nothing overwritten)"
-            )
+    """Create ``out`` for a new run; refuse a used or unwritable directory, touching nothing.
+
+    The place is judged by the one check of every ``--out``
+    (:func:`habitbench.outputs.check_output`); a run adds only that its directory be new or
+    empty."""
+    path = check_output(out)
+    if path.exists() and any(path.iterdir()):
+        raise OutputExistsError(
+            f"--out {path} already holds files; choose a new directory (nothing overwritten)"
+        )
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"cannot create --out {path}: {exc.strerror}") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise ConfigError(f"cannot write to --out {path}: permission denied")
     return path
 
 
@@ -259,6 +257,7 @@ class Run:
                 f"{status['stop_reason']}: {bag_path} holds the {done} decisions made, "
                 "marked incomplete",
                 self._stop_signal,
+                runs_kept=False,
             )
         if status["status"] != "ok":
             raise RunFailed(

@@ -124,12 +124,37 @@ def test_a_bad_grid_value_is_refused_before_any_point_runs(
     assert rc == 2 and "action_cost" in one_line(err) and not out.exists()
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["lever-press"],
+        ["two-step"],
+        ["compare", "--controllers", "mf"],
+        ["sweep", "--grid", "mf.alpha=0.1"],
+        ["map"],
+        ["paper"],
+    ],
+)
+def test_a_huge_seed_count_is_refused_before_any_run(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, command: list[str]
+) -> None:
+    """Every command that runs seeds bounds them (the lever-press study's own argparse took
+    any integer)."""
+    out = tmp_path / "out"
+    option = "--agents" if command[0] == "two-step" else "--seeds"
+    rc, err = cli(capsys, *command, option, "1000000000", "--out", str(out))
+    assert rc == 2 and "at most 100000" in one_line(err)
+    assert not out.exists()
+
+
 OUT_COMMANDS = {
     "run": ["run", "--decisions", "5"],
     "paper": ["paper", "--quick"],
     "sweep": ["sweep", "--grid", "mf.alpha=0.1", "--decisions", "5", "--seeds", "1"],
     "compare": ["compare", "--controllers", "mf", "--seeds", "1", "--decisions", "5"],
     "map": ["map", "--seeds", "2", "--decisions", "20"],
+    "lever-press": ["lever-press", "--seeds", "1"],
+    "two-step": ["two-step", "--agents", "1"],
     "analyze": ["analyze", "NOBAG"],
     "render": ["render", "NOBAG"],
 }

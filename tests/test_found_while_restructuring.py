@@ -62,14 +62,13 @@ def test_task_booleans_read_as_expert_parameters_do(text: str, value: bool) -> N
 def test_the_lever_press_study_reads_the_trial_rule_the_run_used(tmp_path: Path) -> None:
     """`yes` means true for the run; the analysis used to read it as false and so split the
     run into other trials than the task played."""
-    from habitbench.lever_press_study import main as study
-
     reports = {}
     for text in ("true", "yes"):
         out = tmp_path / text
         assert (
-            study(
+            main(
                 [
+                    "lever-press",
                     "--seeds",
                     "1",
                     "--set",

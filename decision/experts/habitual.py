@@ -8,6 +8,7 @@ import numpy as np
 
 from decision.base import Expert, Proposal, param
 from decision.softmax import sample_index, softmax
+from decision.table import GrowingTable
 from decision.timing import MF_DECISION_S, TimeModel
 
 
@@ -18,22 +19,6 @@ class HabitualParams:
     tau: float = param(0.05, 0.0, None, lo_open=True, doc="softmax temperature τ_MF")
     bias: float = param(0.0, doc="bias b of every output, Eq. (1)")
     initial_value: float = param(0.0, doc="initial weights W")
-
-
-class GrowingTable:
-    """A (states × actions) float table whose rows grow by doubling as states appear."""
-
-    def __init__(self, n_actions: int, fill: float = 0.0, capacity: int = 64) -> None:
-        self.fill = fill
-        self.data = np.full((capacity, n_actions), fill)
-
-    def ensure(self, n_rows: int) -> None:
-        cap = self.data.shape[0]
-        if n_rows > cap:
-            new_cap = max(n_rows, 2 * cap)
-            grown = np.full((new_cap, self.data.shape[1]), self.fill)
-            grown[:cap] = self.data
-            self.data = grown
 
 
 class HabitualExpert(Expert):

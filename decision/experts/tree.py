@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.experts.habitual import GrowingTable
 from decision.softmax import sample_index, softmax
+from decision.table import GrowingTable
 from decision.timing import TimeModel
 
 

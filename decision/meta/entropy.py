@@ -28,6 +28,7 @@ import numpy as np
 
 from decision.base import Consult, Decision, MetaController, param
 from decision.meta.common import entropy_bits, sequential_latency
+from decision.table import GrowingTable
 
 ROLES = ("mf", "mb")
 
@@ -51,20 +52,13 @@ class EntropyCost(MetaController):
     def __init__(self, experts, params, rng, n_actions) -> None:  # type: ignore[no-untyped-def]
         super().__init__(experts, params, rng, n_actions)
         self.h_max = math.log2(n_actions) if n_actions > 1 else 1.0
-        self.probs = {r: np.full((64, n_actions), 1.0 / n_actions) for r in ROLES}
-        self.cost = {r: np.zeros(64) for r in ROLES}
+        self.probs = {r: GrowingTable(n_actions, 1.0 / n_actions) for r in ROLES}
+        self.cost = {r: GrowingTable(None, 0.0) for r in ROLES}
 
     def _ensure(self, state: int) -> None:
-        n = len(self.cost["mf"])
-        if state < n:
-            return
-        size = max(state + 1, 2 * n)
         for r in ROLES:
-            p = np.full((size, self.n_actions), 1.0 / self.n_actions)
-            p[:n] = self.probs[r]
-            c = np.zeros(size)
-            c[:n] = self.cost[r]
-            self.probs[r], self.cost[r] = p, c
+            self.probs[r].ensure(state + 1)
+            self.cost[r].ensure(state + 1)
 
     def _filter(self, role: str, state: int, probs: np.ndarray, latency: float) -> None:
         a = self.params.alpha_f

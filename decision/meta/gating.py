@@ -14,10 +14,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 from decision.base import Consult, Decision, MetaController, param
 from decision.softmax import sample_index, softmax
+from decision.table import GrowingTable
 
 ROLES = ("mf", "mb")
 
@@ -41,16 +40,10 @@ class Gating(MetaController):
 
     def __init__(self, experts, params, rng, n_actions) -> None:  # type: ignore[no-untyped-def]
         super().__init__(experts, params, rng, n_actions)
-        self.g = np.zeros((64, len(ROLES)))
-
-    def _ensure(self, state: int) -> None:
-        if state >= len(self.g):
-            grown = np.zeros((max(state + 1, 2 * len(self.g)), len(ROLES)))
-            grown[: len(self.g)] = self.g
-            self.g = grown
+        self.g = GrowingTable(len(ROLES), 0.0)
 
     def decide(self, state: int, consult: Consult) -> Decision:
-        self._ensure(state)
+        self.g.ensure(state + 1)
         probs = softmax(self.g[state], self.params.tau)
         k = sample_index(probs, self.rng.random())
         decision = self.follow(ROLES[k], consult(ROLES[k]))
@@ -66,7 +59,7 @@ class Gating(MetaController):
         terminal: bool,
         decision: Decision,
     ) -> None:
-        self._ensure(max(state, next_state))
+        self.g.ensure(max(state, next_state) + 1)
         p = self.params
         k = ROLES.index(decision.expert)
         r = reward - p.cost_weight * decision.latency_s

@@ -26,6 +26,7 @@ import numpy as np
 
 from decision.base import Consult, Decision, MetaController, param
 from decision.meta.common import require_uncertainty, sequential_latency, softmax_decision
+from decision.table import GrowingTable
 
 
 @dataclass(frozen=True)
@@ -51,18 +52,12 @@ class Uncertainty(MetaController):
     def __init__(self, experts, params, rng, n_actions) -> None:  # type: ignore[no-untyped-def]
         super().__init__(experts, params, rng, n_actions)
         require_uncertainty(self.experts, "mf", "uncertainty")
-        self.counts = np.zeros((64, n_actions))
+        self.counts = GrowingTable(n_actions, 0.0)
         self.last_sweeps = 0.0
-
-    def _ensure(self, state: int) -> None:
-        if state >= len(self.counts):
-            grown = np.zeros((max(state + 1, 2 * len(self.counts)), self.n_actions))
-            grown[: len(self.counts)] = self.counts
-            self.counts = grown
 
     def mb_variance(self, state: int) -> np.ndarray:
         """σ²_MB(state, ·) as defined in the module docstring."""
-        self._ensure(state)
+        self.counts.ensure(state + 1)
         p = self.params
         return p.prior_variance / (1.0 + self.counts[state]) + p.noise_per_sweep * self.last_sweeps
 
@@ -96,5 +91,5 @@ class Uncertainty(MetaController):
         terminal: bool,
         decision: Decision,
     ) -> None:
-        self._ensure(state)
+        self.counts.ensure(state + 1)
         self.counts[state, action] += 1.0

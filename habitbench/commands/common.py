@@ -91,6 +91,21 @@ def sets_of(args: argparse.Namespace) -> dict[str, str]:
     return sets
 
 
+#: what ``--set`` overrides, unless a command says otherwise
+SET_HELP = (
+    "override a parameter: ROLE.PARAM (mf.alpha, mb.budget_s), meta.PARAM, roles.ROLE=EXPERT, "
+    "task.FIELD (task.belt_speed), or a bare PARAM for every expert that has it; repeatable"
+)
+
+
+def add_set_option(
+    p: argparse.ArgumentParser, help: str = SET_HELP, metavar: str = "KEY=VALUE"
+) -> None:
+    """``--set KEY=VALUE`` (repeatable, into ``args.sets``): declared once, read by
+    :func:`sets_of`."""
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar=metavar, help=help)
+
+
 def add_timing_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--timing",
@@ -137,16 +152,7 @@ def add_world_options(p: argparse.ArgumentParser, *, backend_default: str = "ref
         help=f"number of decisions per run, at most {MAX_DECISIONS:,} (a bag takes ~1.1 kB "
         "a decision) (default: %(default)s)",
     )
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a parameter: ROLE.PARAM (mf.alpha, mb.budget_s), "
-        "meta.PARAM, roles.ROLE=EXPERT, task.FIELD (task.belt_speed), or a bare "
-        "PARAM for every expert that has it; repeatable",
-    )
+    add_set_option(p)
     p.add_argument(
         "--time-model",
         default="modelled",

@@ -15,11 +15,12 @@ from decision.errors import ParameterError
 from habitbench.commands.common import (
     add_executor_options,
     add_recording_options,
+    add_set_option,
     bounded_int,
     decisions_count,
     recording_of,
+    sets_of,
 )
-from habitbench.config import parse_assignments
 from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
 
 
@@ -83,14 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(default: %(default)s)",
     )
     p.add_argument("--backend", default="reference", help="task backend (default: %(default)s)")
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="extra parameter for every run; repeatable",
-    )
+    add_set_option(p, "extra parameter for every run; repeatable")
     add_recording_options(p, record_default="decisions")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     add_executor_options(p)
@@ -100,7 +94,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     from habitbench.findings_map import FindingsMap, run_map, verdict_of
     from habitbench.map_report import heat_maps, markdown
-    from habitbench.parallel import Interrupted
 
     spec = FindingsMap(
         tuple(args.durations_ms),
@@ -109,7 +102,7 @@ def main(args: argparse.Namespace) -> int:
         args.seeds,
         args.decisions,
         args.backend,
-        parse_assignments(args.sets),
+        sets_of(args),
         **recording_of(args),
     )
     spec.validate()
@@ -117,15 +110,7 @@ def main(args: argparse.Namespace) -> int:
     command = "habitbench map " + shlex.join(sys.argv[2:]) if len(sys.argv) > 2 else None
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()
-    try:
-        results = run_map(spec, out, args.jobs, args.executor, args.address, progress, command)
-    except Interrupted as exc:
-        print(
-            f"habitbench: {exc}: finished runs are kept in {out}; rerun the same command "
-            "to complete the map",
-            file=sys.stderr,
-        )
-        return 128 + exc.signum
+    results = run_map(spec, out, args.jobs, args.executor, args.address, progress, command)
     wall = time.perf_counter() - t0
     figures = heat_maps(spec, results, out / "figures")
     (out / "map.md").write_text(markdown(spec, results, command, wall))

@@ -11,6 +11,7 @@ from pathlib import Path
 from habitbench.commands.common import (
     add_executor_options,
     add_recording_options,
+    add_set_option,
     add_timing_option,
     bounded_int,
     decisions_count,
@@ -72,13 +73,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="decision time model (default: %(default)s; only modelled and none "
         "are reproducible bit for bit)",
     )
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="extra parameter for every run (e.g. mb.budget_s=0.05); listed in the "
+    add_set_option(
+        p,
+        "extra parameter for every run (e.g. mb.budget_s=0.05); listed in the "
         "report as a difference from the paper; repeatable",
     )
     add_timing_option(p)
@@ -151,7 +148,6 @@ def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.parallel import Interrupted
     from habitbench.plots import paper_figures
     from habitbench.protocol import run_protocol
     from habitbench.report import by_controller_case, write_report
@@ -161,23 +157,15 @@ def main(args: argparse.Namespace) -> int:
     command = canonical_command(args)
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()
-    try:
-        result = run_protocol(
-            protocol,
-            out,
-            n_jobs=args.jobs,
-            executor=args.executor,
-            address=args.address,
-            progress=progress,
-            command=command,
-        )
-    except Interrupted as exc:
-        print(
-            f"habitbench: {exc}: finished runs are kept in {out}; rerun the same command "
-            "to complete the missing ones",
-            file=sys.stderr,
-        )
-        return 128 + exc.signum
+    result = run_protocol(
+        protocol,
+        out,
+        n_jobs=args.jobs,
+        executor=args.executor,
+        address=args.address,
+        progress=progress,
+        command=command,
+    )
     for w in result.warnings:
         print(f"habitbench: warning: {w}", file=sys.stderr)
     for d, e in result.failures:

@@ -15,6 +15,7 @@ from typing import Any
 from decision.timing import TIME_MODELS
 from habitbench.commands.common import (
     add_recording_options,
+    add_set_option,
     add_timing_option,
     bounded_float,
     bounded_int,
@@ -93,13 +94,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "until stopped (default: %(default)s)",
     )
     s.add_argument("--seed", type=nonneg_int, default=0, help="task seed (default: %(default)s)")
-    s.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="task.KEY=VALUE",
-        help="override a task parameter (task.belt_speed=10); repeatable",
+    add_set_option(
+        s, "override a task parameter (task.belt_speed=10); repeatable", "task.KEY=VALUE"
     )
     add_timing_option(s)
     s.add_argument(
@@ -149,14 +145,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="mf",
         help="meta-controller: mf, mb, random, or any registered plugin (default: %(default)s)",
     )
-    d.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a controller parameter (mf.alpha=0.1); repeatable",
-    )
+    add_set_option(d, "override a controller parameter (mf.alpha=0.1); repeatable")
     d.add_argument(
         "--seed", type=nonneg_int, default=0, help="controller seed (default: %(default)s)"
     )

@@ -14,7 +14,6 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
-from habitbench.errors import Interrupted
 from habitbench.outputs import json_ready
 
 
@@ -67,11 +66,7 @@ def main(args: argparse.Namespace) -> int:
     )
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()
-    try:
-        summary = run(spec, args.out, progress=progress, stop_on_signals=True)
-    except Interrupted as exc:  # the bag and summary of what was done are written
-        print(f"habitbench: {exc}", file=sys.stderr)
-        return 128 + exc.signum
+    summary = run(spec, args.out, progress=progress, stop_on_signals=True)
     keys = (
         "decisions",
         "cumulative_reward",

@@ -80,7 +80,7 @@ def parse_grid(items: list[str]) -> dict[str, list[str]]:
 
 def main(args: argparse.Namespace) -> int:
     from habitbench.analysis import describe, metric
-    from habitbench.parallel import Interrupted, run_many
+    from habitbench.parallel import run_many
     from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
     from habitbench.runner import RunSpec
 
@@ -110,21 +110,14 @@ def main(args: argparse.Namespace) -> int:
             jobs.append((spec, out / point_name(point) / f"seed-{seed}"))
             keys.append(point_name(point))
     progress = sys.stderr.isatty() if args.progress is None else args.progress
-    try:
-        outcomes = run_many(
-            jobs,
-            n_jobs=args.jobs,
-            executor=args.executor,
-            address=args.address,
-            progress=progress,
-            desc="sweep",
-        )
-    except Interrupted as exc:
-        print(
-            f"habitbench: {exc}: finished runs are kept in {out}; rerun to complete",
-            file=sys.stderr,
-        )
-        return 128 + exc.signum
+    outcomes = run_many(
+        jobs,
+        n_jobs=args.jobs,
+        executor=args.executor,
+        address=args.address,
+        progress=progress,
+        desc="sweep",
+    )
     by_point: dict[str, list] = {point_name(p): [] for p in points}
     failed = 0
     for key, o in zip(keys, outcomes, strict=True):

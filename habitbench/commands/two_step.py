@@ -11,7 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import add_executor_options, bounded_int
+from habitbench.commands.common import add_executor_options, add_set_option, bounded_int, sets_of
 from habitbench.limits import MAX_SEEDS
 
 
@@ -41,30 +41,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("regular", "long"),
         help="regular: 201 trials (the original's); long: 1000 (default: %(default)s)",
     )
-    p.add_argument(
-        "--set",
-        dest="sets",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a parameter (as for habitbench run); repeatable",
-    )
+    add_set_option(p, "override a parameter (as for habitbench run); repeatable")
     add_executor_options(p)
     p.add_argument("--out", required=True, metavar="DIR", help="directory for runs and results")
     p.set_defaults(handler=main)
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.config import parse_assignments, resolve
     from habitbench.errors import ConfigError
+    from habitbench.runner import RunSpec
     from habitbench.two_step_study import run_study
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers or len(set(controllers)) != len(controllers):
         raise ConfigError(f"--controllers must name distinct controllers, got {args.controllers!r}")
-    sets = parse_assignments(args.sets)
+    sets = sets_of(args)
     for c in controllers:  # unknown controllers and bad settings, before any run
-        resolve(c, sets)
+        RunSpec(controller=c, task="two-step", case=args.case, sets=sets).check()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     progress = sys.stderr.isatty() if args.progress is None else args.progress
