@@ -92,7 +92,7 @@ def bench_mb(sizes: list[int], repeats: int = 5) -> list[dict[str, float]]:
 
 def bench_run(repeats: int) -> float:
     times = []
-    exe = [sys.executable, "-m", "habitbench.cli"]
+    exe = [sys.executable, "-m", "habitbench_cli"]
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()

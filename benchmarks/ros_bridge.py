@@ -55,14 +55,14 @@ def wait_master(uri: str, timeout_s: float = 20.0) -> None:
 
 
 def ros_run(env: dict, controller: str, decisions: int, record: Path | None) -> dict:
-    sim_cmd = [PY, "-m", "habitbench.cli", "ros", "sim", "--decisions", str(decisions)]
+    sim_cmd = [PY, "-m", "habitbench_cli", "ros", "sim", "--decisions", str(decisions)]
     if record is not None:
         sim_cmd += ["--record", str(record)]
     sim = subprocess.Popen(
         sim_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
     decide = subprocess.Popen(
-        [PY, "-m", "habitbench.cli", "ros", "decide", "--controller", controller],
+        [PY, "-m", "habitbench_cli", "ros", "decide", "--controller", controller],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,

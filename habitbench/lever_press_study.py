@@ -1,6 +1,6 @@
 """The lever-press study (Keramati et al. 2011): a controller on both cases, read from the bags.
 
-``habitbench lever-press --seeds 20 --out DIR`` (:mod:`habitbench.commands.lever_press`):
+``habitbench lever-press --seeds 20 --out DIR`` (:mod:`habitbench_cli.commands.lever_press`):
 p(press), the trial at which control passes to the habit, and the devaluation test, as JSON,
 a markdown table beside the published numbers (``lever_press.md``, its command in its first
 line) and a figure.

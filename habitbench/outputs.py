@@ -1,6 +1,6 @@
 """The one check of every command's output path (``--out``), made before any work starts.
 
-``habitbench/cli.py`` calls :func:`check_output` for every subcommand that has ``--out``
+``habitbench_cli/__init__.py`` calls :func:`check_output` for every subcommand that has ``--out``
 (a directory for ``run``, ``paper``, ``sweep``, ``compare``, ``map``, ``two-step``,
 ``lever-press``, ``analyze``; a file for ``render``), and :func:`habitbench.runner.prepare_output`
 for every run directory, so no command checks its own; the ROS nodes' ``--record`` has its own

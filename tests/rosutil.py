@@ -246,7 +246,7 @@ class RosMaster:
         return p
 
     def habitbench(self, *args: str, name: str | None = None) -> Proc:
-        return self.spawn([PYTHON, "-m", "habitbench.cli", *args], name)
+        return self.spawn([PYTHON, "-m", "habitbench_cli", *args], name)
 
     def run(
         self, args: Sequence[str], timeout_s: float = 60.0, python: str | None = None

@@ -72,7 +72,7 @@ def _run(plugin_dir: Path, out: Path, *args: str) -> subprocess.CompletedProcess
         [
             sys.executable,
             "-m",
-            "habitbench.cli",
+            "habitbench_cli",
             "run",
             "--decisions",
             "200",

@@ -21,9 +21,9 @@ from rosutil import DEBIAN_PYTHON, requires_ros
 
 import recording.writer as writer_module
 from habitbench.analysis import read_record
-from habitbench.cli import main
 from habitbench.protocol import Protocol, write_protocol_file
 from habitbench.runner import RunSpec, run
+from habitbench_cli import main
 from recording import BagRecorder, Messages, read_run
 from recording import topics as T
 from recording.reader import RECORD_TOPICS

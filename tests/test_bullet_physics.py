@@ -143,7 +143,7 @@ def test_recorded_joint_states_are_continuous_at_the_driver_rate(tmp_path, durat
     the sweeps are in the bag, and nothing snaps (under today's timing and the paper's)."""
     from rosbags.rosbag1 import Reader
 
-    from habitbench.cli import main
+    from habitbench_cli import main
     from recording import deserialize
     from recording import topics as T
 

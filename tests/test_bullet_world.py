@@ -255,7 +255,7 @@ def test_geometry_window_is_one_space():
 
 
 def test_cli_run_with_bullet_backend(tmp_path, capsys):
-    from habitbench.cli import main
+    from habitbench_cli import main
     from recording import topics as T
 
     out = tmp_path / "run"

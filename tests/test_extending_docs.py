@@ -26,7 +26,7 @@ def test_the_expert_example_fills_a_role_by_module_and_class(tmp_path: Path) -> 
         [
             sys.executable,
             "-m",
-            "habitbench.cli",
+            "habitbench_cli",
             "run",
             "--controller",
             "mf",
@@ -54,7 +54,7 @@ def test_the_expert_example_fills_a_role_by_module_and_class(tmp_path: Path) -> 
         [
             sys.executable,
             "-m",
-            "habitbench.cli",
+            "habitbench_cli",
             "run",
             "--controller",
             "mf",

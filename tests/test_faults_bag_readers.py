@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from habitbench.cli import main
 from habitbench.errors import Interrupted, RunFailed
 from habitbench.runner import Run, RunSpec, prepare_output, run
+from habitbench_cli import main
 from recording import read_run
 from recording import topics as T
 

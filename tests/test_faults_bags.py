@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from habitbench.cli import main
 from habitbench.errors import RunFailed
 from habitbench.runner import RunSpec, run
+from habitbench_cli import main
 from recording import read_run
 from recording import topics as T
 

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from habitbench.cli import main
 from habitbench.outputs import write_json_atomic
+from habitbench_cli import main
 from recording import BagError, WriteFailed, read_run
 from recording import writer as W
 

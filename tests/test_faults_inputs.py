@@ -14,10 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from habitbench.cli import main
 from habitbench.errors import ConfigError
 from habitbench.limits import MAX_DECISIONS, MAX_RATE, MAX_TIMEOUT_S
 from habitbench.runner import RunSpec
+from habitbench_cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -63,7 +63,7 @@ def test_a_huge_belt_speed_is_refused_not_a_hang(tmp_path: Path, speed: str) -> 
     """On the old main this ran for minutes (a loop over every block that passed): in a
     subprocess, so that a regression fails at the timeout instead of hanging the suite."""
     r = subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", "run", "--decisions", "20"]
+        [sys.executable, "-m", "habitbench_cli", "run", "--decisions", "20"]
         + ["--set", f"task.belt_speed={speed}", "--out", str(tmp_path / "o")],
         capture_output=True,
         text=True,
@@ -192,7 +192,7 @@ def _nobody_can_import(prefix: tuple[str, ...]) -> bool:
     """Can the unprivileged user run this checkout at all (its path readable by others)?"""
     env = {**os.environ, "HOME": "/tmp", "PYTHONPATH": str(REPO)}
     r = subprocess.run(
-        [*prefix, sys.executable, "-c", "import habitbench.cli"],
+        [*prefix, sys.executable, "-c", "import habitbench_cli"],
         env=env,
         capture_output=True,
         cwd="/tmp",
@@ -227,7 +227,7 @@ def test_out_in_a_directory_the_user_cannot_write_is_refused_in_one_line(
         env = {**os.environ, "HOME": "/tmp", "PYTHONPATH": str(REPO)}
         for target in targets:
             r = subprocess.run(
-                [*prefix, sys.executable, "-m", "habitbench.cli", *args, "--out", str(target)],
+                [*prefix, sys.executable, "-m", "habitbench_cli", *args, "--out", str(target)],
                 capture_output=True,
                 text=True,
                 timeout=120,

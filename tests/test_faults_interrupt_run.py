@@ -18,7 +18,7 @@ import pytest
 
 from recording import read_run
 
-HB = [sys.executable, "-m", "habitbench.cli"]
+HB = [sys.executable, "-m", "habitbench_cli"]
 
 
 def _wait(

@@ -14,8 +14,8 @@ import pytest
 
 from decision.base import MAX_MAGNITUDE, coerce_value, parse_number
 from decision.errors import ParameterError
-from habitbench.cli import main
 from habitbench.outputs import json_ready
+from habitbench_cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -158,7 +158,7 @@ def test_a_zone_of_the_wrong_arity_is_one_line(
 def test_ros_sim_refuses_a_zone_of_the_wrong_arity_in_one_line(tmp_path: Path) -> None:
     # before any master is looked for: no ROS master runs here
     proc = subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", "ros", "sim", "--set", "task.camera_zone=1"],
+        [sys.executable, "-m", "habitbench_cli", "ros", "sim", "--set", "task.camera_zone=1"],
         capture_output=True,
         text=True,
         timeout=120,

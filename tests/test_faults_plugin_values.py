@@ -110,7 +110,7 @@ def plugin_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _cli(plugin_dir: Path, *args: str) -> subprocess.CompletedProcess[str]:
     path = os.pathsep.join(p for p in (str(plugin_dir), os.environ.get("PYTHONPATH")) if p)
     return subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", *args],
+        [sys.executable, "-m", "habitbench_cli", *args],
         capture_output=True,
         text=True,
         env={**os.environ, "PYTHONPATH": path},

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from habitbench.cli import main
 from habitbench.episode import Episode
 from habitbench.runner import Run, RunSpec, run
+from habitbench_cli import main
 from habitbench_errors import ConfigError
 from recording import topics as T
 from tasks.conveyor import ConveyorConfig, ReferenceConveyor

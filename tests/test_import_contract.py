@@ -91,8 +91,9 @@ LAYERS: tuple[Layer, ...] = (
         ),
     ),
     Layer(5, "live ROS nodes", ("ros1_bridge",), frozenset({"numpy", ROS})),
-    # the command line: the standard library (argparse, shlex, importlib...) and the layers below
-    Layer(6, "command line", ("habitbench.cli", "habitbench.commands"), frozenset()),
+    # the command line, a package of its own above every other: the standard library
+    # (argparse, shlex, importlib...) and the layers below
+    Layer(6, "command line", ("habitbench_cli",), frozenset()),
 )
 
 #: top-level packages of ROS 1 besides the ``*_msgs`` / ``*_srvs`` message packages
@@ -553,8 +554,9 @@ def test_checker_reports_a_violation(tmp_path):
             "habitbench/__init__.py": "",
             "habitbench/runner.py": "from decision.core import later\nimport pybullet\n",
             "habitbench/plots.py": "",
-            "habitbench/commands/__init__.py": "",
-            "habitbench/commands/run.py": "import rospy\nimport habitbench.runner\n",
+            "habitbench_cli/__init__.py": "",
+            "habitbench_cli/commands/__init__.py": "",
+            "habitbench_cli/commands/run.py": "import rospy\nimport habitbench.runner\n",
             "bullet_sim/__init__.py": "from bullet_sim import world\n",
             "bullet_sim/world.py": "from habitbench.gone import x\nimport habitbench.runner\n",
             "ros1_bridge/__init__.py": "",
@@ -564,8 +566,14 @@ def test_checker_reports_a_violation(tmp_path):
             "newpkg/__init__.py": "",
         },
     )
-    layers = LAYERS[:2] + (Layer(2, "physics", ("bullet_sim",), frozenset()),) + LAYERS[3:]
-    tree = scan(tmp_path, ["decision", "habitbench", "bullet_sim", "ros1_bridge", "newpkg"])
+    layers = tuple(
+        Layer(2, "physics", ("bullet_sim",), frozenset()) if layer.name == "physics" else layer
+        for layer in LAYERS
+    )
+    tree = scan(
+        tmp_path,
+        ["decision", "habitbench", "habitbench_cli", "bullet_sim", "ros1_bridge", "newpkg"],
+    )
     assert tree.modules["decision.sub"].imports[0].target == "decision.core"
     assert tree.modules["decision.ok"].imports[1].target == "decision.core"
     exceptions = frozenset({("decision.typed", "habitbench.plots")})
@@ -581,13 +589,15 @@ def test_checker_reports_a_violation(tmp_path):
     ) in up
     assert not any("habitbench.plots" in v for v in up)  # the explicit exception
     assert any(v.startswith("habitbench.runner -> pybullet (layer 4") for v in up)
-    assert any(v.startswith("habitbench.commands.run -> rospy (layer 6") for v in up)
+    assert any(v.startswith("habitbench_cli.commands.run -> rospy (layer 6") for v in up)
     assert any(v.startswith("bullet_sim.world -> habitbench.runner (layer 2") for v in up)
     assert not any(v.startswith(("decision.ok", "decision.sub")) for v in up)
 
     never = never_violations(tree, NEVER, exceptions, frozenset(), frozenset())
     assert any(v.startswith("habitbench.runner -> pybullet (pybullet only inside") for v in never)
-    assert any(v.startswith("habitbench.commands.run -> rospy (ROS 1 only inside") for v in never)
+    assert any(
+        v.startswith("habitbench_cli.commands.run -> rospy (ROS 1 only inside") for v in never
+    )
     assert any(
         v.startswith("ros1_bridge.node -> std_msgs.msg (ROS 1 at module level") for v in never
     )

@@ -12,7 +12,7 @@ from pathlib import Path
 def test_sigint_during_a_two_job_protocol_prints_one_line_and_no_traceback(tmp_path: Path) -> None:
     out = tmp_path / "p"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "habitbench.cli", "paper", "--phases", "paper", "--seeds", "10"]
+        [sys.executable, "-m", "habitbench_cli", "paper", "--phases", "paper", "--seeds", "10"]
         + ["--decisions", "1500", "--jobs", "2", "--no-progress", "--out", str(out)],
         stderr=subprocess.PIPE,
         text=True,

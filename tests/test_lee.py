@@ -30,7 +30,7 @@ from decision.meta.lee import (
 )
 from decision.softmax import softmax
 from decision.timing import TimeModel
-from habitbench.cli import main
+from habitbench_cli import main
 
 
 def test_spe_categories_split_at_plus_minus_theta() -> None:

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from habitbench.cli import main
 from habitbench.errors import ConfigError
+from habitbench_cli import main
 from recording import read_run
 from tasks.lever_press import (
     CASES,

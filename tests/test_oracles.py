@@ -68,7 +68,7 @@ def test_the_negative_controls_ignore_their_input(tmp_path):
 
 
 def test_a_constant_action_the_task_lacks_is_refused(tmp_path):
-    from habitbench.cli import main
+    from habitbench_cli import main
 
     args = ["--controller", "constant", "--set", "meta.action=7", "--decisions", "5"]
     rc = main(["run", *args, "--out", str(tmp_path / "c")])

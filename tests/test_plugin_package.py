@@ -82,7 +82,7 @@ def _cli(*args: str, cwd: Path, site: Path | None = None) -> subprocess.Complete
     env = _clean_env()
     env["PYTHONPATH"] = os.pathsep.join([*([str(site)] if site else []), str(REPO)])
     return subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", *args],
+        [sys.executable, "-m", "habitbench_cli", *args],
         capture_output=True,
         text=True,
         cwd=cwd,

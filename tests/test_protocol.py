@@ -23,7 +23,7 @@ TINY_GRID = {
     "mf": {"alpha": (0.1,), "gamma": (0.9999,), "tau": (0.05, 0.5)},
     "mb": {"alpha": (0.5,), "gamma": (0.5,), "tau": (0.1,)},
 }
-HABITBENCH = [sys.executable, "-m", "habitbench.cli"]
+HABITBENCH = [sys.executable, "-m", "habitbench_cli"]
 
 
 def tiny(**changes) -> Protocol:

@@ -133,7 +133,7 @@ def _zombie(pid: int) -> bool:
 
 
 def _paper(out: Path, *extra: str) -> None:
-    cmd = [sys.executable, "-m", "habitbench.cli", "paper", "--quick", "--jobs", "2"]
+    cmd = [sys.executable, "-m", "habitbench_cli", "paper", "--quick", "--jobs", "2"]
     cmd += ["--no-progress", "--out", str(out), *extra]
     env = {**os.environ, "PYTHONPATH": str(REPO), "PYTHONHASHSEED": "0"}
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import habitbench  # noqa: F401  (registers the env ids)
-from habitbench.cli import main as cli
 from habitbench.gym_env import ENV_ID, TaskEnv, env_id
+from habitbench_cli import main as cli
 
 DN, LC, PA = 0, 1, 2
 

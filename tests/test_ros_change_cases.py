@@ -43,7 +43,7 @@ def test_change_case_over_ros_equals_headless_and_changes_at_its_decision(
     live = json.loads(sim.stdout.strip().splitlines()[-1])
     out = tmp_path / "headless"
     r = subprocess.run(
-        [PYTHON, "-m", "habitbench.cli", "run", "--controller", "mf", "--decisions", str(N)]
+        [PYTHON, "-m", "habitbench_cli", "run", "--controller", "mf", "--decisions", str(N)]
         + ["--seed", str(SEED), *common, "--out", str(out)],
         capture_output=True,
         text=True,

@@ -56,7 +56,7 @@ def headless(tmp: Path, controller: str, decisions: int, seed: int) -> tuple[dic
         [
             PYTHON,
             "-m",
-            "habitbench.cli",
+            "habitbench_cli",
             "run",
             "--controller",
             controller,
@@ -298,7 +298,7 @@ def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tm
         [
             PYTHON,
             "-m",
-            "habitbench.cli",
+            "habitbench_cli",
             "run",
             "--backend",
             "bullet",
@@ -359,7 +359,7 @@ def test_trial_based_task_over_ros_equals_headless(ros_master, tmp_path, mdp, co
         [
             PYTHON,
             "-m",
-            "habitbench.cli",
+            "habitbench_cli",
             "run",
             "--task",
             "lever-press",

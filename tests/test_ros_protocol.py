@@ -170,7 +170,7 @@ def test_without_ros_the_bridge_imports_and_the_nodes_say_what_to_install(tmp_pa
     env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
     code = (
         "import ros1_bridge, recording, ros1_bridge.protocol, recording.topics, "
-        "habitbench.commands.ros, habitbench.runner; print('ok')"
+        "habitbench_cli.commands.ros, habitbench.runner; print('ok')"
     )
     r = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60
@@ -178,7 +178,7 @@ def test_without_ros_the_bridge_imports_and_the_nodes_say_what_to_install(tmp_pa
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr
     for node in (["sim"], ["decide", "--controller", "mf"]):
         r = subprocess.run(
-            [sys.executable, "-m", "habitbench.cli", "ros", *node],
+            [sys.executable, "-m", "habitbench_cli", "ros", *node],
             capture_output=True,
             text=True,
             env=env,
@@ -207,7 +207,7 @@ def test_without_ros_the_bridge_imports_and_the_nodes_say_what_to_install(tmp_pa
 def test_bad_node_options_are_one_line_errors_before_any_ros(args, words, tmp_path):
     env = {"PATH": "/usr/bin:/bin", "ROS_MASTER_URI": "http://127.0.0.1:9"}  # no master
     r = subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", "ros", *args],
+        [sys.executable, "-m", "habitbench_cli", "ros", *args],
         capture_output=True,
         text=True,
         env=env,
@@ -224,7 +224,7 @@ def test_existing_record_file_is_never_overwritten(tmp_path):
     bag = tmp_path / "old.bag"
     bag.write_bytes(b"precious")
     r = subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", "ros", "sim", "--record", str(bag)],
+        [sys.executable, "-m", "habitbench_cli", "ros", "sim", "--record", str(bag)],
         capture_output=True,
         text=True,
         timeout=60,

@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from rosbags.rosbag1 import Reader
 
-from habitbench.cli import main
 from habitbench.metrics import summarize
 from habitbench.runner import RunSpec, run
+from habitbench_cli import main
 from recording import read_run
 from recording import topics as T
 
@@ -167,7 +167,7 @@ def test_used_or_unwritable_out_is_refused_and_left_untouched(
 
 def test_console_script_help_describes_every_option() -> None:
     out = subprocess.run(
-        [sys.executable, "-m", "habitbench.cli", "run", "--help"],
+        [sys.executable, "-m", "habitbench_cli", "run", "--help"],
         capture_output=True,
         text=True,
         check=True,

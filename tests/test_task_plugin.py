@@ -72,7 +72,7 @@ def _python(*args: str, cwd: Path, site: Path | None) -> subprocess.CompletedPro
 def _run(site: Path, out: Path, decisions: int, seed: int, controller: str = "mf") -> dict:
     proc = _python(
         "-m",
-        "habitbench.cli",
+        "habitbench_cli",
         "run",
         "--task",
         "bandit",
@@ -97,7 +97,7 @@ def _run(site: Path, out: Path, decisions: int, seed: int, controller: str = "mf
 def test_the_bandit_is_unknown_without_its_package(tmp_path: Path) -> None:
     proc = _python(
         "-m",
-        "habitbench.cli",
+        "habitbench_cli",
         "run",
         "--task",
         "bandit",

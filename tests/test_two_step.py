@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from decision.registry import available
-from habitbench.cli import main
+from habitbench_cli import main
 from recording import read_run
 from tasks.two_step import (
     S0,

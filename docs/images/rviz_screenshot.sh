@@ -15,13 +15,13 @@ trap cleanup EXIT
 rosmaster --core -p 11399 >/dev/null 2>&1 & pids+=($!)
 until rosparam list >/dev/null 2>&1; do sleep 0.2; done
 rosparam set use_sim_time true
-"$PY" -m habitbench.cli ros sim --backend bullet --seed 0 --mode realtime --rate 0.5 2>"$ROS_HOME/sim.err" & pids+=($!)
+"$PY" -m habitbench_cli ros sim --backend bullet --seed 0 --mode realtime --rate 0.5 2>"$ROS_HOME/sim.err" & pids+=($!)
 until rosparam get robot_description >/dev/null 2>&1; do sleep 0.2; done
 /usr/lib/robot_state_publisher/robot_state_publisher & pids+=($!)
 Xvfb "$DISPLAY_NUM" -screen 0 900x600x24 >/dev/null 2>&1 & pids+=($!)
 sleep 1
 DISPLAY="$DISPLAY_NUM" rviz -d ros1_bridge/rviz/habitbench.rviz >"$ROS_HOME/rviz.log" 2>&1 & pids+=($!)
-"$PY" -m habitbench.cli ros decide --controller mf --seed 0 \
+"$PY" -m habitbench_cli ros decide --controller mf --seed 0 \
   2>"$ROS_HOME/decide.err" >/dev/null & pids+=($!)
 sleep 25  # RViz starts, subscribes and draws (software rendering is slow)
 "$PY" -c "from PIL import ImageGrab; ImageGrab.grab(xdisplay='$DISPLAY_NUM').save('docs/images/rviz.png')"

@@ -151,7 +151,7 @@ def _description_free(d: dict) -> dict:
 
 def digest_run(args: list[str], tmp: Path) -> dict[str, str]:
     out = tmp / hashlib.sha1(" ".join(args).encode()).hexdigest()[:12]
-    cmd = [sys.executable, "-m", "habitbench.cli", "run", *args, "--out", str(out)]
+    cmd = [sys.executable, "-m", "habitbench_cli", "run", *args, "--out", str(out)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode not in (0, 1):
         raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {proc.stderr.strip()}")

@@ -7,7 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import (
+from habitbench.limits import MAX_SEEDS
+from habitbench.outputs import json_ready
+from habitbench_cli.commands.common import (
     add_executor_options,
     add_recording_options,
     add_world_options,
@@ -16,8 +18,6 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
-from habitbench.limits import MAX_SEEDS
-from habitbench.outputs import json_ready
 
 
 def register(sub: argparse._SubParsersAction) -> None:

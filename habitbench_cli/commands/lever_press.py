@@ -12,8 +12,13 @@ import shlex
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import add_executor_options, add_set_option, bounded_int, sets_of
 from habitbench.limits import MAX_SEEDS
+from habitbench_cli.commands.common import (
+    add_executor_options,
+    add_set_option,
+    bounded_int,
+    sets_of,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

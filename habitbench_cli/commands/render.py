@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from habitbench.commands.common import nonneg_int, positive_float, positive_int
+from habitbench_cli.commands.common import nonneg_int, positive_float, positive_int
 
 
 def _size(text: str) -> tuple[int, int]:

@@ -1,4 +1,4 @@
-"""``habitbench``: the command line. Each subcommand lives in ``habitbench/commands/``.
+"""``habitbench``: the command line. Each subcommand lives in ``habitbench_cli/commands/``.
 
 User errors (bad options, bad config, used output directories, broken inputs) print one
 line, ``habitbench: error: ...``, and exit with status 2; nothing is overwritten.
@@ -53,9 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in COMMANDS:
         try:
-            module = importlib.import_module(f"habitbench.commands.{name.replace('-', '_')}")
+            module = importlib.import_module(f"habitbench_cli.commands.{name.replace('-', '_')}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"habitbench.commands.{name}":
+            if exc.name == f"habitbench_cli.commands.{name}":
                 continue  # command not built yet in this checkout
             raise
         module.register(sub)
@@ -107,7 +107,3 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("habitbench: interrupted", file=sys.stderr)
         return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

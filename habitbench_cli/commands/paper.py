@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from habitbench.commands.common import (
+from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
+from habitbench_cli.commands.common import (
     add_executor_options,
     add_recording_options,
     add_set_option,
@@ -18,7 +19,6 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
-from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:

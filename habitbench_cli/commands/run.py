@@ -7,14 +7,14 @@ import json
 import sys
 import time
 
-from habitbench.commands.common import (
+from habitbench.outputs import json_ready
+from habitbench_cli.commands.common import (
     add_recording_options,
     add_world_options,
     nonneg_int,
     recording_of,
     sets_of,
 )
-from habitbench.outputs import json_ready
 
 
 def register(sub: argparse._SubParsersAction) -> None:

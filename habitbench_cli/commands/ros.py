@@ -13,16 +13,6 @@ import sys
 from typing import Any
 
 from decision.timing import TIME_MODELS
-from habitbench.commands.common import (
-    add_recording_options,
-    add_set_option,
-    add_timing_option,
-    bounded_float,
-    bounded_int,
-    decisions_or_zero,
-    nonneg_int,
-    sets_of,
-)
 from habitbench.config import parse_assignments
 from habitbench.errors import RunFailed
 from habitbench.limits import (
@@ -32,6 +22,16 @@ from habitbench.limits import (
     MAX_RATE,
     MAX_TIME_SCALE,
     MAX_TIMEOUT_S,
+)
+from habitbench_cli.commands.common import (
+    add_recording_options,
+    add_set_option,
+    add_timing_option,
+    bounded_float,
+    bounded_int,
+    decisions_or_zero,
+    nonneg_int,
+    sets_of,
 )
 
 _LOOPBACK_NOTE = (

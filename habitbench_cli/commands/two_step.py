@@ -11,8 +11,13 @@ import argparse
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import add_executor_options, add_set_option, bounded_int, sets_of
 from habitbench.limits import MAX_SEEDS
+from habitbench_cli.commands.common import (
+    add_executor_options,
+    add_set_option,
+    bounded_int,
+    sets_of,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -63,7 +68,7 @@ def main(args: argparse.Namespace) -> int:
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     command = (
         "habitbench " + " ".join(sys.argv[1:])
-        if sys.argv[0].endswith(("habitbench", "cli.py"))
+        if sys.argv[0].endswith(("habitbench", "habitbench_cli/__main__.py"))
         else "habitbench two-step ..."
     )
     return run_study(

@@ -20,14 +20,6 @@ import math
 import sys
 from pathlib import Path
 
-from habitbench.commands.common import (
-    add_executor_options,
-    add_recording_options,
-    add_world_options,
-    bounded_int,
-    recording_of,
-    sets_of,
-)
 from habitbench.comparison import (
     METRICS,
     ORACLES,
@@ -42,6 +34,14 @@ from habitbench.comparison import (
 from habitbench.config import parse_assignments
 from habitbench.errors import ConfigError
 from habitbench.limits import MAX_SEEDS
+from habitbench_cli.commands.common import (
+    add_executor_options,
+    add_recording_options,
+    add_world_options,
+    bounded_int,
+    recording_of,
+    sets_of,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -252,7 +252,7 @@ def main(args: argparse.Namespace) -> int:
     power = bar_power(table, args.seeds)
     command = (
         "habitbench " + " ".join(sys.argv[1:])
-        if sys.argv[0].endswith(("habitbench", "cli.py"))
+        if sys.argv[0].endswith(("habitbench", "habitbench_cli/__main__.py"))
         else "habitbench compare ..."
     )
     (out / "compare.json").write_text(

@@ -12,7 +12,8 @@ from pathlib import Path
 
 from decision.base import parse_number
 from decision.errors import ParameterError
-from habitbench.commands.common import (
+from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
+from habitbench_cli.commands.common import (
     add_executor_options,
     add_recording_options,
     add_set_option,
@@ -21,7 +22,6 @@ from habitbench.commands.common import (
     recording_of,
     sets_of,
 )
-from habitbench.limits import MAX_DECISIONS, MAX_SEEDS
 
 
 def _floats(text: str) -> tuple[float, ...]:
