@@ -30,7 +30,7 @@ from typing import Any
 
 from rosbags.rosbag1 import Writer
 
-from habitbench.runner import Run, RunSpec
+from habitbench.loop.runner import Run, RunSpec
 from recording import topics as T
 from recording.writer import bag_writer
 

@@ -24,7 +24,7 @@ import numpy as np
 from rosbags.rosbag1 import Reader
 
 from habitbench.analysis import ANALYSED_TOPICS
-from habitbench.runner import Run, RunSpec
+from habitbench.loop.runner import Run, RunSpec
 from recording import BagRecorder, DecisionRecord, Messages, read_run
 from recording import topics as T
 from recording.messages import build
@@ -39,7 +39,7 @@ def record_decisions(spec: RunSpec) -> list[DecisionRecord]:
             records.append(d)
             super().write_decision(d)
 
-    import habitbench.runner as runner_module
+    import habitbench.loop.runner as runner_module
 
     original = runner_module.BagRecorder
     runner_module.BagRecorder = Capture  # type: ignore[misc]

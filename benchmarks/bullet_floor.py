@@ -23,8 +23,8 @@ from typing import Any
 
 from physics_clock import time_steps
 
-from habitbench.protocol import CONTROLLERS, PAPER_PARAMS, Protocol
-from habitbench.runner import Run, RunSpec
+from habitbench.loop.runner import Run, RunSpec
+from habitbench.studies.protocol import CONTROLLERS, PAPER_PARAMS, Protocol
 
 PROTOCOL_RUNS = 875  # the default PyBullet protocol: 675 search, 120 paper, 80 best
 CORES = 2

@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tries", type=int, default=200, help="tries per kind of damage")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
-    from habitbench.runner import RunSpec, run
+    from habitbench.loop.runner import RunSpec, run
 
     results: dict[str, list[str]] = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -30,8 +30,8 @@ SHORT = 10  # decisions of the run whose count is subtracted
 RUN = """
 import sys, tempfile
 from pathlib import Path
-from habitbench.parallel import complete_job
-from habitbench.protocol import PAPER_PARAMS, Protocol
+from habitbench.studies.parallel import complete_job
+from habitbench.studies.protocol import PAPER_PARAMS, Protocol
 controller, n = sys.argv[1], int(sys.argv[2])
 proto = Protocol(seeds=1, decisions=n, shift_decision=n // 2, phases=("paper",))
 root = Path(tempfile.mkdtemp())

@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--decisions", type=int, default=1000)
     ap.add_argument("--budgets", default="1e-7,1e-4,1e-3,1e-2")
     args = ap.parse_args(argv)
-    from habitbench.runner import RunSpec, run
+    from habitbench.loop.runner import RunSpec, run
     from recording import read_run
 
     out = {}

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from hoststat import load_average_1min, steal, steal_pct
 
-from habitbench.protocol import Protocol, run_protocol
+from habitbench.studies.protocol import Protocol, run_protocol
 
 
 def main() -> None:

@@ -10,7 +10,7 @@ the sim's own account of the run:
 * ``round_trip_ms``: per decision, from the sim publishing a state to the sim receiving the
   controller's action (mean, median, p99, max);
 * ``sim_execute_ms``: per decision, the sim's own time to execute and publish (mean, median);
-* ``headless_decisions_per_s``: the same run without ROS (``habitbench.runner.Run``, bag
+* ``headless_decisions_per_s``: the same run without ROS (``habitbench.loop.runner.Run``, bag
   included, start-up excluded), measured in the same invocation, and ``ros_over_headless``,
   the ratio of the two;
 * ``decisions_per_s_with_record``: the ROS run again with ``--record`` on the sim node.
@@ -78,7 +78,7 @@ def ros_run(env: dict, controller: str, decisions: int, record: Path | None) -> 
 def headless(controller: str, decisions: int, tmp: Path) -> tuple[float, dict]:
     """The same run without ROS, in this process: wall time of the decision loop (bag
     included), start-up excluded, like the ROS figure."""
-    from habitbench.runner import Run, RunSpec, prepare_output
+    from habitbench.loop.runner import Run, RunSpec, prepare_output
 
     runner = Run(RunSpec(controller=controller, decisions=decisions))
     out = prepare_output(tmp / f"headless_{controller}")

@@ -39,7 +39,7 @@ HERE = Path(__file__).resolve()
 
 def paper_protocol_mix() -> dict[str, int]:
     """Runs per controller of the default paper protocol (875 runs)."""
-    from habitbench.protocol import CONTROLLERS, EXPERTS, PAPER_GRID, Protocol, grid_points
+    from habitbench.studies.protocol import CONTROLLERS, EXPERTS, PAPER_GRID, Protocol, grid_points
 
     p = Protocol()
     mix = {c: 0 for c in CONTROLLERS}
@@ -64,8 +64,8 @@ def timed(spec: Any, run_dir: Any) -> Any:
 
 def inner(args: argparse.Namespace) -> dict[str, Any]:
     """One measurement in this process (with whatever tree is first on the path)."""
-    import habitbench.parallel as par
-    from habitbench.findings_map import FindingsMap
+    import habitbench.studies.parallel as par
+    from habitbench.studies.findings_map import FindingsMap
 
     global _ORIGINAL
     _ORIGINAL = par.complete_job

@@ -1,6 +1,8 @@
 """habitbench: a benchmark for robots that share control between habits and planning."""
 
-__version__ = "0.1.0"
+from habitbench.version import __version__
+
+__all__ = ["__version__", "register_envs"]
 
 
 def register_envs() -> list[str]:
@@ -15,7 +17,7 @@ def register_envs() -> list[str]:
         import gymnasium  # noqa: F401
     except ImportError:
         return []
-    from habitbench.gym_env import register_envs as register
+    from habitbench.loop.gym_env import register_envs as register
 
     return register()
 

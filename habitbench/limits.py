@@ -1,7 +1,7 @@
 """Upper bounds of every numeric option, and why: what a run may cost in memory and time.
 
 Each bound is checked where the option is parsed (one line, exit 2) and again where it is
-used (:meth:`habitbench.runner.RunSpec.validate`, the ROS nodes' options), before any work
+used (:meth:`habitbench.loop.runner.RunSpec.validate`, the ROS nodes' options), before any work
 or output starts. Values must be finite numbers.
 """
 

@@ -2,10 +2,10 @@
 
 ``habitbench_cli/__init__.py`` calls :func:`check_output` for every subcommand that has ``--out``
 (a directory for ``run``, ``paper``, ``sweep``, ``compare``, ``map``, ``two-step``,
-``lever-press``, ``analyze``; a file for ``render``), and :func:`habitbench.runner.prepare_output`
-for every run directory, so no command checks its own; the ROS nodes' ``--record`` has its own
-(:func:`ros1_bridge.ros_env.check_record_path`). Nothing is created here: a refused path
-leaves nothing behind.
+``lever-press``, ``analyze``; a file for ``render``), and
+:func:`habitbench.loop.runner.prepare_output` for every run directory, so no command checks its
+own; the ROS nodes' ``--record`` has its own (:func:`ros1_bridge.ros_env.check_record_path`).
+Nothing is created here: a refused path leaves nothing behind.
 """
 
 from __future__ import annotations

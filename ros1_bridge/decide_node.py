@@ -21,8 +21,6 @@ from typing import Any
 import habitbench
 from decision.controller import Controller
 from decision.timing import TIME_MODELS
-from habitbench.config import resolve, with_task_defaults
-from habitbench.episode import Agent
 from habitbench.errors import ConfigError, HabitbenchError, RunFailed
 from habitbench.limits import (
     MAX_DECISIONS,
@@ -31,6 +29,8 @@ from habitbench.limits import (
     check_count,
     check_number,
 )
+from habitbench.loop.config import resolve, with_task_defaults
+from habitbench.loop.episode import Agent
 from recording import DEFAULT_COMPRESSION, check_recording
 from recording import topics as T
 from ros1_bridge.protocol import Transition, TransitionAssembler, quote
@@ -278,7 +278,7 @@ class DecideNode:
                 )[0]
             except HabitbenchError as exc:
                 raise RunFailed(f"the sim runs task {quote(task)}: {exc}") from None
-        #: the decide half of the one loop (habitbench.episode)
+        #: the decide half of the one loop (habitbench.loop.episode)
         self.agent = Agent.build(
             self.controller,
             len(self.actions),

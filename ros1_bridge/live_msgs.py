@@ -325,7 +325,7 @@ _RGBA = {
 
 
 def marker_array(scene: Any) -> Any:
-    """A ``visualization_msgs/MarkerArray`` of a :class:`habitbench.render.Scene`: a
+    """A ``visualization_msgs/MarkerArray`` of a :class:`habitbench.loop.render.Scene`: a
     DELETEALL, then the belt, the zones C_c and C_a (namespace ``zones``) and one cube per
     cube on the belt (namespace ``cubes``, ids 0..n-1), in :data:`SCENE_FRAME`, stamped 0
     (RViz draws them with the latest transform)."""

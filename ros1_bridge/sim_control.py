@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Hashable
 
-from habitbench.episode import Episode
+from habitbench.loop.episode import Episode
 from recording import topics as T
 from ros1_bridge.protocol import STEP_KIND_RESET, ActionQueue, MonotonicClock, encode_step
 from ros1_bridge.sim_clock import RealtimeClock

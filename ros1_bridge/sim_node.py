@@ -37,7 +37,7 @@ import numpy as np
 
 import habitbench
 from decision.layer import PLANNING_ROLE
-from habitbench.episode import Episode, Step
+from habitbench.loop.episode import Episode, Step
 from recording import BagRecorder, Messages
 from recording import topics as T
 from recording.run_log import RunLog
@@ -66,7 +66,7 @@ class SimNode:
         opts.validate()
         self.opts = opts
         settings = {k.split(".", 1)[1]: v for k, v in opts.sets.items()}
-        #: the world half of the one loop (habitbench.episode)
+        #: the world half of the one loop (habitbench.loop.episode)
         self.world = Episode(
             opts.task,
             opts.backend,
@@ -262,7 +262,7 @@ class SimNode:
         """``robot_description`` (the URDF the world loads, PyBullet backend: with
         ``/joint_states``, what ``robot_state_publisher`` needs for TF) and the latched
         marker topic of the belt, the zones and the cubes (any conveyor backend)."""
-        from habitbench.render import robot_description, scene_of
+        from habitbench.loop.render import robot_description, scene_of
 
         self._scene_of = scene_of
         urdf = robot_description(self.task)

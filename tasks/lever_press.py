@@ -266,7 +266,7 @@ def devaluation_report(
     ``p_pl_before``: share of trials started with a press over the ``before_window`` trials
     before devaluation; ``p_pl_after``: the same over the ``window`` trials of the test, in
     extinction, from the first trial after the devalued ones, and ``p_pl_after_per_run``
-    (the study tests it against indifference: :func:`habitbench.lever_press_study.abandonment`);
+    (the study tests it against indifference: :func:`habitbench.studies.lever_press.abandonment`);
     ``mb_at_devaluation``: share of trial starts under
     goal-directed control within ±5 trials of the devaluation; ``shift_trial``: see
     :func:`control_shift_trial`.

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from habitbench import plots
 from habitbench.analysis.findings import evaluate_findings
 from habitbench.analysis.runs import RunResult, find_bags, read_record, read_records
 from habitbench.analysis.stats import (
@@ -20,9 +19,10 @@ from habitbench.analysis.stats import (
     more_spread,
     unchanged,
 )
-from habitbench.comparison import comparison_row
-from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
-from habitbench.runner import RunSpec, run
+from habitbench.loop.runner import RunSpec, run
+from habitbench.reports import plots
+from habitbench.studies.comparison import comparison_row
+from habitbench.studies.protocol import SearchRow, grid_points, point_name, rank_search
 from recording import read_run
 
 

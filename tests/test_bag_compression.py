@@ -21,8 +21,8 @@ from rosutil import DEBIAN_PYTHON, requires_ros
 
 import recording.writer as writer_module
 from habitbench.analysis import read_record
-from habitbench.protocol import Protocol, write_protocol_file
-from habitbench.runner import RunSpec, run
+from habitbench.loop.runner import RunSpec, run
+from habitbench.studies.protocol import Protocol, write_protocol_file
 from habitbench_cli import main
 from recording import BagRecorder, Messages, read_run
 from recording import topics as T

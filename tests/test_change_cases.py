@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from decision.controller import Controller
-from habitbench.episode import Agent, Episode
+from habitbench.loop.episode import Agent, Episode
 from tasks.conveyor import LC, PA, ConveyorTask, ReferenceConveyor
 from tasks.registry import build_config
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.stats import ttest_rel
 
-from habitbench.comparison import check_bar, kept, markdown, paired_greater, tabulate
+from habitbench.studies.comparison import check_bar, kept, markdown, paired_greater, tabulate
 
 
 def _rows(values: dict[tuple[str, str], tuple[list[float], float]]):

@@ -231,7 +231,7 @@ def test_no_jitter_draws_nothing() -> None:
 def test_the_same_seed_gives_byte_identical_bags_under_each_preset(tmp_path, timing) -> None:
     from rosbags.rosbag1 import Reader
 
-    from habitbench.runner import RunSpec, run
+    from habitbench.loop.runner import RunSpec, run
 
     def messages(out):
         run(RunSpec(controller="random", decisions=300, seed=4, sets={"task.timing": timing}), out)

@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from habitbench.errors import Interrupted, RunFailed
-from habitbench.runner import Run, RunSpec, prepare_output, run
+from habitbench.loop.runner import Run, RunSpec, prepare_output, run
 from habitbench_cli import main
 from recording import read_run
 from recording import topics as T

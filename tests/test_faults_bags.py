@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from habitbench.errors import RunFailed
-from habitbench.runner import RunSpec, run
+from habitbench.loop.runner import RunSpec, run
 from habitbench_cli import main
 from recording import read_run
 from recording import topics as T

@@ -11,7 +11,7 @@ import pytest
 
 CODE = """
 import gymnasium as gym
-import habitbench.gym_env
+import habitbench.loop.gym_env
 try:
     gym.make({env!r}, render_mode="human")
 except RuntimeError as exc:

@@ -16,7 +16,7 @@ import pytest
 
 from habitbench.errors import ConfigError
 from habitbench.limits import MAX_DECISIONS, MAX_RATE, MAX_TIMEOUT_S
-from habitbench.runner import RunSpec
+from habitbench.loop.runner import RunSpec
 from habitbench_cli import main
 
 REPO = Path(__file__).resolve().parents[1]

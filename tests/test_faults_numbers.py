@@ -216,8 +216,8 @@ def test_map_refuses_a_cell_no_run_could_do_before_any_run(
 
 def test_a_map_cell_without_data_has_no_verdict() -> None:
     from habitbench.analysis.findings import evaluate_findings
-    from habitbench.findings_map import Cell, CellResult, FindingsMap, verdict_of
-    from habitbench.map_report import markdown
+    from habitbench.reports.map_report import markdown
+    from habitbench.studies.findings_map import Cell, CellResult, FindingsMap, verdict_of
 
     spec = FindingsMap(durations_ms=(100.0,), jitters=(1.0,), latency_scales=(1.0,), seeds=2)
     empty = CellResult(Cell(100.0, 1.0, 1.0), evaluate_findings({}), math.nan, 12, 12)

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from habitbench.episode import Episode
-from habitbench.runner import Run, RunSpec, run
+from habitbench.loop.episode import Episode
+from habitbench.loop.runner import Run, RunSpec, run
 from habitbench_cli import main
 from habitbench_errors import ConfigError
 from recording import topics as T

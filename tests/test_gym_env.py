@@ -8,7 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import habitbench  # registers the envs
-from habitbench.gym_env import ENV_ID
+from habitbench.loop.gym_env import ENV_ID
 
 
 def test_registered_and_checker_passes():
@@ -42,8 +42,8 @@ def test_bullet_backend_passes_checker():
 
 
 def test_every_registered_task_has_an_env_id():
-    from habitbench.gym_env import TASK_GROUP as GYM_TASK_GROUP
-    from habitbench.gym_env import env_id
+    from habitbench.loop.gym_env import TASK_GROUP as GYM_TASK_GROUP
+    from habitbench.loop.gym_env import env_id
     from tasks.registry import TASK_GROUP, task_names
 
     assert GYM_TASK_GROUP == TASK_GROUP
@@ -135,7 +135,7 @@ def test_lever_press_session_ends_terminated_after_its_last_trial_devalued():
     ],
 )
 def test_observation_spec_to_space(shape, high, space):
-    from habitbench.gym_env import observation_space
+    from habitbench.loop.gym_env import observation_space
     from tasks.base import ObservationSpec
 
     got = observation_space(ObservationSpec(shape, high))
@@ -144,7 +144,7 @@ def test_observation_spec_to_space(shape, high, space):
 
 @pytest.mark.parametrize("spec", [((), 1), ((0,), 1), ((2,), 256), ((2,), -1)])
 def test_impossible_observation_specs_refused(spec):
-    from habitbench.gym_env import observation_space
+    from habitbench.loop.gym_env import observation_space
     from tasks.base import ObservationSpec
 
     with pytest.raises(ValueError):

@@ -519,7 +519,7 @@ def test_type_checking_exceptions_are_current():
 def test_the_scan_sees_the_project():
     tree = project()
     assert len(tree.modules) > 50
-    runner = {imp.target for imp in tree.modules["habitbench.runner"].imports}
+    runner = {imp.target for imp in tree.modules["habitbench.loop.runner"].imports}
     assert {"decision.faults", "recording.run_log", "tqdm"} <= runner
     assert any(
         imp.lazy and imp.target == "rospy" for imp in tree.modules["ros1_bridge.ros_env"].imports

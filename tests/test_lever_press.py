@@ -124,7 +124,7 @@ def test_abandoned_only_clearly_below_indifference() -> None:
             out.append(trial_table(actions, ["mb"] * len(actions), mdp="replication"))
         return out
 
-    from habitbench.lever_press_study import abandonment
+    from habitbench.studies.lever_press import abandonment
 
     low = devaluation_report(tables([0.1, 0.2, 0.1, 0.3, 0.2]), 10, 2)
     verdict = abandonment(low["p_pl_after_per_run"])
@@ -140,7 +140,7 @@ def test_keramati_on_the_lever_press_uses_the_published_tree_and_tau_by_default(
     tmp_path: Path,
 ) -> None:
     from decision import DecisionLayer
-    from habitbench.config import resolve, with_task_defaults
+    from habitbench.loop.config import resolve, with_task_defaults
 
     controller, _ = resolve("keramati", with_task_defaults("lever-press", "keramati", {}))
     layer = DecisionLayer.build(controller, 2, 0)

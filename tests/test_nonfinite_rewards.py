@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from decision import DecisionLayer, NonFiniteReward
-from habitbench.episode import Agent, Episode
+from habitbench.loop.episode import Agent, Episode
 
 
 def _kalman_layer() -> DecisionLayer:

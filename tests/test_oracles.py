@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from habitbench.runner import RunSpec, run
+from habitbench.loop.runner import RunSpec, run
 from recording import read_run
 
 

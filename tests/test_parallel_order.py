@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-import habitbench.parallel as par
-from habitbench.runner import RunSpec
+import habitbench.studies.parallel as par
+from habitbench.loop.runner import RunSpec
 
 
 def _jobs(root: Path) -> list[par.Job]:
@@ -54,7 +54,7 @@ def test_the_pool_is_handed_the_dearest_run_first_and_outcomes_keep_job_order(
 def test_each_outcome_carries_its_workers_time_and_a_protocol_sums_them(tmp_path: Path) -> None:
     """What the executor had to do (benchmarks/protocol_speed.py's work inflation and
     efficiency): the worker's time for each job, a reused run's too."""
-    from habitbench.protocol import Protocol, run_protocol
+    from habitbench.studies.protocol import Protocol, run_protocol
 
     jobs = _jobs(tmp_path)[3:4] + _jobs(tmp_path)[:1]  # 200 and 40 MF decisions
     first = par.run_many(jobs, n_jobs=2)

@@ -14,10 +14,10 @@ import pytest
 
 from habitbench.analysis import read_record
 from habitbench.errors import ConfigError
-from habitbench.parallel import FAILED_NAME, complete_job, finished_summary, run_many
-from habitbench.protocol import Protocol, run_protocol
-from habitbench.report import write_report
-from habitbench.runner import RunSpec
+from habitbench.loop.runner import RunSpec
+from habitbench.reports.report import write_report
+from habitbench.studies.parallel import FAILED_NAME, complete_job, finished_summary, run_many
+from habitbench.studies.protocol import Protocol, run_protocol
 
 TINY_GRID = {
     "mf": {"alpha": (0.1,), "gamma": (0.9999,), "tau": (0.05, 0.5)},
@@ -110,7 +110,7 @@ def test_a_run_that_raises_is_recorded_and_the_others_go_on(tmp_path, monkeypatc
         tiny(phases=("paper",), sets={"mf.tau": "-1"}).validate()
     # ... an expert failing at run time in a protocol: its runs are listed, the report is
     # still written (in this process: n_jobs 1)
-    import habitbench.runner as runner
+    import habitbench.loop.runner as runner
 
     real = runner.Run.execute
 

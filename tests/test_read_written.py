@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import habitbench.parallel as par
+import habitbench.studies.parallel as par
 from habitbench.analysis import read_record
 from habitbench.analysis.runs import ANALYSED_TOPICS, result_of
-from habitbench.runner import Run, RunSpec, prepare_output
+from habitbench.loop.runner import Run, RunSpec, prepare_output
 from recording import RECORD_TOPICS, BagRecorder, read_run, read_written
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import habitbench  # noqa: F401  (registers the env ids)
-from habitbench.gym_env import ENV_ID, TaskEnv, env_id
+from habitbench.loop.gym_env import ENV_ID, TaskEnv, env_id
 from habitbench_cli import main as cli
 
 DN, LC, PA = 0, 1, 2
@@ -163,7 +163,7 @@ def test_render_of_a_300_decision_bullet_run_has_one_frame_per_decision(tmp_path
 
 
 def test_replay_refuses_a_run_it_does_not_reproduce(tmp_path):
-    from habitbench.video import Replay, ReplayDiverged
+    from habitbench.reports.video import Replay, ReplayDiverged
 
     run = tmp_path / "run"
     assert cli(["run", "--decisions", "60", "--seed", "2", "--out", str(run)]) == 0

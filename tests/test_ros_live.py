@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from rosutil import DEBIAN_PYTHON, PYTHON, RosMaster, requires_ros, wait_for
 
-from habitbench.metrics import summarize
+from habitbench.loop.metrics import summarize
 from recording import RunRecord, read_run
 from recording import topics as T
 
@@ -33,7 +33,7 @@ SUMMARY_KEYS = (
 
 
 def summary_of(rec: RunRecord) -> dict:
-    """habitbench.metrics.summarize on what a bag holds, whoever recorded it."""
+    """habitbench.loop.metrics.summarize on what a bag holds, whoever recorded it."""
     planning = 0.0
     if "mb" in rec.cost_roles:
         col = rec.expert_cost[:, rec.cost_roles.index("mb")]

@@ -170,7 +170,7 @@ def test_without_ros_the_bridge_imports_and_the_nodes_say_what_to_install(tmp_pa
     env = {"PYTHONPATH": str(tmp_path), "PATH": "/usr/bin:/bin"}
     code = (
         "import ros1_bridge, recording, ros1_bridge.protocol, recording.topics, "
-        "habitbench_cli.commands.ros, habitbench.runner; print('ok')"
+        "habitbench_cli.commands.ros, habitbench.loop.runner; print('ok')"
     )
     r = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60

@@ -14,8 +14,8 @@ import pytest
 import yaml
 from rosutil import requires_ros, wait_for
 
-from habitbench.episode import Episode
-from habitbench.render import scene_of
+from habitbench.loop.episode import Episode
+from habitbench.loop.render import scene_of
 from recording import read_run
 from recording import topics as T
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from rosbags.rosbag1 import Reader
 
-from habitbench.metrics import summarize
-from habitbench.runner import RunSpec, run
+from habitbench.loop.metrics import summarize
+from habitbench.loop.runner import RunSpec, run
 from habitbench_cli import main
 from recording import read_run
 from recording import topics as T

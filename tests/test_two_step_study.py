@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from habitbench.two_step_study import signature, stay_design, stay_probabilities
+from habitbench.studies.two_step import signature, stay_design, stay_probabilities
 from habitbench_cli import main
 from tasks.two_step import TwoStep, TwoStepConfig, TwoStepTrials
 

@@ -24,8 +24,8 @@ from habitbench.analysis.stats import (
     power_spread,
     seeds_needed,
 )
-from habitbench.comparison import bar_power, check_bar, holm, tabulate
-from habitbench.report import findings_section
+from habitbench.reports.report import findings_section
+from habitbench.studies.comparison import bar_power, check_bar, holm, tabulate
 
 
 def run(controller: str, case: str, **summary: float) -> RunResult:

@@ -3,9 +3,9 @@
 A bag written by the headless runner and a bag recorded live with ``rosbag record`` over the
 ROS bridge carry the same topics, so they read the same way. :func:`read_record` is the one
 place a run's metrics are computed from a bag: :func:`recording.read_run`, then
-:func:`habitbench.metrics.summarize` on the recorded rewards, experts and latencies, plus the
+:func:`habitbench.loop.metrics.summarize` on the recorded rewards, experts and latencies, plus the
 comparison's ``post_shift_250`` and the curves the figures need. ``habitbench analyze``,
-``compare``, ``paper`` (through :func:`habitbench.parallel.complete_job`) and ``sweep`` all
+``compare``, ``paper`` (through :func:`habitbench.studies.parallel.complete_job`) and ``sweep`` all
 use it. A sweep's worker computes a run it has just made with :func:`result_of` on
 :func:`recording.read_written`: the same decoding and checks applied to the bytes it wrote
 to the bag, without reading the file back (a reused run is read from its bag).
@@ -21,9 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from habitbench.episode import config_of, shift_of
 from habitbench.errors import HabitbenchError
-from habitbench.metrics import slope_over_time, summarize
+from habitbench.loop.episode import config_of, shift_of
+from habitbench.loop.metrics import slope_over_time, summarize
 from recording import BagError, RunRecord, check_whole, read_run
 from recording import topics as T
 from recording.errors import IncompleteBag
@@ -82,7 +82,7 @@ def find_bags(paths: Iterable[str | Path]) -> list[Path]:
 def read_record(path: str | Path, include_incomplete: bool = False) -> RunResult:
     """A run's metrics, from its bag (a ``.bag`` file or a run directory holding ``run.bag``).
 
-    ``summary`` holds the fields of :func:`habitbench.metrics.summarize` and, when the run
+    ``summary`` holds the fields of :func:`habitbench.loop.metrics.summarize` and, when the run
     has a speed shift within it, ``post_shift_250``: the mean reward per decision over the
     :data:`POST_SHIFT_WINDOW` decisions from the shift on.
 

@@ -43,8 +43,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def main(args: argparse.Namespace) -> int:
     from habitbench.analysis.runs import group_by, read_records, spec_label
     from habitbench.errors import ConfigError
-    from habitbench.plots import LABELS, fig4a, fig4b, fig5
-    from habitbench.report import metrics_table
+    from habitbench.reports.plots import LABELS, fig4a, fig4b, fig5
+    from habitbench.reports.report import metrics_table
 
     results, warnings = read_records(args.paths, args.include_incomplete)
     for w in warnings:

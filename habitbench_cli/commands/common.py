@@ -83,7 +83,7 @@ def positive_float(text: str) -> float:
 def sets_of(args: argparse.Namespace) -> dict[str, str]:
     """The ``--set`` assignments, with ``--timing NAME`` as ``task.timing=NAME`` (an explicit
     ``--set task.timing`` wins)."""
-    from habitbench.config import parse_assignments
+    from habitbench.loop.config import parse_assignments
 
     sets = parse_assignments(args.sets)
     if getattr(args, "timing", None):

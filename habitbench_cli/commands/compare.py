@@ -1,11 +1,11 @@
 """``habitbench compare``: every controller on the same cases and seeds, reward against cost.
 
-Runs go through :func:`habitbench.parallel.run_many` (finished runs are skipped, so an
+Runs go through :func:`habitbench.studies.parallel.run_many` (finished runs are skipped, so an
 interrupted comparison resumes) into ``OUT/runs/<case>/<controller>/seed<k>/``. The table is
 computed from the bags alone (the runs' metrics as :func:`habitbench.analysis.runs.read_record`
 computes them), so bags recorded live with ``rosbag record`` compare the same way.
 
-The columns and the bar are :mod:`habitbench.comparison`'s: per case, each controller's
+The columns and the bar are :mod:`habitbench.studies.comparison`'s: per case, each controller's
 reward over the bar's window relative to the best single expert in that case, and its
 deliberation relative to MB alone; a criterion meets the bar when it keeps ≥ 95 % of the best
 single expert's reward in every case at ≤ 50 % of MB's deliberation; the table marks a
@@ -20,7 +20,10 @@ import math
 import sys
 from pathlib import Path
 
-from habitbench.comparison import (
+from habitbench.errors import ConfigError
+from habitbench.limits import MAX_SEEDS
+from habitbench.loop.config import parse_assignments
+from habitbench.studies.comparison import (
     METRICS,
     ORACLES,
     SINGLE_EXPERTS,
@@ -31,9 +34,6 @@ from habitbench.comparison import (
     markdown,
     tabulate,
 )
-from habitbench.config import parse_assignments
-from habitbench.errors import ConfigError
-from habitbench.limits import MAX_SEEDS
 from habitbench_cli.commands.common import (
     add_executor_options,
     add_recording_options,
@@ -173,8 +173,8 @@ def run_dir(out: Path, case: str, controller: str, seed: int) -> Path:
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.parallel import run_many
-    from habitbench.runner import RunSpec
+    from habitbench.loop.runner import RunSpec
+    from habitbench.studies.parallel import run_many
     from tasks.registry import get_case, get_task
 
     controllers = _split(args.controllers, "controllers")

@@ -2,7 +2,7 @@
 
 Runs the controller on both lever-press cases (moderate and extensive training), seeds
 0..N-1, then reports p(press), the trial at which control passes to the habit and the
-devaluation test from the bags: :mod:`habitbench.lever_press_study`.
+devaluation test from the bags: :mod:`habitbench.studies.lever_press`.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.lever_press_study import run_study
+    from habitbench.studies.lever_press import run_study
 
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     argv = sys.argv[2:] if len(sys.argv) > 2 else []

@@ -35,7 +35,7 @@ def _floats(text: str) -> tuple[float, ...]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from habitbench.findings_map import DURATIONS_MS, JITTERS, LATENCY_SCALES
+    from habitbench.studies.findings_map import DURATIONS_MS, JITTERS, LATENCY_SCALES
 
     p = sub.add_parser(
         "map",
@@ -92,8 +92,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.findings_map import FindingsMap, run_map, verdict_of
-    from habitbench.map_report import heat_maps, markdown
+    from habitbench.reports.map_report import heat_maps, markdown
+    from habitbench.studies.findings_map import FindingsMap, run_map, verdict_of
 
     spec = FindingsMap(
         tuple(args.durations_ms),

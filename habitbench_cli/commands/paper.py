@@ -124,8 +124,8 @@ def canonical_command(args: argparse.Namespace) -> str:
     return shlex.join(words)
 
 
-def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
-    from habitbench.protocol import Protocol
+def build_protocol(args: argparse.Namespace):  # -> habitbench.studies.protocol.Protocol
+    from habitbench.studies.protocol import Protocol
 
     changes = {
         k: getattr(args, k)
@@ -148,9 +148,9 @@ def build_protocol(args: argparse.Namespace):  # -> habitbench.protocol.Protocol
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.plots import paper_figures
-    from habitbench.protocol import run_protocol
-    from habitbench.report import by_controller_case, write_report
+    from habitbench.reports.plots import paper_figures
+    from habitbench.reports.report import by_controller_case, write_report
+    from habitbench.studies.protocol import run_protocol
 
     protocol = build_protocol(args)
     out = Path(args.out)

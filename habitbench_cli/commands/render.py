@@ -75,7 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.video import render_run
+    from habitbench.reports.video import render_run
 
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     t0 = time.perf_counter()

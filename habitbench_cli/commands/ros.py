@@ -13,7 +13,6 @@ import sys
 from typing import Any
 
 from decision.timing import TIME_MODELS
-from habitbench.config import parse_assignments
 from habitbench.errors import RunFailed
 from habitbench.limits import (
     MAX_CLOCK_HZ,
@@ -23,6 +22,7 @@ from habitbench.limits import (
     MAX_TIME_SCALE,
     MAX_TIMEOUT_S,
 )
+from habitbench.loop.config import parse_assignments
 from habitbench_cli.commands.common import (
     add_recording_options,
     add_set_option,

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from habitbench.runner import RunSpec, run
+    from habitbench.loop.runner import RunSpec, run
 
     spec = RunSpec(
         controller=args.controller,

@@ -80,9 +80,9 @@ def parse_grid(items: list[str]) -> dict[str, list[str]]:
 
 def main(args: argparse.Namespace) -> int:
     from habitbench.analysis import describe, metric
-    from habitbench.parallel import run_many
-    from habitbench.protocol import SearchRow, grid_points, point_name, rank_search
-    from habitbench.runner import RunSpec
+    from habitbench.loop.runner import RunSpec
+    from habitbench.studies.parallel import run_many
+    from habitbench.studies.protocol import SearchRow, grid_points, point_name, rank_search
 
     grid = parse_grid(args.grid)
     base = sets_of(args)

@@ -2,7 +2,7 @@
 
 Runs each controller's agents (seeds 0..N-1) on the two-step task, then reports the stay
 probabilities by the previous trial's reward × transition and the logistic regression of
-the original (per agent, then across agents): :mod:`habitbench.two_step_study`.
+the original (per agent, then across agents): :mod:`habitbench.studies.two_step`.
 """
 
 from __future__ import annotations
@@ -54,8 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     from habitbench.errors import ConfigError
-    from habitbench.runner import RunSpec
-    from habitbench.two_step_study import run_study
+    from habitbench.loop.runner import RunSpec
+    from habitbench.studies.two_step import run_study
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     if not controllers or len(set(controllers)) != len(controllers):

@@ -1,6 +1,6 @@
 """The headless runner: one run of a controller on a task, recorded to a ROS 1 bag.
 
-It drives the one loop of :mod:`habitbench.episode` (world half and decide half) as fast as
+It drives the one loop of :mod:`habitbench.loop.episode` (world half and decide half) as fast as
 the machine allows, sim time advancing by each decision's latency and each action's duration.
 
 A run directory holds ``run.bag`` and, once the run is complete, ``summary.json`` (written
@@ -18,12 +18,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import habitbench
 from decision.errors import NonFiniteReward, PluginFault
 from decision.faults import watch
 from decision.timing import TIME_MODELS
-from habitbench.config import resolve, with_task_defaults
-from habitbench.episode import Agent, Episode
 from habitbench.errors import ConfigError, Interrupted, OutputExistsError, RunFailed
 from habitbench.limits import (
     MAX_DECISIONS,
@@ -32,7 +29,10 @@ from habitbench.limits import (
     check_count,
     check_number,
 )
+from habitbench.loop.config import resolve, with_task_defaults
+from habitbench.loop.episode import Agent, Episode
 from habitbench.outputs import check_output, write_json_atomic
+from habitbench.version import __version__
 from recording import DEFAULT_COMPRESSION, BagRecorder, WriteFailed, check_recording
 from recording.run_log import RunLog
 
@@ -146,7 +146,7 @@ class Run:
 
     def run_info(self) -> dict[str, Any]:
         return {
-            "habitbench": habitbench.__version__,
+            "habitbench": __version__,
             "spec": self.spec.as_dict(),
             "actions": list(self.episode.actions),
             "roles": self.roles,

@@ -33,8 +33,8 @@ from habitbench.analysis.findings import Finding, evaluate_findings
 from habitbench.analysis.runs import RunResult
 from habitbench.analysis.stats import NO_DATA
 from habitbench.errors import ConfigError
-from habitbench.parallel import Job, run_many
-from habitbench.protocol import CONTROLLERS, PAPER_PARAMS, Protocol
+from habitbench.studies.parallel import Job, run_many
+from habitbench.studies.protocol import CONTROLLERS, PAPER_PARAMS, Protocol
 from recording import DEFAULT_COMPRESSION
 from tasks.conveyor import TIMING_PRESETS
 

@@ -24,11 +24,11 @@ from habitbench.analysis.findings import (
 )
 from habitbench.analysis.runs import RunResult, group_by, metric
 from habitbench.analysis.stats import ALPHA_LEVEL, MIN_POWER, TARGET_POWER, Claim, describe
-from habitbench.episode import config_of
-from habitbench.plots import LABELS
+from habitbench.loop.episode import config_of
+from habitbench.reports.plots import LABELS
 
-if TYPE_CHECKING:  # types only: importing habitbench.protocol at run time loads the runner
-    from habitbench.protocol import Protocol, ProtocolResult
+if TYPE_CHECKING:  # types only: importing habitbench.studies.protocol at run time loads the runner
+    from habitbench.studies.protocol import Protocol, ProtocolResult
 
 #: columns of the per-group tables: (summary key, header)
 COLUMNS: tuple[tuple[str, str], ...] = (
@@ -225,7 +225,7 @@ def differing_parameters(protocol: Protocol) -> list[str]:
 def write_report(
     result: ProtocolResult, path: Path, command: str | None, figures: Sequence[Path] = ()
 ) -> Path:
-    """Write ``report.md`` for a :class:`habitbench.protocol.ProtocolResult`."""
+    """Write ``report.md`` for a :class:`habitbench.studies.protocol.ProtocolResult`."""
     p = result.protocol
     paper_runs = result.phases.get("paper", [])
     groups = by_controller_case(paper_runs)
@@ -289,7 +289,7 @@ def write_report(
             "the paper's point.",
             "",
         ]
-        from habitbench.protocol import PAPER_PARAMS, point_name
+        from habitbench.studies.protocol import PAPER_PARAMS, point_name
 
         for expert, rows in sorted(result.search.items()):
             paper_name = point_name(PAPER_PARAMS[expert]) if expert in PAPER_PARAMS else ""

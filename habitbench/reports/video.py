@@ -2,13 +2,13 @@
 
 The replay is deterministic and needs no controller: the bag's run info holds the run's spec
 (task, backend, case, ``task.*`` settings, seed), so the world is rebuilt as the run built
-it (:class:`habitbench.episode.Episode`), and the bag's recorded actions and decision
+it (:class:`habitbench.loop.episode.Episode`), and the bag's recorded actions and decision
 latencies are applied to it in order. Every replayed reward is checked against the recorded
 one: a world that does not reproduce the run (another physics version, a bag of another
 habitbench) stops the replay with an error naming the first decision that differs, never a
 silently wrong video.
 
-Each frame is the world at the end of one decision (:class:`habitbench.render.Renderer`) with
+Each frame is the world at the end of one decision (:class:`habitbench.loop.render.Renderer`) with
 the decision index, the chosen expert, the action and the cumulative reward written over it.
 GIFs are written by Pillow, MP4s by ffmpeg (``imageio-ffmpeg``), both through imageio.
 """
@@ -87,8 +87,8 @@ class Replay:
 
     def frames(self, start: int = 0, stop: int | None = None) -> Iterator[Frame]:
         """Frames of decisions ``start`` to ``stop`` (exclusive; default: the run's end)."""
-        from habitbench.episode import Episode
-        from habitbench.render import Renderer
+        from habitbench.loop.episode import Episode
+        from habitbench.loop.render import Renderer
 
         rec, spec = self.record, self.spec
         stop = self.decisions if stop is None else stop

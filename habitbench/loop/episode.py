@@ -27,7 +27,7 @@ from decision.controller import Controller
 from decision.layer import DecisionLayer, check_reward, planning_time
 from decision.timing import TimeModel
 from habitbench.errors import HabitbenchError
-from habitbench.metrics import summarize
+from habitbench.loop.metrics import summarize
 from recording import DecisionRecord
 from tasks.base import Change, StepResult, TopicDatum
 from tasks.registry import build_config, check_backend, get_case, get_task, make_task
@@ -214,7 +214,7 @@ class Agent:
         time_scale: float,
         timeout_s: float | None,
     ) -> Agent:
-        """The agent of a resolved ``controller`` (:func:`habitbench.config.resolve`)."""
+        """The agent of a resolved ``controller`` (:func:`habitbench.loop.config.resolve`)."""
         return cls(
             DecisionLayer.build(
                 controller,

@@ -38,10 +38,10 @@ def run_study(
 ) -> int:
     """``controller`` on both lever-press cases, seeds 0..``seeds``-1, read from the bags:
     ``out/lever_press.json``, ``.md`` and ``.png``. Returns the exit status (1: a run
-    failed). ``executor``: :func:`habitbench.parallel.run_many`'s executor options."""
-    from habitbench.episode import config_of
-    from habitbench.parallel import run_many
-    from habitbench.runner import RunSpec
+    failed). ``executor``: :func:`habitbench.studies.parallel.run_many`'s executor options."""
+    from habitbench.loop.episode import config_of
+    from habitbench.loop.runner import RunSpec
+    from habitbench.studies.parallel import run_many
     from recording import read_whole_run
 
     specs = [

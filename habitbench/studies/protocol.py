@@ -34,9 +34,9 @@ from typing import Any, TypedDict
 
 from habitbench.analysis import RunResult, describe, metric
 from habitbench.errors import ConfigError
+from habitbench.loop.runner import RunSpec
 from habitbench.outputs import write_json_atomic
-from habitbench.parallel import Job, Outcome, run_many
-from habitbench.runner import RunSpec
+from habitbench.studies.parallel import Job, Outcome, run_many
 from recording import DEFAULT_COMPRESSION
 
 #: fields of a protocol that say how its bags are written (not part of its identity)

@@ -1,7 +1,7 @@
 """Gymnasium environments: every registered task, as ``habitbench/<task>-v0``.
 
 One class, :class:`TaskEnv`, serves any task of the ``habitbench.tasks`` entry-point group
-through the world half of the one loop (:class:`habitbench.episode.Episode`): the task on a
+through the world half of the one loop (:class:`habitbench.loop.episode.Episode`): the task on a
 backend, in one of its cases (whose scheduled changes apply as in ``habitbench run``), with
 its Perception Module.
 
@@ -60,7 +60,7 @@ if TYPE_CHECKING:
 TASK_GROUP = "habitbench.tasks"
 NAMESPACE = "habitbench"
 ENV_ID = f"{NAMESPACE}/ConveyorPush-v0"
-ENTRY_POINT = "habitbench.gym_env:make_env"
+ENTRY_POINT = "habitbench.loop.gym_env:make_env"
 _SCALARS = (bool, int, float, str, np.integer, np.floating, np.bool_)
 
 
@@ -149,7 +149,7 @@ class TaskEnv(gym.Env):
         render_size: tuple[int, int] = (480, 320),
         **task_settings: Any,
     ) -> None:
-        from habitbench.episode import Episode
+        from habitbench.loop.episode import Episode
         from tasks.registry import get_task
 
         if render_mode is not None and render_mode not in ("rgb_array", "human"):
@@ -263,7 +263,7 @@ class TaskEnv(gym.Env):
             time.sleep(1.0 / self.metadata["render_fps"])
             return None
         if self._renderer is None:
-            from habitbench.render import Renderer
+            from habitbench.loop.render import Renderer
 
             self._renderer = Renderer(self.task, self._render_size)
         frame = self._renderer.frame(self._last_action)

@@ -1,7 +1,7 @@
 """The two-step study (Daw et al. 2011; ARBITRATION.md §7): controllers on the two-step task,
 their signature read from the bags.
 
-``python -m habitbench.two_step_study --controllers mf,mb,random,lee --agents 20 --out DIR``:
+``python -m habitbench.studies.two_step --controllers mf,mb,random,lee --agents 20 --out DIR``:
 for each controller, ``--agents`` seeded runs (agents) of the case (``regular``: 201 trials;
 ``long``: 1000), then
 
@@ -285,8 +285,8 @@ def run_study(
     reused), then write ``two_step_<case>.{md,json,png}`` in ``out``; 1 if runs failed."""
     import sys
 
-    from habitbench.parallel import run_many
-    from habitbench.runner import RunSpec
+    from habitbench.loop.runner import RunSpec
+    from habitbench.studies.parallel import run_many
 
     jobs = [
         (

@@ -35,8 +35,8 @@ from pathlib import Path
 from typing import Any
 
 from habitbench.errors import HabitbenchError, Interrupted
+from habitbench.loop.runner import SUMMARY_NAME, Run, RunSpec, prepare_output
 from habitbench.outputs import write_json_atomic
-from habitbench.runner import SUMMARY_NAME, Run, RunSpec, prepare_output
 
 Job = tuple[RunSpec, Path]
 FAILED_NAME = "failed.json"

@@ -7,7 +7,7 @@ Columns, mean ± sd over seeds:
   case (``speed-shift``, ``devaluation``, ...);
 * ``slope_last15``: reward per decision at the end of the run (the paper's policy quality);
 * ``post_shift_250`` (change cases): mean reward per decision over the 250 decisions from
-  the change on; ``loss_at_shift``: see :mod:`habitbench.metrics`;
+  the change on; ``loss_at_shift``: see :mod:`habitbench.loop.metrics`;
 * ``deciding_s``: deliberation, the total decision latency over the run (sim s);
 * ``deciding_share``: share of sim time spent deciding (``deciding_s`` / sim time);
 * ``planning_s``: total planning time, the sum of MB's latencies over the run (sim s);

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from habitbench.findings_map import CellResult, FindingsMap, verdict_of
+from habitbench.studies.findings_map import CellResult, FindingsMap, verdict_of
 
 #: a verdict's letter in the tables and its colour in the heat maps
 VERDICTS = {

@@ -1,0 +1,1 @@
+"""Reports of finished runs: the paper's report, the findings map's, figures and videos."""
