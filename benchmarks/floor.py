@@ -11,7 +11,7 @@ the project's one loop is measured against.
 
 Prints one JSON object: in-process CPU per decision (``time.process_time``, minimum over
 ``--repeats``, the floor and the project alternating in one process) of the floor and of
-``habitbench.runner.run`` at ``--record decisions`` and ``full``, and each as a multiple of
+``habitbench.loop.runner.run`` at ``--record decisions`` and ``full``, and each as a multiple of
 the floor, with the host's steal and load beside them.
 
     .venv/bin/python benchmarks/floor.py [--decisions 2500] [--repeats 3] [--seed 0]
@@ -160,7 +160,7 @@ def floor_mf(seed: int, decisions: int) -> FloorRun:
 
 def project_run(seed: int, decisions: int, record: str, out: Path, controller: str = "mf"):
     """The project's own run (``habitbench run`` in-process), its bag read back."""
-    from habitbench.runner import RunSpec, run
+    from habitbench.loop.runner import RunSpec, run
     from recording import read_run
 
     summary = run(
@@ -192,7 +192,7 @@ def main() -> int:
     a = ap.parse_args()
     if a.decisions < 1 or a.repeats < 1:
         ap.error("--decisions and --repeats must be >= 1")
-    from habitbench.runner import RunSpec, run
+    from habitbench.loop.runner import RunSpec, run
 
     floor = floor_mf(a.seed, a.decisions)
     with tempfile.TemporaryDirectory() as tmp:
