@@ -17,7 +17,7 @@ from typing import Any
 import lz4.frame
 import numpy as np
 import orjson
-from rosbags.rosbag1 import Writer
+from rosbags.rosbag1 import Writer, WriterError
 
 from habitbench_errors import ConfigError
 from recording import topics as T
@@ -142,6 +142,31 @@ class SafeWriter(Writer):
     #: the file offset after the last chunk written whole (the header's end at first)
     whole = 0
 
+    def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
+        """A message record, as ``Writer.write`` writes it (rosbags 0.10-0.11: a header of
+        the fields ``op``, ``conn`` and ``time``, then the data's length and the data), with
+        the header's constant part built once per connection instead of field by field for
+        every message (~27,500 per 2,500-decision run at ``full``). ``tests/test_bag.py``
+        compares the bytes with rosbags' own writer."""
+        if not self.bio:
+            raise WriterError("Bag was not opened.")
+        prefixes = self.__dict__.setdefault("_prefixes", {})
+        prefix = prefixes.get(connection.id)
+        if prefix is None:
+            if connection not in self.connections:
+                raise WriterError(f"There is no connection {connection!r}.") from None
+            prefix = prefixes[connection.id] = _message_prefix(connection.id)
+        chunk = self.chunks[-1]
+        out = chunk.data
+        chunk.connections[connection.id].append((timestamp, out.tell()))
+        chunk.start = min(timestamp, chunk.start)
+        chunk.end = max(timestamp, chunk.end)
+        sec, nsec = divmod(timestamp, 1_000_000_000)
+        out.write(prefix + _TIME_AND_LENGTH.pack(sec, nsec, len(data)))
+        out.write(data)
+        if out.tell() > self.chunk_threshold:
+            self.write_chunk(chunk)
+
     def open(self) -> None:
         try:
             super().open()  # creates the file ('xb': never overwrites), writes the header
@@ -220,6 +245,21 @@ class SafeWriter(Writer):
         elif not indexed:
             held = "nothing of the bag could be kept (not even its index fitted)"
         raise WriteFailed(f"{what} writing {self.path}: {held}") from None
+
+
+#: a message record's time (seconds, nanoseconds) and its data's length, little-endian uint32
+_TIME_AND_LENGTH = struct.Struct("<LLL")
+_MSGDATA_OP = 2  # rosbag's record opcode of a message
+
+
+def _message_prefix(conn_id: int) -> bytes:
+    """A message record's header up to its time value: the header's length, then the
+    fields ``op`` and ``conn`` and the name of ``time`` (each field a length and ``name=``)."""
+    u32 = struct.Struct("<L").pack
+    op = b"op=" + bytes((_MSGDATA_OP,))
+    conn = b"conn=" + u32(conn_id)
+    fields = u32(len(op)) + op + u32(len(conn)) + conn + u32(len(b"time=") + 8) + b"time="
+    return u32(len(fields) + 8) + fields
 
 
 def bag_writer(path: Path, compression: str = DEFAULT_COMPRESSION) -> Writer:

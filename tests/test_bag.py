@@ -266,3 +266,38 @@ def _end_record(bag: Path) -> str:
             [c for c in reader.connections if c.topic == T.RUN_INFO]
         )
         return str(deserialize(raw, conn.msgtype).data)
+
+
+def test_the_writers_message_records_are_rosbags_own_bytes(tmp_path: Path) -> None:
+    """The bag writer builds a message record's header once per connection (fast path);
+    the file must be byte for byte what rosbags' own ``Writer.write`` gives for the same
+    messages: several topics, times across seconds, chunks split by size."""
+    from rosbags.rosbag1 import Writer
+
+    from recording.messages import _STORE
+
+    topics = [
+        (T.CLOCK, T.TYPES[T.CLOCK]),
+        (T.REWARD, T.TYPES[T.REWARD]),
+        ("/x", "std_msgs/msg/String"),
+    ]
+    rng = np.random.default_rng(3)
+    messages = [
+        (i % 3, int(t), bytes(rng.integers(0, 256, int(n), dtype=np.uint8)))
+        for i, (t, n) in enumerate(
+            zip(np.cumsum(rng.integers(1, 3 * 10**8, 400)), rng.integers(0, 9000, 400))
+        )
+    ]
+
+    def write(writer: Writer) -> bytes:
+        writer.chunk_threshold = 1 << 16
+        with writer:
+            conns = [writer.add_connection(t, m, typestore=_STORE) for t, m in topics]
+            for c, t, data in messages:
+                writer.write(conns[c], t, data)
+        return writer.path.read_bytes()
+
+    ours = write(bag_module.bag_writer(tmp_path / "ours.bag", "none"))
+    theirs = write(Writer(tmp_path / "theirs.bag"))
+    assert len(ours) > 3 * (1 << 16)  # several chunks
+    assert ours == theirs
