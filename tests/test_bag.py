@@ -285,7 +285,7 @@ def test_the_writers_message_records_are_rosbags_own_bytes(tmp_path: Path) -> No
     messages = [
         (i % 3, int(t), bytes(rng.integers(0, 256, int(n), dtype=np.uint8)))
         for i, (t, n) in enumerate(
-            zip(np.cumsum(rng.integers(1, 3 * 10**8, 400)), rng.integers(0, 9000, 400))
+            zip(np.cumsum(rng.integers(1, 3 * 10**8, 400)), rng.integers(0, 9000, 400), strict=True)
         )
     ]
 
