@@ -150,12 +150,11 @@ class SafeWriter(Writer):
         compares the bytes with rosbags' own writer."""
         if not self.bio:
             raise WriterError("Bag was not opened.")
-        prefixes = self.__dict__.setdefault("_prefixes", {})
-        prefix = prefixes.get(connection.id)
+        prefix = self._prefixes.get(connection.id)
         if prefix is None:
             if connection not in self.connections:
                 raise WriterError(f"There is no connection {connection!r}.") from None
-            prefix = prefixes[connection.id] = _message_prefix(connection.id)
+            prefix = self._prefixes[connection.id] = _message_prefix(connection.id)
         chunk = self.chunks[-1]
         out = chunk.data
         chunk.connections[connection.id].append((timestamp, out.tell()))
@@ -168,6 +167,7 @@ class SafeWriter(Writer):
             self.write_chunk(chunk)
 
     def open(self) -> None:
+        self._prefixes: dict[int, bytes] = {}  # connection id -> its records' header start
         try:
             super().open()  # creates the file ('xb': never overwrites), writes the header
             assert self.bio is not None
