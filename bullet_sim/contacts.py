@@ -18,11 +18,14 @@ from tasks.base import NS_PER_S
 from urdf import scene
 from urdf.ur5 import VELOCITY_LIMIT
 
-#: a step lands when the paddle's face is this deep inside the cubes' strip (at most; at
-#: least a third of it): :meth:`PaddleContacts.landing_step`
+#: a step lands when the paddle's face is this deep inside the cubes' strip:
+#: :meth:`PaddleContacts.landing_step`
 LANDING_DEPTH_M = 3e-4
+#: the closing steps end this far from the nearest cube (or nearer); the last lands from there
+LANDING_GAP_M = 2e-5
 MIN_STEP_NS = 1000  # the shortest landing step
-MAX_LANDINGS = 10  # landing steps per sweep, at most
+MAX_LANDINGS = 30  # landing steps per sweep, at most
+MIN_CLOSING_M_S = 1e-3  # the speed the landing step assumes, at least
 #: sub-steps at the edge of the paddle (:meth:`PaddleContacts.at_edge`)
 CONTACT_HZ = 3840
 EDGE_BAND_M = 0.003
@@ -104,9 +107,14 @@ class PaddleContacts:
         by up to one step of belt travel. Landing a step once the face is ``LANDING_DEPTH_M``
         inside the strip makes the contact the one of the first touch (face if the boxes
         overlap by more than that along the belt, side otherwise), whatever the time step.
-        Each landing step assumes the paddle's largest possible speed (the pan's velocity
-        limit, which the solver enforces), so it does not overshoot; while the pan still
-        accelerates it takes two or three.
+
+        The closing steps assume the paddle's largest possible speed (the pan's velocity
+        limit, which the solver enforces, plus the belt's), so they do not overshoot, until
+        the face is within ``LANDING_GAP_M`` of a cube (three to six steps); the last one
+        lands at the paddle's measured speed, so the face is ``LANDING_DEPTH_M`` deep. (When
+        one step assumed the largest speed and landed, the depth lay between a third of it and
+        all of it, depending on the rate, and with it the edges of the window of cubes the
+        face pushes: `docs/bullet.md`, "Convergence with the time step".)
         """
         arm = self.arm
         half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
@@ -135,7 +143,12 @@ class PaddleContacts:
         if not apart or min(gaps) <= 0.0:
             return None  # nothing within a step, or a contact already found at this start
         self.landings += 1
-        return max(MIN_STEP_NS, int((min(apart) + LANDING_DEPTH_M) / v_cap * NS_PER_S))
+        gap = min(apart)
+        if gap > LANDING_GAP_M:  # close in without overshooting
+            return max(MIN_STEP_NS, int(gap / v_cap * NS_PER_S))
+        # land at the paddle's speed now (over a step this short it hardly changes)
+        v = abs(self.client.link_state(arm.body, arm.pusher_link, 1, 1)[6][1])
+        return max(MIN_STEP_NS, int((gap + LANDING_DEPTH_M) / max(v, MIN_CLOSING_M_S) * NS_PER_S))
 
     def at_edge(self, t_ns: int) -> bool:
         """A cube meets the paddle's edge or narrow side while its face crosses the cubes'

@@ -132,8 +132,8 @@ def calibrate(
         arm = PusherArm(probe, arm_urdf, push_radius, enforce_velocity_limit=velocity_limit)
         arm.place_at_rest(side, offset)
         arm.start_sweep(omega, offset, 0 if planned else None)
-        y_prev = arm.pusher_position()[1]
-        vy_prev = 0.0
+        x_prev, y_prev = arm.pusher_position()[:2]
+        vx_prev = vy_prev = 0.0
         half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
         arrival: tuple[int, float] | None = None
         states = probe.joint_states(arm.body, arm.joints)
@@ -143,28 +143,18 @@ def calibrate(
             arm.track(k * dt_ns, (k - 1) * dt_ns)
             probe.step()
             x, y = arm.pusher_position()[:2]
-            vy = probe.link_state(arm.body, arm.pusher_link, 1, 1)[6][1]
+            vx, vy = probe.link_state(arm.body, arm.pusher_link, 1, 1)[6][:2]
             states = probe.joint_states(arm.body, arm.joints)
             trajectory.append(_joint_tuple(states))
             if arrival is None and y * side <= half:  # the face reached the strip in step k
-                arrival = (
-                    round(
-                        (
-                            k
-                            - 1
-                            + _crossing_fraction(
-                                y_prev * side - half,
-                                y * side - half,
-                                vy_prev * side,
-                                vy * side,
-                                dt_ns / NS_PER_S,
-                            )
-                        )
-                        * dt_ns
-                    ),
-                    x,
+                dt = dt_ns / NS_PER_S
+                f = _crossing_fraction(
+                    y_prev * side - half, y * side - half, vy_prev * side, vy * side, dt
                 )
-            vy_prev = vy
+                # where the paddle is then, on the same interpolant (the arc moves it along
+                # the belt within the step: the step's end is up to 0.5 mm off at 240 Hz)
+                arrival = (round((k - 1 + f) * dt_ns), _hermite(x_prev, x, vx_prev, vx, dt, f))
+            x_prev, vx_prev, vy_prev = x, vx, vy
             if y * side >= clear:
                 replay = (k, tuple(s[0] for s in states), tuple(s[1] for s in states))
             if y * side <= 0:  # crossed y = 0 during step k
@@ -224,20 +214,22 @@ def step_length(t_ns: int, dt_ns: int, profile_end_ns: int | None) -> int:
     return dt_ns
 
 
+def _hermite(p0: float, p1: float, v0: float, v1: float, dt: float, f: float) -> float:
+    """The cubic Hermite interpolant of a step's end values ``p0``, ``p1`` and their rates
+    ``v0``, ``v1`` at the fraction ``f`` of the step (of ``dt`` seconds)."""
+    h00, h10 = 2 * f**3 - 3 * f**2 + 1, f**3 - 2 * f**2 + f
+    h01, h11 = -2 * f**3 + 3 * f**2, f**3 - f**2
+    return h00 * p0 + h10 * dt * v0 + h01 * p1 + h11 * dt * v1
+
+
 def _crossing_fraction(g0: float, g1: float, v0: float, v1: float, dt: float) -> float:
     """Where in a step a gap goes from ``g0`` > 0 to ``g1`` <= 0, as a fraction of it: the
     root of the cubic Hermite interpolant of the gap and its rate (``v0``, ``v1``), found by
     bisection. (Linear interpolation is off by a*dt^2/8 while the paddle still accelerates.)"""
-
-    def gap(f: float) -> float:
-        h00, h10 = 2 * f**3 - 3 * f**2 + 1, f**3 - 2 * f**2 + f
-        h01, h11 = -2 * f**3 + 3 * f**2, f**3 - f**2
-        return h00 * g0 + h10 * dt * v0 + h01 * g1 + h11 * dt * v1
-
     lo, hi = 0.0, 1.0
     for _ in range(40):
         mid = (lo + hi) / 2
-        if gap(mid) > 0:
+        if _hermite(g0, g1, v0, v1, dt, mid) > 0:
             lo = mid
         else:
             hi = mid
