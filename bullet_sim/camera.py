@@ -88,7 +88,9 @@ class ZoneCamera:
         thirds of a frame in TinyRenderer. Pixels where nothing else is drawn are taken from
         the reference frame, so images are the same (``tests/test_bullet_world.py``).
         """
-        self._background, _ = self.capture()
+        rgb, _ = self.capture()
+        # RGBA words (alpha unused) for capture()'s fill
+        self._background = np.dstack([rgb, np.zeros_like(rgb[:, :, :1])]).view(np.uint32)[:, :, 0]
         b = self.client.bullet
         for body, link in parts:
             rgba = (
@@ -146,14 +148,16 @@ class ZoneCamera:
             renderer=b.ER_TINY_RENDERER,
         )
         self.frames += 1
-        rgb = np.ascontiguousarray(
-            np.reshape(rgba, (self.height, self.width, 4))[:, :, :3], dtype=np.uint8
-        )
-        seg = np.reshape(seg, (self.height, self.width))
+        h, w = self.height, self.width
+        seg = np.reshape(seg, (h, w))
+        rgba = np.ascontiguousarray(np.reshape(rgba, (h, w, 4)), dtype=np.uint8)
         if self._background is not None:
-            empty = seg < 0
-            rgb[empty] = self._background[empty]
-        return rgb, seg
+            # each RGBA pixel as one 32-bit word: the background fills the empty pixels in
+            # one pass over 3,072 words (a boolean index over the (H, W, 3) bytes cost more
+            # than rendering the frame)
+            packed = np.where(seg < 0, self._background, rgba.view(np.uint32)[:, :, 0])
+            rgba = packed.view(np.uint8).reshape(h, w, 4)
+        return np.ascontiguousarray(rgba[:, :, :3]), seg
 
     def _column_to_x(self, column_edge: float) -> float:
         """World x on the cubes' top plane of a column boundary (0 = left image border)."""
@@ -169,18 +173,14 @@ class ZoneCamera:
         """World x of the centre of every cube fully inside the RGB image, left to right."""
         r = rgb[:, :, 0].astype(np.int16)
         cube = (r - np.maximum(rgb[:, :, 1], rgb[:, :, 2]).astype(np.int16)) > RED_MARGIN
-        cols = cube.any(axis=0)
+        # the runs of columns with a cube pixel: where the padded column mask changes
+        cols = np.concatenate(([False], cube.any(axis=0), [False]))
+        edges = np.flatnonzero(cols[1:] != cols[:-1])
         out = []
-        start = None
-        for c in range(self.width + 1):
-            inside = c < self.width and bool(cols[c])
-            if inside and start is None:
-                start = c
-            elif not inside and start is not None:
-                x = self._centre(start, c - 1, rng, edge_noise_px, miss_probability)
-                if x is not None:
-                    out.append(x)
-                start = None
+        for start, stop in zip(edges[::2].tolist(), edges[1::2].tolist(), strict=True):
+            x = self._centre(start, stop - 1, rng, edge_noise_px, miss_probability)
+            if x is not None:
+                out.append(x)
         return out
 
     def detect(
