@@ -13,7 +13,18 @@ sequence (seed 1), N decisions each, at BS 8 and 13.2, on the reference and on t
 world at 240, 480 and 960 Hz (the physics rate is ``BulletConveyor(physics_hz=...)``), and the
 largest relative spread between the rates; ``--timing phase-locked`` runs them under that
 timing preset (``tasks.conveyor.TIMING_PRESETS``) instead of the default ``paper``, and
-``--random-seeds K`` adds random sequences of seeds 2 .. K.
+``--random-seeds K`` adds random sequences of seeds 2 .. K. ``--explain`` adds, per row, every
+block whose fate differs between the rates, with what happened to it at each rate (the cube
+ledger's events: the paddle's first contact, face or side, and the block's position at that
+PushArm's midpoint; recaptures; later face contacts; pushed or missed) and its cause:
+
+* ``edge of C_a``: the first contact is the face at some rates and the side at others, for a
+  block within ``EDGE_SPACES`` of an edge of C_a at the PushArm's midpoint;
+* ``bumped``: the paddle's side met it first at every rate (a block just outside C_a, or a
+  free cube); what it did afterwards, free, under full dynamics, differs;
+* ``face, then``: the face met it first at every rate; whether it left the belt over a side
+  before the PushArm ended differs;
+* ``met at some rates``: the paddle met it at some rates only.
 """
 
 from __future__ import annotations
@@ -27,6 +38,8 @@ import numpy as np
 from tasks.conveyor import TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
 
 NAMES = ("DN", "LC", "PA")
+RATES_HZ = (240, 480, 960)
+EDGE_SPACES = 0.02  # a block this near an edge of C_a at the midpoint is "at the edge"
 
 
 def compare(world, actions, shift_at):
@@ -49,10 +62,60 @@ def compare(world, actions, shift_at):
     return same / len(actions), dict(kinds), world.stats(), ref.stats()
 
 
-def convergence(n: int, timing: str = "paper", random_seeds: int = 1) -> dict:
+def explain(events: dict[int, list], arm_zone: tuple[float, float]) -> list[dict]:
+    """The blocks whose fate (pushed or not) differs between the rates, each with its events
+    at every rate and its cause (the module's docstring). ``events``: rate -> the ledger's
+    events of one run."""
+    fates = {
+        hz: {j: what for _, j, what, _ in ev if what in ("pushed", "missed")}
+        for hz, ev in events.items()
+    }
+    blocks = sorted(set().union(*(f.keys() for f in fates.values())))
+    out = []
+    for j in blocks:
+        if len({fates[hz].get(j) for hz in fates}) < 2:
+            continue
+        life = {
+            hz: [(k, what, round(x, 5)) for k, b, what, x in ev if b == j]
+            for hz, ev in events.items()
+        }
+        first = {
+            hz: next(((what, x) for _, what, x in life[hz] if what in ("face", "side")), None)
+            for hz in life
+        }
+        kinds = {f[0] if f else None for f in first.values()}
+        where = next((f[1] for f in first.values() if f), None)
+        if None in kinds:
+            cause = "met at some rates"
+        elif kinds == {"face", "side"}:
+            edge = min(abs(where - arm_zone[0]), abs(where - arm_zone[1]))
+            cause = "edge of C_a" if edge < EDGE_SPACES else "face or side, away from the edges"
+        elif kinds == {"side"}:
+            cause = "bumped"
+        else:
+            cause = "face, then"
+        out.append(
+            {
+                "block": j,
+                "cause": cause,
+                "position_at_midpoint": where,
+                "fate": {f"{hz} Hz": fates[hz].get(j) for hz in fates},
+                "events": {
+                    f"{hz} Hz": " > ".join(f"{what} (push {k}, at {x})" for k, what, x in life[hz])
+                    for hz in life
+                },
+            }
+        )
+    return out
+
+
+def convergence(
+    n: int, timing: str = "paper", random_seeds: int = 1, with_blocks: bool = False
+) -> dict:
     """Rewards of fixed sequences at 240, 480 and 960 Hz (and on the reference), under the
     timing preset ``timing``; random sequences of seeds 1 .. ``random_seeds`` (the first is
-    the row ``random``, the others ``random seed k``)."""
+    the row ``random``, the others ``random seed k``); with ``with_blocks``, each row's
+    blocks whose fate differs between the rates (:func:`explain`)."""
     from bullet_sim.conveyor_world import BulletConveyor
 
     sequences = {"DN-DN-PA": [0, 0, 2], "DNx4-PA": [0, 0, 0, 0, 2]}
@@ -68,12 +131,16 @@ def convergence(n: int, timing: str = "paper", random_seeds: int = 1) -> dict:
             )
             ref = ReferenceConveyor(cfg)
             row = {"reference": round(sum(ref.step(a).reward for a in acts), 2)}
-            for hz in (240, 480, 960):
+            events = {}
+            for hz in RATES_HZ:
                 world = BulletConveyor(cfg, physics_hz=hz)
+                world.cubes.events = events[hz] = []
                 row[f"{hz} Hz"] = round(sum(world.step(a).reward for a in acts), 2)
                 world.close()
-            rates = [row[f"{hz} Hz"] for hz in (240, 480, 960)]
+            rates = [row[f"{hz} Hz"] for hz in RATES_HZ]
             row["spread"] = round((max(rates) - min(rates)) / max(map(abs, rates)), 4)
+            if with_blocks:
+                row["blocks"] = explain(events, cfg.arm_zone)
             out[f"BS {speed} {name}"] = row
     return out
 
@@ -102,14 +169,23 @@ def main() -> None:
         metavar="K",
         help="random sequences of seeds 1..K in --convergence (default 1)",
     )
+    ap.add_argument(
+        "--explain",
+        action="store_true",
+        help="with --convergence: every block whose fate differs between the rates, and why",
+    )
     args = ap.parse_args()
+    if args.explain and not args.convergence:
+        ap.error("--explain goes with --convergence N")
     if args.convergence:
         print(
             json.dumps(
                 {
                     "decisions": args.convergence,
                     "timing": args.timing,
-                    "runs": convergence(args.convergence, args.timing, args.random_seeds),
+                    "runs": convergence(
+                        args.convergence, args.timing, args.random_seeds, args.explain
+                    ),
                 },
                 indent=1,
             )

@@ -88,7 +88,7 @@ class WorldClock:
         afterwards. Returns how many cubes the sweep pushed (counted by the ledger)."""
         scene, fidelity, arm = self.scene, self.fidelity, self.scene.arm
         cubes = scene.cubes
-        cubes.start_push()
+        cubes.start_push(sense)
         self.materialize()
         self.contacts.paddle_collides(True)
         self.push_hits = 0

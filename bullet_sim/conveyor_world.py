@@ -169,8 +169,10 @@ class BulletConveyor(Task):
             self.seed = seed
         self.config = self.initial_config
         if not self._pristine:
+            logging = self.cubes.events is not None
             self.scene.close()
             self._new_scene()
+            self.cubes.events = [] if logging else None  # the ledger's event log, kept on
 
         self.rng = np.random.default_rng(self.seed)
         self._jitter = TimingJitter(self.config, self.seed)  # the reference's very draws

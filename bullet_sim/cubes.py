@@ -72,6 +72,7 @@ class CubeLedger:
     def __init__(self, client: PhysicsClient, cube_file: str, one_push_rule: bool = True) -> None:
         self.client = client
         self.one_push_rule = one_push_rule
+        self.events: list[tuple[int, int, str, float]] | None = None  # see reset()
         self.cube_file = cube_file
         self.bodies: list[int] = []  # every cube body, in creation order
         #: the inputs of the last placement of every riding cube, and the client's write count
@@ -146,6 +147,14 @@ class CubeLedger:
         self.blocks_pushed = 0
         self.blocks_missed = 0
         self._placed = None
+        self.push_sense_ns = 0  # the midpoint of the PushArm under way (or the last)
+        #: what happened to each block, if ``events`` was set to a list (None: not kept):
+        #: (push number, block, event, its lattice place at that push's midpoint, spaces),
+        #: the events ``face``, ``side`` (the paddle's first contact), ``face again`` (a free
+        #: cube met by the face later), ``recaptured``, ``pushed``, ``missed``, ``off a side``,
+        #: ``off the end``; what the convergence benchmark reads to explain a block whose fate
+        #: depends on the rate
+        self.events = None if self.events is None else []
 
     # -- riding cubes -------------------------------------------------------------------
     def riding_position(self, j: int, t_ns: int) -> float:
@@ -237,8 +246,9 @@ class CubeLedger:
         self.dynamic = set()
 
     # -- pushes -------------------------------------------------------------------------
-    def start_push(self) -> None:
-        """Number a new push; nothing touched in it yet."""
+    def start_push(self, sense_ns: int = 0) -> None:
+        """Number a new push (whose midpoint is ``sense_ns``); nothing touched in it yet."""
+        self.push_sense_ns = sense_ns
         self.push_count += 1
         self.push_open = True
         self.touched = set()
@@ -272,8 +282,10 @@ class CubeLedger:
                     if kind == FACE and self._open():
                         self.free[body] = FreeCube(j, touched_in=self.push_count)
                         self.touched.add(body)
+                        self._event(j, "face")
                     else:  # it ran into the paddle's side: bumped, and not pushed this time
                         self.free[body] = FreeCube(j, bumped_in=self.push_count)
+                        self._event(j, "side")
         for body, cube in self.free.items():
             if (
                 body not in self.touched
@@ -283,6 +295,7 @@ class CubeLedger:
             ):
                 cube.touched_in = self.push_count
                 self.touched.add(body)
+                self._event(cube.block, "face again")
 
     def collect_pushed(self) -> int:
         """Cubes touched in this push that have left the belt: pushed, counted, collected;
@@ -293,8 +306,9 @@ class CubeLedger:
         for body in [b for b, f in self.free.items() if f.touched_in == self.push_count]:
             if self._off_belt(body):
                 over_side = not self.one_push_rule or not self._beyond_end(body)
-                self._resolve(self.free.pop(body).block, pushed=over_side)
-                self._leave(body, over_side)
+                j = self.free.pop(body).block
+                self._resolve(j, pushed=over_side)
+                self._leave(body, over_side, j)
                 hits += over_side
         return hits
 
@@ -317,8 +331,9 @@ class CubeLedger:
             if f.touched_in != self.push_count or not sweeping or not self._open()
         ]:
             if self._off_belt(body):
-                self._resolve(self.free.pop(body).block, pushed=False)
-                self._leave(body, not self._beyond_end(body))
+                j = self.free.pop(body).block
+                self._resolve(j, pushed=False)
+                self._leave(body, not self._beyond_end(body), j)
             elif self._riding_again(body):
                 self._recapture(body, t_ns)
 
@@ -327,14 +342,16 @@ class CubeLedger:
         if j in self._resolved:
             return
         self._resolved.add(j)
+        self._event(j, "pushed" if pushed else "missed")
         if pushed:
             self.blocks_pushed += 1
         else:
             self.blocks_missed += 1
 
-    def _leave(self, body: int, over_side: bool) -> None:
-        """A resolved cube off the belt: over a side it falls onto the table (collected when
-        it lands); over the end, into the bin, it is collected at once."""
+    def _leave(self, body: int, over_side: bool, j: int) -> None:
+        """A resolved cube (block ``j``) off the belt: over a side it falls onto the table
+        (collected when it lands); over the end, into the bin, it is collected at once."""
+        self._event(j, "off a side" if over_side else "off the end")
         if over_side and self.table is not None:
             self.falling[body] = -1
         else:
@@ -347,6 +364,11 @@ class CubeLedger:
         c.set_pose(body, (-1.0 - 0.1 * i, 0.0, PARK_Z), (0, 0, 0, 1))
         c.set_velocity(body, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
         self.pool.append(body)
+
+    def _event(self, j: int, what: str) -> None:
+        if self.events is not None:
+            position = self.belt.block_position(j, self.push_sense_ns)
+            self.events.append((self.push_count, j, what, position))
 
     def _open(self) -> bool:
         return self.push_open or not self.one_push_rule
@@ -381,6 +403,7 @@ class CubeLedger:
         """Carry the cube kinematically again, from where it is (offset from its lattice
         place) and as it is oriented."""
         cube = self.free.pop(body)
+        self._event(cube.block, "recaptured")
         (x, _, _), orn = self.client.get_pose(body)
         lattice = self.belt.block_position(cube.block, t_ns)
         self.offsets[cube.block] = (

@@ -64,6 +64,25 @@ def test_empty_push_earns_minus_003_and_senses_no_contact(world):
     assert world.stats()["empty_pushes"] == 1 and not world.cubes.free
 
 
+def test_event_log_tells_each_pushed_block_and_where_it_was():
+    """The ledger's event log (what the convergence benchmark explains blocks with): a block
+    at 6.0 at the PushArm's midpoint is met by the face there, pushed, and leaves over a side;
+    kept only when asked for, and emptied by a reset."""
+    w = BulletConveyor(ConveyorConfig(**PHASE_LOCKED))
+    try:
+        assert w.cubes.events is None
+        w.cubes.events = []
+        _pa_with_block_at(w, 6.0)
+        mine = [(k, what, x) for k, j, what, x in w.cubes.events if j == 0]
+        assert [what for _, what, _ in mine] == ["face", "pushed", "off a side"]
+        assert all(k == 1 for k, _, _ in mine)
+        assert mine[0][2] == pytest.approx(6.0, abs=1e-6)
+        _pa_with_block_at(w, 4.0)  # reset: the log starts again; an empty push meets nothing
+        assert w.cubes.events == []
+    finally:
+        w.close()
+
+
 @pytest.mark.parametrize(
     "x, pushed", [(5.45, False), (5.53, True), (6.0, True), (6.42, True), (6.55, False)]
 )
