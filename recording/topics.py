@@ -6,18 +6,14 @@ one message, in decision order. The value topics do not carry the decision's ind
 :data:`DECISION` record does: one JSON message per decision holding its index and every value
 the analysis reads, so offline analysis joins by index and sees a gap or a shifted topic
 instead of mis-joining rows by position (``recording.reader``).
+
+These are the architecture's topics, the same for every task. A task's own topics (the
+conveyor's blocks, belt speed, camera and joint states; the two-step task's trials) are
+declared by its plugin (:attr:`tasks.base.TaskPlugin.topics`, all of them through
+:func:`tasks.registry.task_topics`) and written with the type they carry.
 """
 
 from __future__ import annotations
-
-# the paper task's own topics, declared by its plugin (tasks.conveyor), named here too
-# because the live bridge's table and the analysis of the paper's runs use them
-from tasks.conveyor import BELT_ESTIMATE_TOPIC as BELT_ESTIMATE
-from tasks.conveyor import BELT_SPEED_TOPIC as BELT_SPEED
-from tasks.conveyor import BLOCKS_TOPIC as BLOCKS
-from tasks.conveyor import CAMERA_INFO_TOPIC as CAMERA_INFO
-from tasks.conveyor import IMAGE_TOPIC as IMAGE
-from tasks.conveyor import JOINT_STATES_TOPIC as JOINT_STATES
 
 NAMESPACE = "/habitbench"
 
@@ -56,12 +52,6 @@ TYPES: dict[str, str] = {
     EXPERT_COST: "std_msgs/msg/Float64MultiArray",
     PERCEPTION: "std_msgs/msg/UInt8MultiArray",
     REWARD: "std_msgs/msg/Float64",
-    BLOCKS: "std_msgs/msg/UInt32MultiArray",
-    BELT_SPEED: "std_msgs/msg/Float64",
-    BELT_ESTIMATE: "std_msgs/msg/Float64MultiArray",
-    JOINT_STATES: "sensor_msgs/msg/JointState",
-    IMAGE: "sensor_msgs/msg/Image",
-    CAMERA_INFO: "sensor_msgs/msg/CameraInfo",
     DECISION: "std_msgs/msg/String",
     ACTION_CMD: "std_msgs/msg/String",
     STEP: "std_msgs/msg/Float64MultiArray",
@@ -78,6 +68,4 @@ PER_DECISION = (
     EXPERT_COST,
     PERCEPTION,
     REWARD,
-    BLOCKS,
-    BELT_SPEED,
 )

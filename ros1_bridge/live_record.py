@@ -1,8 +1,10 @@
 """Recording habitbench topics from the wire into a ROS 1 bag written with ``rosbags``.
 
-Used by ``habitbench ros decide --record``: every topic of :mod:`recording.topics` is
-subscribed as raw bytes (``rospy.AnyMsg``) and written unchanged, stamped with the latest
-``/clock`` received, so the bag reads like a runner's bag (:func:`recording.read_run`).
+Used by ``habitbench ros decide --record``: every topic of :mod:`recording.topics` and every
+task's own (:func:`tasks.registry.task_topics`: the decide node does not know the sim's task
+when it starts recording) is subscribed as raw bytes (``rospy.AnyMsg``) and written
+unchanged, stamped with the latest ``/clock`` received, so the bag reads like a runner's bag
+(:func:`recording.read_run`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Any
 from recording import DEFAULT_COMPRESSION, BagRecorder, deserialize
 from recording import topics as T
 from ros1_bridge.live_msgs import raw_bytes
+from tasks.registry import task_topics
 
 
 def rosbags_type(ros1_type: str) -> str:
@@ -45,11 +48,15 @@ class LiveRecorder:
         self._open = False
         self._rospy = rospy
         self._subs: list[Any] = []
+        #: what is recorded: topic -> its type (a message of another type is not ours)
+        self.types = dict(T.TYPES)
+        for topic, msgtype in task_topics(None).items():
+            self.types.setdefault(topic, msgtype)
 
     def start(self) -> None:
         self.bag.open()
         self._open = True
-        for topic in T.TYPES:
+        for topic in self.types:
             self._subs.append(
                 self._rospy.Subscriber(
                     topic, self._rospy.AnyMsg, self._callback(topic), tcp_nodelay=True
@@ -57,7 +64,7 @@ class LiveRecorder:
             )
 
     def _callback(self, topic: str) -> Any:
-        expected = T.TYPES[topic]
+        expected = self.types[topic]
 
         def cb(msg: Any) -> None:
             hdr = getattr(msg, "_connection_header", None) or {}

@@ -62,6 +62,23 @@ def task_columns(name: str | None) -> tuple[Column, ...]:
     return tuple(out.values())
 
 
+def task_topics(name: str | None) -> dict[str, str]:
+    """The per-decision topics of task ``name`` (:attr:`TaskPlugin.topics`: name -> ROS
+    message type); ``None``: those of every registered task (what a recorder that does not
+    know its task yet subscribes to). A task's topics are its own: the recording layer knows
+    only the architecture's (:mod:`recording.topics`)."""
+    names = [name] if name is not None else task_names()
+    out: dict[str, str] = {}
+    for one in names:
+        try:
+            topics = get_task(one).topics
+        except ConfigError:  # a registered plugin that does not load: no topics of its own
+            continue
+        for topic, msgtype in topics.items():
+            out.setdefault(topic, msgtype)
+    return out
+
+
 def backends(name: str) -> tuple[str, ...]:
     """The backends of a task: its reference, then those registered for it."""
     prefix = name + "."

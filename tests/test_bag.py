@@ -16,6 +16,8 @@ import recording.writer as bag_module
 from recording import BagRecorder, DecisionRecord, Messages, deserialize, read_run, serialize
 from recording import topics as T
 from tasks.base import TopicDatum
+from tasks.conveyor import BELT_ESTIMATE_TOPIC, BELT_SPEED_TOPIC, BLOCKS_TOPIC
+from tasks.registry import get_task
 
 
 def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionRecord:
@@ -35,11 +37,11 @@ def _decision(i: int, expert: str, reward: float, state: list[int]) -> DecisionR
         reward=reward,
         task_data=(
             TopicDatum(
-                T.BLOCKS, "std_msgs/msg/UInt32MultiArray", ((i // 2, i // 3), "pushed,missed")
+                BLOCKS_TOPIC, "std_msgs/msg/UInt32MultiArray", ((i // 2, i // 3), "pushed,missed")
             ),
-            TopicDatum(T.BELT_SPEED, "std_msgs/msg/Float64", 8.0 + (i > 3)),
+            TopicDatum(BELT_SPEED_TOPIC, "std_msgs/msg/Float64", 8.0 + (i > 3)),
             TopicDatum(
-                T.BELT_ESTIMATE,
+                BELT_ESTIMATE_TOPIC,
                 "std_msgs/msg/Float64MultiArray",
                 ((8.0, 0.5 ** (i // 4)), "speed,variance"),
             ),
@@ -64,9 +66,9 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
         "state": [int(x) for x in d.state],
         "perception": list(d.perceptions),
         "task": {
-            T.BLOCKS: list(d.task_data[0].value[0]),
-            T.BELT_SPEED: d.task_data[1].value,
-            T.BELT_ESTIMATE: list(d.task_data[2].value[0]),
+            BLOCKS_TOPIC: list(d.task_data[0].value[0]),
+            BELT_SPEED_TOPIC: d.task_data[1].value,
+            BELT_ESTIMATE_TOPIC: list(d.task_data[2].value[0]),
         },
     }
     msgs = [
@@ -82,12 +84,13 @@ def _expected(d: DecisionRecord) -> list[tuple[str, int, bytes]]:
             Messages.uint8_array(np.array(d.perceptions, np.uint8), [("perception", 2)]),
         ),
         (T.REWARD, d.done_ns, Messages.float64(d.reward)),
-        (T.BLOCKS, d.done_ns, Messages.uint32_array(*d.task_data[0].value)),
-        (T.BELT_SPEED, d.done_ns, Messages.float64(d.task_data[1].value)),
-        (T.BELT_ESTIMATE, d.done_ns, Messages.float64_array(*d.task_data[2].value)),
+        (BLOCKS_TOPIC, d.done_ns, Messages.uint32_array(*d.task_data[0].value)),
+        (BELT_SPEED_TOPIC, d.done_ns, Messages.float64(d.task_data[1].value)),
+        (BELT_ESTIMATE_TOPIC, d.done_ns, Messages.float64_array(*d.task_data[2].value)),
         (T.CLOCK, d.done_ns, Messages.clock(d.done_ns)),
     ]
-    return [(topic, t, serialize(m, T.TYPES[topic])) for topic, t, m in msgs]
+    types = {**T.TYPES, **get_task("conveyor").topics}
+    return [(topic, t, serialize(m, types[topic])) for topic, t, m in msgs]
 
 
 def test_decisions_serialized_directly_are_the_messages_rosbags_serializes(
@@ -133,7 +136,7 @@ def test_a_decision_record_is_compact_json_of_its_values_that_reads_back_exactly
         "roles": "mf,mb",
         "state": [0, 2, 1],
         "perception": [1, 0],
-        "task": {T.BLOCKS: [2, 1], T.BELT_SPEED: 9.0, T.BELT_ESTIMATE: [8.0, 0.5]},
+        "task": {BLOCKS_TOPIC: [2, 1], BELT_SPEED_TOPIC: 9.0, BELT_ESTIMATE_TOPIC: [8.0, 0.5]},
     }
     assert json.loads(text) == want
     assert text == json.dumps(want, separators=(",", ":")).replace("e-06", "e-6").encode()
@@ -151,7 +154,7 @@ def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) ->
         for i in range(9):
             bag.write_decision(_decision(i, "mf", 0.97 * (i % 2), [i % 4]))
     full = read_run(tmp_path / "a.bag")  # its task unnamed: every task's columns
-    part = read_run(tmp_path / "a.bag", topics=(T.EXPERT, T.BLOCKS))
+    part = read_run(tmp_path / "a.bag", topics=(T.EXPERT, BLOCKS_TOPIC))
     speed = full.columns["belt_speed"]
     assert full.actions == ["DN", "LC", "PA"] * 3 and speed.tolist()[3:5] == [8, 9]
     np.testing.assert_array_equal(part.rewards, full.rewards)
@@ -161,7 +164,7 @@ def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) ->
     assert part.actions == [] and part.columns["belt_speed"].size == 0
     assert part.expert_cost.size == 0
     # state and perception are per-decision topics, not "extra"; the belt estimate is
-    assert part.extra_topics == full.extra_topics == {T.BELT_ESTIMATE: 9}
+    assert part.extra_topics == full.extra_topics == {BELT_ESTIMATE_TOPIC: 9}
     with pytest.raises(ValueError, match="/habitbench/perception"):
         read_run(tmp_path / "a.bag", topics=(T.PERCEPTION,))
     # the states are read when asked for: one per decision, as their bytes
@@ -233,7 +236,7 @@ def test_a_runs_task_columns_are_those_its_task_declares(
         1.5,
     ]
     # the conveyor's data are recorded in that run too, but are not its task's columns
-    assert scored.extra_topics[T.BLOCKS] == 4
+    assert scored.extra_topics[BLOCKS_TOPIC] == 4
     conveyor = read_run(tmp_path / "conve.bag")
     assert list(conveyor.columns) == ["blocks", "belt_speed"] and conveyor.unknown == set()
     assert conveyor.columns["blocks"].tolist() == [[0, 0], [0, 0], [1, 0], [1, 1]]

@@ -27,6 +27,13 @@ from habitbench_cli import main
 from recording import BagRecorder, Messages, read_run
 from recording import topics as T
 from recording.reader import RECORD_TOPICS
+from tasks.conveyor import (
+    BELT_SPEED_TOPIC,
+    BLOCKS_TOPIC,
+    CAMERA_INFO_TOPIC,
+    IMAGE_TOPIC,
+    JOINT_STATES_TOPIC,
+)
 
 DECISIONS = 300
 
@@ -143,7 +150,7 @@ DECISIONS_LEVEL_TOPICS = {T.DECISION, T.CLOCK, T.RUN_INFO}
 
 def _same_analysis(full: Path, dec: Path) -> None:
     """Every column the reader fills, the records' bytes and the summary are the same."""
-    topics = (*RECORD_TOPICS, T.BLOCKS, T.BELT_SPEED, T.STATE)
+    topics = (*RECORD_TOPICS, BLOCKS_TOPIC, BELT_SPEED_TOPIC, T.STATE)
     a, b = read_run(full, topics), read_run(dec, topics)
     assert a.texts == b.texts and a.states == b.states and len(a.texts) > 0
     for name in ("rewards", "latencies", "expert_cost", "clock_ns"):
@@ -193,8 +200,8 @@ def test_a_decisions_recording_of_the_pybullet_world_leaves_out_per_step_topics(
         full_counts = {c.topic: c.msgcount for c in r.connections}
     with Reader(dec) as r:
         dec_counts = {c.topic: c.msgcount for c in r.connections}
-    assert {T.JOINT_STATES, T.IMAGE, T.CAMERA_INFO} <= set(full_counts)
-    assert full_counts[T.JOINT_STATES] > 40  # several joint states per decision
+    assert {JOINT_STATES_TOPIC, IMAGE_TOPIC, CAMERA_INFO_TOPIC} <= set(full_counts)
+    assert full_counts[JOINT_STATES_TOPIC] > 40  # several joint states per decision
     assert set(dec_counts) == DECISIONS_LEVEL_TOPICS
     assert {t: full_counts[t] for t in DECISIONS_LEVEL_TOPICS} == dec_counts
     kept = [m for m in _raw(full) if m[0] in DECISIONS_LEVEL_TOPICS - {T.RUN_INFO}]

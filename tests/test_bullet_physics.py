@@ -10,7 +10,7 @@ import pytest
 
 from bullet_sim.conveyor_world import BulletConveyor
 from bullet_sim.joints import JOINT_STATE_HZ
-from tasks.conveyor import TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import JOINT_STATES_TOPIC, TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
 from urdf import scene
 from urdf.ur5 import EFFORT_LIMITS, JOINT_NAMES, VELOCITY_LIMIT
 
@@ -145,7 +145,6 @@ def test_recorded_joint_states_are_continuous_at_the_driver_rate(tmp_path, durat
 
     from habitbench_cli import main
     from recording import deserialize
-    from recording import topics as T
 
     out = tmp_path / "run"
     args = [
@@ -167,7 +166,7 @@ def test_recorded_joint_states_are_continuous_at_the_driver_rate(tmp_path, durat
     assert main(args) == 0
     stamps, q, qd, effort = [], [], [], []
     with Reader(out / "run.bag") as bag:
-        conns = [c for c in bag.connections if c.topic == T.JOINT_STATES]
+        conns = [c for c in bag.connections if c.topic == JOINT_STATES_TOPIC]
         for c, _, raw in bag.messages(connections=conns):
             m = deserialize(raw, c.msgtype)
             assert list(m.name) == list(JOINT_NAMES)

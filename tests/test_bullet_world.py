@@ -11,7 +11,14 @@ import pytest
 from bullet_sim.conveyor_world import BulletConveyor
 from bullet_sim.errors import UrdfError
 from habitbench.errors import ConfigError
-from tasks.conveyor import PUSH_ACTION_NS, TIMING_PRESETS, ConveyorConfig, ReferenceConveyor
+from tasks.conveyor import (
+    IMAGE_TOPIC,
+    JOINT_STATES_TOPIC,
+    PUSH_ACTION_NS,
+    TIMING_PRESETS,
+    ConveyorConfig,
+    ReferenceConveyor,
+)
 from tasks.registry import build_config, get_task, make_task
 from urdf import URDF_DIR, scene
 
@@ -275,7 +282,6 @@ def test_geometry_window_is_one_space():
 
 def test_cli_run_with_bullet_backend(tmp_path, capsys):
     from habitbench_cli import main
-    from recording import topics as T
 
     out = tmp_path / "run"
     code = main(
@@ -302,8 +308,8 @@ def test_cli_run_with_bullet_backend(tmp_path, capsys):
     with Reader(out / "run.bag") as bag:
         counts = {c.topic: c.msgcount for c in bag.connections}
     # joint states at the driver's 125 Hz, not one per decision
-    assert counts[T.JOINT_STATES] == pytest.approx(summary["sim_time_s"] * 125, abs=2)
-    assert counts[T.IMAGE] == summary["task_stats"]["looks"] > 0
+    assert counts[JOINT_STATES_TOPIC] == pytest.approx(summary["sim_time_s"] * 125, abs=2)
+    assert counts[IMAGE_TOPIC] == summary["task_stats"]["looks"] > 0
 
 
 def test_replayed_approach_pushes_like_a_fully_integrated_one():

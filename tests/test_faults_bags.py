@@ -20,11 +20,15 @@ from habitbench.loop.runner import RunSpec, run
 from habitbench_cli import main
 from recording import read_run
 from recording import topics as T
+from tasks.conveyor import BELT_SPEED_TOPIC, BLOCKS_TOPIC
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import faults  # noqa: E402
 
 N = 300
+
+#: the topics with one message per decision in a conveyor run: the architecture's and the task's
+LATE_TOPICS = (*T.PER_DECISION, BLOCKS_TOPIC, BELT_SPEED_TOPIC)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +127,7 @@ def test_a_reward_only_bag_is_named_and_its_unknowns_are_unknown(
 def test_a_recording_that_connected_late_names_its_gap(
     good: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
-    late = faults.drop_first(good, tmp_path / "late.bag", T.PER_DECISION, 21)
+    late = faults.drop_first(good, tmp_path / "late.bag", LATE_TOPICS, 21)
     rec = read_run(late)
     assert rec.gaps == [(0, 20)] and rec.decisions == N - 21 and not rec.complete
     rc, out, err = analyze(capsys, good, late)
@@ -196,7 +200,7 @@ def test_one_unforeseen_failure_does_not_stop_an_analysis_of_many(
         return real(rewards, *args, **kw)
 
     monkeypatch.setattr(runs, "summarize", fragile)
-    late = faults.drop_first(good, tmp_path / "late.bag", T.PER_DECISION, 21)
+    late = faults.drop_first(good, tmp_path / "late.bag", LATE_TOPICS, 21)
     rc, out, err = analyze(capsys, good, late, "--include-incomplete")
     assert rc == 0 and len(rows(out)) == 1
     assert f"{late}: could not be analysed (ValueError: setting an array" in err

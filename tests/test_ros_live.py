@@ -16,6 +16,14 @@ from rosutil import DEBIAN_PYTHON, PYTHON, RosMaster, requires_ros, wait_for
 from habitbench.loop.metrics import summarize
 from recording import RunRecord, read_run
 from recording import topics as T
+from tasks.conveyor import (
+    BELT_ESTIMATE_TOPIC,
+    BELT_SPEED_TOPIC,
+    BLOCKS_TOPIC,
+    CAMERA_INFO_TOPIC,
+    IMAGE_TOPIC,
+    JOINT_STATES_TOPIC,
+)
 
 pytestmark = [pytest.mark.ros, requires_ros]
 
@@ -144,8 +152,8 @@ def test_lockstep_episode_over_topics_equals_headless_run_and_every_bag_agrees(
         T.STEP,
         T.REWARD,
         T.ACTION,
-        T.BLOCKS,
-        T.BELT_SPEED,
+        BLOCKS_TOPIC,
+        BELT_SPEED_TOPIC,
         T.CLOCK,
         T.EXPERT,
         T.LATENCY,
@@ -205,11 +213,11 @@ def test_rostopic_pub_pa_pushes_and_rostopic_echo_shows_reward(ros_master, tmp_p
     sim = m.habitbench("ros", "sim", "--set", "task.belt_speed=110", name="sim")
     sim.wait_log("lockstep mode")
     echo_reward = m.spawn(["rostopic", "echo", "-n", "1", T.REWARD], name="echo_reward")
-    echo_blocks = m.spawn(["rostopic", "echo", "-n", "1", T.BLOCKS], name="echo_blocks")
+    echo_blocks = m.spawn(["rostopic", "echo", "-n", "1", BLOCKS_TOPIC], name="echo_blocks")
     wait_for(
         lambda: (
             len([s for s in m.subscribers(T.REWARD) if "rostopic" in s]) == 1
-            and len([s for s in m.subscribers(T.BLOCKS) if "rostopic" in s]) == 1
+            and len([s for s in m.subscribers(BLOCKS_TOPIC) if "rostopic" in s]) == 1
         ),
         20.0,
         "rostopic echo to subscribe",
@@ -319,8 +327,12 @@ def test_bullet_backend_publishes_joint_states_camera_and_tracker(ros_master, tm
     looks = ref.actions.count("LC")
     assert looks > 0
     # joint states at the driver's 125 Hz (one message per sample), the same on the wire
-    assert wire.extra_topics[T.JOINT_STATES] == ref.extra_topics[T.JOINT_STATES] > 10 * n
-    for topic, count in ((T.BELT_ESTIMATE, n), (T.IMAGE, looks), (T.CAMERA_INFO, looks)):
+    assert wire.extra_topics[JOINT_STATES_TOPIC] == ref.extra_topics[JOINT_STATES_TOPIC] > 10 * n
+    for topic, count in (
+        (BELT_ESTIMATE_TOPIC, n),
+        (IMAGE_TOPIC, looks),
+        (CAMERA_INFO_TOPIC, looks),
+    ):
         assert ref.extra_topics[topic] == count
         assert wire.extra_topics[topic] == count, topic
 

@@ -18,6 +18,7 @@ from habitbench.loop.episode import Episode
 from habitbench.loop.render import scene_of
 from recording import read_run
 from recording import topics as T
+from tasks.conveyor import JOINT_STATES_TOPIC
 
 RSP = (
     shutil.which("robot_state_publisher") or "/usr/lib/robot_state_publisher/robot_state_publisher"
@@ -70,7 +71,7 @@ def test_bullet_sim_gives_rviz_the_arm_tf_and_one_marker_per_cube(ros_master, tm
     sim.wait_log("lockstep mode", timeout_s=60)
     rsp = m.spawn([RSP], name="robot_state_publisher")
     wait_for(
-        lambda: "/robot_state_publisher" in m.subscribers(T.JOINT_STATES),
+        lambda: "/robot_state_publisher" in m.subscribers(JOINT_STATES_TOPIC),
         20.0,
         "robot_state_publisher to subscribe to /joint_states",
     )

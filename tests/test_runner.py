@@ -16,6 +16,8 @@ from habitbench.loop.runner import RunSpec, run
 from habitbench_cli import main
 from recording import read_run
 from recording import topics as T
+from tasks.conveyor import BELT_SPEED_TOPIC, BLOCKS_TOPIC
+from tasks.registry import get_task
 
 OPTIMAL_SLOPE = 0.97 / 5
 
@@ -35,6 +37,10 @@ def test_bag_has_the_documented_topics_one_message_per_decision(tmp_path: Path) 
     for topic in T.PER_DECISION:
         assert counts[topic] == 300, topic
         assert types[topic] == T.TYPES[topic]
+    # the task's own per-decision topics, with the types its plugin declares
+    for topic in (BLOCKS_TOPIC, BELT_SPEED_TOPIC):
+        assert counts[topic] == 300, topic
+        assert types[topic] == get_task("conveyor").topics[topic]
     # run_info at the start and at the end (its status and the decisions made)
     assert counts[T.CLOCK] == 301 and counts[T.RUN_INFO] == 2
     assert rec.complete and rec.status == "ok" and rec.declared == 300

@@ -221,3 +221,31 @@ def test_ros_lockstep_sim_and_decide_equal_the_headless_run(
     assert live["expert_share"] == {"mf": 1.0}
     decided = json.loads(decide.stdout.strip().splitlines()[-1])
     assert decided["status"] == "ok" and decided["decisions"] >= n
+
+
+def test_the_recording_layer_names_no_task_topic(tmp_path: Path) -> None:
+    """The architecture's topics (recording/) and the tasks' (their plugins) are apart: no
+    module of recording/ imports a task, no task topic is in the topic table, and the live
+    recorder, which does not know the sim's task, takes every installed task's topics
+    (the two-step task's trials too, which the old table left out)."""
+    import ast
+
+    from ros1_bridge.live_record import LiveRecorder
+    from tasks.registry import task_topics
+
+    root = Path(__file__).resolve().parents[1] / "recording"
+    for path in root.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                assert node.module not in {
+                    "tasks.conveyor",
+                    "tasks.two_step",
+                    "tasks.lever_press",
+                }, path
+    every = task_topics(None)
+    assert not set(T.TYPES) & set(every)
+    assert every["/habitbench/blocks"] == "std_msgs/msg/UInt32MultiArray"
+    assert every["/habitbench/two_step/trial"] == "std_msgs/msg/UInt32MultiArray"
+    assert task_topics("lever-press") == {}
+    recorder = LiveRecorder(object(), str(tmp_path / "live.bag"))
+    assert set(recorder.types) == set(T.TYPES) | set(every)

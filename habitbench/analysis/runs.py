@@ -27,6 +27,7 @@ from habitbench.loop.metrics import slope_over_time, summarize
 from recording import BagError, RunRecord, check_whole, read_run
 from recording import topics as T
 from recording.errors import IncompleteBag
+from tasks.conveyor import BLOCKS_TOPIC
 from tasks.registry import get_case, get_task
 
 BAG_SUFFIX = ".bag"
@@ -44,7 +45,7 @@ METRICS: tuple[tuple[str, str], ...] = (
 )
 
 #: what the analysis reads of a bag (actions and belt speed it does not need)
-ANALYSED_TOPICS = (T.REWARD, T.EXPERT, T.LATENCY, T.BLOCKS, T.EXPERT_COST, T.STATE)
+ANALYSED_TOPICS = (T.REWARD, T.EXPERT, T.LATENCY, BLOCKS_TOPIC, T.EXPERT_COST, T.STATE)
 
 
 @dataclass
@@ -123,13 +124,13 @@ def result_of(rec: RunRecord, include_incomplete: bool = False) -> RunResult:
         planning = float(costs[costs >= 0].sum())
     counts = rec.columns.get("blocks")  # the conveyor's (pushed, missed) so far
     blocks = None
-    if n and counts is not None and T.BLOCKS not in rec.unknown and counts[-1, 0] >= 0:
+    if n and counts is not None and BLOCKS_TOPIC not in rec.unknown and counts[-1, 0] >= 0:
         blocks = (int(counts[-1, 0]), int(counts[-1, 1]))
     experts = [] if T.EXPERT in rec.unknown else rec.experts
     summary = summarize(rec.rewards, experts, rec.latencies, sim_time_s, blocks, shift, planning)
     if T.EXPERT in rec.unknown:
         summary["expert_share"] = {}  # unknown, not "no expert decided"
-    if blocks is None and rec.joined == "position" and T.BLOCKS in rec.unknown:
+    if blocks is None and rec.joined == "position" and BLOCKS_TOPIC in rec.unknown:
         summary["blocks_pushed"] = summary["blocks_missed"] = math.nan  # not in the bag
     if rec.problems:
         summary["problems"] = list(rec.problems)
