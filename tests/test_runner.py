@@ -227,3 +227,32 @@ def test_cli_run_writes_bag_and_summary(tmp_path: Path, capsys: pytest.CaptureFi
         "loss_at_shift",
     ):
         assert key in summary
+
+
+def test_a_checked_spec_is_resolved_once_parent_and_worker(monkeypatch) -> None:
+    """A sweep checks each point in the parent (RunSpec.check); the spec, pickled to its
+    worker, carries that resolution to the run: the controller is resolved once, not again
+    by Run. A change of the spec's settings is a new resolution (the cache is keyed on them)."""
+    import pickle
+
+    from habitbench.loop import runner as runner_module
+
+    calls: list[str] = []
+    real = runner_module.resolve
+
+    def counting(controller, assignments):
+        calls.append(controller)
+        return real(controller, assignments)
+
+    monkeypatch.setattr(runner_module, "resolve", counting)
+    spec = RunSpec(controller="mf", decisions=10, sets={"mf.alpha": "0.3"})
+    spec.check()
+    in_worker = pickle.loads(pickle.dumps(spec))
+    run_ = runner_module.Run(in_worker)
+    try:
+        assert calls == ["mf"]
+        assert run_.controller.roles["mf"].params.alpha == 0.3
+    finally:
+        run_.episode.close()
+    spec.sets["mf.alpha"] = "0.4"  # RunSpec is frozen, its map is not
+    assert spec.resolved()[0].roles["mf"].params.alpha == 0.4 and calls == ["mf", "mf"]

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from decision.controller import Controller
 from decision.errors import NonFiniteReward, PluginFault
 from decision.faults import watch
 from decision.timing import TIME_MODELS
@@ -74,6 +75,22 @@ class RunSpec:
             check_number("decision timeout (s)", self.decision_timeout_s, MAX_TIMEOUT_S)
         check_recording(self.bag_compression, self.record)
 
+    def resolved(self) -> tuple[Controller, dict[str, Any]]:
+        """The controller (loaded, every parameter validated) and the task's settings, with
+        the task's defaults for this controller under the user's ``--set``s: resolved once
+        per spec and kept on it, so that the one :meth:`check` of a sweep's point in the
+        parent is what the run uses in its worker (the spec carries it there, pickled).
+        """
+        key = (self.controller, self.task, tuple(sorted(self.sets.items())))
+        kept = self.__dict__.get("_resolved")
+        if kept is None or kept[0] != key:  # keyed on its inputs: ``sets`` is a mutable map
+            value = resolve(
+                self.controller, with_task_defaults(self.task, self.controller, self.sets)
+            )
+            kept = (key, value)
+            object.__setattr__(self, "_resolved", kept)  # a cache, not a field: frozen still
+        return kept[1]
+
     def check(self) -> None:
         """Everything :class:`Run` would refuse, without building the world: the options,
         the controller and its parameters, the task, backend, case and settings. Why: a
@@ -81,7 +98,7 @@ class RunSpec:
         from tasks.registry import build_config, check_backend, get_task
 
         self.validate()
-        _, task_settings = resolve(self.controller, self.sets)
+        _, task_settings = self.resolved()
         check_backend(self.task, self.backend)
         build_config(get_task(self.task), self.case, task_settings)
 
@@ -116,9 +133,7 @@ class Run:
     def __init__(self, spec: RunSpec) -> None:
         spec.validate()
         self.spec = spec
-        self.controller, task_settings = resolve(
-            spec.controller, with_task_defaults(spec.task, spec.controller, spec.sets)
-        )
+        self.controller, task_settings = spec.resolved()
         self.episode = Episode(
             spec.task,
             spec.backend,
