@@ -31,9 +31,11 @@ if command -v apt-get >/dev/null 2>&1; then
   SUDO=""
   [[ "$(id -u)" -ne 0 ]] && SUDO="sudo"
   echo "==> installing Debian packages (ROS 1 bridge, check_urdf, venv)"
-  $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends \
-    "${DEBIAN_PACKAGES[@]}" >/dev/null
+  # wait for a concurrent apt (another setup, unattended-upgrades) instead of failing at once
+  APT_WAIT=(-o DPkg::Lock::Timeout=600)
+  $SUDO apt-get "${APT_WAIT[@]}" update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get "${APT_WAIT[@]}" install -y -qq \
+    --no-install-recommends "${DEBIAN_PACKAGES[@]}" >/dev/null
 else
   echo "==> no apt-get: skipping Debian packages (the ROS bridge and check_urdf need them)"
 fi
