@@ -386,7 +386,10 @@ class BagRecorder:
         recording skips per-step and camera types."""
         if self.level == "decisions" and datum.msgtype in STEP_TYPES:
             return
-        raw = self._fast(datum.msgtype, datum.value)
+        if datum.msgtype == _JOINT_STATE:
+            raw = self._joint_state(datum.value, t_ns)
+        else:
+            raw = self._fast(datum.msgtype, datum.value)
         if raw is None:
             self.write(datum.topic, t_ns, build(datum.msgtype, datum.value, t_ns), datum.msgtype)
             return
@@ -407,6 +410,26 @@ class BagRecorder:
         values, label = value
         n = len(values)
         return self._prefix(msgtype, label, n) + _U32.pack(n) + struct.pack(f"<{n}{fmt}", *values)
+
+    def _joint_state(self, value: Any, t_ns: int) -> bytes:
+        """sensor_msgs/JointState ``(names, position, velocity, effort)`` stamped ``t_ns``,
+        serialized directly (a PyBullet run at ``full`` writes ~13 per decision): the header
+        (seq 0, the stamp, frame ``base_link``, as :meth:`Messages.joint_state` builds it),
+        the names' bytes made once per tuple of names, then the three float64 arrays.
+        ``tests/test_bag.py`` compares the bytes with rosbags' serialization."""
+        names, position, velocity, effort = value
+        key = ("joint names", tuple(names))
+        names_raw = self._prefixes.get(key)
+        if names_raw is None:
+            names_raw = self._prefixes[key] = _U32.pack(len(names)) + b"".join(
+                _prefixed(name.encode()) for name in names
+            )
+        t = int(t_ns)
+        parts = [_HEADER.pack(0, t // 1_000_000_000, t % 1_000_000_000), _BASE_LINK, names_raw]
+        for values in (position, velocity, effort):
+            n = len(values)
+            parts.append(_U32.pack(n) + struct.pack(f"<{n}d", *values))
+        return b"".join(parts)
 
     def _prefix(self, msgtype: str, label: str, n: int) -> bytes:
         """A one-dimensional multi-array's serialized layout (its bytes up to its data)."""
@@ -504,6 +527,8 @@ _F64S = "std_msgs/msg/Float64MultiArray"
 _U8S = "std_msgs/msg/UInt8MultiArray"
 #: one-dimensional multi-arrays serialized directly: struct format and size of an element
 _ARRAYS = {_F64S: "d", "std_msgs/msg/UInt32MultiArray": "I", _U8S: "B"}
+_JOINT_STATE = "sensor_msgs/msg/JointState"
+_HEADER = struct.Struct("<III")  # std_msgs/Header up to its frame id: seq, stamp (sec, nsec)
 _SIZES = {_F64S: 8, "std_msgs/msg/UInt32MultiArray": 4, _U8S: 1}
 
 
@@ -613,3 +638,6 @@ class DecisionRecord:
         if datum.stamp == "sensed":
             return self.sensed_ns or self.done_ns
         return self.done_ns
+
+
+_BASE_LINK = _prefixed(b"base_link")  # the joint states' frame id, serialized

@@ -304,3 +304,33 @@ def test_the_writers_message_records_are_rosbags_own_bytes(tmp_path: Path) -> No
     theirs = write(Writer(tmp_path / "theirs.bag"))
     assert len(ours) > 3 * (1 << 16)  # several chunks
     assert ours == theirs
+
+
+def test_joint_states_serialized_directly_are_the_messages_rosbags_serializes(
+    tmp_path: Path,
+) -> None:
+    """The writer packs sensor_msgs/JointState itself (a PyBullet run writes ~13 a
+    decision): its bytes are rosbags' for the message Messages.joint_state builds, for
+    stamps across second boundaries, two name sets, awkward floats and other lengths, and a
+    reader decodes them back."""
+    names = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint")
+    other = ("a", "joint_with_ünïcode")
+    cases = [
+        (0, names, (0.0, -0.0, 1.5), (1e-300, -2.5, 3.0), (float("inf"), -1.0, 0.25)),
+        (999_999_999, names, (0.1, 0.2, 0.3), (0.4, 0.5, 0.6), (0.7, 0.8, 0.9)),
+        (1_000_000_000, other, (np.pi, -np.e), (7.0, 8.0), (float("nan"), 1.0)),
+        (123_456_789_012, names, (0.1, 0.2, 0.3), (0.4, 0.5, 0.6), (0.7, 0.8, 0.9)),
+    ]
+    bag = BagRecorder(tmp_path / "j.bag")
+    bag.open()
+    try:
+        for t_ns, *value in cases:
+            mine = bag._joint_state(tuple(value), t_ns)
+            theirs = serialize(Messages.joint_state(t_ns, *value), "sensor_msgs/msg/JointState")
+            assert mine == bytes(theirs)
+            back = deserialize(mine, "sensor_msgs/msg/JointState")
+            assert list(back.name) == list(value[0])
+            assert back.header.stamp.sec * 1_000_000_000 + back.header.stamp.nanosec == t_ns
+            np.testing.assert_array_equal(back.position, np.array(value[1]))
+    finally:
+        bag.close()
