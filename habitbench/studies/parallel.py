@@ -162,6 +162,9 @@ def _signals_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
+#: how often the pool's parent looks for a signal caught while it waits for runs, s
+SIGNAL_POLL_S = 0.1
+
 #: ``prctl`` option: the signal the kernel sends a process when its parent dies (Linux)
 _PR_SET_PDEATHSIG = 1
 
@@ -271,12 +274,25 @@ def _run_pool(
         max_workers=n_jobs, initializer=_worker_signals, initargs=(os.getpid(),)
     )
     pending: dict[Future, int] = {}
+    # a signal only sets a flag, read between waits: raised from the handler, Interrupted
+    # could land while this thread holds a future's lock inside wait(), and the pool's
+    # manager thread, setting that future's result, would then block forever (and with it
+    # the shutdown below: a Ctrl-C that never returned, seen under load)
+    caught: list[int] = []
+    old = {
+        s: signal.signal(s, lambda signum, frame: caught.append(signum))
+        for s in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         pending = {pool.submit(complete_job, *jobs[i]): i for i in order}
         while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+            if caught:
+                raise Interrupted(f"interrupted by {signal.Signals(caught[0]).name}", caught[0])
+            finished, _ = wait(pending, timeout=SIGNAL_POLL_S, return_when=FIRST_COMPLETED)
             for fut in finished:
                 done(pending.pop(fut), fut.result())
+        if caught:  # the last run finished with the signal: it is still an interruption
+            raise Interrupted(f"interrupted by {signal.Signals(caught[0]).name}", caught[0])
     except BaseException:
         # the workers are stopped and the pool, broken, fails every pending future itself;
         # they are not cancelled here: Python 3.11's pool then raises InvalidStateError in
@@ -290,6 +306,9 @@ def _run_pool(
                 proc.kill()
         pool.shutdown(wait=True)
         raise
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
     pool.shutdown(wait=True)
 
 
