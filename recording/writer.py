@@ -386,6 +386,7 @@ class BagRecorder:
         recording skips per-step and camera types."""
         if self.level == "decisions" and datum.msgtype in STEP_TYPES:
             return
+        raw: bytes | None
         if datum.msgtype == _JOINT_STATE:
             raw = self._joint_state(datum.value, t_ns)
         else:
