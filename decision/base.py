@@ -182,7 +182,8 @@ class Proposal:
         values: its action values for the state (length = number of actions).
         probs: its action probabilities (the softmax it sampled from).
         modelled_s: the modelled cost of producing this proposal, in seconds.
-        measured_ns: process time the call took (filled in by the decision layer).
+        measured_ns: process time the call took (filled in by the decision layer under the
+            ``measured`` time model; 0 under the others, which never read the clock).
         latency_s: sim seconds charged under the run's time model (filled in by the layer).
         info: counted work and diagnostics (e.g. ``backups``, ``sweeps``, ``focus``).
     """

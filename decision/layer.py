@@ -74,6 +74,9 @@ class DecisionLayer:
         self.meta = meta
         self.experts = dict(experts)
         self.time_model = time_model
+        #: the process clock is read around a proposal only when the charge uses it (two
+        #: clock reads cost ~3 % of a habitual decision; under ``modelled`` nothing reads them)
+        self._measuring = time_model.kind == "measured"
         self.n_actions = n_actions
         self.timeout_s = timeout_s
         self.states = StateIndex()
@@ -163,7 +166,7 @@ class DecisionLayer:
         if expert is None:
             raise PluginFault(f"{self.labels.get('meta')} consulted unknown role {role!r}")
         self._current = role
-        t0 = self.time_model.now_ns()
+        t0 = self.time_model.now_ns() if self._measuring else 0
         try:
             proposal = expert.propose(self._state, len(self.states))
         except (PluginFault, Timeout):
@@ -172,7 +175,7 @@ class DecisionLayer:
             raise PluginFault(
                 f"{self.labels.get(role, role)} raised {type(exc).__name__}: {exc}"
             ) from exc
-        measured = self.time_model.now_ns() - t0
+        measured = self.time_model.now_ns() - t0 if self._measuring else 0
         self._current = None
         self._check_proposal(role, proposal)
         proposal.measured_ns = measured

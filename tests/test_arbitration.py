@@ -372,3 +372,25 @@ def test_change_aware_hands_over_on_surprise_and_innovation():
     experts = [step(steady) for _ in range(10)]  # the habit is right again: back to MF
     assert experts[0] == "mb" and experts[-1] == "mf"
     assert step(steady, {"belt_innovation": 4.0}) == "mb" and meta.changes == 2
+
+
+@pytest.mark.parametrize("kind, reads", [("modelled", 0), ("none", 0), ("measured", 2)])
+def test_the_process_clock_is_read_only_when_the_charge_uses_it(monkeypatch, kind, reads):
+    """A proposal is charged its modelled cost under ``modelled`` (and nothing under
+    ``none``) without reading the process clock; under ``measured`` the clock is read around
+    the call and the charge is what it measured."""
+    from decision.timing import MF_DECISION_S, TimeModel
+
+    ticks = iter(range(1_000_000, 10_000_000, 2_500_000))  # each read 2.5 ms later
+    calls: list[int] = []
+
+    def fake_now() -> int:
+        calls.append(1)
+        return next(ticks)
+
+    monkeypatch.setattr(TimeModel, "now_ns", staticmethod(fake_now))
+    layer = DecisionLayer.build("mf", 3, seed=1, time_model=TimeModel(kind))
+    d = layer.decide("s")
+    assert len(calls) == reads
+    expected = {"modelled": MF_DECISION_S, "none": 0.0, "measured": 2.5e-3}[kind]
+    assert d.latency_s == pytest.approx(expected)
