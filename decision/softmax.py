@@ -9,7 +9,9 @@ def softmax(values: np.ndarray, tau: float) -> np.ndarray:
     """P(i) = exp(v_i/τ) / Σ_j exp(v_j/τ), with the max subtracted first (no overflow)."""
     if tau <= 0:
         raise ValueError(f"softmax temperature must be > 0, got {tau}")
-    z = (values - values.max()) / tau
+    # the max as a Python float: exact, and on the few actions of a task a third of the
+    # cost of numpy's reduction
+    z = (values - max(values.tolist())) / tau
     e = np.exp(z)
     return e / e.sum()
 

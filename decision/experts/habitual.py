@@ -61,7 +61,7 @@ class HabitualExpert(Expert):
     ) -> None:
         self.w.ensure(max(state, next_state) + 1)
         q = self.w.data
-        future = 0.0 if terminal else self.params.gamma * q[next_state].max()
+        future = 0.0 if terminal else self.params.gamma * max(q[next_state].tolist())
         delta = reward + future - q[state, action]
         q[state, action] += self.params.alpha * delta
         self.last_delta = delta
