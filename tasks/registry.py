@@ -42,6 +42,17 @@ def get_task(name: str) -> TaskPlugin:
     return plugin
 
 
+def _loadable_plugins() -> list[TaskPlugin]:
+    """Every registered task's plugin that loads (one that does not declares nothing)."""
+    out = []
+    for name in task_names():
+        try:
+            out.append(get_task(name))
+        except ConfigError:
+            continue
+    return out
+
+
 def task_columns(name: str | None) -> tuple[Column, ...]:
     """The per-decision columns of task ``name`` (:attr:`TaskPlugin.columns`); ``None`` or
     a task not installed: those of every registered task (a bag that does not name its
@@ -52,12 +63,8 @@ def task_columns(name: str | None) -> tuple[Column, ...]:
         except ConfigError:
             pass
     out: dict[str, Column] = {}
-    for other in task_names():
-        try:
-            columns = get_task(other).columns
-        except ConfigError:  # a registered plugin that does not load: no columns of its own
-            continue
-        for column in columns:
+    for plugin in _loadable_plugins():
+        for column in plugin.columns:
             out.setdefault(column.name, column)
     return tuple(out.values())
 
@@ -67,14 +74,16 @@ def task_topics(name: str | None) -> dict[str, str]:
     message type); ``None``: those of every registered task (what a recorder that does not
     know its task yet subscribes to). A task's topics are its own: the recording layer knows
     only the architecture's (:mod:`recording.topics`)."""
-    names = [name] if name is not None else task_names()
-    out: dict[str, str] = {}
-    for one in names:
+    if name is None:
+        plugins = _loadable_plugins()
+    else:
         try:
-            topics = get_task(one).topics
-        except ConfigError:  # a registered plugin that does not load: no topics of its own
-            continue
-        for topic, msgtype in topics.items():
+            plugins = [get_task(name)]
+        except ConfigError:  # not installed: no topics of its own
+            plugins = []
+    out: dict[str, str] = {}
+    for plugin in plugins:
+        for topic, msgtype in plugin.topics.items():
             out.setdefault(topic, msgtype)
     return out
 

@@ -285,13 +285,11 @@ def _run_pool(
     }
     try:
         pending = {pool.submit(complete_job, *jobs[i]): i for i in order}
-        while pending:
-            if caught:
-                raise Interrupted(f"interrupted by {signal.Signals(caught[0]).name}", caught[0])
+        while pending and not caught:
             finished, _ = wait(pending, timeout=SIGNAL_POLL_S, return_when=FIRST_COMPLETED)
             for fut in finished:
                 done(pending.pop(fut), fut.result())
-        if caught:  # the last run finished with the signal: it is still an interruption
+        if caught:  # also when the last run finished with the signal
             raise Interrupted(f"interrupted by {signal.Signals(caught[0]).name}", caught[0])
     except BaseException:
         # the workers are stopped and the pool, broken, fails every pending future itself;
