@@ -298,16 +298,18 @@ class PusherArm:
         # PyBullet's position motor asks for the velocity v_target + kp (q_target - q) / dt
         # by the step's end: with kp = step_gain(TRACK_GAIN, dt) the error decays as
         # exp(-TRACK_GAIN t) whatever the step's length
+        # positional (half the cost of keywords, every step): targetPosition,
+        # targetVelocity, force, positionGain, velocityGain, maxVelocity
         self.client.motor(
             self.body,
             self.joints[0],
             pybullet.POSITION_CONTROL,
-            targetPosition=q0 + sign * q_a,
-            targetVelocity=sign * v_b,
-            force=EFFORT_LIMITS[0],
-            maxVelocity=VELOCITY_LIMIT,
-            positionGain=step_gain(gain, dt),
-            velocityGain=1.0,
+            q0 + sign * q_a,
+            sign * v_b,
+            EFFORT_LIMITS[0],
+            step_gain(gain, dt),
+            1.0,
+            VELOCITY_LIMIT,
         )
 
     def set_joint_state(self, q: tuple[float, ...], qd: tuple[float, ...]) -> None:
@@ -343,14 +345,17 @@ class PusherArm:
     def joint_tuple(self) -> _JointTuple:
         """(position, velocity, effort) of the six joints now, as tuples (read once per
         state, like :meth:`joint_state`)."""
-        states = self._joint_states()
+        key = (self.client.steps, self._resets)
         cached = self._states
-        assert cached is not None
-        split = cached[2]
-        if split is None:
-            q, qd, _, tau = zip(*states, strict=True)  # (position, velocity, reaction, torque)
-            split = (q, qd, tau)
-            self._states = (cached[0], states, split)
+        if cached is None or cached[0] != key:
+            states = self.client.joint_states(self.body, self.joints)
+        elif cached[2] is not None:
+            return cached[2]
+        else:
+            states = cached[1]
+        q, qd, _, tau = zip(*states, strict=True)  # (position, velocity, reaction, torque)
+        split = (q, qd, tau)
+        self._states = (key, states, split)
         return split
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:

@@ -115,6 +115,20 @@ class PhysicsClient:
         self.writes += 1
         self._set_velocity(body, linear, angular)
 
+    def place(
+        self,
+        body: int,
+        position: Sequence[float],
+        orientation: Sequence[float],
+        linear: Sequence[float],
+        angular: Sequence[float],
+    ) -> None:
+        """Place a body's base and set its velocity (:meth:`set_pose` then
+        :meth:`set_velocity` in one call: the riding cubes are placed so every step)."""
+        self.writes += 1
+        self._set_pose(body, position, orientation)
+        self._set_velocity(body, linear, angular)
+
     def reset_joints(self, body: int, joints: Sequence[int], *states: Sequence) -> None:
         """Set several joints' positions (and velocities) (``resetJointStatesMultiDof``)."""
         self.writes += 1

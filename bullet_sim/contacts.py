@@ -133,12 +133,11 @@ class PaddleContacts:
         x_p = arm.pusher_position()[0]
         far = reach + self.reach_margin
         x0, space = scene.BELT_START_X, self.space_length_m
-        gaps = [
-            p[8]
-            for j, body in cubes.carried.items()
-            if abs(x0 + cubes.riding_position(j, t) * space - x_p) <= far
-            for p in closest(arm.body, body, reach, arm.pusher_link, -1)
-        ]
+        body_a, link = arm.body, arm.pusher_link
+        gaps = []
+        for _, body, position in cubes.riding_positions(t):
+            if abs(x0 + position * space - x_p) <= far:
+                gaps += [p[8] for p in closest(body_a, body, reach, link, -1)]
         apart = [d for d in gaps if d > 0.0]
         if not apart or min(gaps) <= 0.0:
             return None  # nothing within a step, or a contact already found at this start
@@ -170,10 +169,9 @@ class PaddleContacts:
         if any(f.bumped_in == cubes.push_count for f in cubes.free.values()):
             return True
         reach = (scene.CUBE_SIZE + scene.PUSHER_WIDTH) / 2
-        x0, space, t = scene.BELT_START_X, self.space_length_m, t_ns
-        for j in cubes.carried:
-            x = x0 + cubes.riding_position(j, t) * space
-            if abs(abs(x - x_p) - reach) < EDGE_BAND_M:
+        x0, space = scene.BELT_START_X, self.space_length_m
+        for _, _, position in cubes.riding_positions(t_ns):
+            if abs(abs(x0 + position * space - x_p) - reach) < EDGE_BAND_M:
                 return True
         return False
 

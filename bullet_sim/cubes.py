@@ -162,6 +162,17 @@ class CubeLedger:
         offset = self.offsets.get(j)
         return self.belt.block_position(j, t_ns) + (offset[0] if offset else 0.0)
 
+    def riding_positions(self, t_ns: int) -> list[tuple[int, int, float]]:
+        """(block, body, belt position in spaces) of every riding cube at ``t_ns``: what
+        :meth:`riding_position` gives each, in one pass (the world asks every step)."""
+        belt, offsets = self.belt, self.offsets
+        d, ibd = belt.displacement(t_ns), belt.inter_block_distance
+        out = []
+        for j, body in self.carried.items():
+            offset = offsets.get(j)
+            out.append((j, body, d - j * ibd + (offset[0] if offset else 0.0)))
+        return out
+
     def sync(self, t_ns: int) -> None:
         """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
         belt = self.belt
@@ -203,7 +214,7 @@ class CubeLedger:
         )
         if bodies is None and self._placed == (placing, self.client.writes):
             return
-        set_pose, set_velocity = self.client.set_pose, self.client.set_velocity
+        place = self.client.place
         d, ibd = self.belt.displacement(t_ns), self.belt.inter_block_distance
         velocity = (speed * self.space_length_m, 0.0, 0.0)
         z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
@@ -214,10 +225,9 @@ class CubeLedger:
                 position = d - j * ibd  # BeltKinematics.block_position
                 if j in offsets:
                     dx, orn = offsets[j]
-                    set_pose(body, (x0 + (position + dx) * space, 0.0, z), orn)
+                    place(body, (x0 + (position + dx) * space, 0.0, z), orn, velocity, _ZERO)
                 else:
-                    set_pose(body, (x0 + position * space, 0.0, z), _UPRIGHT)
-                set_velocity(body, velocity, _ZERO)
+                    place(body, (x0 + position * space, 0.0, z), _UPRIGHT, velocity, _ZERO)
         self._placed = (placing, self.client.writes) if bodies is None else None
 
     def update_dynamic(self, t_ns: int, sweeping: bool) -> None:
@@ -228,8 +238,8 @@ class CubeLedger:
         lo, hi = self.arm_zone
         want = set()
         if sweeping:
-            for j, body in self.carried.items():
-                if lo - 1.5 <= self.riding_position(j, t_ns) < hi + 1.0:
+            for _, body, position in self.riding_positions(t_ns):
+                if lo - 1.5 <= position < hi + 1.0:
                     want.add(body)
         if want != self.dynamic:
             for body in want - self.dynamic:

@@ -79,8 +79,10 @@ class JointSampler:
         qb, vb, tau = b
         span = t_b - t_a
         tau = tuple(tau)
-        q_pairs = list(zip(qa, qb, strict=True))
-        v_pairs = list(zip(va, vb, strict=True))
+        # x + f * (y - x) with each y - x taken once for all the step's samples (the same
+        # arithmetic in the same order)
+        q_steps = [(x, y - x) for x, y in zip(qa, qb, strict=True)]
+        v_steps = [(x, y - x) for x, y in zip(va, vb, strict=True)]
         append, period, stamp = self.samples.append, self.period_ns, self.next_ns
         while stamp < t_b:
             f = (stamp - t_a) / span
@@ -88,8 +90,8 @@ class JointSampler:
                 (
                     stamp,
                     names,
-                    tuple([x + f * (y - x) for x, y in q_pairs]),
-                    tuple([x + f * (y - x) for x, y in v_pairs]),
+                    tuple([x + f * d for x, d in q_steps]),
+                    tuple([x + f * d for x, d in v_steps]),
                     tau,
                 )
             )
