@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
+import time
 from collections.abc import Callable, Iterator
 from types import FrameType
 from typing import Any, TypeAlias
@@ -19,7 +20,20 @@ class _Timeout(BaseException):
     by a plugin's own ``except Exception``)."""
 
 
+#: the guarded call under way while :func:`watch` is on: its end (``time.monotonic``)
+_due: float | None = None
+#: the interval of the periodic timer :func:`watch`'s guarded calls share (0: not running)
+_tick_s = 0.0
+#: how finely a watched call's end is checked: a tenth of its limit, at most this often
+#: and at least this often (an overrun is interrupted at most a tick late)
+TICK_RANGE_S = (0.005, 1.0)
+
+
 def _expire(signum: int, frame: object) -> None:
+    """SIGALRM's handler. Alone (a one-shot timer per call) it always interrupts; under
+    :func:`watch` the timer ticks, and it interrupts only a guarded call past its end."""
+    if _tick_s and (_due is None or time.monotonic() < _due):
+        return
     raise _Timeout()
 
 
@@ -37,13 +51,16 @@ def _main_thread() -> bool:
 
 @contextlib.contextmanager
 def watch() -> Iterator[None]:
-    """Keep the handler :func:`deadline` needs installed for a series of guarded calls.
+    """Keep the handler and the timer :func:`deadline` needs for a series of guarded calls.
 
-    Installing a signal handler costs about as much as a whole habitual decision; a driver
-    that makes thousands of guarded calls in a row (the runner) installs it once here, and
-    each :func:`deadline` then only arms and disarms the timer.
+    Installing a signal handler costs about as much as a whole habitual decision, and arming
+    and disarming the kernel's timer around every call cost two system calls a decision; a
+    driver that makes thousands of guarded calls in a row (the runner) installs the handler
+    once here, the first :func:`deadline` starts one periodic timer, and each call then only
+    stores its end. (A thread that watched the clock instead cost 5-15 % of a run: with a
+    second thread alive, every release of the GIL costs more.)
     """
-    global _watching
+    global _watching, _tick_s, _due
     if _watching or not _main_thread():
         yield
         return
@@ -52,25 +69,49 @@ def watch() -> Iterator[None]:
     try:
         yield
     finally:
-        _watching = False
+        if _tick_s:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+        _watching, _tick_s, _due = False, 0.0, None
         _restore(previous)
 
 
-@contextlib.contextmanager
-def deadline(seconds: float | None) -> Iterator[None]:
-    """Interrupt the body after ``seconds`` of wall time (main thread only; else no limit)."""
-    if not seconds or not _main_thread():
-        yield
-        return
-    install = not _watching
-    previous = signal.signal(signal.SIGALRM, _expire) if install else None
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        if install:
-            _restore(previous)
+class deadline:  # noqa: N801 - used as ``with deadline(seconds):``, like a function
+    """Interrupt the body after ``seconds`` of wall time (main thread only; else no limit).
+
+    A class, not a ``@contextmanager`` generator: it guards every decision of a run, and a
+    generator's setup cost more than the guard itself. Under :func:`watch` an overrun is
+    interrupted within a tick (a tenth of ``seconds``, :data:`TICK_RANGE_S`) of its end.
+    """
+
+    __slots__ = ("seconds", "mode", "previous")
+
+    def __init__(self, seconds: float | None) -> None:
+        self.seconds = seconds
+
+    def __enter__(self) -> None:
+        global _due, _tick_s
+        seconds = self.seconds
+        if not seconds or threading.current_thread() is not threading.main_thread():
+            self.mode = 0  # no limit
+        elif _watching:
+            self.mode = 1
+            tick = min(max(seconds / 10, TICK_RANGE_S[0]), TICK_RANGE_S[1])
+            if tick != _tick_s:  # once for a run's calls, which share one limit
+                _tick_s = tick
+                signal.setitimer(signal.ITIMER_REAL, tick, tick)
+            _due = time.monotonic() + seconds
+        else:
+            self.mode = 2
+            self.previous = signal.signal(signal.SIGALRM, _expire)
+            signal.setitimer(signal.ITIMER_REAL, seconds)
+
+    def __exit__(self, *exc: object) -> None:
+        global _due
+        if self.mode == 1:
+            _due = None
+        elif self.mode == 2:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            _restore(self.previous)
 
 
 Timeout = _Timeout

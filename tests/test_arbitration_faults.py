@@ -150,3 +150,41 @@ def test_deadline_interrupts_a_hung_call_and_leaves_the_handler_as_it_was(watche
         assert done == 499500
     assert signal.getsignal(signal.SIGALRM) is before
     assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)  # nothing left armed
+
+
+def test_a_watched_deadline_interrupts_a_blocking_sleep() -> None:
+    """Under watch() one periodic timer serves every guarded call; its signal interrupts
+    a plugin blocked in a system call (here a 60 s sleep), not only a busy loop."""
+    import signal
+    import time
+
+    from decision.faults import Timeout, deadline, watch
+
+    t0 = time.monotonic()
+    with watch():
+        with pytest.raises(Timeout), deadline(0.05):
+            time.sleep(60)
+        assert signal.getitimer(signal.ITIMER_REAL)[1] > 0  # the run's one timer ticks
+    assert time.monotonic() - t0 < 30  # interrupted, long before the sleep's end
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)  # stopped with the watch
+
+
+def test_a_watched_tick_interrupts_only_a_guarded_call_past_its_end(monkeypatch) -> None:
+    """The periodic timer's handler: a tick between guarded calls, or before the call's
+    end, passes; a tick after the end of the call under way interrupts it."""
+    import time
+
+    from decision import faults
+
+    monkeypatch.setattr(faults, "_tick_s", 0.01)
+    monkeypatch.setattr(faults, "_due", None)
+    faults._expire(0, None)  # no call under way: nothing to interrupt
+    monkeypatch.setattr(faults, "_due", time.monotonic() + 60)
+    faults._expire(0, None)  # a call with time left
+    monkeypatch.setattr(faults, "_due", time.monotonic() - 0.001)
+    with pytest.raises(faults.Timeout):
+        faults._expire(0, None)
+    monkeypatch.setattr(faults, "_tick_s", 0.0)  # alone (a one-shot timer): always
+    monkeypatch.setattr(faults, "_due", None)
+    with pytest.raises(faults.Timeout):
+        faults._expire(0, None)
