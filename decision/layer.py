@@ -234,7 +234,7 @@ class DecisionLayer:
             raise PluginFault(f"{label} returned {type(p).__name__}, not a Proposal")
         if not _valid_action(p.action, self.n_actions):
             raise PluginFault(f"{label} proposed invalid action {p.action!r}")
-        if not np.isfinite(p.values).all():  # (np.all's dispatch costs twice the check)
+        if not _all_finite(p.values):
             raise PluginFault(f"{label} returned non-finite action values {p.values!r}")
         if not (
             isinstance(p.modelled_s, int | float) and 0 <= p.modelled_s <= MAX_LATENCY_S
@@ -262,12 +262,7 @@ class DecisionLayer:
                 f"{MAX_LATENCY_S:g}: no decision may last longer than the longest action)"
             )
         probs = d.probs
-        if probs is not None and not (
-            isinstance(probs, np.ndarray)
-            and probs.shape == (self.n_actions,)
-            and probs.min() >= 0  # NaN fails both comparisons; ±inf fails the sum's
-            and abs(probs.sum() - 1.0) <= 1e-6
-        ):
+        if probs is not None and not _is_distribution(probs, self.n_actions):
             raise PluginFault(
                 f"{label} returned invalid probabilities {probs!r} (one per action, >= 0, "
                 "summing to 1)"
@@ -288,6 +283,28 @@ def check_reward(reward: object, source: str) -> float:
             f"reward {reward!r} from {source} is not a finite number; nothing learned from it"
         )
     return value
+
+
+def _all_finite(values: Any) -> bool:
+    """Every element of ``values`` is a finite number (a float array's few elements as Python
+    floats: numpy's reduction costs more than the check on an action's values)."""
+    if isinstance(values, np.ndarray) and values.dtype.kind == "f" and values.size < 8:
+        return all(map(math.isfinite, values.ravel().tolist()))
+    return bool(np.isfinite(values).all())  # (np.all's dispatch costs twice the check)
+
+
+def _is_distribution(probs: object, n: int) -> bool:
+    """``probs`` is an array of ``n`` probabilities: each >= 0, summing to 1 (to 1e-6).
+    NaN fails both comparisons; ±inf fails the sum's."""
+    if not (isinstance(probs, np.ndarray) and probs.shape == (n,)):
+        return False
+    if probs.dtype.kind == "f" and n < 8:
+        p = probs.tolist()
+        total = 0.0
+        for x in p:  # numpy's sum of fewer than 8, in order
+            total += x
+        return min(p) >= 0 and abs(total - 1.0) <= 1e-6
+    return bool(probs.min() >= 0 and abs(probs.sum() - 1.0) <= 1e-6)
 
 
 def _valid_action(a: object, n: int) -> bool:

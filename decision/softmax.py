@@ -2,22 +2,48 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+#: below this many actions the softmax and the draw are computed on Python floats: the very
+#: arithmetic numpy does on so few (a sequential sum; from 8 on, numpy's sum is pairwise),
+#: at a fifth of the cost of its calls on three-element arrays
+_SCALAR_BELOW = 8
 
 
 def softmax(values: np.ndarray, tau: float) -> np.ndarray:
     """P(i) = exp(v_i/τ) / Σ_j exp(v_j/τ), with the max subtracted first (no overflow)."""
     if tau <= 0:
         raise ValueError(f"softmax temperature must be > 0, got {tau}")
-    # the max as a Python float: exact, and on the few actions of a task a third of the
-    # cost of numpy's reduction
-    z = (values - max(values.tolist())) / tau
-    e = np.exp(z)
-    return e / e.sum()
+    v = values.tolist() if isinstance(values, np.ndarray) else [float(x) for x in values]
+    if len(v) >= _SCALAR_BELOW:
+        z = (np.asarray(values, dtype=float) - max(v)) / tau
+        e = np.exp(z)
+        return e / e.sum()
+    top = max(v)
+    e = [math.exp((x - top) / tau) for x in v]
+    total = 0.0
+    for x in e:  # numpy's sum of fewer than 8: 0 + e0 + e1 + ..., in order
+        total += x
+    return np.array([x / total for x in e])
 
 
 def sample_index(probs: np.ndarray, u: float) -> int:
     """Index drawn from ``probs`` with the uniform variate ``u`` in [0, 1) (inverse CDF)."""
-    c = np.cumsum(probs)
-    i = int(np.searchsorted(c, u * c[-1], side="right"))
-    return min(i, len(probs) - 1)
+    p = probs.tolist() if isinstance(probs, np.ndarray) else [float(x) for x in probs]
+    if len(p) >= _SCALAR_BELOW:
+        cums = np.cumsum(probs)
+        i = int(np.searchsorted(cums, u * cums[-1], side="right"))
+        return min(i, len(p) - 1)
+    cumulative = []
+    c = 0.0
+    for x in p:  # numpy's cumsum: a running sum, in order
+        c += x
+        cumulative.append(c)
+    x = u * cumulative[-1]
+    # searchsorted(..., side="right"): the first index whose cumulative sum exceeds x
+    for i, c in enumerate(cumulative):
+        if x < c:
+            return i
+    return len(p) - 1

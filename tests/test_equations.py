@@ -169,6 +169,40 @@ def test_softmax_eq4_and_sampling() -> None:
         softmax(np.zeros(2), 0.0)
 
 
+def test_softmax_and_sampling_on_floats_are_numpy_s_arithmetic_bit_for_bit() -> None:
+    """Below 8 actions Eq. (4) and the draw run on Python floats; they must give numpy's
+    very numbers (the golden runs depend on every bit), checked against numpy's formula."""
+    rng = np.random.default_rng(3)
+    for n in (2, 3, 5, 7, 8, 11):  # 8 and 11 take numpy's own path
+        for _ in range(2000):
+            v = rng.normal(0.0, float(rng.choice([0.01, 1.0, 10.0])), n)
+            tau = float(rng.choice([0.01, 0.05, 1.0]))
+            e = np.exp((v - v.max()) / tau)
+            expected = e / e.sum()
+            p = softmax(v, tau)
+            assert p.dtype == np.float64 and np.array_equal(p, expected)
+            u = float(rng.random())
+            c = np.cumsum(expected)
+            drawn = min(int(np.searchsorted(c, u * c[-1], side="right")), n - 1)
+            assert sample_index(p, u) == drawn
+    assert sample_index(np.array([0.5, 0.5]), 0.5) == 1  # a tie goes right, as searchsorted
+
+
+def test_the_layer_s_checks_refuse_what_they_refused_before() -> None:
+    """The decision layer's float fast paths accept and refuse what numpy's checks did."""
+    from decision.layer import _all_finite, _is_distribution
+
+    assert _all_finite(np.array([0.1, -2.0, 3.0]))
+    for bad in (np.nan, np.inf, -np.inf):
+        assert not _all_finite(np.array([0.1, bad, 3.0]))
+    assert not _all_finite(np.array([1.0] * 9 + [np.nan]))  # numpy's path
+    assert _is_distribution(np.array([0.25, 0.75]), 2)
+    assert not _is_distribution(np.array([0.25, 0.75]), 3)  # one per action
+    assert not _is_distribution([0.25, 0.75], 2)  # an array, not a list
+    for bad in ([np.nan, 0.5], [0.5, np.nan], [np.inf, 0.0], [-0.1, 1.1], [0.5, 0.6]):
+        assert not _is_distribution(np.array(bad), 2), bad
+
+
 def test_mb_kept_sub_model_plans_exactly_as_one_rebuilt_every_decision() -> None:
     """The focused sub-model's structure is kept between decisions; with new edges, new
     states and a moving focus along the way, the values stay bit-identical to rebuilding."""
