@@ -36,6 +36,7 @@ class MemoryPerception:
         self.length = length
         self.max_duration_ns = max_duration_ns
         self._mask = (1 << length) - 1
+        self._decoded: dict[int, np.ndarray] = {}  # state -> decode(state), as met
         self.reset()
 
     def reset(self, t_ns: int = 0) -> int:
@@ -89,8 +90,14 @@ class MemoryPerception:
         return self.state
 
     def memories(self) -> np.ndarray:
-        """Memories as a ``(n_modalities, length)`` uint8 array, element 0 first."""
-        return self.decode(self.state)
+        """Memories as a ``(n_modalities, length)`` uint8 array, element 0 first (a fresh
+        copy of the state's decoding, which is kept: a run meets few states, each every few
+        decisions, and decoding bit by bit cost more than the task's step)."""
+        state = self.state
+        decoded = self._decoded.get(state)
+        if decoded is None:
+            decoded = self._decoded[state] = self.decode(state)
+        return decoded.copy()
 
     def decode(self, state: int) -> np.ndarray:
         out = np.zeros((self.n_modalities, self.length), dtype=np.uint8)

@@ -564,6 +564,15 @@ def _task_value(msgtype: str, value: Any) -> Any:
     return str(value)
 
 
+def _state_list(state: Any) -> Any:
+    """The state array's elements in order as integers (the JSON of an int64 array's:
+    an integer array's own ``tolist``, without the conversion to int64 and numpy's
+    serializer)."""
+    if isinstance(state, np.ndarray) and state.dtype.kind in "iub":
+        return [int(x) for x in state.ravel().tolist()]
+    return np.asarray(state, dtype=np.int64).ravel()
+
+
 def decision_record_bytes(d: DecisionRecord) -> bytes:
     """The JSON of a decision's record, UTF-8: its index and every value analysis reads, in
     one message, so that a reader joins by index and a lost or shifted message shows.
@@ -593,7 +602,7 @@ def decision_record_bytes(d: DecisionRecord) -> bytes:
             "latency": float(d.latency_s),
             "cost": [float(c) for c in d.expert_cost],
             "roles": d.cost_label,
-            "state": np.asarray(d.state, dtype=np.int64).ravel(),
+            "state": _state_list(d.state),
             "perception": [int(x) for x in d.perceptions],
             "task": {
                 datum.topic: _task_value(datum.msgtype, datum.value)

@@ -258,15 +258,24 @@ class TimingJitter:
     SHAPE = 2.0
     STREAM = 0x7113  # the timing stream of a seed, apart from any other noise of a backend
 
+    #: standard Gamma draws taken from the stream at a time
+    BLOCK = 256
+
     def __init__(self, cfg: ConveyorConfig, seed: int | None) -> None:
         self.latency_ns = cfg.latency_jitter_ns
         self.action_ns = cfg.action_jitter_ns
         self.rng = np.random.default_rng([int(seed or 0), self.STREAM])
+        self._ahead: list[float] = []  # the stream's next standard Gamma draws, last first
 
     def _draw(self, mean_ns: int) -> int:
+        """``round(rng.gamma(SHAPE, mean / SHAPE))``, the draws taken ``BLOCK`` at a time:
+        numpy's gamma(k, θ) is θ · standard_gamma(k), and an array of draws is the stream of
+        single ones (the very numbers; a single draw's call cost more than the task's step)."""
         if mean_ns <= 0:
             return 0
-        return int(round(self.rng.gamma(self.SHAPE, mean_ns / self.SHAPE)))
+        if not self._ahead:
+            self._ahead = self.rng.standard_gamma(self.SHAPE, self.BLOCK).tolist()[::-1]
+        return int(round((mean_ns / self.SHAPE) * self._ahead.pop()))
 
     def before_action(self) -> int:
         return self._draw(self.latency_ns)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import numpy as np
@@ -247,3 +248,22 @@ def test_the_same_seed_gives_byte_identical_bags_under_each_preset(tmp_path, tim
     assert other["decisions"] == 300
     with Reader(tmp_path / "c/run.bag") as reader:
         assert [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()] != first
+
+
+@pytest.mark.parametrize(("latency_ns", "action_ns"), [(2_000_000, 1_000_000), (0, 1_000_000)])
+def test_the_jitter_s_block_draws_are_numpy_s_single_gamma_draws(latency_ns, action_ns) -> None:
+    """The jitter takes its standard Gamma draws a block at a time; each delay must be the
+    one numpy's scalar ``gamma(2, mean/2)`` gives at that point of the seed's stream
+    (across a block's end too), and a zero mean draws nothing."""
+    cfg = dataclasses.replace(
+        ConveyorConfig(), latency_jitter_ns=latency_ns, action_jitter_ns=action_ns
+    )
+    jitter = TimingJitter(cfg, seed=7)
+    rng = np.random.default_rng([7, TimingJitter.STREAM])
+    n = TimingJitter.BLOCK + 50
+    got = [(jitter.before_action(), jitter.after_action()) for _ in range(n)]
+
+    def single(mean: int) -> int:
+        return int(round(rng.gamma(2.0, mean / 2.0))) if mean > 0 else 0
+
+    assert got == [(single(latency_ns), single(action_ns)) for _ in range(n)]

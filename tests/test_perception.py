@@ -66,3 +66,15 @@ def test_state_index_is_dense_and_stable() -> None:
     idx = StateIndex()
     assert [idx.id(k) for k in (7, 3, 7, 9, 3)] == [0, 1, 0, 2, 1]
     assert len(idx) == 3 and idx.keys == [7, 3, 9]
+
+
+def test_memories_are_a_fresh_array_of_the_state_each_time() -> None:
+    """The decoding of a state is kept, but each call hands out its own copy: a caller
+    (a Gymnasium user's observation) that writes into it changes nothing after."""
+    m = MemoryPerception(2, 8, 100 * MS)
+    m.observe(BS, 1, 50 * MS, 100 * MS)
+    first = m.memories()
+    first[:] = 7
+    again = m.memories()
+    assert again[BS].tolist() == [1, 0, 0, 0, 0, 0, 0, 0] and again is not first
+    assert np.array_equal(again, m.decode(m.state)) and again.dtype == np.uint8
