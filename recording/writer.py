@@ -568,9 +568,9 @@ def _state_list(state: Any) -> Any:
     """The state array's elements in order as integers (the JSON of an int64 array's:
     an integer array's own ``tolist``, without the conversion to int64 and numpy's
     serializer)."""
-    if isinstance(state, np.ndarray) and state.dtype.kind in "iub":
-        return [int(x) for x in state.ravel().tolist()]
-    return np.asarray(state, dtype=np.int64).ravel()
+    if isinstance(state, np.ndarray) and state.dtype.kind in "iu":
+        return state.ravel().tolist()
+    return np.asarray(state, dtype=np.int64).ravel()  # (booleans as 0 and 1, as before)
 
 
 def decision_record_bytes(d: DecisionRecord) -> bytes:

@@ -334,3 +334,24 @@ def test_joint_states_serialized_directly_are_the_messages_rosbags_serializes(
             np.testing.assert_array_equal(back.position, np.array(value[1]))
     finally:
         bag.close()
+
+
+def test_a_state_s_json_is_that_of_its_int64_array_whatever_its_dtype() -> None:
+    """The record writes an integer state array through its own ``tolist`` (no int64 copy,
+    no numpy serializer): the JSON must be the one of the array converted to int64, for
+    every dtype a task's perception may hand over (booleans as 0 and 1)."""
+    import orjson
+
+    from recording.writer import _state_list
+
+    states = [
+        np.array([[0, 1, 1], [1, 0, 0]], dtype=np.uint8),
+        np.array([3, 255], dtype=np.uint8),
+        np.array([-5, 7], dtype=np.int32),
+        np.array([True, False]),
+        [1, 0],
+    ]
+    for state in states:
+        as_int64 = np.asarray(state, dtype=np.int64).ravel()
+        expected = orjson.dumps(as_int64, option=orjson.OPT_SERIALIZE_NUMPY)
+        assert orjson.dumps(_state_list(state), option=orjson.OPT_SERIALIZE_NUMPY) == expected
