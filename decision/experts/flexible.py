@@ -72,13 +72,19 @@ class FlexibleParams:
     )
 
 
+#: the reductions ``ndarray.sum`` and ``ndarray.max`` call, without their Python wrappers
+#: (a microsecond each, several times a decision): the very same results
+_sum, _max = np.add.reduce, np.maximum.reduce
+
+
 def visit_entropy(visits: np.ndarray) -> float:
     """Eq. (7): Shannon entropy, in bits, of the visit distribution."""
-    total = visits.sum()
+    # np.add.reduce is what ndarray.sum calls, without its Python wrapper (the same sum)
+    total = _sum(visits)
     if total <= 0:
         return 0.0
     p = visits[visits > 0] / total
-    return float(-(p * np.log2(p)).sum())
+    return float(-_sum(p * np.log2(p)))
 
 
 def focus_size(visits: np.ndarray, sigma: float) -> int:
@@ -247,10 +253,10 @@ class FlexibleExpert(Expert):
                     break
             elif (spent + sweep_cost) * clock > prm.budget_s:
                 break
-            v = q2.max(axis=1)
+            v = _max(q2, axis=1)
             future = np.bincount(src, weights=prob * v[dst], minlength=len(sa_focus))
             new = np.maximum(r, prm.gamma * future) if printed else r + prm.gamma * future
-            delta = float(np.abs(new - previous).max()) if len(new) else 0.0
+            delta = float(_max(np.abs(new - previous))) if len(new) else 0.0
             q[sa_focus] = previous = new
             sweeps += 1
             spent += sweep_cost
