@@ -12,7 +12,9 @@ the project's one loop is measured against.
 Prints one JSON object: in-process CPU per decision (``time.process_time``, minimum over
 ``--repeats``, the floor and the project alternating in one process) of the floor and of
 ``habitbench.loop.runner.run`` at ``--record decisions`` and ``full``, and each as a multiple of
-the floor, with the host's steal and load beside them.
+the floor; MB's run against the floor of its sweeps (:func:`mb_sweeps_floor`: sweeps a decision
+times one bare numpy sweep of its focused model, plus the focus step), with the host's steal
+and load beside them.
 
     .venv/bin/python benchmarks/floor.py [--decisions 2500] [--repeats 3] [--seed 0]
 """
@@ -169,6 +171,55 @@ def project_run(seed: int, decisions: int, record: str, out: Path, controller: s
     return summary, read_run(out / "run.bag")
 
 
+def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> dict[str, float]:
+    """MB's floor: the project's MB run, counting the value-iteration sweeps of every plan,
+    then one bare sweep and one focus step of its final model timed alone (numpy on the
+    focused sub-model, what a sweep cannot do with less): sweeps a decision x a sweep's cost
+    + the focus's. (The floor of "The one loop, close to its floor": MB's sweeps.)"""
+    from decision.experts.flexible import FlexibleExpert
+    from habitbench.loop.runner import Run, RunSpec, prepare_output
+
+    counted: list[int] = []
+    plan = FlexibleExpert.plan
+
+    def counting(self: FlexibleExpert, current: int) -> dict[str, float]:
+        done = plan(self, current)
+        counted.append(int(done["sweeps"]))
+        return done
+
+    FlexibleExpert.plan = counting  # type: ignore[method-assign]
+    try:
+        runner = Run(RunSpec(controller="mb", decisions=decisions, seed=seed, record="decisions"))
+        runner.execute(prepare_output(out), progress=False)
+    finally:
+        FlexibleExpert.plan = plan  # type: ignore[method-assign]
+    mb = runner.agent.layer.experts["mb"]
+    current = len(mb.q.data[: mb.n_states]) - 1
+    focus = mb.focus_states(current)
+    sa, src, dst, edges = mb._sub_model(focus)
+    prob, q2 = mb.edge_p.data[edges], mb.q.data[: mb.n_states].copy()
+    r, gamma = q2.reshape(-1)[sa].copy(), mb.params.gamma
+
+    def one_sweep() -> None:
+        values = np.maximum.reduce(q2, axis=1)[dst] * prob
+        backed = r + gamma * np.bincount(src, weights=values, minlength=len(sa))
+        np.maximum.reduce(np.abs(backed - q2.reshape(-1)[sa]))
+
+    def best_us(fn, n: int = 2000) -> float:
+        return min(_cpu(lambda: [fn() for _ in range(n)]) for _ in range(3)) / n * 1e6
+
+    sweep_us, focus_us = best_us(one_sweep), best_us(lambda: mb.focus_states(current))
+    per_decision = sum(counted) / max(len(counted), 1)
+    return {
+        "sweeps_per_decision": round(per_decision, 2),
+        "sweep_us": round(sweep_us, 2),
+        "focus_us": round(focus_us, 2),
+        "floor_us": round(per_decision * sweep_us + focus_us, 2),
+        "focus_states": int(len(focus)),
+        "known_states": int(mb.n_states),
+    }
+
+
 def matches(floor: FloorRun, rec) -> bool:
     """Whether the floor's run is the project's: every reward and action, and the clock."""
     return (
@@ -210,6 +261,7 @@ def main() -> int:
             spec = RunSpec(controller="mb", decisions=a.decisions, seed=a.seed, record="decisions")
             times["mb"].append(_cpu(lambda spec=spec, out=out: run(spec, out)))
         stolen = steal_pct(before, steal())
+        mb_floor = mb_sweeps_floor(a.seed, a.decisions, Path(tmp) / "mb_floor")
     us = {k: round(min(v) / a.decisions * 1e6, 2) for k, v in times.items()}
     print(
         json.dumps(
@@ -224,6 +276,8 @@ def main() -> int:
                     "mf_full": round(us["full"] / us["floor"], 1),
                 },
                 "mb_decisions_us": us["mb"],
+                "mb_sweeps_floor": mb_floor,
+                "mb_multiple_of_its_sweeps": round(us["mb"] / mb_floor["floor_us"], 2),
                 "host": {
                     "steal_pct": stolen,
                     "load_1min": load_average_1min(),
