@@ -176,25 +176,21 @@ def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> dict[str, float]:
     then one bare sweep and one focus step of its final model timed alone (numpy on the
     focused sub-model, what a sweep cannot do with less): sweeps a decision x a sweep's cost
     + the focus's. (The floor of "The one loop, close to its floor": MB's sweeps.)"""
-    from decision.experts.flexible import FlexibleExpert
     from habitbench.loop.runner import Run, RunSpec, prepare_output
 
+    runner = Run(RunSpec(controller="mb", decisions=decisions, seed=seed, record="decisions"))
+    mb = runner.agent.layer.experts["mb"]
     counted: list[int] = []
-    plan = FlexibleExpert.plan
+    plan = mb.plan
 
-    def counting(self: FlexibleExpert, current: int) -> dict[str, float]:
-        done = plan(self, current)
+    def counting(current: int) -> dict[str, float]:
+        done = plan(current)
         counted.append(int(done["sweeps"]))
         return done
 
-    FlexibleExpert.plan = counting  # type: ignore[method-assign]
-    try:
-        runner = Run(RunSpec(controller="mb", decisions=decisions, seed=seed, record="decisions"))
-        runner.execute(prepare_output(out), progress=False)
-    finally:
-        FlexibleExpert.plan = plan  # type: ignore[method-assign]
-    mb = runner.agent.layer.experts["mb"]
-    current = len(mb.q.data[: mb.n_states]) - 1
+    mb.plan = counting  # this run's expert only
+    runner.execute(prepare_output(out), progress=False)
+    current = mb.n_states - 1
     focus = mb.focus_states(current)
     sa, src, dst, edges = mb._sub_model(focus)
     prob, q2 = mb.edge_p.data[edges], mb.q.data[: mb.n_states].copy()

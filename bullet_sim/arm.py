@@ -345,17 +345,14 @@ class PusherArm:
     def joint_tuple(self) -> _JointTuple:
         """(position, velocity, effort) of the six joints now, as tuples (read once per
         state, like :meth:`joint_state`)."""
-        key = (self.client.steps, self._resets)
+        states = self._joint_states()
         cached = self._states
-        if cached is None or cached[0] != key:
-            states = self.client.joint_states(self.body, self.joints)
-        elif cached[2] is not None:
-            return cached[2]
-        else:
-            states = cached[1]
-        q, qd, _, tau = zip(*states, strict=True)  # (position, velocity, reaction, torque)
-        split = (q, qd, tau)
-        self._states = (key, states, split)
+        assert cached is not None
+        split = cached[2]
+        if split is None:
+            q, qd, _, tau = zip(*states, strict=True)  # (position, velocity, reaction, torque)
+            split = (q, qd, tau)
+            self._states = (cached[0], states, split)
         return split
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:

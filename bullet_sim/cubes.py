@@ -215,19 +215,14 @@ class CubeLedger:
         if bodies is None and self._placed == (placing, self.client.writes):
             return
         place = self.client.place
-        d, ibd = self.belt.displacement(t_ns), self.belt.inter_block_distance
         velocity = (speed * self.space_length_m, 0.0, 0.0)
         z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
         x0, space = scene.BELT_START_X, self.space_length_m
         offsets = self.offsets
-        for j, body in self.carried.items():
+        for j, body, position in self.riding_positions(t_ns):
             if bodies is None or body in bodies:
-                position = d - j * ibd  # BeltKinematics.block_position
-                if j in offsets:
-                    dx, orn = offsets[j]
-                    place(body, (x0 + (position + dx) * space, 0.0, z), orn, velocity, _ZERO)
-                else:
-                    place(body, (x0 + position * space, 0.0, z), _UPRIGHT, velocity, _ZERO)
+                orn = offsets[j][1] if j in offsets else _UPRIGHT
+                place(body, (x0 + position * space, 0.0, z), orn, velocity, _ZERO)
         self._placed = (placing, self.client.writes) if bodies is None else None
 
     def update_dynamic(self, t_ns: int, sweeping: bool) -> None:

@@ -75,6 +75,10 @@ def watch() -> Iterator[None]:
         _restore(previous)
 
 
+#: how a :class:`deadline` guards its call
+_UNLIMITED, _WATCHED, _ALONE = 0, 1, 2
+
+
 class deadline:  # noqa: N801 - used as ``with deadline(seconds):``, like a function
     """Interrupt the body after ``seconds`` of wall time (main thread only; else no limit).
 
@@ -91,25 +95,25 @@ class deadline:  # noqa: N801 - used as ``with deadline(seconds):``, like a func
     def __enter__(self) -> None:
         global _due, _tick_s
         seconds = self.seconds
-        if not seconds or threading.current_thread() is not threading.main_thread():
-            self.mode = 0  # no limit
-        elif _watching:
-            self.mode = 1
+        if not seconds or not _main_thread():
+            self.mode = _UNLIMITED
+        elif _watching:  # the run's periodic timer, started here once
+            self.mode = _WATCHED
             tick = min(max(seconds / 10, TICK_RANGE_S[0]), TICK_RANGE_S[1])
             if tick != _tick_s:  # once for a run's calls, which share one limit
                 _tick_s = tick
                 signal.setitimer(signal.ITIMER_REAL, tick, tick)
             _due = time.monotonic() + seconds
-        else:
-            self.mode = 2
+        else:  # a one-shot timer and the handler for this call alone
+            self.mode = _ALONE
             self.previous = signal.signal(signal.SIGALRM, _expire)
             signal.setitimer(signal.ITIMER_REAL, seconds)
 
     def __exit__(self, *exc: object) -> None:
         global _due
-        if self.mode == 1:
+        if self.mode == _WATCHED:
             _due = None
-        elif self.mode == 2:
+        elif self.mode == _ALONE:
             signal.setitimer(signal.ITIMER_REAL, 0)
             _restore(self.previous)
 

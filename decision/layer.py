@@ -20,6 +20,7 @@ from decision.controller import Controller, flat_assignments
 from decision.errors import NonFiniteReward, PluginFault
 from decision.faults import Timeout, deadline
 from decision.perception import StateIndex
+from decision.softmax import SCALAR_BELOW, ordered_sum
 from decision.timing import TimeModel
 
 #: the role whose deliberation is "planning" (the flexible, model-based expert)
@@ -288,7 +289,7 @@ def check_reward(reward: object, source: str) -> float:
 def _all_finite(values: Any) -> bool:
     """Every element of ``values`` is a finite number (a float array's few elements as Python
     floats: numpy's reduction costs more than the check on an action's values)."""
-    if isinstance(values, np.ndarray) and values.dtype.kind == "f" and values.size < 8:
+    if isinstance(values, np.ndarray) and values.dtype.kind == "f" and values.size < SCALAR_BELOW:
         return all(map(math.isfinite, values.ravel().tolist()))
     return bool(np.isfinite(values).all())  # (np.all's dispatch costs twice the check)
 
@@ -298,12 +299,9 @@ def _is_distribution(probs: object, n: int) -> bool:
     NaN fails both comparisons; ±inf fails the sum's."""
     if not (isinstance(probs, np.ndarray) and probs.shape == (n,)):
         return False
-    if probs.dtype.kind == "f" and n < 8:
+    if probs.dtype.kind == "f" and n < SCALAR_BELOW:
         p = probs.tolist()
-        total = 0.0
-        for x in p:  # numpy's sum of fewer than 8, in order
-            total += x
-        return min(p) >= 0 and abs(total - 1.0) <= 1e-6
+        return min(p) >= 0 and abs(ordered_sum(p) - 1.0) <= 1e-6
     return bool(probs.min() >= 0 and abs(probs.sum() - 1.0) <= 1e-6)
 
 

@@ -9,7 +9,16 @@ import numpy as np
 #: below this many actions the softmax and the draw are computed on Python floats: the very
 #: arithmetic numpy does on so few (a sequential sum; from 8 on, numpy's sum is pairwise),
 #: at a fifth of the cost of its calls on three-element arrays
-_SCALAR_BELOW = 8
+SCALAR_BELOW = 8
+
+
+def ordered_sum(values: list[float]) -> float:
+    """numpy's sum of fewer than :data:`SCALAR_BELOW` floats: 0 + v0 + v1 + ..., in order
+    (from 8 on numpy sums pairwise; Python's ``sum`` may compensate in later versions)."""
+    total = 0.0
+    for x in values:
+        total += x
+    return total
 
 
 def softmax(values: np.ndarray, tau: float) -> np.ndarray:
@@ -17,22 +26,20 @@ def softmax(values: np.ndarray, tau: float) -> np.ndarray:
     if tau <= 0:
         raise ValueError(f"softmax temperature must be > 0, got {tau}")
     v = values.tolist() if isinstance(values, np.ndarray) else [float(x) for x in values]
-    if len(v) >= _SCALAR_BELOW:
+    if len(v) >= SCALAR_BELOW:
         z = (np.asarray(values, dtype=float) - max(v)) / tau
         e = np.exp(z)
         return e / e.sum()
     top = max(v)
     e = [math.exp((x - top) / tau) for x in v]
-    total = 0.0
-    for x in e:  # numpy's sum of fewer than 8: 0 + e0 + e1 + ..., in order
-        total += x
+    total = ordered_sum(e)
     return np.array([x / total for x in e])
 
 
 def sample_index(probs: np.ndarray, u: float) -> int:
     """Index drawn from ``probs`` with the uniform variate ``u`` in [0, 1) (inverse CDF)."""
     p = probs.tolist() if isinstance(probs, np.ndarray) else [float(x) for x in probs]
-    if len(p) >= _SCALAR_BELOW:
+    if len(p) >= SCALAR_BELOW:
         cums = np.cumsum(probs)
         i = int(np.searchsorted(cums, u * cums[-1], side="right"))
         return min(i, len(p) - 1)

@@ -79,7 +79,6 @@ _sum, _max = np.add.reduce, np.maximum.reduce
 
 def visit_entropy(visits: np.ndarray) -> float:
     """Eq. (7): Shannon entropy, in bits, of the visit distribution."""
-    # np.add.reduce is what ndarray.sum calls, without its Python wrapper (the same sum)
     total = _sum(visits)
     if total <= 0:
         return 0.0
