@@ -8,7 +8,10 @@ import numpy as np
 
 #: below this many actions the softmax and the draw are computed on Python floats: the very
 #: arithmetic numpy does on so few (a sequential sum; from 8 on, numpy's sum is pairwise),
-#: at a fifth of the cost of its calls on three-element arrays
+#: at a fifth of the cost of its calls on three-element arrays. The exponentials are glibc's
+#: (``math.exp``), which numpy calls for float64 on a CPU without AVX-512; on one with it,
+#: numpy's own SIMD ``exp`` differs by an ulp on ~5 % of arguments, so the Python-float path
+#: also keeps a run's every bit the same across machines (the golden digests pass on both)
 SCALAR_BELOW = 8
 
 

@@ -171,20 +171,33 @@ def test_softmax_eq4_and_sampling() -> None:
 
 def test_softmax_and_sampling_on_floats_are_numpy_s_arithmetic_bit_for_bit() -> None:
     """Below 8 actions Eq. (4) and the draw run on Python floats; they must give numpy's
-    very numbers (the golden runs depend on every bit), checked against numpy's formula."""
+    very numbers with glibc's ``exp`` (the golden runs depend on every bit), checked against
+    numpy's formula. numpy calls glibc's ``exp`` for float64 on a CPU without AVX-512; with
+    AVX-512 it uses its own SIMD ``exp``, which differs by one ulp on ~5 % of arguments, so
+    there the Python-float path is what keeps the runs those of every other machine."""
     rng = np.random.default_rng(3)
+    glibc_exp = np.frompyfunc(math.exp, 1, 1)
+    numpy_is_glibc = 0
     for n in (2, 3, 5, 7, 8, 11):  # 8 and 11 take numpy's own path
         for _ in range(2000):
             v = rng.normal(0.0, float(rng.choice([0.01, 1.0, 10.0])), n)
             tau = float(rng.choice([0.01, 0.05, 1.0]))
-            e = np.exp((v - v.max()) / tau)
+            z = (v - v.max()) / tau
+            e_numpy = np.exp(z)
+            e = glibc_exp(z).astype(np.float64) if n < 8 else e_numpy
             expected = e / e.sum()
             p = softmax(v, tau)
             assert p.dtype == np.float64 and np.array_equal(p, expected)
+            if np.array_equal(e_numpy, e):  # this CPU's numpy exp is glibc's here
+                numpy_is_glibc += 1
+                assert np.array_equal(p, e_numpy / e_numpy.sum())
+            else:  # numpy's SIMD exp: an ulp apart, never more
+                assert np.all(np.abs(e_numpy - e) <= np.spacing(e))
             u = float(rng.random())
             c = np.cumsum(expected)
             drawn = min(int(np.searchsorted(c, u * c[-1], side="right")), n - 1)
             assert sample_index(p, u) == drawn
+    assert numpy_is_glibc >= 2 * 2000  # numpy's own path (8 and 11) compares with itself
     assert sample_index(np.array([0.5, 0.5]), 0.5) == 1  # a tie goes right, as searchsorted
 
 
