@@ -9,6 +9,7 @@ imports and bytecode compilation cancel out). Needs valgrind (``apt-get install
 valgrind``); ~100 s per 2,500-decision run under callgrind, two at a time. Prints JSON::
 
     .venv/bin/python benchmarks/instructions.py [--baseline TREE] [--controllers mf mb random]
+        [--record decisions|full]
 """
 
 from __future__ import annotations
@@ -32,17 +33,18 @@ import sys, tempfile
 from pathlib import Path
 from habitbench.studies.parallel import complete_job
 from habitbench.studies.protocol import PAPER_PARAMS, Protocol
-controller, n = sys.argv[1], int(sys.argv[2])
-proto = Protocol(seeds=1, decisions=n, shift_decision=n // 2, phases=("paper",))
+controller, n, record = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+proto = Protocol(seeds=1, decisions=n, shift_decision=n // 2, phases=("paper",), record=record)
 root = Path(tempfile.mkdtemp())
 spec, run_dir = proto.eval_jobs(root, "paper", (controller,), PAPER_PARAMS)[0]
 assert complete_job(spec, run_dir).ok
 """
 
 
-def count(tree: Path, controller: str, decisions: int, tmp: Path) -> int:
-    """Instructions (callgrind's Ir) of one run of ``controller`` in ``tree``."""
-    out = tmp / f"cg-{abs(hash((str(tree), controller, decisions)))}.out"
+def count(tree: Path, controller: str, decisions: int, record: str, tmp: Path) -> int:
+    """Instructions (callgrind's Ir) of one run of ``controller`` in ``tree``, its bag
+    recorded at ``record``."""
+    out = tmp / f"cg-{abs(hash((str(tree), controller, decisions, record)))}.out"
     proc = subprocess.run(
         [
             "valgrind",
@@ -53,6 +55,7 @@ def count(tree: Path, controller: str, decisions: int, tmp: Path) -> int:
             RUN,
             controller,
             str(decisions),
+            record,
         ],
         capture_output=True,
         text=True,
@@ -65,12 +68,32 @@ def count(tree: Path, controller: str, decisions: int, tmp: Path) -> int:
     return int(found.group(1))
 
 
+def warm_up(tree: Path, controller: str, record: str, tmp: Path) -> None:
+    """A short run of ``tree`` outside valgrind, so that no counted run compiles bytecode:
+    a tree's first run after a change writes its ``.pyc`` files, which the run counted beside
+    it then reads (seen: 270 M instructions in one of the two runs, 1.56x where 1.05x was
+    the figure)."""
+    subprocess.run(
+        [sys.executable, "-c", RUN, controller, str(SHORT), record],
+        capture_output=True,
+        check=True,
+        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(tmp)},
+        cwd=tmp,
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", type=Path, help="another source tree, counted alike")
     ap.add_argument("--controllers", nargs="+", default=["mf", "mb", "random"])
     ap.add_argument("--decisions", type=int, default=2500)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument(
+        "--record",
+        choices=("decisions", "full"),
+        default="decisions",
+        help="the bags' recording level (the protocol's own is decisions)",
+    )
     args = ap.parse_args()
     if shutil.which("valgrind") is None:
         raise SystemExit("instructions.py: needs valgrind (apt-get install valgrind)")
@@ -83,10 +106,12 @@ def main() -> None:
         (name, c, n) for name in trees for c in args.controllers for n in (args.decisions, SHORT)
     ]
     with tempfile.TemporaryDirectory() as tmp, ThreadPoolExecutor(args.jobs) as pool:
+        for tree in trees.values():
+            warm_up(tree, args.controllers[0], args.record, Path(tmp))
         counts = dict(
             zip(
                 tasks,
-                pool.map(lambda t: count(trees[t[0]], t[1], t[2], Path(tmp)), tasks),
+                pool.map(lambda t: count(trees[t[0]], t[1], t[2], args.record, Path(tmp)), tasks),
                 strict=True,
             )
         )
@@ -102,6 +127,7 @@ def main() -> None:
     }
     out: dict = {
         "decisions": args.decisions,
+        "record": args.record,
         "trees": {k: str(v) for k, v in trees.items()},
         "instructions_per_decision": per_decision,
         "instructions_per_run": {f"{k[0]}/{k[1]}/{k[2]}": v for k, v in counts.items()},

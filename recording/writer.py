@@ -9,7 +9,8 @@ from __future__ import annotations
 import errno
 import io
 import struct
-from collections.abc import Hashable, Sequence
+from collections import defaultdict
+from collections.abc import Hashable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ import lz4.frame
 import numpy as np
 import orjson
 from rosbags.rosbag1 import Writer, WriterError
+from rosbags.rosbag1.writer import MAXSIZE, Header, RecordType, WriteChunk
 
 from habitbench_errors import ConfigError
 from recording import topics as T
@@ -117,18 +119,6 @@ class BagFile:
         self._f.close()
 
 
-class _At(io.BytesIO):
-    """A chunk's bytes gathered in memory, telling the file offset they will be written at
-    (rosbags' ``write_chunk`` notes the chunk's position with ``tell``)."""
-
-    def __init__(self, base: int) -> None:
-        super().__init__()
-        self.base = base
-
-    def tell(self) -> int:
-        return self.base + super().tell()
-
-
 class SafeWriter(Writer):
     """rosbags' bag writer, writing through a :class:`BagFile`, one write per chunk (with
     its index data), so that a failed write (a full disk) leaves the bag closed and indexed
@@ -143,28 +133,41 @@ class SafeWriter(Writer):
     whole = 0
 
     def write(self, connection: Any, timestamp: int, data: bytes | memoryview) -> None:
-        """A message record, as ``Writer.write`` writes it (rosbags 0.10-0.11: a header of
-        the fields ``op``, ``conn`` and ``time``, then the data's length and the data), with
-        the header's constant part built once per connection instead of field by field for
-        every message (~27,500 per 2,500-decision run at ``full``). ``tests/test_bag.py``
-        compares the bytes with rosbags' own writer."""
+        """A message record, as ``Writer.write`` writes it (:meth:`write_many` of one)."""
+        self.write_many(((connection, timestamp, data),))
+
+    def write_many(self, records: Iterable[tuple[Any, int, bytes | memoryview]]) -> None:
+        """Message records ``(connection, timestamp, data)`` in order, each as ``Writer.write``
+        writes it (rosbags 0.10-0.11: a header of the fields ``op``, ``conn`` and ``time``,
+        then the data's length and the data), with the header's constant part built once per
+        connection instead of field by field for every message (~27,500 per 2,500-decision
+        run at ``full``), and a decision's dozen messages in one call. The chunk is closed
+        after the message that takes it past the threshold, as rosbags does.
+        ``tests/test_bag.py`` compares the bytes with rosbags' own writer."""
         if not self.bio:
             raise WriterError("Bag was not opened.")
-        prefix = self._prefixes.get(connection.id)
-        if prefix is None:
-            if connection not in self.connections:
-                raise WriterError(f"There is no connection {connection!r}.") from None
-            prefix = self._prefixes[connection.id] = _message_prefix(connection.id)
+        prefixes, pack = self._prefixes, _TIME_AND_LENGTH.pack
+        threshold = self.chunk_threshold
         chunk = self.chunks[-1]
-        out = chunk.data
-        chunk.connections[connection.id].append((timestamp, out.tell()))
-        chunk.start = min(timestamp, chunk.start)
-        chunk.end = max(timestamp, chunk.end)
-        sec, nsec = divmod(timestamp, 1_000_000_000)
-        out.write(prefix + _TIME_AND_LENGTH.pack(sec, nsec, len(data)))
-        out.write(data)
-        if out.tell() > self.chunk_threshold:
-            self.write_chunk(chunk)
+        out, index = chunk.data, chunk.connections
+        for connection, timestamp, data in records:
+            prefix = prefixes.get(connection.id)
+            if prefix is None:
+                if connection not in self.connections:
+                    raise WriterError(f"There is no connection {connection!r}.") from None
+                prefix = prefixes[connection.id] = _message_prefix(connection.id)
+            index[connection.id].append((timestamp, out.tell()))
+            if timestamp < chunk.start:
+                chunk.start = timestamp
+            if timestamp > chunk.end:
+                chunk.end = timestamp
+            sec, nsec = divmod(timestamp, 1_000_000_000)
+            out.write(prefix + pack(sec, nsec, len(data)))
+            out.write(data)
+            if out.tell() > threshold:
+                self.write_chunk(chunk)
+                chunk = self.chunks[-1]
+                out, index = chunk.data, chunk.connections
 
     def open(self) -> None:
         self._prefixes: dict[int, bytes] = {}  # connection id -> its records' header start
@@ -185,19 +188,36 @@ class SafeWriter(Writer):
         self.whole = bio.tell()
 
     def write_chunk(self, chunk: Any) -> None:
+        """The chunk record and its index records, as ``Writer.write_chunk`` writes them
+        (rosbags 0.10-0.11), in one write to the file; each index's entries (a message's
+        time and offset) packed at once rather than one ``struct.pack`` pair per message."""
         file = self.bio
         assert file is not None
-        buf = _At(file.tell())
-        self.bio = buf
-        try:
-            super().write_chunk(chunk)
-        finally:
-            self.bio = file
-        data = buf.getbuffer()
-        if not data.nbytes:
+        size = chunk.data.tell()
+        if not size:
             return
+        chunk.pos = file.tell()
+        buf = io.BytesIO()
+        header = Header()
+        header.set_string("compression", self.compression_format)
+        header.set_uint32("size", size)
+        header.write(buf, RecordType.CHUNK)
+        data = self.compressor(chunk.data.getvalue())
+        buf.write(_U32.pack(len(data)))
+        buf.write(data)
+        for cid, items in chunk.connections.items():
+            header = Header()
+            header.set_uint32("ver", 1)
+            header.set_uint32("conn", cid)
+            header.set_uint32("count", len(items))
+            header.write(buf, RecordType.IDXDATA)
+            entries = [x for t, offset in items for x in (*divmod(t, 1_000_000_000), offset)]
+            buf.write(_U32.pack(len(items) * 12))
+            buf.write(struct.pack(f"<{len(entries)}L", *entries))
+        chunk.data.close()
+        self.chunks.append(WriteChunk(io.BytesIO(), -1, MAXSIZE, 0, defaultdict(list)))
         try:
-            file.write(data)
+            file.write(buf.getbuffer())
         except OSError as exc:
             self._fail(exc)
         self.whole = file.tell()
@@ -262,7 +282,7 @@ def _message_prefix(conn_id: int) -> bytes:
     return u32(len(fields) + 8) + fields
 
 
-def bag_writer(path: Path, compression: str = DEFAULT_COMPRESSION) -> Writer:
+def bag_writer(path: Path, compression: str = DEFAULT_COMPRESSION) -> SafeWriter:
     """A rosbags writer (not yet opened) configured as every bag of the project is written:
     the chunk compression, LZ4 in the frames ``roslz4`` reads, :data:`CHUNK_BYTES` chunks,
     a failed write closing the bag as far as it got (:class:`SafeWriter`)."""
@@ -323,6 +343,8 @@ class BagRecorder:
         self._generic_conns: dict[str, Any] = {}
         self._open = False
         self.count = 0
+        #: a decision's message records not written yet (:meth:`_flush`)
+        self._batch: list[tuple[Any, int, bytes | memoryview]] = []
         #: with ``keep``: every message written on :data:`KEPT_TOPICS`, (stamp, bytes)
         self.kept: dict[str, list[tuple[int, bytes]]] | None = (
             {t: [] for t in KEPT_TOPICS} if keep else None
@@ -357,6 +379,8 @@ class BagRecorder:
         (caller id, latched run info), else recorded from the wire as it came."""
         conn = self._conns.get(topic)
         if conn is None:
+            self._flush()  # rosbags writes the connection's record into the chunk: after
+            # the messages before it, as a message-by-message writer leaves it
             header: dict[str, Any] = {}
             if ours:
                 header = {"callerid": "/habitbench", "latching": 1 if topic == T.RUN_INFO else None}
@@ -380,22 +404,18 @@ class BagRecorder:
         if self.kept is not None and topic in self.kept:
             self.kept[topic].append((int(t_ns), bytes(raw)))
 
-    def write_datum(self, datum: TopicDatum, t_ns: int) -> None:
-        """Write a task's per-decision datum: numbers and strings serialized directly
-        (:meth:`_fast`), other types built and serialized by rosbags. A ``decisions``
-        recording skips per-step and camera types."""
-        if self.level == "decisions" and datum.msgtype in STEP_TYPES:
-            return
-        raw: bytes | None
+    def _datum_record(self, datum: TopicDatum, t_ns: int) -> tuple[Any, int, bytes]:
+        """A task's per-decision datum as a message record: numbers, strings and joint
+        states serialized directly (:meth:`_fast`, :meth:`_joint_state`), other types built
+        and serialized by rosbags."""
+        raw: bytes | memoryview | None
         if datum.msgtype == _JOINT_STATE:
             raw = self._joint_state(datum.value, t_ns)
         else:
             raw = self._fast(datum.msgtype, datum.value)
         if raw is None:
-            self.write(datum.topic, t_ns, build(datum.msgtype, datum.value, t_ns), datum.msgtype)
-            return
-        self._writer.write(self._connection(datum.topic, datum.msgtype), int(t_ns), raw)
-        self.count += 1
+            raw = serialize(build(datum.msgtype, datum.value, t_ns), datum.msgtype)
+        return (self._connection(datum.topic, datum.msgtype), int(t_ns), raw)
 
     def _fast(self, msgtype: str, value: Any) -> bytes | None:
         """The ROS 1 serialization of a task datum's ``value`` for the header-less number
@@ -462,63 +482,70 @@ class BagRecorder:
 
     def write_decision(self, d: DecisionRecord) -> bytes:
         """Write one decision's topics: its record (:data:`recording.topics.DECISION`), the
-        generic value topics, then the task's, then ``/clock``. A ``decisions`` recording
-        leaves out the value topics and the task's data the record holds (it repeats them).
+        generic value topics, then the task's, then ``/clock``, in one
+        :meth:`SafeWriter.write_many`. A ``decisions`` recording leaves out the value topics,
+        the task's data the record holds (it repeats them) and the per-step and camera types.
         Returns the record's JSON (a live sim publishes the same bytes).
 
         Why serialized here: ten small messages per decision; building each as a rosbags
         message object and serializing it (or even looking it up in a memo) cost more than
         the bag writing itself. The bytes are those rosbags gives (tests/test_bag.py).
         """
-        write, conn = self._writer.write, self._topic_connection
+        conn, add = self._topic_connection, self._batch.append
         en = int(d.done_ns)
         text = decision_record_bytes(d)
         record = _prefixed(text)
-        write(conn(T.DECISION), int(d.decided_ns), record)
-        self.count += 1
-        full = self.level == "full"
-        if full:
-            self._write_values(d)
-        for datum in d.task_data:
-            if (datum.msgtype in IMAGE_TYPES and not d.images) or (
-                not full and datum.msgtype in RECORDED_TASK_TYPES
-            ):
-                continue
-            self.write_datum(datum, d.stamp_of(datum))
         clock = _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000)
-        write(conn(T.CLOCK), en, clock)
-        self.count += 1
+        full = self.level == "full"
+        try:  # what was serialized is written, even if a later datum cannot be
+            add((conn(T.DECISION), int(d.decided_ns), record))
+            if full:
+                self._add_values(d)
+            for datum in d.task_data:
+                msgtype = datum.msgtype
+                if (msgtype in IMAGE_TYPES and not d.images) or (
+                    not full and (msgtype in RECORDED_TASK_TYPES or msgtype in STEP_TYPES)
+                ):
+                    continue
+                add(self._datum_record(datum, d.stamp_of(datum)))
+            add((conn(T.CLOCK), en, clock))
+        finally:
+            self._flush()
         if self.kept is not None:
             self.kept[T.DECISION].append((int(d.decided_ns), record))
             self.kept[T.CLOCK].append((en, clock))
         return text
 
-    def _write_values(self, d: DecisionRecord) -> None:
-        """The generic value topics of a decision (what its record holds, in standard types)."""
-        write, conn = self._writer.write, self._topic_connection
+    def _flush(self) -> None:
+        """Write the batched message records (:meth:`SafeWriter.write_many`)."""
+        batch = self._batch
+        if batch:
+            self.count += len(batch)
+            try:
+                self._writer.write_many(batch)
+            finally:
+                batch.clear()
+
+    def _add_values(self, d: DecisionRecord) -> None:
+        """Batch the generic value topics of a decision (what its record holds, in standard
+        types), one by one: a topic's first use writes its connection after the messages
+        before it (:meth:`_connection`)."""
+        conn, add = self._topic_connection, self._batch.append
         dn, an, en = int(d.decided_ns), int(d.action_ns), int(d.done_ns)
         state = np.ascontiguousarray(d.state, dtype=np.uint8).tobytes()
-        write(conn(T.STATE), dn, self._state_prefix(d.state_dims) + _U32.pack(len(state)) + state)
-        write(conn(T.EXPERT), dn, _string_bytes(d.expert))
-        write(conn(T.LATENCY), dn, _F64.pack(float(d.latency_s)))
+        add((conn(T.STATE), dn, self._state_prefix(d.state_dims) + _U32.pack(len(state)) + state))
+        add((conn(T.EXPERT), dn, _string_bytes(d.expert)))
+        add((conn(T.LATENCY), dn, _F64.pack(float(d.latency_s))))
         cost = [float(c) for c in d.expert_cost]
-        write(
-            conn(T.EXPERT_COST),
-            dn,
-            self._prefix(_F64S, d.cost_label, len(cost))
-            + _U32.pack(len(cost))
-            + struct.pack(f"<{len(cost)}d", *cost),
-        )
-        write(conn(T.ACTION), an, _string_bytes(d.action))
+        cost_raw = struct.pack(f"<{len(cost)}d", *cost)
+        prefix = self._prefix(_F64S, d.cost_label, len(cost))
+        add((conn(T.EXPERT_COST), dn, prefix + _U32.pack(len(cost)) + cost_raw))
+        add((conn(T.ACTION), an, _string_bytes(d.action)))
         perceptions = bytes(int(x) for x in d.perceptions)
         n = len(perceptions)
-        write(
-            conn(T.PERCEPTION),
-            en,
-            self._prefix(_U8S, "perception", n) + _U32.pack(n) + perceptions,
-        )
-        write(conn(T.REWARD), en, _F64.pack(float(d.reward)))
-        self.count += 7
+        prefix = self._prefix(_U8S, "perception", n)
+        add((conn(T.PERCEPTION), en, prefix + _U32.pack(n) + perceptions))
+        add((conn(T.REWARD), en, _F64.pack(float(d.reward))))
 
 
 _F64 = struct.Struct("<d")

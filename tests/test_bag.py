@@ -271,10 +271,13 @@ def _end_record(bag: Path) -> str:
         return str(deserialize(raw, conn.msgtype).data)
 
 
-def test_the_writers_message_records_are_rosbags_own_bytes(tmp_path: Path) -> None:
-    """The bag writer builds a message record's header once per connection (fast path);
-    the file must be byte for byte what rosbags' own ``Writer.write`` gives for the same
-    messages: several topics, times across seconds, chunks split by size."""
+@pytest.mark.parametrize("batched", [False, True])
+def test_the_writers_message_records_are_rosbags_own_bytes(tmp_path: Path, batched: bool) -> None:
+    """The bag writer builds a message record's header once per connection (fast path), and
+    writes a decision's messages in one ``write_many`` (``batched``); the file must be byte
+    for byte what rosbags' own ``Writer.write`` gives for the same messages: several topics,
+    a connection added mid-run (its record inside a chunk), times across seconds, chunks
+    split by size, batches of 1 to 13 that cross a chunk's end."""
     from rosbags.rosbag1 import Writer
 
     from recording.messages import _STORE
@@ -283,25 +286,39 @@ def test_the_writers_message_records_are_rosbags_own_bytes(tmp_path: Path) -> No
         (T.CLOCK, T.TYPES[T.CLOCK]),
         (T.REWARD, T.TYPES[T.REWARD]),
         ("/x", "std_msgs/msg/String"),
+        ("/late", "std_msgs/msg/String"),
     ]
     rng = np.random.default_rng(3)
     messages = [
-        (i % 3, int(t), bytes(rng.integers(0, 256, int(n), dtype=np.uint8)))
+        (i % 3 if i < 200 else i % 4, int(t), bytes(rng.integers(0, 256, int(n), dtype=np.uint8)))
         for i, (t, n) in enumerate(
             zip(np.cumsum(rng.integers(1, 3 * 10**8, 400)), rng.integers(0, 9000, 400), strict=True)
         )
     ]
+    sizes = rng.integers(1, 14, 400)
 
-    def write(writer: Writer) -> bytes:
+    def groups(part: list) -> list[list]:
+        """``part`` in consecutive groups of 1 to 13 messages (a decision's)."""
+        cuts = np.cumsum(sizes)
+        return [part[a:b] for a, b in zip([0, *cuts], cuts, strict=False) if a < len(part)]
+
+    def write(writer: Writer, many: bool) -> bytes:
         writer.chunk_threshold = 1 << 16
         with writer:
-            conns = [writer.add_connection(t, m, typestore=_STORE) for t, m in topics]
-            for c, t, data in messages:
-                writer.write(conns[c], t, data)
+            conns = [writer.add_connection(t, m, typestore=_STORE) for t, m in topics[:3]]
+            for k, part in enumerate((messages[:200], messages[200:])):
+                if k == 1:  # a topic first used mid-run
+                    conns.append(writer.add_connection(*topics[3], typestore=_STORE))
+                for group in groups(part):
+                    if many:
+                        writer.write_many([(conns[c], t, data) for c, t, data in group])
+                    else:
+                        for c, t, data in group:
+                            writer.write(conns[c], t, data)
         return writer.path.read_bytes()
 
-    ours = write(bag_module.bag_writer(tmp_path / "ours.bag", "none"))
-    theirs = write(Writer(tmp_path / "theirs.bag"))
+    ours = write(bag_module.bag_writer(tmp_path / "ours.bag", "none"), batched)
+    theirs = write(Writer(tmp_path / "theirs.bag"), False)
     assert len(ours) > 3 * (1 << 16)  # several chunks
     assert ours == theirs
 
