@@ -25,7 +25,13 @@ from pathlib import Path
 
 from hoststat import load_average_1min, steal, steal_pct
 
-from habitbench.studies.protocol import Protocol, run_protocol
+from habitbench.studies.protocol import (
+    CONTROLLERS,
+    NEGATIVE_CONTROLS,
+    PAPER_PARAMS,
+    Protocol,
+    run_protocol,
+)
 
 
 def main() -> None:
@@ -44,12 +50,15 @@ def main() -> None:
         shift_decision=args.decisions // 2,
         phases=("paper",),
     )
+    # the paper phase's runs, as run_protocol lists them (its controllers and negative
+    # controls, every case, every seed)
+    n_runs = len(proto.eval_jobs(Path("."), "paper", CONTROLLERS + NEGATIVE_CONTROLS, PAPER_PARAMS))
     out: dict = {
         "protocol": {
             "phases": ["paper"],
             "seeds": args.seeds,
             "decisions": args.decisions,
-            "runs": 6 * args.seeds,
+            "runs": n_runs,
         },
         "executor": args.executor,
         "cpus": os.cpu_count(),
@@ -74,7 +83,11 @@ def main() -> None:
                     proto, Path(tmp) / f"round{r}-jobs{jobs}", n_jobs=jobs, executor=args.executor
                 )
                 wall = time.perf_counter() - t0
-                assert result.computed == 6 * args.seeds and not result.failures
+                if result.computed != n_runs or result.failures:
+                    raise SystemExit(
+                        f"protocol_speed.py: {result.computed} of {n_runs} runs computed, "
+                        f"{len(result.failures)} failed (round {r}, {jobs} jobs)"
+                    )
                 key = str(jobs)
                 rnd["wall_s"][key] = round(wall, 3)
                 rnd["work_s"][key] = round(result.work_wall_s, 3)
