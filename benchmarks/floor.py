@@ -14,7 +14,10 @@ Prints one JSON object: in-process CPU per decision (``time.process_time``, mini
 ``habitbench.loop.runner.run`` at ``--record decisions`` and ``full``, and each as a multiple of
 the floor; MB's run against the floor of its sweeps (:func:`mb_sweeps_floor`: sweeps a decision
 times one bare numpy sweep of its focused model, plus the focus step), with the host's steal
-and load beside them.
+and load beside them. The sweep and the focus step are timed just after each MB run, and
+``mb_multiple_paired`` gives each MB run over the floor timed beside it, with their median.
+Timed apart, the two moved with the host's speed from minute to minute: 2.2x to 4.3x in three
+runs of the same tree.
 
     .venv/bin/python benchmarks/floor.py [--decisions 2500] [--repeats 3] [--seed 0]
 """
@@ -25,9 +28,11 @@ import argparse
 import json
 import math
 import platform
+import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -171,11 +176,35 @@ def project_run(seed: int, decisions: int, record: str, out: Path, controller: s
     return summary, read_run(out / "run.bag")
 
 
-def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> dict[str, float]:
-    """MB's floor: the project's MB run, counting the value-iteration sweeps of every plan,
-    then one bare sweep and one focus step of its final model timed alone (numpy on the
-    focused sub-model, what a sweep cannot do with less): sweeps a decision x a sweep's cost
-    + the focus's. (The floor of "The one loop, close to its floor": MB's sweeps.)"""
+@dataclass
+class MBFloor:
+    """MB's floor: the sweeps a decision of the project's MB run, and a timer of one bare
+    sweep and one focus step of its final model (numpy on the focused sub-model, what a
+    sweep cannot do with less). The floor is sweeps a decision x a sweep's cost + the
+    focus's. (The floor of "The one loop, close to its floor": MB's sweeps.)"""
+
+    sweeps_per_decision: float
+    focus_states: int
+    known_states: int
+    one_sweep: Callable[[], object]
+    focus_step: Callable[[], object]
+
+    def time(self, n: int = 2000) -> tuple[float, float]:
+        """(sweep µs, focus µs) now, each the best of 3 rounds of ``n`` calls: timed beside
+        each MB run, since the host's speed moves between minutes more than MB does."""
+
+        def best_us(fn: Callable[[], object]) -> float:
+            return min(_cpu(lambda: [fn() for _ in range(n)]) for _ in range(3)) / n * 1e6
+
+        return best_us(self.one_sweep), best_us(self.focus_step)
+
+    def floor_us(self, sweep_us: float, focus_us: float) -> float:
+        return self.sweeps_per_decision * sweep_us + focus_us
+
+
+def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> MBFloor:
+    """The project's MB run, counting the value-iteration sweeps of every plan; its final
+    model for :class:`MBFloor`'s timer."""
     from habitbench.loop.runner import Run, RunSpec, prepare_output
 
     runner = Run(RunSpec(controller="mb", decisions=decisions, seed=seed, record="decisions"))
@@ -201,19 +230,13 @@ def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> dict[str, float]:
         backed = r + gamma * np.bincount(src, weights=values, minlength=len(sa))
         np.maximum.reduce(np.abs(backed - q2.reshape(-1)[sa]))
 
-    def best_us(fn, n: int = 2000) -> float:
-        return min(_cpu(lambda: [fn() for _ in range(n)]) for _ in range(3)) / n * 1e6
-
-    sweep_us, focus_us = best_us(one_sweep), best_us(lambda: mb.focus_states(current))
-    per_decision = sum(counted) / max(len(counted), 1)
-    return {
-        "sweeps_per_decision": round(per_decision, 2),
-        "sweep_us": round(sweep_us, 2),
-        "focus_us": round(focus_us, 2),
-        "floor_us": round(per_decision * sweep_us + focus_us, 2),
-        "focus_states": int(len(focus)),
-        "known_states": int(mb.n_states),
-    }
+    return MBFloor(
+        sweeps_per_decision=round(sum(counted) / max(len(counted), 1), 2),
+        focus_states=int(len(focus)),
+        known_states=int(mb.n_states),
+        one_sweep=one_sweep,
+        focus_step=lambda: mb.focus_states(current),
+    )
 
 
 def matches(floor: FloorRun, rec) -> bool:
@@ -245,8 +268,10 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         _, rec = project_run(a.seed, a.decisions, "decisions", Path(tmp) / "check")
         same = matches(floor, rec)
+        mb_floor = mb_sweeps_floor(a.seed, a.decisions, Path(tmp) / "mb_floor")
         before = steal()
         times: dict[str, list[float]] = {"floor": [], "decisions": [], "full": [], "mb": []}
+        mb_timed: list[tuple[float, float]] = []  # (sweep µs, focus µs) beside each MB run
         for k in range(a.repeats):
             times["floor"].append(_cpu(lambda: floor_mf(a.seed, a.decisions)))
             for level in ("decisions", "full"):
@@ -256,9 +281,16 @@ def main() -> int:
             out = Path(tmp) / f"mb{k}"
             spec = RunSpec(controller="mb", decisions=a.decisions, seed=a.seed, record="decisions")
             times["mb"].append(_cpu(lambda spec=spec, out=out: run(spec, out)))
+            mb_timed.append(mb_floor.time())
         stolen = steal_pct(before, steal())
-        mb_floor = mb_sweeps_floor(a.seed, a.decisions, Path(tmp) / "mb_floor")
     us = {k: round(min(v) / a.decisions * 1e6, 2) for k, v in times.items()}
+    sweep_us, focus_us = min(t[0] for t in mb_timed), min(t[1] for t in mb_timed)
+    floor_us = mb_floor.floor_us(sweep_us, focus_us)
+    # each MB run against the floor timed just after it: the ratio side by side
+    paired = [
+        mb_s / a.decisions * 1e6 / mb_floor.floor_us(*t)
+        for mb_s, t in zip(times["mb"], mb_timed, strict=True)
+    ]
     print(
         json.dumps(
             {
@@ -272,8 +304,19 @@ def main() -> int:
                     "mf_full": round(us["full"] / us["floor"], 1),
                 },
                 "mb_decisions_us": us["mb"],
-                "mb_sweeps_floor": mb_floor,
-                "mb_multiple_of_its_sweeps": round(us["mb"] / mb_floor["floor_us"], 2),
+                "mb_sweeps_floor": {
+                    "sweeps_per_decision": mb_floor.sweeps_per_decision,
+                    "sweep_us": round(sweep_us, 2),
+                    "focus_us": round(focus_us, 2),
+                    "floor_us": round(floor_us, 2),
+                    "focus_states": mb_floor.focus_states,
+                    "known_states": mb_floor.known_states,
+                },
+                "mb_multiple_of_its_sweeps": round(us["mb"] / floor_us, 2),
+                "mb_multiple_paired": {
+                    "each_repeat": [round(x, 2) for x in paired],
+                    "median": round(statistics.median(paired), 2),
+                },
                 "host": {
                     "steal_pct": stolen,
                     "load_1min": load_average_1min(),
