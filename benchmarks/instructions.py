@@ -41,30 +41,32 @@ assert complete_job(spec, run_dir).ok
 """
 
 
-def count(tree: Path, controller: str, decisions: int, record: str, tmp: Path) -> int:
-    """Instructions (callgrind's Ir) of one run of ``controller`` in ``tree``, its bag
-    recorded at ``record``."""
-    out = tmp / f"cg-{abs(hash((str(tree), controller, decisions, record)))}.out"
+def run_in(
+    tree: Path, controller: str, decisions: int, record: str, tmp: Path, prefix: list[str]
+) -> subprocess.CompletedProcess[str]:
+    """One run of ``controller`` in ``tree`` (its bag at ``record``), started under
+    ``prefix`` (e.g. valgrind's command line); a failed run stops the script in one line."""
     proc = subprocess.run(
-        [
-            "valgrind",
-            "--tool=callgrind",
-            f"--callgrind-out-file={out}",
-            sys.executable,
-            "-c",
-            RUN,
-            controller,
-            str(decisions),
-            record,
-        ],
+        [*prefix, sys.executable, "-c", RUN, controller, str(decisions), record],
         capture_output=True,
         text=True,
         env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(tmp)},
         cwd=tmp,
     )
-    found = re.search(r"Collected : (\d+)", proc.stderr)
-    if proc.returncode != 0 or found is None:
+    if proc.returncode != 0:
         raise SystemExit(f"instructions.py: run failed in {tree}: {proc.stderr.strip()[-400:]}")
+    return proc
+
+
+def count(tree: Path, controller: str, decisions: int, record: str, tmp: Path) -> int:
+    """Instructions (callgrind's Ir) of one run of ``controller`` in ``tree``, its bag
+    recorded at ``record``."""
+    out = tmp / f"cg-{abs(hash((str(tree), controller, decisions, record)))}.out"
+    valgrind = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}"]
+    proc = run_in(tree, controller, decisions, record, tmp, valgrind)
+    found = re.search(r"Collected : (\d+)", proc.stderr)
+    if found is None:
+        raise SystemExit(f"instructions.py: no count from valgrind in {tree}")
     return int(found.group(1))
 
 
@@ -73,13 +75,7 @@ def warm_up(tree: Path, controller: str, record: str, tmp: Path) -> None:
     a tree's first run after a change writes its ``.pyc`` files, which the run counted beside
     it then reads (seen: 270 M instructions in one of the two runs, 1.56x where 1.05x was
     the figure)."""
-    subprocess.run(
-        [sys.executable, "-c", RUN, controller, str(SHORT), record],
-        capture_output=True,
-        check=True,
-        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(tmp)},
-        cwd=tmp,
-    )
+    run_in(tree, controller, SHORT, record, tmp, [])
 
 
 def main() -> None:

@@ -429,7 +429,15 @@ class BagRecorder:
         if fmt is None:
             return None
         values, label = value
+        return self._array_bytes(msgtype, values, label, fmt)
+
+    def _array_bytes(
+        self, msgtype: str, values: Sequence[Any], label: str, fmt: str | None = None
+    ) -> bytes:
+        """A one-dimensional multi-array of :data:`_ARRAYS`: its layout, its length, its
+        elements packed (struct format ``fmt``, by default the type's)."""
         n = len(values)
+        fmt = fmt or _ARRAYS[msgtype]
         return self._prefix(msgtype, label, n) + _U32.pack(n) + struct.pack(f"<{n}{fmt}", *values)
 
     def _joint_state(self, value: Any, t_ns: int) -> bytes:
@@ -482,9 +490,11 @@ class BagRecorder:
 
     def write_decision(self, d: DecisionRecord) -> bytes:
         """Write one decision's topics: its record (:data:`recording.topics.DECISION`), the
-        generic value topics, then the task's, then ``/clock``, in one
-        :meth:`SafeWriter.write_many`. A ``decisions`` recording leaves out the value topics,
-        the task's data the record holds (it repeats them) and the per-step and camera types.
+        generic value topics, then the task's, then ``/clock``, batched for
+        :meth:`SafeWriter.write_many` (one call, unless a topic's first use flushes the
+        batch before its connection: :meth:`_connection`). A ``decisions`` recording leaves
+        out the value topics, the task's data the record holds (it repeats them) and the
+        per-step and camera types.
         Returns the record's JSON (a live sim publishes the same bytes).
 
         Why serialized here: ten small messages per decision; building each as a rosbags
@@ -537,14 +547,10 @@ class BagRecorder:
         add((conn(T.EXPERT), dn, _string_bytes(d.expert)))
         add((conn(T.LATENCY), dn, _F64.pack(float(d.latency_s))))
         cost = [float(c) for c in d.expert_cost]
-        cost_raw = struct.pack(f"<{len(cost)}d", *cost)
-        prefix = self._prefix(_F64S, d.cost_label, len(cost))
-        add((conn(T.EXPERT_COST), dn, prefix + _U32.pack(len(cost)) + cost_raw))
+        add((conn(T.EXPERT_COST), dn, self._array_bytes(_F64S, cost, d.cost_label)))
         add((conn(T.ACTION), an, _string_bytes(d.action)))
-        perceptions = bytes(int(x) for x in d.perceptions)
-        n = len(perceptions)
-        prefix = self._prefix(_U8S, "perception", n)
-        add((conn(T.PERCEPTION), en, prefix + _U32.pack(n) + perceptions))
+        perceptions = [int(x) for x in d.perceptions]
+        add((conn(T.PERCEPTION), en, self._array_bytes(_U8S, perceptions, "perception")))
         add((conn(T.REWARD), en, _F64.pack(float(d.reward))))
 
 
