@@ -38,6 +38,9 @@ def _expire(signum: int, frame: object) -> None:
 
 
 _watching = False  # the SIGALRM handler is installed by watch()
+#: the thread that installed it (:func:`watch` runs in the main thread): a guarded call in
+#: it only stores its end, one comparison of thread ids rather than two lookups of threads
+_watcher = 0
 
 
 def _restore(previous: _Handler) -> None:
@@ -60,18 +63,18 @@ def watch() -> Iterator[None]:
     stores its end. (A thread that watched the clock instead cost 5-15 % of a run: with a
     second thread alive, every release of the GIL costs more.)
     """
-    global _watching, _tick_s, _due
+    global _watching, _tick_s, _due, _watcher
     if _watching or not _main_thread():
         yield
         return
     previous = signal.signal(signal.SIGALRM, _expire)
-    _watching = True
+    _watching, _watcher = True, threading.get_ident()
     try:
         yield
     finally:
         if _tick_s:
             signal.setitimer(signal.ITIMER_REAL, 0)
-        _watching, _tick_s, _due = False, 0.0, None
+        _watching, _tick_s, _due, _watcher = False, 0.0, None, 0
         _restore(previous)
 
 
@@ -83,27 +86,32 @@ class deadline:  # noqa: N801 - used as ``with deadline(seconds):``, like a func
     """Interrupt the body after ``seconds`` of wall time (main thread only; else no limit).
 
     A class, not a ``@contextmanager`` generator: it guards every decision of a run, and a
-    generator's setup cost more than the guard itself. Under :func:`watch` an overrun is
-    interrupted within a tick (a tenth of ``seconds``, :data:`TICK_RANGE_S`) of its end.
+    generator's setup cost more than the guard itself; one instance may guard call after
+    call (the decision layer keeps one), as long as they do not nest. Under :func:`watch`
+    an overrun is interrupted within a tick (a tenth of ``seconds``, :data:`TICK_RANGE_S`)
+    of its end.
     """
 
-    __slots__ = ("seconds", "mode", "previous")
+    __slots__ = ("seconds", "tick", "mode", "previous")
 
     def __init__(self, seconds: float | None) -> None:
         self.seconds = seconds
+        self.tick = min(max(seconds / 10, TICK_RANGE_S[0]), TICK_RANGE_S[1]) if seconds else 0.0
 
     def __enter__(self) -> None:
         global _due, _tick_s
         seconds = self.seconds
-        if not seconds or not _main_thread():
+        if not seconds:
             self.mode = _UNLIMITED
-        elif _watching:  # the run's periodic timer, started here once
+        elif _watching and threading.get_ident() == _watcher:  # the run's periodic timer
             self.mode = _WATCHED
-            tick = min(max(seconds / 10, TICK_RANGE_S[0]), TICK_RANGE_S[1])
+            tick = self.tick
             if tick != _tick_s:  # once for a run's calls, which share one limit
                 _tick_s = tick
                 signal.setitimer(signal.ITIMER_REAL, tick, tick)
             _due = time.monotonic() + seconds
+        elif not _main_thread():
+            self.mode = _UNLIMITED
         else:  # a one-shot timer and the handler for this call alone
             self.mode = _ALONE
             self.previous = signal.signal(signal.SIGALRM, _expire)

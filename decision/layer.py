@@ -80,9 +80,11 @@ class DecisionLayer:
         self._measuring = time_model.kind == "measured"
         self.n_actions = n_actions
         self.timeout_s = timeout_s
+        self._guard = deadline(timeout_s)  # one guard for every decision (they never nest)
         self.states = StateIndex()
         self.labels = dict(labels or {})
         self._consulted: dict[str, Proposal] = {}
+        self._latencies: dict[str, float] = {}
         self._state = 0
 
     # -- construction -----------------------------------------------------------------
@@ -139,8 +141,9 @@ class DecisionLayer:
         self._state = s
         self.meta.signals = signals or {}
         self._consulted = {}
+        self._latencies = latencies = {}  # each consulted role's charge, as consulted
         try:
-            with deadline(self.timeout_s):
+            with self._guard:
                 decision = self.meta.decide(s, self._consult)
         except PluginFault:
             raise
@@ -154,7 +157,7 @@ class DecisionLayer:
                 f"{self.labels.get('meta', 'meta-controller')} raised {type(exc).__name__}: {exc}"
             ) from exc
         self._check_decision(decision)
-        decision.info["consulted"] = {r: p.latency_s for r, p in self._consulted.items()}
+        decision.info["consulted"] = latencies
         return decision
 
     _current: str | None = None
@@ -180,8 +183,9 @@ class DecisionLayer:
         self._current = None
         self._check_proposal(role, proposal)
         proposal.measured_ns = measured
-        proposal.latency_s = self.time_model.charge(proposal.modelled_s, measured)
+        proposal.latency_s = latency = self.time_model.charge(proposal.modelled_s, measured)
         self._consulted[role] = proposal
+        self._latencies[role] = latency
         return proposal
 
     def learn(
@@ -229,50 +233,58 @@ class DecisionLayer:
                 ) from exc
 
     # -- validation -------------------------------------------------------------------
+    def _fault(self, who: str, what: str) -> PluginFault:
+        """The fault ``what`` of the plugin in role ``who`` (or ``meta``), named by its label
+        (looked up only for a fault: the checks below run every decision)."""
+        default = "meta-controller" if who == "meta" else who
+        return PluginFault(f"{self.labels.get(who, default)} {what}")
+
     def _check_proposal(self, role: str, p: Proposal) -> None:
-        label = self.labels.get(role, role)
-        if not isinstance(p, Proposal):
-            raise PluginFault(f"{label} returned {type(p).__name__}, not a Proposal")
+        if type(p) is not Proposal and not isinstance(p, Proposal):
+            raise self._fault(role, f"returned {type(p).__name__}, not a Proposal")
         if not _valid_action(p.action, self.n_actions):
-            raise PluginFault(f"{label} proposed invalid action {p.action!r}")
+            raise self._fault(role, f"proposed invalid action {p.action!r}")
         if not _all_finite(p.values):
-            raise PluginFault(f"{label} returned non-finite action values {p.values!r}")
+            raise self._fault(role, f"returned non-finite action values {p.values!r}")
         if not (
             isinstance(p.modelled_s, int | float) and 0 <= p.modelled_s <= MAX_LATENCY_S
         ):  # (a NaN fails the comparison)
-            raise PluginFault(
-                f"{label} reported an invalid cost {p.modelled_s!r} (sim seconds, 0 to "
-                f"{MAX_LATENCY_S:g})"
+            raise self._fault(
+                role,
+                f"reported an invalid cost {p.modelled_s!r} (sim seconds, 0 to {MAX_LATENCY_S:g})",
             )
 
     def _check_decision(self, d: Decision) -> None:
-        label = self.labels.get("meta", "meta-controller")
-        if not isinstance(d, Decision):
-            raise PluginFault(f"{label} returned {type(d).__name__}, not a Decision")
+        if type(d) is not Decision and not isinstance(d, Decision):
+            raise self._fault("meta", f"returned {type(d).__name__}, not a Decision")
         if not _valid_action(d.action, self.n_actions):
-            raise PluginFault(f"{label} chose invalid action {d.action!r}")
+            raise self._fault("meta", f"chose invalid action {d.action!r}")
         if d.expert not in self.experts and d.expert != OWN_DECISION:
-            raise PluginFault(
-                f"{label} named expert {d.expert!r}, which the layer does not have "
-                f"(roles: {', '.join(sorted(self.experts))}, or {OWN_DECISION!r} for its own)"
+            raise self._fault(
+                "meta",
+                f"named expert {d.expert!r}, which the layer does not have "
+                f"(roles: {', '.join(sorted(self.experts))}, or {OWN_DECISION!r} for its own)",
             )
         if not (isinstance(d.latency_s, int | float) and 0 <= d.latency_s <= MAX_LATENCY_S):
             # one comparison bounds it, NaN included: the charged time is stepped through
-            raise PluginFault(
-                f"{label} returned an invalid latency {d.latency_s!r} (sim seconds, 0 to "
-                f"{MAX_LATENCY_S:g}: no decision may last longer than the longest action)"
+            raise self._fault(
+                "meta",
+                f"returned an invalid latency {d.latency_s!r} (sim seconds, 0 to "
+                f"{MAX_LATENCY_S:g}: no decision may last longer than the longest action)",
             )
         probs = d.probs
         if probs is not None and not _is_distribution(probs, self.n_actions):
-            raise PluginFault(
-                f"{label} returned invalid probabilities {probs!r} (one per action, >= 0, "
-                "summing to 1)"
+            raise self._fault(
+                "meta",
+                f"returned invalid probabilities {probs!r} (one per action, >= 0, summing to 1)",
             )
 
 
 def check_reward(reward: object, source: str) -> float:
     """``reward`` as a float, or :class:`NonFiniteReward` naming ``source`` when it is not a
     finite number (NaN, ±inf, or not a number at all)."""
+    if type(reward) is float and math.isfinite(reward):  # (every decision: the common case)
+        return reward
     try:
         value = float(reward)  # type: ignore[arg-type]
     except (TypeError, ValueError):
@@ -306,4 +318,6 @@ def _is_distribution(probs: object, n: int) -> bool:
 
 
 def _valid_action(a: object, n: int) -> bool:
+    if type(a) is int:  # what the built-in plugins return; a bool's type is bool
+        return 0 <= a < n
     return isinstance(a, int | np.integer) and not isinstance(a, bool) and 0 <= int(a) < n

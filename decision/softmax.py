@@ -33,10 +33,7 @@ def softmax(values: np.ndarray, tau: float) -> np.ndarray:
         z = (np.asarray(values, dtype=float) - max(v)) / tau
         e = np.exp(z)
         return e / e.sum()
-    top = max(v)
-    e = [math.exp((x - top) / tau) for x in v]
-    total = ordered_sum(e)
-    return np.array([x / total for x in e])
+    return np.array(_softmax_floats(v, tau))
 
 
 def sample_index(probs: np.ndarray, u: float) -> int:
@@ -46,6 +43,29 @@ def sample_index(probs: np.ndarray, u: float) -> int:
         cums = np.cumsum(probs)
         i = int(np.searchsorted(cums, u * cums[-1], side="right"))
         return min(i, len(p) - 1)
+    return _sample_floats(p, u)
+
+
+def choose(values: np.ndarray, tau: float, rng: np.random.Generator) -> tuple[int, np.ndarray]:
+    """An expert's choice, Eq. (4): ``(sample_index(probs, rng.random()), probs)`` with
+    ``probs = softmax(values, tau)``, the same numbers and the same draw, the floats passed
+    on between the two rather than converted from and back to an array (every decision)."""
+    v = values.tolist() if isinstance(values, np.ndarray) else [float(x) for x in values]
+    if len(v) >= SCALAR_BELOW or tau <= 0:
+        probs = softmax(values, tau)
+        return sample_index(probs, rng.random()), probs
+    p = _softmax_floats(v, tau)
+    return _sample_floats(p, rng.random()), np.array(p)
+
+
+def _softmax_floats(v: list[float], tau: float) -> list[float]:
+    top = max(v)
+    e = [math.exp((x - top) / tau) for x in v]
+    total = ordered_sum(e)
+    return [x / total for x in e]
+
+
+def _sample_floats(p: list[float], u: float) -> int:
     cumulative = []
     c = 0.0
     for x in p:  # numpy's cumsum: a running sum, in order

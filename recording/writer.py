@@ -7,10 +7,11 @@ so their bags are analysed alike.
 from __future__ import annotations
 
 import errno
+import functools
 import io
 import struct
 from collections import defaultdict
-from collections.abc import Hashable, Iterable, Sequence
+from collections.abc import Callable, Hashable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -150,24 +151,34 @@ class SafeWriter(Writer):
         threshold = self.chunk_threshold
         chunk = self.chunks[-1]
         out, index = chunk.data, chunk.connections
-        for connection, timestamp, data in records:
-            prefix = prefixes.get(connection.id)
-            if prefix is None:
-                if connection not in self.connections:
-                    raise WriterError(f"There is no connection {connection!r}.") from None
-                prefix = prefixes[connection.id] = _message_prefix(connection.id)
-            index[connection.id].append((timestamp, out.tell()))
-            if timestamp < chunk.start:
-                chunk.start = timestamp
-            if timestamp > chunk.end:
-                chunk.end = timestamp
-            sec, nsec = divmod(timestamp, 1_000_000_000)
-            out.write(prefix + pack(sec, nsec, len(data)))
-            out.write(data)
-            if out.tell() > threshold:
-                self.write_chunk(chunk)
-                chunk = self.chunks[-1]
-                out, index = chunk.data, chunk.connections
+        pos = out.tell()  # where the next record starts: the chunk's bytes so far, then parts'
+        parts: list[bytes | memoryview] = []  # the records' bytes, written at once
+        try:
+            for connection, timestamp, data in records:
+                prefix = prefixes.get(connection.id)
+                if prefix is None:
+                    if connection not in self.connections:
+                        raise WriterError(f"There is no connection {connection!r}.") from None
+                    prefix = prefixes[connection.id] = _message_prefix(connection.id)
+                index[connection.id].append((timestamp, pos))
+                if timestamp < chunk.start:
+                    chunk.start = timestamp
+                if timestamp > chunk.end:
+                    chunk.end = timestamp
+                size = len(data)
+                head = prefix + pack(timestamp // 1_000_000_000, timestamp % 1_000_000_000, size)
+                parts += (head, data)
+                pos += len(head) + size
+                if pos > threshold:
+                    out.write(b"".join(parts))
+                    parts.clear()
+                    self.write_chunk(chunk)
+                    chunk = self.chunks[-1]
+                    out, index = chunk.data, chunk.connections
+                    pos = 0
+        finally:  # the records before a refused one are written
+            if parts:
+                out.write(b"".join(parts))
 
     def open(self) -> None:
         self._prefixes: dict[int, bytes] = {}  # connection id -> its records' header start
@@ -211,9 +222,8 @@ class SafeWriter(Writer):
             header.set_uint32("conn", cid)
             header.set_uint32("count", len(items))
             header.write(buf, RecordType.IDXDATA)
-            entries = [x for t, offset in items for x in (*divmod(t, 1_000_000_000), offset)]
             buf.write(_U32.pack(len(items) * 12))
-            buf.write(struct.pack(f"<{len(entries)}L", *entries))
+            buf.write(_index_entries(items))
         chunk.data.close()
         self.chunks.append(WriteChunk(io.BytesIO(), -1, MAXSIZE, 0, defaultdict(list)))
         try:
@@ -270,6 +280,17 @@ class SafeWriter(Writer):
 #: a message record's time (seconds, nanoseconds) and its data's length, little-endian uint32
 _TIME_AND_LENGTH = struct.Struct("<LLL")
 _MSGDATA_OP = 2  # rosbag's record opcode of a message
+
+
+def _index_entries(items: list[tuple[int, int]]) -> bytes:
+    """A chunk's index entries of one connection, ``(time, offset)`` each, as rosbag writes
+    them: per message a uint32 time in seconds, its nanoseconds and the offset, little-endian
+    (numpy: a run's ~27,500 entries at ``full`` packed by the thousand, not one by one)."""
+    stamps, offsets = np.array(items, dtype=np.int64).reshape(-1, 2).T
+    if stamps.min() < 0 or max(stamps.max() // 1_000_000_000, offsets.max()) > 0xFFFFFFFF:
+        raise WriterError("a message time or offset does not fit the bag's index")
+    sec, nsec = np.divmod(stamps, 1_000_000_000)
+    return np.stack([sec, nsec, offsets], axis=1).astype("<u4").tobytes()
 
 
 def _message_prefix(conn_id: int) -> bytes:
@@ -340,6 +361,8 @@ class BagRecorder:
         self._writer = bag_writer(self.path, compression)
         self._conns: dict[str, Any] = {}
         self._prefixes: dict[Hashable, bytes] = {}
+        #: (type, label, length, format) -> a multi-array's bytes up to its data, its packer
+        self._packers: dict[Hashable, tuple[bytes, Any]] = {}
         self._generic_conns: dict[str, Any] = {}
         self._open = False
         self.count = 0
@@ -437,8 +460,16 @@ class BagRecorder:
         """A one-dimensional multi-array of :data:`_ARRAYS`: its layout, its length, its
         elements packed (struct format ``fmt``, by default the type's)."""
         n = len(values)
-        fmt = fmt or _ARRAYS[msgtype]
-        return self._prefix(msgtype, label, n) + _U32.pack(n) + struct.pack(f"<{n}{fmt}", *values)
+        key = (msgtype, label, n, fmt)
+        layout = self._packers.get(key)
+        if layout is None:  # the layout and its length once, and the elements' packer
+            fmt = fmt or _ARRAYS[msgtype]
+            layout = self._packers[key] = (
+                self._prefix(msgtype, label, n) + _U32.pack(n),
+                struct.Struct(f"<{n}{fmt}").pack,
+            )
+        head, pack = layout
+        return head + pack(*values)
 
     def _joint_state(self, value: Any, t_ns: int) -> bytes:
         """sensor_msgs/JointState ``(names, position, velocity, effort)`` stamped ``t_ns``,
@@ -457,7 +488,7 @@ class BagRecorder:
         parts = [_HEADER.pack(0, t // 1_000_000_000, t % 1_000_000_000), _BASE_LINK, names_raw]
         for values in (position, velocity, effort):
             n = len(values)
-            parts.append(_U32.pack(n) + struct.pack(f"<{n}d", *values))
+            parts.append(_U32.pack(n) + _doubles(n)(*values))
         return b"".join(parts)
 
     def _prefix(self, msgtype: str, label: str, n: int) -> bytes:
@@ -564,6 +595,12 @@ _ARRAYS = {_F64S: "d", "std_msgs/msg/UInt32MultiArray": "I", _U8S: "B"}
 _JOINT_STATE = "sensor_msgs/msg/JointState"
 _HEADER = struct.Struct("<III")  # std_msgs/Header up to its frame id: seq, stamp (sec, nsec)
 _SIZES = {_F64S: 8, "std_msgs/msg/UInt32MultiArray": 4, _U8S: 1}
+
+
+@functools.cache
+def _doubles(n: int) -> Callable[..., bytes]:
+    """The packer of ``n`` little-endian float64 (a joint state's arrays, ~40 a decision)."""
+    return struct.Struct(f"<{n}d").pack
 
 
 def _string_bytes(text: str) -> bytes:

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import sample_index, softmax
+from decision.softmax import choose
 from decision.table import GrowingTable
 from decision.timing import (
     MB_BACKUP_S,
@@ -322,6 +322,5 @@ class FlexibleExpert(Expert):
         self._know(max(n_states, state + 1))
         plan = self.plan(state)
         values = self.q.data[state].copy()
-        probs = softmax(values, self.params.tau)
-        action = sample_index(probs, self.rng.random())
+        action, probs = choose(values, self.params.tau, self.rng)
         return Proposal(action, values, probs, plan["modelled_s"], info=dict(plan))

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import sample_index, softmax
+from decision.softmax import choose
 from decision.table import GrowingTable
 from decision.timing import MF_DECISION_S, TimeModel
 
@@ -52,8 +52,7 @@ class HabitualExpert(Expert):
 
     def propose(self, state: int, n_states: int) -> Proposal:
         values = self.action_values(state)
-        probs = softmax(values, self.params.tau)
-        action = sample_index(probs, self.rng.random())
+        action, probs = choose(values, self.params.tau, self.rng)
         return Proposal(action, values, probs, MF_DECISION_S)
 
     def learn(

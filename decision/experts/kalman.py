@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import sample_index, softmax
+from decision.softmax import choose
 from decision.timing import MF_DECISION_S, TimeModel
 
 WEIGHT_CONVENTIONS = ("standard", "lab")
@@ -150,8 +150,7 @@ class KalmanQExpert(Expert):
 
     def propose(self, state: int, n_states: int) -> Proposal:
         values = self.action_values(state)
-        probs = softmax(values, self.params.tau)
-        action = sample_index(probs, self.rng.random())
+        action, probs = choose(values, self.params.tau, self.rng)
         return Proposal(
             action, values, probs, MF_DECISION_S, info={"variance": self.uncertainty(state)}
         )

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import sample_index, softmax
+from decision.softmax import choose
 from decision.table import GrowingTable
 from decision.timing import TimeModel
 
@@ -160,6 +160,5 @@ class TreeSearchExpert(Expert):
     def propose(self, state: int, n_states: int) -> Proposal:
         self._know(max(n_states, state + 1))
         values = self.action_values(state)
-        probs = softmax(values, self.params.tau)
-        action = sample_index(probs, self.rng.random())
+        action, probs = choose(values, self.params.tau, self.rng)
         return Proposal(action, values, probs, self.params.cost_s)

@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from decision.base import Consult, Decision, MetaController, param
-from decision.softmax import sample_index, softmax
+from decision.softmax import choose
 from decision.table import GrowingTable
 
 ROLES = ("mf", "mb")
@@ -44,8 +44,7 @@ class Gating(MetaController):
 
     def decide(self, state: int, consult: Consult) -> Decision:
         self.g.ensure(state + 1)
-        probs = softmax(self.g[state], self.params.tau)
-        k = sample_index(probs, self.rng.random())
+        k, _ = choose(self.g[state], self.params.tau, self.rng)
         decision = self.follow(ROLES[k], consult(ROLES[k]))
         decision.info["gate"] = self.g[state].tolist()
         return decision

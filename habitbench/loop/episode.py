@@ -16,6 +16,7 @@ here names a task's parameters: the task's plugin declares them.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -120,11 +121,14 @@ class Episode:
             self.task.set_parameter(change.parameter, change.value)
         start = self.task.sim_time_ns
         state = self.perception.state_array()
-        result = self.task.step(int(action), latency_s)
-        check_reward(result.reward, f"{self.name} at decision {self.index}")
+        action = int(action)
+        result = self.task.step(action, latency_s)
+        reward = result.reward
+        if type(reward) is not float or not math.isfinite(reward):  # (named only then)
+            check_reward(reward, f"{self.name} at decision {self.index}")
         next_state = self.perception.observe(result)
         self.index += 1
-        return Step(start, int(action), state, result, next_state)
+        return Step(start, action, state, result, next_state)
 
     @property
     def finished(self) -> bool:
