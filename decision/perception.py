@@ -36,26 +36,32 @@ class MemoryPerception:
         self.length = length
         self.max_duration_ns = max_duration_ns
         self._mask = (1 << length) - 1
+        #: [n]: the bits of the packed state that may be set after every memory shifted by
+        #: ``n`` (elements n and older of each modality): a shift of the packed state moves
+        #: a memory's oldest elements into the next modality's newest, which this clears
+        self._kept = tuple(
+            sum(((self._mask << n) & self._mask) << (k * length) for k in range(n_modalities))
+            for n in range(length + 1)
+        )
         self._decoded: dict[int, np.ndarray] = {}  # state -> decode(state), as met
         self.reset()
 
     def reset(self, t_ns: int = 0) -> int:
         """Empty memories, time base at ``t_ns``; returns the initial state."""
-        self._mem = [0] * self.n_modalities
+        self._code = 0  # the state: every memory, packed (see the module's docstring)
         self._last_shift_ns = t_ns
         self.shifts = 0
-        return self.state
+        return 0
 
     @property
     def state(self) -> int:
-        code = 0
-        for k, m in enumerate(self._mem):
-            code |= m << (k * self.length)
-        return code
+        return self._code
 
     def _shift_zeros(self, n: int) -> None:
+        """Every memory shifts by ``n`` and receives zeros: the packed state shifted, the
+        bits that crossed into the next modality (or out of the last) cleared."""
         n = min(n, self.length)
-        self._mem = [(m << n) & self._mask for m in self._mem]
+        self._code = (self._code << n) & self._kept[n]
 
     def _advance_to(self, t_ns: int, inclusive: bool) -> None:
         elapsed = t_ns - self._last_shift_ns
@@ -79,15 +85,12 @@ class MemoryPerception:
         if perceived is not None:
             assert sense_ns is not None
             self._advance_to(sense_ns, inclusive=False)
-            d = 1 if datum else 0
-            self._mem = [
-                ((m << 1) & self._mask) | (d if k == perceived else 0)
-                for k, m in enumerate(self._mem)
-            ]
+            shifted = (self._code << 1) & self._kept[1]
+            self._code = shifted | (1 << (perceived * self.length)) if datum else shifted
             self.shifts += 1
             self._last_shift_ns = sense_ns
         self._advance_to(end_ns, inclusive=True)
-        return self.state
+        return self._code
 
     def memories(self) -> np.ndarray:
         """Memories as a ``(n_modalities, length)`` uint8 array, element 0 first (a fresh

@@ -688,10 +688,11 @@ def decision_record_bytes(d: DecisionRecord) -> bytes:
 IMAGE_TYPES = frozenset({"sensor_msgs/msg/Image", "sensor_msgs/msg/CameraInfo"})
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class DecisionRecord:
     """What one decision puts in a bag: stamps (sim ns) and contents of the per-decision
-    topics; ``task_data`` is what the task adds (:meth:`tasks.base.TaskPlugin.record`)."""
+    topics; ``task_data`` is what the task adds (:meth:`tasks.base.TaskPlugin.record`). A
+    value, made once a decision; not frozen (see :class:`tasks.base.StepResult`)."""
 
     decided_ns: int  # state, expert, latency and cost: when the decision began
     action_ns: int  # when the action began (after the decision's latency)

@@ -33,9 +33,10 @@ def timed_action(start_ns: int, decision_time_s: float, action_ns: int) -> tuple
     return act_start, act_start + action_ns
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class StepResult:
-    """What one executed action produced.
+    """What one executed action produced (a value: made once a step and never changed; not
+    frozen, whose every field set is a call, ~3x the cost of a plain one).
 
     Attributes:
         perceptions: one binary datum per perceptive modality, in the task's

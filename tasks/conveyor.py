@@ -229,9 +229,10 @@ class ConveyorConfig:
         return self.inter_block_distance / self.belt_speed
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ActionTiming:
-    """When one conveyor step's parts happen (integer ns): shared by every backend."""
+    """When one conveyor step's parts happen (integer ns): shared by every backend (a value,
+    not frozen: made every step, see :class:`tasks.base.StepResult`)."""
 
     start: int  # the decision begins
     action_start: int  # after the decision latency
@@ -283,6 +284,10 @@ class TimingJitter:
     def after_action(self) -> int:
         return self._draw(self.action_ns)
 
+    def delays(self) -> tuple[int, int]:
+        """A step's two delays, ``(before_action(), after_action())``, drawn in that order."""
+        return self._draw(self.latency_ns), self._draw(self.action_ns)
+
 
 def action_timing(
     cfg: ConveyorConfig,
@@ -298,8 +303,7 @@ def action_timing(
         raise ValueError(f"invalid conveyor action {action!r}; expected 0 (DN), 1 (LC), 2 (PA)")
     if not decision_time_s >= 0.0:
         raise ValueError(f"decision time must be >= 0 s, got {decision_time_s!r}")
-    late_start = jitter.before_action() if jitter is not None else 0
-    late_end = jitter.after_action() if jitter is not None else 0
+    late_start, late_end = jitter.delays() if jitter is not None else (0, 0)
     action_start = start_ns + seconds_to_ns(decision_time_s) + late_start
     duration = cfg.action_durations_ns[action]
     return ActionTiming(

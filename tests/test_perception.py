@@ -78,3 +78,55 @@ def test_memories_are_a_fresh_array_of_the_state_each_time() -> None:
     again = m.memories()
     assert again[BS].tolist() == [1, 0, 0, 0, 0, 0, 0, 0] and again is not first
     assert np.array_equal(again, m.decode(m.state)) and again.dtype == np.uint8
+
+
+def _memories_model(n: int, length: int, dur: int, events: list) -> list[int]:
+    """Eq. (12) read literally: one list of elements per modality, shifted element by
+    element, the packed state built from them (what the packed-int memory must equal)."""
+    mem = [[0] * length for _ in range(n)]
+    last = 0
+    out = []
+
+    def shift(k_datum: tuple[int, int] | None) -> None:
+        for k in range(n):
+            mem[k] = [k_datum[1] if k_datum and k == k_datum[0] else 0] + mem[k][:-1]
+
+    def advance(t: int, inclusive: bool) -> None:
+        nonlocal last
+        steps = (t - last) // dur
+        if not inclusive and steps > 0 and (t - last) % dur == 0:
+            steps -= 1
+        for _ in range(max(steps, 0)):
+            shift(None)
+        last += max(steps, 0) * dur
+
+    for perceived, datum, sense, end in events:
+        if perceived is not None:
+            advance(sense, inclusive=False)
+            shift((perceived, 1 if datum else 0))
+            last = sense
+        advance(end, inclusive=True)
+        out.append(sum(bit << (k * length + i) for k in range(n) for i, bit in enumerate(mem[k])))
+    return out
+
+
+def test_packed_memories_equal_the_element_by_element_reading_of_eq_12() -> None:
+    """Random step sequences (1-3 modalities, lengths 1-9, shifts of 0 to a whole memory
+    and more at once, perceptions exactly on a time shift): the packed state, shifted as
+    one int, equals the memories shifted element by element."""
+    rnd = np.random.default_rng(7)
+    for _ in range(200):
+        n, length, dur = int(rnd.integers(1, 4)), int(rnd.integers(1, 10)), 100
+        t, events = 0, []
+        for _ in range(100):
+            perceived = int(rnd.integers(-1, n))
+            sense = t + int(rnd.choice([0, 100, 200, int(rnd.integers(0, 1000))]))
+            end = sense + int(rnd.integers(0, 300))
+            events.append(
+                (None, 0, None, end)
+                if perceived < 0
+                else (perceived, int(rnd.integers(0, 2)), sense, end)
+            )
+            t = end
+        m = MemoryPerception(n, length, dur)
+        assert [m.observe(*e) for e in events] == _memories_model(n, length, dur, events)

@@ -34,9 +34,9 @@ from tasks.base import Change, StepResult, TopicDatum
 from tasks.registry import build_config, check_backend, get_case, get_task, make_task
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class Step:
-    """One executed decision, as the world saw it."""
+    """One executed decision, as the world saw it (a value, not frozen: see StepResult)."""
 
     start_ns: int  # sim time at which the decision began
     action: int
