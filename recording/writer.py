@@ -624,14 +624,14 @@ RECORDED_TASK_TYPES = frozenset(
 )
 
 
-def _task_value(msgtype: str, value: Any) -> Any:
-    if msgtype in ("std_msgs/msg/UInt32MultiArray", "std_msgs/msg/Float64MultiArray"):
-        values = value[0]
-        conv = int if msgtype == "std_msgs/msg/UInt32MultiArray" else float
-        return [conv(x) for x in values]
-    if msgtype == "std_msgs/msg/Float64":
-        return float(value)
-    return str(value)
+#: how each of :data:`RECORDED_TASK_TYPES` is put in the record (a multi-array: its values)
+_TASK_VALUES: dict[str, Callable[[Any], Any]] = {
+    "std_msgs/msg/Float64": float,
+    "std_msgs/msg/UInt32MultiArray": lambda value: [int(x) for x in value[0]],
+    "std_msgs/msg/Float64MultiArray": lambda value: [float(x) for x in value[0]],
+    "std_msgs/msg/String": str,
+}
+assert set(_TASK_VALUES) == RECORDED_TASK_TYPES
 
 
 def _state_list(state: Any) -> Any:
@@ -658,30 +658,29 @@ def decision_record_bytes(d: DecisionRecord) -> bytes:
     """
     if d.index < 0:
         raise ValueError("a decision record needs its index (DecisionRecord.index)")
-    extra = {"by": d.by} if d.by else {}
-    return orjson.dumps(
-        {
-            **extra,
-            "i": int(d.index),
-            "episode": int(d.episode),
-            "t0": int(d.decided_ns),  # sim time the decision began, ns (as published)
-            "t1": int(d.done_ns),  # sim time its action ended, ns
-            "reward": float(d.reward),
-            "action": d.action,
-            "expert": d.expert,
-            "latency": float(d.latency_s),
-            "cost": [float(c) for c in d.expert_cost],
-            "roles": d.cost_label,
-            "state": _state_list(d.state),
-            "perception": [int(x) for x in d.perceptions],
-            "task": {
-                datum.topic: _task_value(datum.msgtype, datum.value)
-                for datum in d.task_data
-                if datum.msgtype in RECORDED_TASK_TYPES
-            },
-        },
-        option=orjson.OPT_SERIALIZE_NUMPY,
-    )
+    task = {}
+    for datum in d.task_data:
+        convert = _TASK_VALUES.get(datum.msgtype)
+        if convert is not None:
+            task[datum.topic] = convert(datum.value)
+    record = {
+        "i": int(d.index),
+        "episode": int(d.episode),
+        "t0": int(d.decided_ns),  # sim time the decision began, ns (as published)
+        "t1": int(d.done_ns),  # sim time its action ended, ns
+        "reward": float(d.reward),
+        "action": d.action,
+        "expert": d.expert,
+        "latency": float(d.latency_s),
+        "cost": [float(c) for c in d.expert_cost],
+        "roles": d.cost_label,
+        "state": _state_list(d.state),
+        "perception": [int(x) for x in d.perceptions],
+        "task": task,
+    }
+    if d.by:  # the live sim's: the node whose action it executed, first
+        record = {"by": d.by, **record}
+    return orjson.dumps(record, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 #: camera messages, left out of a recording made without images

@@ -61,6 +61,7 @@ class HabitualExpert(Expert):
         self.w.ensure(max(state, next_state) + 1)
         q = self.w.data
         future = 0.0 if terminal else self.params.gamma * max(q[next_state].tolist())
-        delta = reward + future - q[state, action]
-        q[state, action] += self.params.alpha * delta
+        old = q.item(state, action)  # a Python float: the same arithmetic, one lookup
+        delta = reward + future - old
+        q[state, action] = old + self.params.alpha * delta
         self.last_delta = delta

@@ -51,10 +51,6 @@ class Step:
         return {**r.info.get("signals", {}), "step_s": (r.end_ns - r.start_ns) * 1e-9}
 
 
-def _same(t_ns: int) -> int:
-    return t_ns
-
-
 class Episode:
     """A task on a backend in one case: the world half of the loop.
 
@@ -145,19 +141,23 @@ class Episode:
         latency_s: float,
         expert_cost: Sequence[float],
         cost_label: str,
-        stamp: Callable[[int], int] = _same,
+        stamp: Callable[[int], int] | None = None,
         task_data: Sequence[TopicDatum] | None = None,
         index: int = 0,
         episode: int = 0,
     ) -> DecisionRecord:
-        """The step's per-decision record; ``stamp`` maps task time to published time;
-        ``index``: the decision's index in the run (what a reader joins by)."""
+        """The step's per-decision record; ``stamp`` maps task time to published time (None:
+        the same); ``index``: the decision's index in the run (what a reader joins by)."""
         r = step.result
+        decided, acted, done, sensed = step.start_ns, r.action_start_ns, r.end_ns, r.sense_time_ns
+        if stamp is not None:
+            decided, acted, done = stamp(decided), stamp(acted), stamp(done)
+            sensed = stamp(sensed) if sensed else 0
         return DecisionRecord(
-            decided_ns=stamp(step.start_ns),
-            action_ns=stamp(r.action_start_ns),
-            done_ns=stamp(r.end_ns),
-            sensed_ns=stamp(r.sense_time_ns) if r.sense_time_ns else 0,
+            decided_ns=decided,
+            action_ns=acted,
+            done_ns=done,
+            sensed_ns=sensed or 0,
             state=step.state,
             state_dims=self.perception.dims,
             expert=expert,
@@ -230,7 +230,9 @@ class Agent:
         )
 
     def decide(self, state: Hashable, signals: Mapping[str, float] | None = None) -> Decision:
-        return self.layer.decide(state, dict(self.signals if signals is None else signals))
+        """The layer's decision in ``state``, the meta-controller told ``signals`` (None: what
+        the last :meth:`learn` was told, in a dict of the agent's own that it replaces)."""
+        return self.layer.decide(state, self.signals if signals is None else dict(signals))
 
     def costs(self, decision: Decision) -> list[float]:
         """Each role's deliberation time for the decision, −1 where it was not consulted."""
