@@ -149,9 +149,10 @@ class Case:
     schedule: Callable[[Any], tuple[Change, ...]] = no_changes
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class TopicDatum:
-    """One per-decision datum a task adds to the run's record, beyond the generic ones.
+    """One per-decision datum a task adds to the run's record, beyond the generic ones (a
+    value, not frozen: a few are made every decision, see :class:`StepResult`).
 
     The recording layer turns it into a standard ROS message of type ``msgtype`` (``value``
     as that type's builder takes it, see ``recording.messages``); ``stamp`` says which instant
