@@ -141,7 +141,8 @@ class DecisionLayer:
         self._state = s
         self.meta.signals = signals or {}
         self._consulted = {}
-        self._latencies = latencies = {}  # each consulted role's charge, as consulted
+        latencies: dict[str, float] = {}  # each consulted role's charge, as consulted
+        self._latencies = latencies
         try:
             with self._guard:
                 decision = self.meta.decide(s, self._consult)
