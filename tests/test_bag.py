@@ -323,6 +323,27 @@ def test_the_writers_message_records_are_rosbags_own_bytes(tmp_path: Path, batch
     assert ours == theirs
 
 
+def test_a_batch_with_an_unknown_connection_keeps_the_records_before_it(tmp_path: Path) -> None:
+    """``write_many`` writes a batch's records at once: one whose connection the bag does not
+    have is refused (rosbags' ``WriterError``) and the records before it are written, as
+    message by message, and the bag closes readable with them."""
+    from rosbags.rosbag1 import Reader, WriterError
+
+    from recording.messages import _STORE
+
+    writer = bag_module.bag_writer(tmp_path / "b.bag", "none")
+    with writer:
+        conn = writer.add_connection(T.REWARD, T.TYPES[T.REWARD], typestore=_STORE)
+        stranger = type(conn)(
+            99, "/stranger", conn.msgtype, conn.msgdef, conn.digest, 0, conn.ext, None
+        )
+        good = [(conn, t, bytes([t] * 8)) for t in (1, 2, 3)]
+        with pytest.raises(WriterError, match="no connection"):
+            writer.write_many([*good, (stranger, 4, b"x" * 8), (conn, 5, b"y" * 8)])
+    with Reader(tmp_path / "b.bag") as reader:
+        assert [(t, raw) for _, t, raw in reader.messages()] == [(t, d) for _, t, d in good]
+
+
 def test_joint_states_serialized_directly_are_the_messages_rosbags_serializes(
     tmp_path: Path,
 ) -> None:

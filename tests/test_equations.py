@@ -201,6 +201,28 @@ def test_softmax_and_sampling_on_floats_are_numpy_s_arithmetic_bit_for_bit() -> 
     assert sample_index(np.array([0.5, 0.5]), 0.5) == 1  # a tie goes right, as searchsorted
 
 
+def test_choose_is_softmax_then_one_draw_bit_for_bit() -> None:
+    """An expert's choice (``softmax.choose``) gives the probabilities ``softmax`` gives and
+    the index ``sample_index`` draws from them with the generator's next uniform, on both
+    paths (below 8 actions on floats, from 8 on numpy), and takes one draw."""
+    from decision.softmax import choose
+
+    rng = np.random.default_rng(11)
+    for n in (1, 2, 3, 7, 8, 12):
+        for _ in range(500):
+            v = rng.normal(0.0, float(rng.choice([0.01, 1.0, 30.0])), n)
+            tau = float(rng.choice([0.01, 0.05, 1.0]))
+            seed = int(rng.integers(2**32))
+            mine, theirs = np.random.default_rng(seed), np.random.default_rng(seed)
+            action, probs = choose(v, tau, mine)
+            expected = softmax(v, tau)
+            assert probs.dtype == np.float64 and np.array_equal(probs, expected)
+            assert action == sample_index(expected, theirs.random())
+            assert mine.random() == theirs.random()  # one uniform taken, no more
+    with pytest.raises(ValueError):
+        choose(np.zeros(2), 0.0, rng)
+
+
 def test_the_layer_s_checks_refuse_what_they_refused_before() -> None:
     """The decision layer's float fast paths accept and refuse what numpy's checks did."""
     from decision.layer import _all_finite, _is_distribution
