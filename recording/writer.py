@@ -153,30 +153,36 @@ class SafeWriter(Writer):
         out, index = chunk.data, chunk.connections
         pos = out.tell()  # where the next record starts: the chunk's bytes so far, then parts'
         parts: list[bytes | memoryview] = []  # the records' bytes, written at once
+        add = parts.append
+        start, end = chunk.start, chunk.end  # the chunk's time span, kept here until written
         try:
             for connection, timestamp, data in records:
-                prefix = prefixes.get(connection.id)
+                cid = connection.id
+                prefix = prefixes.get(cid)
                 if prefix is None:
                     if connection not in self.connections:
                         raise WriterError(f"There is no connection {connection!r}.") from None
-                    prefix = prefixes[connection.id] = _message_prefix(connection.id)
-                index[connection.id].append((timestamp, pos))
-                if timestamp < chunk.start:
-                    chunk.start = timestamp
-                if timestamp > chunk.end:
-                    chunk.end = timestamp
+                    prefix = prefixes[cid] = _message_prefix(cid)
+                index[cid].append((timestamp, pos))
+                if timestamp < start:
+                    start = timestamp
+                if timestamp > end:
+                    end = timestamp
                 size = len(data)
                 head = prefix + pack(timestamp // 1_000_000_000, timestamp % 1_000_000_000, size)
-                parts += (head, data)
+                add(head)
+                add(data)
                 pos += len(head) + size
                 if pos > threshold:
                     out.write(b"".join(parts))
                     parts.clear()
+                    chunk.start, chunk.end = start, end
                     self.write_chunk(chunk)
                     chunk = self.chunks[-1]
                     out, index = chunk.data, chunk.connections
-                    pos = 0
+                    pos, start, end = 0, chunk.start, chunk.end
         finally:  # the records before a refused one are written
+            chunk.start, chunk.end = start, end
             if parts:
                 out.write(b"".join(parts))
 
