@@ -50,7 +50,16 @@ def run_in(
         [*prefix, sys.executable, "-c", RUN, controller, str(decisions), record],
         capture_output=True,
         text=True,
-        env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin", "HOME": str(tmp)},
+        # one BLAS thread: the decision timeout's SIGALRM ticks are sent to the process, and
+        # valgrind queued one for an idle OpenBLAS thread and delivered it at the exit, after
+        # the handler was gone ("Process terminating with default action of signal 14" in
+        # blas_thread_server: most counted full-level runs of 2026-12-25 failed so)
+        env={
+            "PYTHONPATH": str(tree),
+            "PATH": "/usr/bin:/bin",
+            "HOME": str(tmp),
+            "OPENBLAS_NUM_THREADS": "1",
+        },
         cwd=tmp,
     )
     if proc.returncode != 0:
