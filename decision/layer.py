@@ -84,7 +84,6 @@ class DecisionLayer:
         self.states = StateIndex()
         self.labels = dict(labels or {})
         self._consulted: dict[str, Proposal] = {}
-        self._latencies: dict[str, float] = {}
         self._state = 0
 
     # -- construction -----------------------------------------------------------------
@@ -141,8 +140,6 @@ class DecisionLayer:
         self._state = s
         self.meta.signals = signals or {}
         self._consulted = {}
-        latencies: dict[str, float] = {}  # each consulted role's charge, as consulted
-        self._latencies = latencies
         try:
             with self._guard:
                 decision = self.meta.decide(s, self._consult)
@@ -158,7 +155,7 @@ class DecisionLayer:
                 f"{self.labels.get('meta', 'meta-controller')} raised {type(exc).__name__}: {exc}"
             ) from exc
         self._check_decision(decision)
-        decision.info["consulted"] = latencies
+        decision.info["consulted"] = {r: p.latency_s for r, p in self._consulted.items()}
         return decision
 
     _current: str | None = None
@@ -184,9 +181,8 @@ class DecisionLayer:
         self._current = None
         self._check_proposal(role, proposal)
         proposal.measured_ns = measured
-        proposal.latency_s = latency = self.time_model.charge(proposal.modelled_s, measured)
+        proposal.latency_s = self.time_model.charge(proposal.modelled_s, measured)
         self._consulted[role] = proposal
-        self._latencies[role] = latency
         return proposal
 
     def learn(
@@ -241,7 +237,7 @@ class DecisionLayer:
         return PluginFault(f"{self.labels.get(who, default)} {what}")
 
     def _check_proposal(self, role: str, p: Proposal) -> None:
-        if type(p) is not Proposal and not isinstance(p, Proposal):
+        if not isinstance(p, Proposal):
             raise self._fault(role, f"returned {type(p).__name__}, not a Proposal")
         if not _valid_action(p.action, self.n_actions):
             raise self._fault(role, f"proposed invalid action {p.action!r}")
@@ -256,7 +252,7 @@ class DecisionLayer:
             )
 
     def _check_decision(self, d: Decision) -> None:
-        if type(d) is not Decision and not isinstance(d, Decision):
+        if not isinstance(d, Decision):
             raise self._fault("meta", f"returned {type(d).__name__}, not a Decision")
         if not _valid_action(d.action, self.n_actions):
             raise self._fault("meta", f"chose invalid action {d.action!r}")
@@ -281,11 +277,14 @@ class DecisionLayer:
             )
 
 
-def check_reward(reward: object, source: str) -> float:
-    """``reward`` as a float, or :class:`NonFiniteReward` naming ``source`` when it is not a
+def check_reward(reward: object, source: str, decision: int | None = None) -> float:
+    """``reward`` as a float, or :class:`NonFiniteReward` naming ``source`` (and the
+    ``decision`` it came at, if given: the name is made only for a fault) when it is not a
     finite number (NaN, ±inf, or not a number at all)."""
     if type(reward) is float and math.isfinite(reward):  # (every decision: the common case)
         return reward
+    if decision is not None:
+        source = f"{source} at decision {decision}"
     try:
         value = float(reward)  # type: ignore[arg-type]
     except (TypeError, ValueError):

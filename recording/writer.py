@@ -367,8 +367,6 @@ class BagRecorder:
         self._writer = bag_writer(self.path, compression)
         self._conns: dict[str, Any] = {}
         self._prefixes: dict[Hashable, bytes] = {}
-        #: (type, label, length, format) -> a multi-array's bytes up to its data, its packer
-        self._packers: dict[Hashable, tuple[bytes, Any]] = {}
         self._generic_conns: dict[str, Any] = {}
         self._open = False
         self.count = 0
@@ -463,19 +461,10 @@ class BagRecorder:
     def _array_bytes(
         self, msgtype: str, values: Sequence[Any], label: str, fmt: str | None = None
     ) -> bytes:
-        """A one-dimensional multi-array of :data:`_ARRAYS`: its layout, its length, its
-        elements packed (struct format ``fmt``, by default the type's)."""
+        """A one-dimensional multi-array of :data:`_ARRAYS`: its layout and length
+        (:meth:`_prefix`), its elements packed (struct format ``fmt``, by default the type's)."""
         n = len(values)
-        key = (msgtype, label, n, fmt)
-        layout = self._packers.get(key)
-        if layout is None:  # the layout and its length once, and the elements' packer
-            fmt = fmt or _ARRAYS[msgtype]
-            layout = self._packers[key] = (
-                self._prefix(msgtype, label, n) + _U32.pack(n),
-                struct.Struct(f"<{n}{fmt}").pack,
-            )
-        head, pack = layout
-        return head + pack(*values)
+        return self._prefix(msgtype, label, n) + _packer(fmt or _ARRAYS[msgtype], n)(*values)
 
     def _joint_state(self, value: Any, t_ns: int) -> bytes:
         """sensor_msgs/JointState ``(names, position, velocity, effort)`` stamped ``t_ns``,
@@ -494,11 +483,12 @@ class BagRecorder:
         parts = [_HEADER.pack(0, t // 1_000_000_000, t % 1_000_000_000), _BASE_LINK, names_raw]
         for values in (position, velocity, effort):
             n = len(values)
-            parts.append(_U32.pack(n) + _doubles(n)(*values))
+            parts.append(_U32.pack(n) + _packer("d", n)(*values))
         return b"".join(parts)
 
     def _prefix(self, msgtype: str, label: str, n: int) -> bytes:
-        """A one-dimensional multi-array's serialized layout (its bytes up to its data)."""
+        """A one-dimensional multi-array's serialized layout and length (its bytes up to its
+        elements), serialized by rosbags once per (type, label, length)."""
         key = (msgtype, label, n)
         prefix = self._prefixes.get(key)
         if prefix is None:
@@ -507,7 +497,7 @@ class BagRecorder:
             else:
                 msg = build(msgtype, ([0] * n, label), 0)
             raw = serialize(msg, msgtype)
-            prefix = self._prefixes[key] = raw[: len(raw) - 4 - n * _SIZES[msgtype]]
+            prefix = self._prefixes[key] = raw[: len(raw) - n * _SIZES[msgtype]]
         return prefix
 
     def _state_prefix(self, dims: Sequence[tuple[str, int]]) -> bytes:
@@ -604,9 +594,10 @@ _SIZES = {_F64S: 8, "std_msgs/msg/UInt32MultiArray": 4, _U8S: 1}
 
 
 @functools.cache
-def _doubles(n: int) -> Callable[..., bytes]:
-    """The packer of ``n`` little-endian float64 (a joint state's arrays, ~40 a decision)."""
-    return struct.Struct(f"<{n}d").pack
+def _packer(fmt: str, n: int) -> Callable[..., bytes]:
+    """The packer of ``n`` little-endian elements of struct format ``fmt`` (a multi-array's,
+    a joint state's arrays: ~40 a decision), made once per shape."""
+    return struct.Struct(f"<{n}{fmt}").pack
 
 
 def _string_bytes(text: str) -> bytes:

@@ -16,7 +16,6 @@ here names a task's parameters: the task's plugin declares them.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -119,9 +118,7 @@ class Episode:
         state = self.perception.state_array()
         action = int(action)
         result = self.task.step(action, latency_s)
-        reward = result.reward
-        if type(reward) is not float or not math.isfinite(reward):  # (named only then)
-            check_reward(reward, f"{self.name} at decision {self.index}")
+        check_reward(result.reward, self.name, self.index)
         next_state = self.perception.observe(result)
         self.index += 1
         return Step(start, action, state, result, next_state)
