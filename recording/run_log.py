@@ -33,15 +33,29 @@ class RecordsDigest:
 
     def __init__(self, texts: Iterable[bytes] = ()) -> None:
         self._records = hashlib.sha256()
+        self._pending: list[bytes] = []  # records counted, not yet hashed (in order)
         for text in texts:
             self.add(text)
 
     def add(self, text: bytes) -> None:
-        """Count one decision record's JSON (the next in index order)."""
-        self._records.update(text + b"\n")
+        """Count one decision record's JSON (the next in index order). Hashed a batch at a
+        time: SHA-256 of the batch's bytes joined is that of each in turn (the hash's code
+        then runs once for many decisions, not between each decision's others)."""
+        pending = self._pending
+        pending.append(text)
+        if len(pending) >= 128:
+            self._hash_pending()
+
+    def _hash_pending(self) -> None:
+        pending = self._pending
+        if pending:
+            pending.append(b"")  # every record followed by a newline, the last one too
+            self._records.update(b"\n".join(pending))
+            pending.clear()
 
     def hexdigest(self, clock_ns: int) -> str:
         """The digest of the records counted so far, ending at sim time ``clock_ns``."""
+        self._hash_pending()
         return hashlib.sha256(
             self._records.digest() + f"clock_ns={int(clock_ns)}".encode()
         ).hexdigest()

@@ -38,6 +38,9 @@ DEFAULT_COMPRESSION = "lz4"
 #: so 1 MiB (also rosbags' default, near rosbag's 768 KiB) is where larger stops paying and
 #: a live recording still holds little in memory (docs/paper.md "Bags").
 CHUNK_BYTES = 1 << 20
+#: the message records of decisions batched before they are handed to the writer (a few
+#: dozen decisions' at ``full``, ~128 at ``decisions``; see :meth:`BagRecorder.write_decision`)
+BATCH_RECORDS = 256
 
 #: recording levels: ``full`` every topic the live bridge publishes; ``decisions`` what the
 #: analysis reads, for sweeps: the decision records (which hold every per-decision value),
@@ -369,9 +372,11 @@ class BagRecorder:
         self._prefixes: dict[Hashable, bytes] = {}
         self._generic_conns: dict[str, Any] = {}
         self._open = False
-        self.count = 0
-        #: a decision's message records not written yet (:meth:`_flush`)
+        self._written = 0  # message records handed to the writer
+        #: the decisions' message records not handed to the writer yet (:meth:`_flush`)
         self._batch: list[tuple[Any, int, bytes | memoryview]] = []
+        #: the task data types this level leaves out (camera types: by the record's ``images``)
+        self._skipped = frozenset() if level == "full" else RECORDED_TASK_TYPES | STEP_TYPES
         #: with ``keep``: every message written on :data:`KEPT_TOPICS`, (stamp, bytes)
         self.kept: dict[str, list[tuple[int, bytes]]] | None = (
             {t: [] for t in KEPT_TOPICS} if keep else None
@@ -390,11 +395,20 @@ class BagRecorder:
 
     def close(self) -> None:
         if self._open:
-            self._writer.close()
-            self._open = False
+            try:
+                self._flush()
+            finally:
+                self._writer.close()  # (after a failed write it closed the bag: a no-op)
+                self._open = False
+
+    @property
+    def count(self) -> int:
+        """Messages recorded so far (written, or batched to be)."""
+        return self._written + len(self._batch)
 
     def counts(self) -> dict[str, int]:
         """Messages written per topic (what a reader finds in the bag's index)."""
+        self._flush()
         by_id: dict[int, int] = {}
         for chunk in self._writer.chunks:
             for cid, items in chunk.connections.items():
@@ -419,15 +433,17 @@ class BagRecorder:
         """Write ``msg`` on ``topic`` (its type from the topic table unless given)."""
         msgtype = msgtype or T.TYPES[topic]
         raw = serialize(msg, msgtype)
+        self._flush()  # after the decisions' records before it
         self._writer.write(self._connection(topic, msgtype), int(t_ns), raw)
-        self.count += 1
+        self._written += 1
         if self.kept is not None and topic in self.kept:
             self.kept[topic].append((int(t_ns), bytes(raw)))
 
     def write_raw(self, topic: str, msgtype: str, t_ns: int, raw: bytes) -> None:
         """Write already-serialized data (used by the live bridge's recorder)."""
+        self._flush()  # after the decisions' records before it
         self._writer.write(self._connection(topic, msgtype, ours=False), int(t_ns), raw)
-        self.count += 1
+        self._written += 1
         if self.kept is not None and topic in self.kept:
             self.kept[topic].append((int(t_ns), bytes(raw)))
 
@@ -518,35 +534,40 @@ class BagRecorder:
     def write_decision(self, d: DecisionRecord) -> bytes:
         """Write one decision's topics: its record (:data:`recording.topics.DECISION`), the
         generic value topics, then the task's, then ``/clock``, batched for
-        :meth:`SafeWriter.write_many` (one call, unless a topic's first use flushes the
-        batch before its connection: :meth:`_connection`). A ``decisions`` recording leaves
-        out the value topics, the task's data the record holds (it repeats them) and the
-        per-step and camera types.
+        :meth:`SafeWriter.write_many` (a topic's first use, any other write, and
+        :meth:`close` write the batch first: the records stay in order). A ``decisions``
+        recording leaves out the value topics, the task's data the record holds (it repeats
+        them) and the per-step and camera types.
         Returns the record's JSON (a live sim publishes the same bytes).
 
         Why serialized here: ten small messages per decision; building each as a rosbags
         message object and serializing it (or even looking it up in a memo) cost more than
         the bag writing itself. The bytes are those rosbags gives (tests/test_bag.py).
+
+        Why batched over decisions (:data:`BATCH_RECORDS`): the writer's code then runs once
+        for many decisions, not between each decision's others, whose code it pushed out of
+        the CPU's caches (it cost twice as much run between them as run alone). Nothing
+        reaches the disk later for it: a chunk (:data:`CHUNK_BYTES`) is written whole, and
+        it holds many batches.
         """
-        conn, add = self._topic_connection, self._batch.append
+        conn, batch = self._topic_connection, self._batch
+        add = batch.append
         en = int(d.done_ns)
         text = decision_record_bytes(d)
         record = _prefixed(text)
         clock = _CLOCK.pack(en // 1_000_000_000, en % 1_000_000_000)
-        full = self.level == "full"
-        try:  # what was serialized is written, even if a later datum cannot be
-            add((conn(T.DECISION), int(d.decided_ns), record))
-            if full:
-                self._add_values(d)
-            for datum in d.task_data:
-                msgtype = datum.msgtype
-                if (msgtype in IMAGE_TYPES and not d.images) or (
-                    not full and (msgtype in RECORDED_TASK_TYPES or msgtype in STEP_TYPES)
-                ):
-                    continue
-                add(self._datum_record(datum, d.stamp_of(datum)))
-            add((conn(T.CLOCK), en, clock))
-        finally:
+        # what was serialized is written (at the next flush), even if a later datum cannot be
+        add((conn(T.DECISION), int(d.decided_ns), record))
+        if self.level == "full":
+            self._add_values(d)
+        skipped = self._skipped
+        for datum in d.task_data:
+            msgtype = datum.msgtype
+            if msgtype in skipped or (not d.images and msgtype in IMAGE_TYPES):
+                continue
+            add(self._datum_record(datum, d.stamp_of(datum)))
+        add((conn(T.CLOCK), en, clock))
+        if len(batch) >= BATCH_RECORDS:
             self._flush()
         if self.kept is not None:
             self.kept[T.DECISION].append((int(d.decided_ns), record))
@@ -557,7 +578,7 @@ class BagRecorder:
         """Write the batched message records (:meth:`SafeWriter.write_many`)."""
         batch = self._batch
         if batch:
-            self.count += len(batch)
+            self._written += len(batch)
             try:
                 self._writer.write_many(batch)
             finally:
