@@ -4,8 +4,9 @@ wrote it or ``rosbag record`` did, into per-decision arrays for offline analysis
 from __future__ import annotations
 
 import json
+import math
 import struct
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,7 @@ from rosbags.rosbag1 import Reader
 
 from recording import topics as T
 from recording.errors import BagError, IncompleteBag
-from recording.messages import _M, deserialize
+from recording.messages import deserialize
 from recording.run_log import RecordsDigest
 from recording.writer import BagRecorder
 from tasks.base import Column
@@ -118,21 +119,27 @@ def _messages(reader: Reader, wanted: Iterable[str]) -> dict[str, list[tuple[int
 _CLOCK = struct.Struct("<II")
 
 
-def _clock(raw: Any) -> Any:
+def _clock(raw: Any) -> int:
+    """A ``/clock`` message's time, in nanoseconds (all a run record reads of it)."""
     sec, nanosec = _CLOCK.unpack_from(raw)
-    return _M["rosgraph_msgs/msg/Clock"](clock=_M["builtin_interfaces/msg/Time"](sec, nanosec))
+    return sec * 1_000_000_000 + nanosec
 
 
-def _string(raw: Any) -> Any:
+def _string(raw: Any) -> str:
+    """A std_msgs/String message's text (all a run record reads of it)."""
     (n,) = struct.unpack_from("<I", raw)
     if n != len(raw) - 4:
-        return deserialize(raw, "std_msgs/msg/String")  # let rosbags say what is wrong
-    return _M["std_msgs/msg/String"](data=bytes(raw[4:]).decode())
+        return str(deserialize(raw, "std_msgs/msg/String").data)  # let rosbags say what is wrong
+    return bytes(raw[4:]).decode()
 
 
-#: message types decoded here, not by rosbags: the ones that differ in every message, so the
-#: memo of :func:`_messages` would only cost (the same objects rosbags builds)
-_DECODERS = {"rosgraph_msgs/msg/Clock": _clock, "std_msgs/msg/String": _string}
+#: message types decoded here, not by rosbags, to the one value a run record reads of them:
+#: the ones that differ in every message (a clock, a decision record), where building
+#: rosbags' message objects cost more than the rest of reading a run
+_DECODERS: dict[str, Callable[[Any], Any]] = {
+    "rosgraph_msgs/msg/Clock": _clock,
+    "std_msgs/msg/String": _string,
+}
 
 
 def _merge_controller(info: dict[str, Any], controller: dict[str, Any]) -> dict[str, Any]:
@@ -270,10 +277,7 @@ def _assemble(
         info = _merge_controller(info, controllers[0])
     ends = [i for i in infos if i.get("status") in END_STATUSES]
     end = ends[-1] if ends else None
-    clock_ns = np.array(
-        [m.clock.sec * 1_000_000_000 + m.clock.nanosec for _, m in msgs[T.CLOCK]],
-        dtype=np.int64,
-    )
+    clock_ns = np.array([t for _, t in msgs[T.CLOCK]], dtype=np.int64)
     spec = info.get("spec")
     task = spec.get("task") if isinstance(spec, dict) else None
     columns = task_columns(task if isinstance(task, str) else None)
@@ -309,9 +313,9 @@ def _json_record(text: str) -> Any:
 
 def _json_messages(items: list[tuple[int, Any]], problems: list[str], what: str) -> list[dict]:
     out = []
-    for _, m in items:
+    for _, text in items:
         try:
-            value = json.loads(m.data)
+            value = json.loads(text)
         except ValueError:
             problems.append(f"a {what} message is not JSON")
             continue
@@ -349,9 +353,9 @@ def _by_index(
     rows: dict[int, tuple[int, dict[str, Any]]] = {}
     texts: dict[int, str] = {}
     bad = twice = 0
-    for t_ns, m in items:
+    for t_ns, text in items:
         try:
-            r = _json_record(m.data)
+            r = _json_record(text)
             i = int(r["i"])
             float(r["reward"])
         except (ValueError, KeyError, TypeError):
@@ -363,7 +367,7 @@ def _by_index(
             twice += 1 if rows[i][1] != r else 0
         else:
             rows[i] = (t_ns, r)
-            texts[i] = str(m.data)
+            texts[i] = text
     if bad:
         problems.append(f"{bad} malformed decision records")
     if twice:
@@ -424,8 +428,8 @@ def _by_position(
         for r, (_, m) in zip(recs, msgs.get(topic, ()), strict=False):
             put(r, m)
 
-    fill(T.ACTION, lambda r, m: r.update(action=m.data))
-    fill(T.EXPERT, lambda r, m: r.update(expert=m.data))
+    fill(T.ACTION, lambda r, text: r.update(action=text))  # (strings: their text)
+    fill(T.EXPERT, lambda r, text: r.update(expert=text))
     fill(T.LATENCY, lambda r, m: r.update(latency=m.data))
     fill(T.STATE, lambda r, m: r.update(state=m.data))
     if msgs.get(T.EXPERT_COST):  # the roles of the first message, for every row
@@ -470,11 +474,21 @@ def _record(
         for role in label.split(",") if label else []:
             if role not in cost_roles:
                 cost_roles.append(role)
-    costs = np.full((n if T.EXPERT_COST in chosen else 0, len(cost_roles)), np.nan)
-    if T.EXPERT_COST in chosen:
-        for k, (label, r) in enumerate(zip(role_labels, recs, strict=True)):
-            for role, c in zip(label.split(",") if label else [], r.get("cost", []), strict=False):
-                costs[k, cost_roles.index(role)] = float(c)
+    width = len(cost_roles)
+    costs = np.full((0, width), np.nan)
+    if T.EXPERT_COST in chosen:  # each row's costs under its label's roles (NaN: not given)
+        columns_of: dict[str, list[int]] = {}  # a label's roles' columns, found once
+        by_row = []
+        for label, r in zip(role_labels, recs, strict=True):
+            at = columns_of.get(label)
+            if at is None:
+                roles = label.split(",") if label else []
+                at = columns_of[label] = [cost_roles.index(role) for role in roles]
+            row = [math.nan] * width
+            for j, c in zip(at, r.get("cost", []), strict=False):
+                row[j] = float(c)
+            by_row.append(row)
+        costs = np.array(by_row, dtype=float).reshape(n, width)
     drivers = sorted({str(r["by"]) for r in recs if r.get("by")})
     if len(drivers) > 1:
         problems.append(

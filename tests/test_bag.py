@@ -174,18 +174,20 @@ def test_a_partial_read_equals_the_full_read_on_what_it_reads(tmp_path: Path) ->
 
 def test_the_readers_own_decoders_give_what_rosbags_gives() -> None:
     """Clocks and strings (unique per message, so not memoized) are decoded by the reader
-    itself: the same message objects as rosbags' deserialization."""
+    itself, to the one value a run record reads of them: the time in nanoseconds and the
+    text of what rosbags' deserialization gives."""
     from recording.reader import _DECODERS
 
-    cases = [
-        ("rosgraph_msgs/msg/Clock", Messages.clock(3_000_000_007)),
-        ("rosgraph_msgs/msg/Clock", Messages.clock(0)),
-        ("std_msgs/msg/String", Messages.string('{"i": 7, "action": "PA", "é": 1}')),
-        ("std_msgs/msg/String", Messages.string("")),
-    ]
-    for msgtype, msg in cases:
-        raw = serialize(msg, msgtype)
-        assert _DECODERS[msgtype](raw) == deserialize(raw, msgtype) == msg
+    clocks = [3_000_000_007, 0, 2_147_483_647 * 1_000_000_000 + 999_999_999]
+    for t_ns in clocks:
+        raw = serialize(Messages.clock(t_ns), "rosgraph_msgs/msg/Clock")
+        msg = deserialize(raw, "rosgraph_msgs/msg/Clock")
+        assert _DECODERS["rosgraph_msgs/msg/Clock"](raw) == t_ns
+        assert msg.clock.sec * 1_000_000_000 + msg.clock.nanosec == t_ns
+    for text in ['{"i": 7, "action": "PA", "é": 1}', ""]:
+        raw = serialize(Messages.string(text), "std_msgs/msg/String")
+        assert _DECODERS["std_msgs/msg/String"](raw) == deserialize(raw, "std_msgs/msg/String").data
+        assert _DECODERS["std_msgs/msg/String"](raw) == text
     with pytest.raises(SerdeError):  # a truncated string is refused, as rosbags refuses it
         _DECODERS["std_msgs/msg/String"](
             serialize(Messages.string("abc"), "std_msgs/msg/String")[:-1]
