@@ -46,10 +46,39 @@ def sample_index(probs: np.ndarray, u: float) -> int:
     return _sample_floats(p, u)
 
 
-def choose(values: np.ndarray, tau: float, rng: np.random.Generator) -> tuple[int, np.ndarray]:
+class Uniforms:
+    """A generator's uniform variates, ``rng.random()`` after ``rng.random()``, drawn
+    :attr:`BLOCK` at a time: numpy fills an array with the stream's doubles in order, so
+    these are the very numbers of single calls, without a call into numpy for each (one a
+    decision, for every expert and the random meta-controller).
+
+    For a plugin whose every draw from ``rng`` is through it: a draw made from ``rng``
+    directly would come after the block, not after the last variate taken here.
+    """
+
+    __slots__ = ("rng", "_ahead")
+
+    BLOCK = 64
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+        self._ahead: list[float] = []  # the block's variates not taken yet, last first
+
+    def random(self) -> float:
+        """The stream's next uniform variate in [0, 1), as ``rng.random()`` gives it."""
+        ahead = self._ahead
+        if not ahead:
+            ahead = self._ahead = self.rng.random(self.BLOCK).tolist()[::-1]
+        return ahead.pop()
+
+
+def choose(
+    values: np.ndarray, tau: float, rng: np.random.Generator | Uniforms
+) -> tuple[int, np.ndarray]:
     """An expert's choice, Eq. (4): ``(sample_index(probs, rng.random()), probs)`` with
     ``probs = softmax(values, tau)``, the same numbers and the same draw, the floats passed
-    on between the two rather than converted from and back to an array (every decision)."""
+    on between the two rather than converted from and back to an array (every decision).
+    ``rng``: a generator, or the :class:`Uniforms` of one."""
     v = values.tolist() if isinstance(values, np.ndarray) else [float(x) for x in values]
     if len(v) >= SCALAR_BELOW or tau <= 0:
         probs = softmax(values, tau)

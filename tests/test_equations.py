@@ -223,6 +223,25 @@ def test_choose_is_softmax_then_one_draw_bit_for_bit() -> None:
         choose(np.zeros(2), 0.0, rng)
 
 
+def test_uniforms_are_the_generator_s_single_draws_bit_for_bit() -> None:
+    """``Uniforms`` (an expert's draws, a block at a time) gives exactly what successive
+    ``rng.random()`` calls give, across block boundaries, and choosing through it draws what
+    choosing through the generator draws."""
+    from decision.softmax import Uniforms, choose
+
+    for seed in (0, 1, 2**31 + 5):
+        single, blocked = np.random.default_rng(seed), Uniforms(np.random.default_rng(seed))
+        n = 3 * Uniforms.BLOCK + 7
+        assert [blocked.random() for _ in range(n)] == [single.random() for _ in range(n)]
+    rng = np.random.default_rng(4)
+    mine, theirs = Uniforms(np.random.default_rng(9)), np.random.default_rng(9)
+    for _ in range(2 * Uniforms.BLOCK + 1):
+        v, tau = rng.normal(0.0, 1.0, 3), 0.05
+        a, p = choose(v, tau, mine)
+        b, q = choose(v, tau, theirs)
+        assert a == b and np.array_equal(p, q)
+
+
 def test_the_layer_s_checks_refuse_what_they_refused_before() -> None:
     """The decision layer's float fast paths accept and refuse what numpy's checks did."""
     from decision.layer import _all_finite, _is_distribution

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import choose
+from decision.softmax import Uniforms, choose
 from decision.table import GrowingTable
 from decision.timing import (
     MB_BACKUP_S,
@@ -137,6 +137,7 @@ class FlexibleExpert(Expert):
         time_model: TimeModel,
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
+        self.uniforms = Uniforms(rng)  # every draw of the expert's (its softmax's)
         self.q = GrowingTable(n_actions, params.initial_value)
         self.r = GrowingTable(n_actions, 0.0)
         self.visits = _Growable(np.float64)
@@ -322,5 +323,5 @@ class FlexibleExpert(Expert):
         self._know(max(n_states, state + 1))
         plan = self.plan(state)
         values = self.q.data[state].copy()
-        action, probs = choose(values, self.params.tau, self.rng)
+        action, probs = choose(values, self.params.tau, self.uniforms)
         return Proposal(action, values, probs, plan["modelled_s"], info=dict(plan))

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import choose
+from decision.softmax import Uniforms, choose
 from decision.table import GrowingTable
 from decision.timing import TimeModel
 
@@ -79,6 +79,7 @@ class TreeSearchExpert(Expert):
         self, n_actions: int, params: TreeParams, rng: np.random.Generator, time_model: TimeModel
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
+        self.uniforms = Uniforms(rng)  # every draw of the expert's (its softmax's)
         self.r = GrowingTable(n_actions, 0.0)
         #: p_T(s,a,·): successor -> probability, per (state, action)
         self.p: dict[tuple[int, int], dict[int, float]] = {}
@@ -160,5 +161,5 @@ class TreeSearchExpert(Expert):
     def propose(self, state: int, n_states: int) -> Proposal:
         self._know(max(n_states, state + 1))
         values = self.action_values(state)
-        action, probs = choose(values, self.params.tau, self.rng)
+        action, probs = choose(values, self.params.tau, self.uniforms)
         return Proposal(action, values, probs, self.params.cost_s)

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
-from decision.base import Consult, Decision, MetaController, param
+import numpy as np
+
+from decision.base import Consult, Decision, Expert, MetaController, param
+from decision.softmax import Uniforms
 
 
 @dataclass(frozen=True)
@@ -24,6 +29,16 @@ class RandomChoice(MetaController):
     Params = RandomParams
     roles = {"mf": "mf", "mb": "mb"}
 
+    def __init__(
+        self,
+        experts: Mapping[str, Expert],
+        params: Any,
+        rng: np.random.Generator,
+        n_actions: int,
+    ) -> None:
+        super().__init__(experts, params, rng, n_actions)
+        self.uniforms = Uniforms(rng)  # its every draw
+
     def decide(self, state: int, consult: Consult) -> Decision:
-        role = "mb" if self.rng.random() < self.params.p_mb else "mf"
+        role = "mb" if self.uniforms.random() < self.params.p_mb else "mf"
         return self.follow(role, consult(role))
