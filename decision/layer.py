@@ -60,6 +60,10 @@ def stream(seed: int, role: str) -> np.random.SeedSequence:
     return np.random.SeedSequence(seed, spawn_key=(key,))
 
 
+#: no key looked up yet (a caller's key may be anything hashable, None too)
+_NO_KEY = object()
+
+
 class DecisionLayer:
     """Holds the experts and the meta-controller, and charges decision time."""
 
@@ -85,6 +89,12 @@ class DecisionLayer:
         self.labels = dict(labels or {})
         self._consulted: dict[str, Proposal] = {}
         self._state = 0
+        #: the keys whose ids the layer last looked up (the decided state's, the successor
+        #: learned from): the loop hands each back once more (learn's state, the next
+        #: decision's), and the same object needs no second lookup
+        self._state_key: Hashable = _NO_KEY
+        self._next_key: Hashable = _NO_KEY
+        self._next_id = 0
 
     # -- construction -----------------------------------------------------------------
     @classmethod
@@ -136,8 +146,8 @@ class DecisionLayer:
         ``signals`` are optional task-level observations beyond the state (e.g. the belt
         tracker's innovation), offered to the meta-controller as ``meta.signals``.
         """
-        s = self.states.id(state_key)
-        self._state = s
+        s = self._next_id if state_key is self._next_key else self.states.id(state_key)
+        self._state, self._state_key = s, state_key
         self.meta.signals = signals or {}
         self._consulted = {}
         try:
@@ -201,8 +211,9 @@ class DecisionLayer:
         ``source``) before any expert sees it: nothing is learned from the transition.
         """
         check_reward(reward, source)
-        s = self.states.id(state_key)
+        s = self._state if state_key is self._state_key else self.states.id(state_key)
         s2 = self.states.id(next_key)
+        self._next_key, self._next_id = next_key, s2
         for role, expert in self.experts.items():
             try:
                 expert.learn(s, action, reward, s2, terminal)
@@ -239,38 +250,40 @@ class DecisionLayer:
     def _check_proposal(self, role: str, p: Proposal) -> None:
         if not isinstance(p, Proposal):
             raise self._fault(role, f"returned {type(p).__name__}, not a Proposal")
-        if not _valid_action(p.action, self.n_actions):
-            raise self._fault(role, f"proposed invalid action {p.action!r}")
+        a, n = p.action, self.n_actions
+        if not (type(a) is int and 0 <= a < n) and not _valid_action(a, n):  # (int: common)
+            raise self._fault(role, f"proposed invalid action {a!r}")
         if not _all_finite(p.values):
             raise self._fault(role, f"returned non-finite action values {p.values!r}")
-        if not (
-            isinstance(p.modelled_s, int | float) and 0 <= p.modelled_s <= MAX_LATENCY_S
-        ):  # (a NaN fails the comparison)
+        cost = p.modelled_s
+        if not (_is_number(cost) and 0 <= cost <= MAX_LATENCY_S):  # (a NaN fails it)
             raise self._fault(
                 role,
-                f"reported an invalid cost {p.modelled_s!r} (sim seconds, 0 to {MAX_LATENCY_S:g})",
+                f"reported an invalid cost {cost!r} (sim seconds, 0 to {MAX_LATENCY_S:g})",
             )
 
     def _check_decision(self, d: Decision) -> None:
         if not isinstance(d, Decision):
             raise self._fault("meta", f"returned {type(d).__name__}, not a Decision")
-        if not _valid_action(d.action, self.n_actions):
-            raise self._fault("meta", f"chose invalid action {d.action!r}")
+        a, n = d.action, self.n_actions
+        if not (type(a) is int and 0 <= a < n) and not _valid_action(a, n):
+            raise self._fault("meta", f"chose invalid action {a!r}")
         if d.expert not in self.experts and d.expert != OWN_DECISION:
             raise self._fault(
                 "meta",
                 f"named expert {d.expert!r}, which the layer does not have "
                 f"(roles: {', '.join(sorted(self.experts))}, or {OWN_DECISION!r} for its own)",
             )
-        if not (isinstance(d.latency_s, int | float) and 0 <= d.latency_s <= MAX_LATENCY_S):
+        latency = d.latency_s
+        if not (_is_number(latency) and 0 <= latency <= MAX_LATENCY_S):
             # one comparison bounds it, NaN included: the charged time is stepped through
             raise self._fault(
                 "meta",
-                f"returned an invalid latency {d.latency_s!r} (sim seconds, 0 to "
+                f"returned an invalid latency {latency!r} (sim seconds, 0 to "
                 f"{MAX_LATENCY_S:g}: no decision may last longer than the longest action)",
             )
         probs = d.probs
-        if probs is not None and not _is_distribution(probs, self.n_actions):
+        if probs is not None and not _is_distribution(probs, n):
             raise self._fault(
                 "meta",
                 f"returned invalid probabilities {probs!r} (one per action, >= 0, summing to 1)",
@@ -298,11 +311,17 @@ def check_reward(reward: object, source: str, decision: int | None = None) -> fl
     return value
 
 
+def _is_number(x: object) -> bool:
+    """An int or a float (what a cost or a latency may be; a float first: the common case)."""
+    return type(x) is float or isinstance(x, int | float)
+
+
 def _all_finite(values: Any) -> bool:
     """Every element of ``values`` is a finite number (a float array's few elements as Python
     floats: numpy's reduction costs more than the check on an action's values)."""
     if isinstance(values, np.ndarray) and values.dtype.kind == "f" and values.size < SCALAR_BELOW:
-        return all(map(math.isfinite, values.ravel().tolist()))
+        floats = values.tolist() if values.ndim == 1 else values.ravel().tolist()
+        return all(map(math.isfinite, floats))
     return bool(np.isfinite(values).all())  # (np.all's dispatch costs twice the check)
 
 
