@@ -256,3 +256,20 @@ def test_a_checked_spec_is_resolved_once_parent_and_worker(monkeypatch) -> None:
         run_.episode.close()
     spec.sets["mf.alpha"] = "0.4"  # RunSpec is frozen, its map is not
     assert spec.resolved()[0].roles["mf"].params.alpha == 0.4 and calls == ["mf", "mf"]
+
+
+def test_a_run_from_the_command_line_loads_no_statistics_or_plotting(tmp_path: Path) -> None:
+    """``habitbench run`` (and every command's ``--help``) imports neither SciPy nor
+    matplotlib: importing them cost twice the default run itself. Only the commands that
+    compute verdicts or draw load them, when they do."""
+    out_dir = str(tmp_path / "r")
+    code = (
+        "import sys\n"
+        "from habitbench_cli import main\n"
+        f"rc = main(['run', '--no-progress', '--decisions', '20', '--out', {out_dir!r}])\n"
+        "print(rc, sorted(m for m in ('scipy', 'matplotlib') if m in sys.modules))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=tmp_path
+    ).stdout.split("\n")
+    assert out[-2] == "0 []", out

@@ -33,14 +33,11 @@ from habitbench.analysis.findings import Finding, evaluate_findings
 from habitbench.analysis.runs import RunResult
 from habitbench.analysis.stats import NO_DATA
 from habitbench.errors import ConfigError
+from habitbench.studies.map_axes import DURATIONS_MS, JITTERS, LATENCY_SCALES
 from habitbench.studies.parallel import Job, run_many
 from habitbench.studies.protocol import CONTROLLERS, PAPER_PARAMS, Protocol
 from recording import DEFAULT_COMPRESSION
 from tasks.conveyor import TIMING_PRESETS
-
-DURATIONS_MS = (95.0, 97.0, 99.0, 100.0, 101.0, 103.0, 105.0, 107.0)
-JITTERS = (0.0, 1.0, 3.0)
-LATENCY_SCALES = (1.0, 10.0, 100.0)
 
 
 @dataclass(frozen=True)

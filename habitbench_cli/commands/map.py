@@ -35,7 +35,7 @@ def _floats(text: str) -> tuple[float, ...]:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from habitbench.studies.findings_map import DURATIONS_MS, JITTERS, LATENCY_SCALES
+    from habitbench.studies.map_axes import DURATIONS_MS, JITTERS, LATENCY_SCALES
 
     p = sub.add_parser(
         "map",
