@@ -545,10 +545,10 @@ class BagRecorder:
         the bag writing itself. The bytes are those rosbags gives (tests/test_bag.py).
 
         Why batched over decisions (:data:`BATCH_RECORDS`): the writer's code then runs once
-        for many decisions, not between each decision's others, whose code it pushed out of
-        the CPU's caches (it cost twice as much run between them as run alone). Nothing
-        reaches the disk later for it: a chunk (:data:`CHUNK_BYTES`) is written whole, and
-        it holds many batches.
+        for many decisions, not between each decision's other work (the loop's pieces cost
+        up to twice as much run between one another as run alone: the CPU's caches hold
+        little of each). Nothing reaches the disk later for it: a chunk (:data:`CHUNK_BYTES`)
+        is written whole, and it holds many batches.
         """
         conn, batch = self._topic_connection, self._batch
         add = batch.append

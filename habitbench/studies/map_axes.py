@@ -6,9 +6,9 @@ Apart from :mod:`habitbench.studies.findings_map` so that the command line can s
 
 from __future__ import annotations
 
-#: State Max Duration of every action, ms (the paper's is 100)
+#: every action's duration (DN, LC and PA alike), ms (State Max Duration is 100)
 DURATIONS_MS = (95.0, 97.0, 99.0, 100.0, 101.0, 103.0, 105.0, 107.0)
 #: the timing jitter, as a multiple of the paper preset's
 JITTERS = (0.0, 1.0, 3.0)
-#: the experts' deliberation costs, as a multiple of the paper's
+#: every decision's charged time multiplied (``--time-scale``: a slower or faster computer)
 LATENCY_SCALES = (1.0, 10.0, 100.0)
