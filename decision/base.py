@@ -20,6 +20,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from decision.errors import ParameterError
+from decision.softmax import Uniforms
 from decision.timing import TimeModel
 
 
@@ -218,6 +219,9 @@ class Expert(ABC):
         self.n_actions = n_actions
         self.params = params
         self.rng = rng
+        #: ``rng``'s uniform variates a block at a time, for a plugin whose every draw is
+        #: one of them (the built-in experts' softmax): :class:`decision.softmax.Uniforms`
+        self.uniforms = Uniforms(rng)
         self.time_model = time_model
 
     @abstractmethod
@@ -280,6 +284,7 @@ class MetaController(ABC):
         self.experts = dict(experts)
         self.params = params
         self.rng = rng
+        self.uniforms = Uniforms(rng)  # (as an expert's)
         self.n_actions = n_actions
 
     @abstractmethod

@@ -251,7 +251,7 @@ class DecisionLayer:
         if not isinstance(p, Proposal):
             raise self._fault(role, f"returned {type(p).__name__}, not a Proposal")
         a, n = p.action, self.n_actions
-        if not (type(a) is int and 0 <= a < n) and not _valid_action(a, n):  # (int: common)
+        if not _valid_action(a, n):
             raise self._fault(role, f"proposed invalid action {a!r}")
         if not _all_finite(p.values):
             raise self._fault(role, f"returned non-finite action values {p.values!r}")
@@ -266,7 +266,7 @@ class DecisionLayer:
         if not isinstance(d, Decision):
             raise self._fault("meta", f"returned {type(d).__name__}, not a Decision")
         a, n = d.action, self.n_actions
-        if not (type(a) is int and 0 <= a < n) and not _valid_action(a, n):
+        if not _valid_action(a, n):
             raise self._fault("meta", f"chose invalid action {a!r}")
         if d.expert not in self.experts and d.expert != OWN_DECISION:
             raise self._fault(

@@ -432,17 +432,16 @@ class BagRecorder:
     def write(self, topic: str, t_ns: int, msg: Any, msgtype: str | None = None) -> None:
         """Write ``msg`` on ``topic`` (its type from the topic table unless given)."""
         msgtype = msgtype or T.TYPES[topic]
-        raw = serialize(msg, msgtype)
-        self._flush()  # after the decisions' records before it
-        self._writer.write(self._connection(topic, msgtype), int(t_ns), raw)
-        self._written += 1
-        if self.kept is not None and topic in self.kept:
-            self.kept[topic].append((int(t_ns), bytes(raw)))
+        self._write_one(topic, msgtype, t_ns, serialize(msg, msgtype), ours=True)
 
     def write_raw(self, topic: str, msgtype: str, t_ns: int, raw: bytes) -> None:
         """Write already-serialized data (used by the live bridge's recorder)."""
-        self._flush()  # after the decisions' records before it
-        self._writer.write(self._connection(topic, msgtype, ours=False), int(t_ns), raw)
+        self._write_one(topic, msgtype, t_ns, raw, ours=False)
+
+    def _write_one(self, topic: str, msgtype: str, t_ns: int, raw: bytes, ours: bool) -> None:
+        """One message, after the decisions' records batched before it."""
+        self._flush()
+        self._writer.write(self._connection(topic, msgtype, ours), int(t_ns), raw)
         self._written += 1
         if self.kept is not None and topic in self.kept:
             self.kept[topic].append((int(t_ns), bytes(raw)))

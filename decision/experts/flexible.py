@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import Uniforms, choose
+from decision.softmax import choose
 from decision.table import GrowingTable
 from decision.timing import (
     MB_BACKUP_S,
@@ -137,7 +137,6 @@ class FlexibleExpert(Expert):
         time_model: TimeModel,
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
-        self.uniforms = Uniforms(rng)  # every draw of the expert's (its softmax's)
         self.q = GrowingTable(n_actions, params.initial_value)
         self.r = GrowingTable(n_actions, 0.0)
         self.visits = _Growable(np.float64)

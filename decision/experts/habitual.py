@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import Uniforms, choose
+from decision.softmax import choose
 from decision.table import GrowingTable
 from decision.timing import MF_DECISION_S, TimeModel
 
@@ -43,7 +43,6 @@ class HabitualExpert(Expert):
         time_model: TimeModel,
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
-        self.uniforms = Uniforms(rng)  # every draw of the expert's (its softmax's)
         self.w = GrowingTable(n_actions, params.initial_value)
 
     def action_values(self, state: int) -> np.ndarray:

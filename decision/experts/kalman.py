@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import Uniforms, choose
+from decision.softmax import choose
 from decision.timing import MF_DECISION_S, TimeModel
 
 WEIGHT_CONVENTIONS = ("standard", "lab")
@@ -96,7 +96,6 @@ class KalmanQExpert(Expert):
         self, n_actions: int, params: KalmanParams, rng: np.random.Generator, time_model: TimeModel
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
-        self.uniforms = Uniforms(rng)  # every draw of the expert's (its softmax's)
         self.q = np.zeros(0)
         self._cov = np.zeros((0, 0))
         self._chol: np.ndarray | None = np.zeros((0, 0))  # chol(P), lower, kept in step

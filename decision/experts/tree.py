@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import Uniforms, choose
+from decision.softmax import choose
 from decision.table import GrowingTable
 from decision.timing import TimeModel
 
@@ -79,7 +79,6 @@ class TreeSearchExpert(Expert):
         self, n_actions: int, params: TreeParams, rng: np.random.Generator, time_model: TimeModel
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
-        self.uniforms = Uniforms(rng)  # every draw of the expert's (its softmax's)
         self.r = GrowingTable(n_actions, 0.0)
         #: p_T(s,a,·): successor -> probability, per (state, action)
         self.p: dict[tuple[int, int], dict[int, float]] = {}

@@ -2,14 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
-import numpy as np
-
-from decision.base import Consult, Decision, Expert, MetaController, param
-from decision.softmax import Uniforms
+from decision.base import Consult, Decision, MetaController, param
 
 
 @dataclass(frozen=True)
@@ -28,16 +23,6 @@ class RandomChoice(MetaController):
     name = "random"
     Params = RandomParams
     roles = {"mf": "mf", "mb": "mb"}
-
-    def __init__(
-        self,
-        experts: Mapping[str, Expert],
-        params: Any,
-        rng: np.random.Generator,
-        n_actions: int,
-    ) -> None:
-        super().__init__(experts, params, rng, n_actions)
-        self.uniforms = Uniforms(rng)  # its every draw
 
     def decide(self, state: int, consult: Consult) -> Decision:
         role = "mb" if self.uniforms.random() < self.params.p_mb else "mf"
