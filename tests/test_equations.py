@@ -242,6 +242,26 @@ def test_uniforms_are_the_generator_s_single_draws_bit_for_bit() -> None:
         assert a == b and np.array_equal(p, q)
 
 
+def test_row_max_is_numpy_s_row_reduction_bit_for_bit() -> None:
+    """A sweep's state values (``RowMax``: the columns' running maximum up to
+    ``ROW_MAX_COLUMNS`` actions) are the bytes of ``np.maximum.reduce(q, axis=1)``, with
+    signed zeros, NaNs, infinities and subnormals among the values, for every table size and
+    action count; and they follow the table as it changes in place."""
+    from decision.experts.flexible import ROW_MAX_COLUMNS, RowMax
+
+    rng = np.random.default_rng(11)
+    special = np.array([0.0, -0.0, np.nan, np.inf, -np.inf, 1.0, -1.0, 5e-324, -5e-324])
+    for n_states in (1, 2, 7, 8, 17, 50, 300):
+        for n_actions in range(1, ROW_MAX_COLUMNS + 4):
+            for trial in range(20):
+                shape = (n_states, n_actions)
+                q = rng.choice(special, shape) if trial % 2 else rng.standard_normal(shape)
+                row_max = RowMax(q)
+                assert row_max().tobytes() == np.maximum.reduce(q, axis=1).tobytes()
+                q[:] = rng.choice(special, shape)  # a sweep's write: the views see it
+                assert row_max().tobytes() == np.maximum.reduce(q, axis=1).tobytes()
+
+
 def test_the_layer_s_checks_refuse_what_they_refused_before() -> None:
     """The decision layer's float fast paths accept and refuse what numpy's checks did."""
     from decision.layer import _all_finite, _is_distribution

@@ -76,6 +76,39 @@ class FlexibleParams:
 #: (a microsecond each, several times a decision): the very same results
 _sum, _max = np.add.reduce, np.maximum.reduce
 
+#: up to this many actions a sweep's state values (each row's maximum) are the columns'
+#: running maximum, ``max(max(q0, q1), q2)``: the order numpy's row reduction takes for so
+#: few, so the very same bits, signed zeros and NaNs included (``tests/test_equations.py``);
+#: from 5 on numpy's reduction takes another order and is called itself
+ROW_MAX_COLUMNS = 4
+
+
+class RowMax:
+    """``np.maximum.reduce(q, axis=1)`` of a table whose values change in place, sweep after
+    sweep: numpy reduces a (states × 3) table row by row, with a call of its inner loop for
+    every state (3 µs for 50 states, 17 for 400); two elementwise maximums of its columns,
+    into one buffer, give the same numbers in a microsecond."""
+
+    __slots__ = ("table", "columns", "out")
+
+    def __init__(self, table: np.ndarray) -> None:
+        self.table = table
+        n_states, n_actions = table.shape
+        few = 1 < n_actions <= ROW_MAX_COLUMNS
+        self.columns = [table[:, a] for a in range(n_actions)] if few else []
+        self.out = np.empty(n_states, dtype=table.dtype) if few else None
+
+    def __call__(self) -> np.ndarray:
+        """Each row's maximum now (a buffer that the next call overwrites)."""
+        out = self.out
+        if out is None:
+            return _max(self.table, axis=1)
+        columns = self.columns
+        np.maximum(columns[0], columns[1], out=out)
+        for column in columns[2:]:
+            np.maximum(out, column, out=out)
+        return out
+
 
 def visit_entropy(visits: np.ndarray) -> float:
     """Eq. (7): Shannon entropy, in bits, of the visit distribution."""
@@ -235,7 +268,7 @@ class FlexibleExpert(Expert):
         units = MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src)
         sweeps = 0
         delta = math.inf
-        q2 = self.q.data[:n]
+        state_values = RowMax(self.q.data[:n])
         printed = prm.backup == "printed"
         t_prev = t0
         self._last_sweep_ns = 0.0
@@ -252,7 +285,7 @@ class FlexibleExpert(Expert):
                     break
             elif (spent + sweep_cost) * clock > prm.budget_s:
                 break
-            v = _max(q2, axis=1)
+            v = state_values()
             future = np.bincount(src, weights=prob * v[dst], minlength=len(sa_focus))
             new = np.maximum(r, prm.gamma * future) if printed else r + prm.gamma * future
             delta = float(_max(np.abs(new - previous))) if len(new) else 0.0
