@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
+from itertools import accumulate
 
 import numpy as np
 
@@ -95,14 +97,8 @@ def _softmax_floats(v: list[float], tau: float) -> list[float]:
 
 
 def _sample_floats(p: list[float], u: float) -> int:
-    cumulative = []
-    c = 0.0
-    for x in p:  # numpy's cumsum: a running sum, in order
-        c += x
-        cumulative.append(c)
-    x = u * cumulative[-1]
-    # searchsorted(..., side="right"): the first index whose cumulative sum exceeds x
-    for i, c in enumerate(cumulative):
-        if x < c:
-            return i
-    return len(p) - 1
+    # numpy's cumsum: a running sum, in order (from p[0]: 0.0 + p[0] is p[0], p >= 0)
+    cumulative = list(accumulate(p))
+    # searchsorted(..., side="right"): the first index whose cumulative sum exceeds
+    # u * total (none, a NaN among them: the last)
+    return min(bisect_right(cumulative, u * cumulative[-1]), len(p) - 1)

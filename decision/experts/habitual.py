@@ -44,11 +44,14 @@ class HabitualExpert(Expert):
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
         self.w = GrowingTable(n_actions, params.initial_value)
+        #: b of every output as an array: numpy adds an array of the row's shape faster than
+        #: a Python float it must first convert (the same sums)
+        self._bias = np.full(n_actions, params.bias)
 
     def action_values(self, state: int) -> np.ndarray:
         """Eq. (1) for one-hot S: the weights of the state's input, plus the bias."""
         self.w.ensure(state + 1)
-        return self.w.data[state] + self.params.bias
+        return self.w.data[state] + self._bias
 
     def propose(self, state: int, n_states: int) -> Proposal:
         values = self.action_values(state)
