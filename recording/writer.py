@@ -593,10 +593,10 @@ class BagRecorder:
         add((conn(T.STATE), dn, self._state_prefix(d.state_dims) + _U32.pack(len(state)) + state))
         add((conn(T.EXPERT), dn, _string_bytes(d.expert)))
         add((conn(T.LATENCY), dn, _F64.pack(float(d.latency_s))))
-        cost = [float(c) for c in d.expert_cost]
+        cost = list(map(float, d.expert_cost))
         add((conn(T.EXPERT_COST), dn, self._array_bytes(_F64S, cost, d.cost_label)))
         add((conn(T.ACTION), an, _string_bytes(d.action)))
-        perceptions = [int(x) for x in d.perceptions]
+        perceptions = list(map(int, d.perceptions))
         add((conn(T.PERCEPTION), en, self._array_bytes(_U8S, perceptions, "perception")))
         add((conn(T.REWARD), en, _F64.pack(float(d.reward))))
 
@@ -644,8 +644,8 @@ RECORDED_TASK_TYPES = frozenset(
 #: how each of :data:`RECORDED_TASK_TYPES` is put in the record (a multi-array: its values)
 _TASK_VALUES: dict[str, Callable[[Any], Any]] = {
     "std_msgs/msg/Float64": float,
-    "std_msgs/msg/UInt32MultiArray": lambda value: [int(x) for x in value[0]],
-    "std_msgs/msg/Float64MultiArray": lambda value: [float(x) for x in value[0]],
+    "std_msgs/msg/UInt32MultiArray": lambda value: list(map(int, value[0])),
+    "std_msgs/msg/Float64MultiArray": lambda value: list(map(float, value[0])),
     "std_msgs/msg/String": str,
 }
 assert set(_TASK_VALUES) == RECORDED_TASK_TYPES
@@ -689,10 +689,10 @@ def decision_record_bytes(d: DecisionRecord) -> bytes:
         "action": d.action,
         "expert": d.expert,
         "latency": float(d.latency_s),
-        "cost": [float(c) for c in d.expert_cost],
+        "cost": list(map(float, d.expert_cost)),  # (map: no comprehension frame)
         "roles": d.cost_label,
         "state": _state_list(d.state),
-        "perception": [int(x) for x in d.perceptions],
+        "perception": list(map(int, d.perceptions)),
         "task": task,
     }
     if d.by:  # the live sim's: the node whose action it executed, first
