@@ -195,7 +195,8 @@ class FlexibleExpert(Expert):
     def learn(
         self, state: int, action: int, reward: float, next_state: int, terminal: bool = False
     ) -> None:
-        self._know(max(state, next_state) + 1)
+        if state >= self.n_states or next_state >= self.n_states:
+            self._know(max(state, next_state) + 1)
         self.visits.data[state] += 1.0
         self.r.data[state, action] = reward  # R_t(S, A) = the last reward obtained
         if terminal:
@@ -356,4 +357,5 @@ class FlexibleExpert(Expert):
         plan = self.plan(state)
         values = self.q.data[state].copy()
         action, probs = choose(values, self.params.tau, self.uniforms)
-        return Proposal(action, values, probs, plan["modelled_s"], info=dict(plan))
+        # the plan's own dict (a new one every plan): its counts are the proposal's info
+        return Proposal(action, values, probs, plan["modelled_s"], info=plan)
