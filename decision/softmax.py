@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_right
+from collections.abc import Sequence
 from itertools import accumulate
 
 import numpy as np
@@ -75,15 +76,15 @@ class Uniforms:
 
 
 def choose(
-    values: np.ndarray, tau: float, rng: np.random.Generator | Uniforms
+    values: np.ndarray | Sequence[float], tau: float, rng: np.random.Generator | Uniforms
 ) -> tuple[int, np.ndarray]:
     """An expert's choice, Eq. (4): ``(sample_index(probs, rng.random()), probs)`` with
     ``probs = softmax(values, tau)``, the same numbers and the same draw, the floats passed
     on between the two rather than converted from and back to an array (every decision).
     ``rng``: a generator, or the :class:`Uniforms` of one."""
-    v = values.tolist() if isinstance(values, np.ndarray) else [float(x) for x in values]
+    v = values.tolist() if isinstance(values, np.ndarray) else list(map(float, values))
     if len(v) >= SCALAR_BELOW or tau <= 0:
-        probs = softmax(values, tau)
+        probs = softmax(np.asarray(values, dtype=float), tau)
         return sample_index(probs, rng.random()), probs
     p = _softmax_floats(v, tau)
     return _sample_floats(p, rng.random()), np.array(p)

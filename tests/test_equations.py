@@ -27,32 +27,36 @@ def make_mb(n_actions: int = 3, **kw: object) -> FlexibleExpert:
 
 def test_mf_one_q_learning_update_matches_hand_computation() -> None:
     mf = make_mf(alpha=0.1, gamma=0.9)
-    mf.w.ensure(2)
-    mf.w.data[0] = [0.0, 0.3, 0.0]
-    mf.w.data[1] = [0.2, 0.5, 0.1]
+    mf.ensure(2)
+    mf.w[0] = [0.0, 0.3, 0.0]
+    mf.w[1] = [0.2, 0.5, 0.1]
     mf.learn(0, 1, 0.97, 1)
     # δ = 0.97 + 0.9·max(0.2, 0.5, 0.1) − 0.3 = 1.12 ; W(0,1) = 0.3 + 0.1·1.12
-    assert mf.w.data[0, 1] == pytest.approx(0.412, abs=1e-12)
+    assert mf.w[0][1] == pytest.approx(0.412, abs=1e-12)
     assert mf.last_delta == pytest.approx(1.12, abs=1e-12)
     # only the experienced state-action value moves
-    assert list(mf.w.data[0, [0, 2]]) == [0.0, 0.0]
-    assert list(mf.w.data[1]) == [0.2, 0.5, 0.1]
+    assert [mf.w[0][0], mf.w[0][2]] == [0.0, 0.0]
+    assert mf.w[1] == [0.2, 0.5, 0.1]
 
 
 def test_mf_terminal_transition_drops_the_future() -> None:
     mf = make_mf(alpha=0.5, gamma=0.9)
-    mf.w.ensure(2)
-    mf.w.data[1] = [10.0, 10.0, 10.0]
+    mf.ensure(2)
+    mf.w[1] = [10.0, 10.0, 10.0]
     mf.learn(0, 2, 1.0, 1, terminal=True)
-    assert mf.w.data[0, 2] == pytest.approx(0.5)
+    assert mf.w[0][2] == pytest.approx(0.5)
 
 
 def test_mf_values_are_one_hot_weights_plus_bias() -> None:
-    mf = make_mf(bias=0.25)
-    mf.w.ensure(5)
-    mf.w.data[4] = [1.0, 2.0, 3.0]
+    mf = make_mf(bias=0.25, initial_value=-1.0)
+    mf.ensure(5)
+    mf.w[4] = [1.0, 2.0, 3.0]
     assert list(mf.action_values(4)) == [1.25, 2.25, 3.25]
-    assert list(mf.action_values(7)) == [0.25, 0.25, 0.25]  # new states grow the input
+    assert list(mf.action_values(7)) == [-0.75, -0.75, -0.75]  # new states grow the input
+    proposal = mf.propose(4, 8)
+    assert list(proposal.values) == [1.25, 2.25, 3.25]  # what it chose from, as an array
+    assert proposal.values.dtype == np.float64
+    assert proposal.probs.tolist() == softmax(proposal.values, mf.params.tau).tolist()
 
 
 def test_mb_transition_and_reward_updates_eq5() -> None:

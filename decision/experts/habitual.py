@@ -8,7 +8,6 @@ import numpy as np
 
 from decision.base import Expert, Proposal, param
 from decision.softmax import choose
-from decision.table import GrowingTable
 from decision.timing import MF_DECISION_S, TimeModel
 
 
@@ -43,28 +42,44 @@ class HabitualExpert(Expert):
         time_model: TimeModel,
     ) -> None:
         super().__init__(n_actions, params, rng, time_model)
-        self.w = GrowingTable(n_actions, params.initial_value)
-        #: b of every output as an array: numpy adds an array of the row's shape faster than
-        #: a Python float it must first convert (the same sums)
-        self._bias = np.full(n_actions, params.bias)
+        #: W, a row of Python floats per known state (``w[state][action]``). Why not a numpy
+        #: table: a decision reads one row of 3 and learning writes one value, and every numpy
+        #: call (an index, an add, a ``tolist``) cost more than the arithmetic, which is the
+        #: same on Python floats (IEEE doubles, in the same order)
+        self.w: list[list[float]] = []
+        self._initial_row = [float(params.initial_value)] * n_actions
+
+    def ensure(self, n_states: int) -> None:
+        """W has a row for each of ``n_states`` states (new ones at ``initial_value``)."""
+        w, row = self.w, self._initial_row
+        while len(w) < n_states:
+            w.append(row.copy())
+
+    def _values(self, state: int) -> list[float]:
+        """Eq. (1) for one-hot S: the weights of the state's input, plus the bias."""
+        if state >= len(self.w):
+            self.ensure(state + 1)
+        bias = self.params.bias
+        return [x + bias for x in self.w[state]]
 
     def action_values(self, state: int) -> np.ndarray:
         """Eq. (1) for one-hot S: the weights of the state's input, plus the bias."""
-        self.w.ensure(state + 1)
-        return self.w.data[state] + self._bias
+        return np.array(self._values(state))
 
     def propose(self, state: int, n_states: int) -> Proposal:
-        values = self.action_values(state)
+        values = self._values(state)
         action, probs = choose(values, self.params.tau, self.uniforms)
-        return Proposal(action, values, probs, MF_DECISION_S)
+        return Proposal(action, np.array(values), probs, MF_DECISION_S)
 
     def learn(
         self, state: int, action: int, reward: float, next_state: int, terminal: bool = False
     ) -> None:
-        self.w.ensure(max(state, next_state) + 1)
-        q = self.w.data
-        future = 0.0 if terminal else self.params.gamma * max(q[next_state].tolist())
-        old = q.item(state, action)  # a Python float: the same arithmetic, one lookup
+        w = self.w
+        if state >= len(w) or next_state >= len(w):
+            self.ensure(max(state, next_state) + 1)
+        future = 0.0 if terminal else self.params.gamma * max(w[next_state])
+        row = w[state]
+        old = row[action]
         delta = reward + future - old
-        q[state, action] = old + self.params.alpha * delta
+        row[action] = old + self.params.alpha * delta
         self.last_delta = delta
