@@ -225,8 +225,16 @@ def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> MBFloor:
     prob, q2 = mb.edge_p.data[edges], mb.q.data[: mb.n_states].copy()
     r, gamma = q2.reshape(-1)[sa].copy(), mb.params.gamma
 
+    # each state's value as its columns' running maximum (what the project's sweep does since
+    # numpy's reduction over rows, a call of its inner loop per state, was found to cost
+    # twice as much): the floor is what a sweep cannot do with less
+    columns, best = [q2[:, a] for a in range(q2.shape[1])], np.empty(len(q2))
+
     def one_sweep() -> None:
-        values = np.maximum.reduce(q2, axis=1)[dst] * prob
+        np.maximum(columns[0], columns[1], out=best)
+        for column in columns[2:]:
+            np.maximum(best, column, out=best)
+        values = best[dst] * prob
         backed = r + gamma * np.bincount(src, weights=values, minlength=len(sa))
         np.maximum.reduce(np.abs(backed - q2.reshape(-1)[sa]))
 
