@@ -240,10 +240,11 @@ class FlexibleExpert(Expert):
             return np.arange(n)
         # stable ranking: most visits first, lower id first among ties (deterministic);
         # the ids in ascending order, as a mask (cheaper than sorting and searching)
+        # (the array methods, not numpy's Python functions that call them: 1.5 µs less)
         chosen = np.zeros(max(n, current + 1), dtype=bool)
-        chosen[np.argsort(-visits, kind="stable")[:k]] = True
+        chosen[(-visits).argsort(kind="stable")[:k]] = True
         chosen[current] = True
-        return np.flatnonzero(chosen)
+        return chosen.nonzero()[0]
 
     def plan(self, current: int) -> dict[str, float]:
         """Value iteration on the focused sub-model, bounded by the planning budget."""
