@@ -138,7 +138,7 @@ class TreeSearchExpert(Expert):
     def _leaf(self, state: int) -> float:
         if self.leaf_values is None:
             return 0.0
-        return float(np.max(self.leaf_values(state)))
+        return float(np.maximum.reduce(self.leaf_values(state)))  # (np.max, less its wrapper)
 
     def value(self, state: int, action: int, depth: int) -> float:
         """Q_G(state, action; depth) by the recursion of the module docstring."""

@@ -82,7 +82,7 @@ class ChangeAware(MetaController):
         if self._last is None:
             return
         q_sa, reward, terminal = self._last
-        future = 0.0 if terminal else self.gamma * float(np.max(values_now))
+        future = 0.0 if terminal else self.gamma * float(np.maximum.reduce(values_now))
         delta = abs(reward + future - q_sa)
         p = self.params
         self.u_fast += p.fast_rate * (delta - self.u_fast)

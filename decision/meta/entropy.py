@@ -79,7 +79,7 @@ class EntropyCost(MetaController):
         habit = consult("mf")
         self._filter("mf", state, habit.probs, habit.latency_s)
         score = self.scores(state, entropy_bits(habit.probs))
-        best = np.flatnonzero(score == score.max())
+        best = (score == score.max()).nonzero()[0]  # (np.flatnonzero's own call, less its wrapper)
         winner = ROLES[int(best[0] if len(best) == 1 else self.rng.choice(best))]
         if winner == "mf":
             return Decision(

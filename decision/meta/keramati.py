@@ -67,7 +67,7 @@ def vpi(means: np.ndarray, variances: np.ndarray) -> np.ndarray:
     sd = np.sqrt(np.maximum(np.asarray(variances, dtype=float), 0.0))
     if len(mu) < 2:
         return np.zeros(len(mu))
-    order = np.argsort(-mu, kind="stable")
+    order = (-mu).argsort(kind="stable")  # (the method: np.argsort is a Python wrapper of it)
     a1, a2 = order[0], order[1]
     gain = mu - mu[a1]  # m for ai: μ_ai − μ_a1 (≤ 0)
     gain[a1] = mu[a2] - mu[a1]  # m for a1: μ_a2 − μ_a1 (≤ 0)
@@ -160,7 +160,7 @@ class Keramati(MetaController):
             self._pending_reward = None
         habit = consult("mf")
         mu = np.asarray(habit.values, dtype=float)
-        self._greedy = int(np.argmax(mu))  # the habit's best action (first among ties)
+        self._greedy = int(mu.argmax())  # the habit's best action (first among ties)
         variances = self.experts["mf"].uncertainty(state)
         if variances is None:  # require_uncertainty saw an uncertainty() that can give none
             raise PluginFault(

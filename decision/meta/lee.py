@@ -185,7 +185,7 @@ class LeeArbitration(MetaController):
         self._last = None
         if spe is not None:
             self._observe_spe(spe)
-        future = 0.0 if terminal else self.gamma * float(np.max(values_now))
+        future = 0.0 if terminal else self.gamma * float(np.maximum.reduce(values_now))
         rpe = reward + future - q_sa
         self.chi_mf = mf_reliability_step(self.chi_mf, rpe, p.eta, p.rpe_max)
         self.alpha = transition_rate(self.chi_mf, p.a_alpha, p.b_alpha)
