@@ -270,8 +270,9 @@ class FlexibleExpert(Expert):
         units = MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src)
         sweeps = 0
         delta = math.inf
-        state_values = RowMax(self.q.data[:n])
+        state_values = self._state_values(n)
         printed = prm.backup == "printed"
+        gamma, rows = prm.gamma, len(sa_focus)
         t_prev = t0
         self._last_sweep_ns = 0.0
         previous = q[sa_focus]  # what each sweep's values are compared with
@@ -288,9 +289,13 @@ class FlexibleExpert(Expert):
             elif (spent + sweep_cost) * clock > prm.budget_s:
                 break
             v = state_values()
-            future = np.bincount(src, weights=prob * v[dst], minlength=len(sa_focus))
-            new = np.maximum(r, prm.gamma * future) if printed else r + prm.gamma * future
-            delta = float(_max(np.abs(new - previous))) if len(new) else 0.0
+            future = np.bincount(src, weights=prob * v[dst], minlength=rows)
+            new = np.maximum(r, gamma * future) if printed else r + gamma * future
+            if rows:
+                change = new - previous
+                delta = float(_max(np.abs(change, out=change)))
+            else:
+                delta = 0.0
             q[sa_focus] = previous = new
             sweeps += 1
             spent += sweep_cost
@@ -306,6 +311,16 @@ class FlexibleExpert(Expert):
             "modelled_s": spent,
         }
         return self.last_plan
+
+    _row_max: tuple[np.ndarray, int, RowMax] | None = None
+
+    def _state_values(self, n: int) -> RowMax:
+        """The sweeps' :class:`RowMax` of the first ``n`` states' values, kept while the
+        table and ``n`` stay (they change as states appear: early in a run)."""
+        kept = self._row_max
+        if kept is None or kept[0] is not self.q.data or kept[1] != n:
+            kept = self._row_max = (self.q.data, n, RowMax(self.q.data[:n]))
+        return kept[2]
 
     #: measured process ns per modelled unit of sweep work (None: nothing measured yet);
     #: an estimate of what the next sweep costs, from the sweeps measured so far
