@@ -56,7 +56,7 @@ class HabitualExpert(Expert):
             w.append(row.copy())
 
     def _values(self, state: int) -> list[float]:
-        """Eq. (1) for one-hot S: the weights of the state's input, plus the bias."""
+        """:meth:`action_values` as Python floats (what a proposal chooses from)."""
         if state >= len(self.w):
             self.ensure(state + 1)
         bias = self.params.bias
