@@ -205,6 +205,7 @@ class MBFloor:
 def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> MBFloor:
     """The project's MB run, counting the value-iteration sweeps of every plan; its final
     model for :class:`MBFloor`'s timer."""
+    from decision.experts.flexible import RowMax
     from habitbench.loop.runner import Run, RunSpec, prepare_output
 
     runner = Run(RunSpec(controller="mb", decisions=decisions, seed=seed, record="decisions"))
@@ -225,16 +226,13 @@ def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> MBFloor:
     prob, q2 = mb.edge_p.data[edges], mb.q.data[: mb.n_states].copy()
     r, gamma = q2.reshape(-1)[sa].copy(), mb.params.gamma
 
-    # each state's value as its columns' running maximum (what the project's sweep does since
-    # numpy's reduction over rows, a call of its inner loop per state, was found to cost
-    # twice as much): the floor is what a sweep cannot do with less
-    columns, best = [q2[:, a] for a in range(q2.shape[1])], np.empty(len(q2))
+    # each state's value as its columns' running maximum, as the project's sweep takes it
+    # (numpy's reduction over rows, a call of its inner loop per state, costs twice as much):
+    # the floor is what a sweep cannot do with less
+    state_values = RowMax(q2)
 
     def one_sweep() -> None:
-        np.maximum(columns[0], columns[1], out=best)
-        for column in columns[2:]:
-            np.maximum(best, column, out=best)
-        values = best[dst] * prob
+        values = state_values()[dst] * prob
         backed = r + gamma * np.bincount(src, weights=values, minlength=len(sa))
         np.maximum.reduce(np.abs(backed - q2.reshape(-1)[sa]))
 

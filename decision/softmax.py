@@ -27,7 +27,7 @@ def ordered_sum(values: list[float]) -> float:
     return total
 
 
-def softmax(values: np.ndarray, tau: float) -> np.ndarray:
+def softmax(values: np.ndarray | Sequence[float], tau: float) -> np.ndarray:
     """P(i) = exp(v_i/τ) / Σ_j exp(v_j/τ), with the max subtracted first (no overflow)."""
     if tau <= 0:
         raise ValueError(f"softmax temperature must be > 0, got {tau}")
@@ -84,7 +84,7 @@ def choose(
     ``rng``: a generator, or the :class:`Uniforms` of one."""
     v = values.tolist() if isinstance(values, np.ndarray) else list(map(float, values))
     if len(v) >= SCALAR_BELOW or tau <= 0:
-        probs = softmax(np.asarray(values, dtype=float), tau)
+        probs = softmax(values, tau)
         return sample_index(probs, rng.random()), probs
     p = _softmax_floats(v, tau)
     return _sample_floats(p, rng.random()), np.array(p)

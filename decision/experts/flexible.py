@@ -312,15 +312,15 @@ class FlexibleExpert(Expert):
         }
         return self.last_plan
 
-    _row_max: tuple[np.ndarray, int, RowMax] | None = None
+    _row_max: RowMax | None = None
 
     def _state_values(self, n: int) -> RowMax:
-        """The sweeps' :class:`RowMax` of the first ``n`` states' values, kept while the
-        table and ``n`` stay (they change as states appear: early in a run)."""
+        """The sweeps' :class:`RowMax` of the first ``n`` states' values, kept while it views
+        the table's first ``n`` rows (the table grows, and ``n`` with it, as states appear)."""
         kept = self._row_max
-        if kept is None or kept[0] is not self.q.data or kept[1] != n:
-            kept = self._row_max = (self.q.data, n, RowMax(self.q.data[:n]))
-        return kept[2]
+        if kept is None or kept.table.base is not self.q.data or len(kept.table) != n:
+            kept = self._row_max = RowMax(self.q.data[:n])
+        return kept
 
     #: measured process ns per modelled unit of sweep work (None: nothing measured yet);
     #: an estimate of what the next sweep costs, from the sweeps measured so far
