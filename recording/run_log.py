@@ -61,6 +61,11 @@ class RecordsDigest:
         ).hexdigest()
 
 
+#: decisions whose records :meth:`RunLog.add` keeps before recording them in a row (the
+#: digest hashes 128 at a time too)
+RECORD_BATCH = 128
+
+
 class RunLog:
     """One run's books: its run info at the start and at the end, the digest of its decision
     records, and the series its summary is computed from.
@@ -79,11 +84,13 @@ class RunLog:
         self.rewards: list[float] = []
         self.experts: list[str] = []
         self.latencies: list[float] = []
+        #: records handed over by :meth:`add`, recorded with the next batch (in order)
+        self._pending: list[DecisionRecord] = []
 
     @property
     def decisions(self) -> int:
-        """Decisions recorded so far."""
-        return len(self.rewards)
+        """Decisions recorded so far (or handed over to be, :meth:`add`)."""
+        return len(self.rewards) + len(self._pending)
 
     def begin(self) -> None:
         """Write the run info at sim time 0, then ``/clock`` 0 (the bag's first messages)."""
@@ -91,9 +98,36 @@ class RunLog:
             self.bag.write(T.RUN_INFO, 0, _json_string(self.info()))
             self.bag.write(T.CLOCK, 0, Messages.clock(0))
 
+    def add(self, record: DecisionRecord) -> None:
+        """Record one decision with the next :data:`RECORD_BATCH` (:meth:`flush`): for a
+        driver that needs nothing back from it (the headless runner; a live sim publishes
+        each record's JSON at once, :meth:`decision`).
+
+        Why batched: a decision's record costs half as much again serialized between the
+        decision's other work as in a row with other records (the CPU's caches then hold
+        the recording's code and data, not the decision layer's and the task's): the runner
+        with MF ran 1.15x faster. The bag is the same bytes, and no later: the bag writer
+        keeps records until a chunk is whole anyway."""
+        pending = self._pending
+        pending.append(record)
+        if len(pending) >= RECORD_BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        """Record the decisions handed over by :meth:`add` and not recorded yet."""
+        pending = self._pending
+        if pending:
+            self._pending = []
+            for record in pending:
+                self._record(record)
+
     def decision(self, record: DecisionRecord) -> bytes:
-        """Record one decision (to the bag, the digest and the series); returns its record's
-        JSON (what a live sim publishes)."""
+        """Record one decision now (to the bag, the digest and the series), after any
+        handed over before it; returns its record's JSON (what a live sim publishes)."""
+        self.flush()
+        return self._record(record)
+
+    def _record(self, record: DecisionRecord) -> bytes:
         if self.bag is not None:
             text = self.bag.write_decision(record)
         else:
@@ -107,6 +141,7 @@ class RunLog:
     def status(self, clock_ns: int, **fields: Any) -> dict[str, Any]:
         """The run info with ``fields`` (its status), the sim time ``clock_ns`` and the
         digest of the records so far at it."""
+        self.flush()
         return {
             **self.info(),
             **fields,
@@ -117,6 +152,7 @@ class RunLog:
     def end(self, clock_ns: int, **fields: Any) -> None:
         """Write the end record (:meth:`status`) at ``clock_ns``: a reader compares the
         decisions it holds with it; a bag without one is of a run that did not end."""
+        self.flush()
         if self.bag is not None:
             self.bag.write(T.RUN_INFO, clock_ns, _json_string(self.status(clock_ns, **fields)))
 

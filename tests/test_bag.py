@@ -265,6 +265,33 @@ def test_the_run_log_keeps_one_digest_with_or_without_a_bag(tmp_path: Path) -> N
     assert logs[1].experts == ["mb"] * 3 and logs[1].latencies == rec.latencies.tolist()
 
 
+def test_records_handed_over_in_batches_make_the_same_bag(tmp_path: Path) -> None:
+    """The runner hands its records over to be recorded a batch at a time (``RunLog.add``);
+    the bag must be byte for byte the one recorded one decision at a time, with a record made
+    at once (``decision``) and a batch cut short by the end in between, and the series and
+    the count the same at every point."""
+    from recording.run_log import RECORD_BATCH, RunLog
+
+    n = 2 * RECORD_BATCH + 7
+    records = [_decision(i, "mf" if i % 3 else "mb", 0.5 * (i % 4), [i % 2, 1]) for i in range(n)]
+    logs = []
+    for name, batched in (("one.bag", False), ("batched.bag", True)):
+        with BagRecorder(tmp_path / name, level="full") as bag:
+            log = RunLog(lambda: {"spec": {"decisions": n}}, bag)
+            log.begin()
+            for i, record in enumerate(records):
+                if batched and i != RECORD_BATCH + 3:
+                    log.add(record)
+                else:
+                    log.decision(record)
+                assert log.decisions == i + 1
+            log.end(10 * n, status="ok", decisions_done=n)
+        logs.append(log)
+    assert (tmp_path / "one.bag").read_bytes() == (tmp_path / "batched.bag").read_bytes()
+    assert logs[0].rewards == logs[1].rewards and logs[0].experts == logs[1].experts
+    assert len(logs[1].rewards) == n and read_run(tmp_path / "batched.bag").complete
+
+
 def _end_record(bag: Path) -> str:
     with Reader(bag) as reader:
         *_, (conn, _, raw) = reader.messages(

@@ -227,7 +227,7 @@ class Run:
                             result.terminal,
                             step.signals,
                         )
-                        log.decision(
+                        log.add(
                             episode.record(
                                 step,
                                 decision.expert,
@@ -248,6 +248,7 @@ class Run:
                 finally:
                     if bar is not None:
                         bar.close()
+                    log.flush()  # the decisions made are recorded, whatever ended the run
                 # not written when an exception passes: a bag without it is of a run killed
                 # or crashed before its end
                 log.end(episode.task.sim_time_ns, **status, decisions_done=done)
