@@ -174,9 +174,18 @@ def describe_params(params_cls: type) -> list[tuple[str, Any, str, str]]:
     return out
 
 
-@dataclass(slots=True)
+def _as_array(given: Any) -> Any:
+    """What a proposal or a decision was given, as an array (None stays None)."""
+    return given if given is None or isinstance(given, np.ndarray) else np.array(given)
+
+
 class Proposal:
     """An expert's answer for one state.
+
+    ``values`` and ``probs`` may be given as arrays or as lists of floats; they read as
+    arrays, a list made one on first use. Why: the built-in experts compute a few actions'
+    numbers as Python floats, and two arrays made for every proposal and read back as floats
+    by the decision layer's checks cost 7 % of a habitual run, where nothing else reads them.
 
     Attributes:
         action: the action the expert would take (sampled by its own softmax).
@@ -189,13 +198,59 @@ class Proposal:
         info: counted work and diagnostics (e.g. ``backups``, ``sweeps``, ``focus``).
     """
 
-    action: int
-    values: np.ndarray
-    probs: np.ndarray
-    modelled_s: float
-    measured_ns: int = 0
-    latency_s: float = 0.0
-    info: dict[str, Any] = field(default_factory=dict)
+    __slots__ = (
+        "action",
+        "given_values",
+        "given_probs",
+        "modelled_s",
+        "measured_ns",
+        "latency_s",
+        "info",
+    )
+
+    def __init__(
+        self,
+        action: int,
+        values: np.ndarray | list[float],
+        probs: np.ndarray | list[float],
+        modelled_s: float,
+        measured_ns: int = 0,
+        latency_s: float = 0.0,
+        info: dict[str, Any] | None = None,
+    ) -> None:
+        self.action = action
+        #: ``values`` and ``probs`` as given (what the layer checks; an array once read)
+        self.given_values = values
+        self.given_probs = probs
+        self.modelled_s = modelled_s
+        self.measured_ns = measured_ns
+        self.latency_s = latency_s
+        self.info = {} if info is None else info
+
+    @property
+    def values(self) -> np.ndarray:
+        values = self.given_values = _as_array(self.given_values)
+        return values
+
+    @values.setter
+    def values(self, values: np.ndarray | list[float]) -> None:
+        self.given_values = values
+
+    @property
+    def probs(self) -> np.ndarray:
+        probs = self.given_probs = _as_array(self.given_probs)
+        return probs
+
+    @probs.setter
+    def probs(self, probs: np.ndarray | list[float]) -> None:
+        self.given_probs = probs
+
+    def __repr__(self) -> str:
+        return (
+            f"Proposal(action={self.action!r}, values={self.given_values!r}, "
+            f"probs={self.given_probs!r}, modelled_s={self.modelled_s!r}, "
+            f"measured_ns={self.measured_ns!r}, latency_s={self.latency_s!r}, info={self.info!r})"
+        )
 
 
 class Expert(ABC):
@@ -247,15 +302,43 @@ class Expert(ABC):
 OWN_DECISION = "meta"
 
 
-@dataclass(slots=True)
 class Decision:
-    """What the meta-controller decided: the action, who chose it, and its latency."""
+    """What the meta-controller decided: the action, who chose it, and its latency.
 
-    action: int
-    expert: str
-    latency_s: float
-    probs: np.ndarray | None = None
-    info: dict[str, Any] = field(default_factory=dict)
+    ``probs`` (None: not given) may be an array or a list of floats, and reads as an array,
+    as a :class:`Proposal`'s (a decision that follows an expert takes its probabilities as
+    the expert gave them)."""
+
+    __slots__ = ("action", "expert", "latency_s", "given_probs", "info")
+
+    def __init__(
+        self,
+        action: int,
+        expert: str,
+        latency_s: float,
+        probs: np.ndarray | list[float] | None = None,
+        info: dict[str, Any] | None = None,
+    ) -> None:
+        self.action = action
+        self.expert = expert
+        self.latency_s = latency_s
+        self.given_probs = probs
+        self.info = {} if info is None else info
+
+    @property
+    def probs(self) -> np.ndarray | None:
+        probs = self.given_probs = _as_array(self.given_probs)
+        return probs
+
+    @probs.setter
+    def probs(self, probs: np.ndarray | list[float] | None) -> None:
+        self.given_probs = probs
+
+    def __repr__(self) -> str:
+        return (
+            f"Decision(action={self.action!r}, expert={self.expert!r}, "
+            f"latency_s={self.latency_s!r}, probs={self.given_probs!r}, info={self.info!r})"
+        )
 
 
 #: ``consult(role)`` runs the expert of that role on the current state (once per decision).
@@ -305,4 +388,4 @@ class MetaController(ABC):
     @staticmethod
     def follow(role: str, proposal: Proposal) -> Decision:
         """The decision of letting ``role`` act: its action, its probabilities, its latency."""
-        return Decision(proposal.action, role, proposal.latency_s, proposal.probs)
+        return Decision(proposal.action, role, proposal.latency_s, proposal.given_probs)

@@ -253,8 +253,8 @@ class DecisionLayer:
         a, n = p.action, self.n_actions
         if not _valid_action(a, n):
             raise self._fault(role, f"proposed invalid action {a!r}")
-        if not _all_finite(p.values):
-            raise self._fault(role, f"returned non-finite action values {p.values!r}")
+        if not _all_finite(p.given_values):
+            raise self._fault(role, f"returned non-finite action values {p.given_values!r}")
         cost = p.modelled_s
         if not (_is_number(cost) and 0 <= cost <= MAX_LATENCY_S):  # (a NaN fails it)
             raise self._fault(
@@ -282,7 +282,7 @@ class DecisionLayer:
                 f"returned an invalid latency {latency!r} (sim seconds, 0 to "
                 f"{MAX_LATENCY_S:g}: no decision may last longer than the longest action)",
             )
-        probs = d.probs
+        probs = d.given_probs
         if probs is not None and not _is_distribution(probs, n):
             raise self._fault(
                 "meta",
@@ -317,8 +317,14 @@ def _is_number(x: object) -> bool:
 
 
 def _all_finite(values: Any) -> bool:
-    """Every element of ``values`` is a finite number (a float array's few elements as Python
-    floats: numpy's reduction costs more than the check on an action's values)."""
+    """Every element of ``values`` is a finite number (a list's, as the built-in experts give
+    them, or a float array's few elements as Python floats: numpy's reduction costs more
+    than the check on an action's values)."""
+    if type(values) is list:
+        try:
+            return all(map(math.isfinite, values))
+        except TypeError:  # not a number
+            return False
     if isinstance(values, np.ndarray) and values.dtype.kind == "f" and values.size < SCALAR_BELOW:
         floats = values.tolist() if values.ndim == 1 else values.ravel().tolist()
         return all(map(math.isfinite, floats))
@@ -326,8 +332,14 @@ def _all_finite(values: Any) -> bool:
 
 
 def _is_distribution(probs: object, n: int) -> bool:
-    """``probs`` is an array of ``n`` probabilities: each >= 0, summing to 1 (to 1e-6).
-    NaN fails both comparisons; ±inf fails the sum's."""
+    """``probs`` is an array (or a list, as the built-in experts give them) of ``n``
+    probabilities: each >= 0, summing to 1 (to 1e-6). NaN fails both comparisons; ±inf fails
+    the sum's."""
+    if type(probs) is list:
+        try:
+            return len(probs) == n and min(probs) >= 0 and abs(ordered_sum(probs) - 1.0) <= 1e-6
+        except (TypeError, ValueError):  # not numbers, or none
+            return False
     if not (isinstance(probs, np.ndarray) and probs.shape == (n,)):
         return False
     if probs.dtype.kind == "f" and n < SCALAR_BELOW:

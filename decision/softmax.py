@@ -82,12 +82,22 @@ def choose(
     ``probs = softmax(values, tau)``, the same numbers and the same draw, the floats passed
     on between the two rather than converted from and back to an array (every decision).
     ``rng``: a generator, or the :class:`Uniforms` of one."""
+    action, probs = choose_floats(values, tau, rng)
+    return action, np.array(probs) if isinstance(probs, list) else probs
+
+
+def choose_floats(
+    values: np.ndarray | Sequence[float], tau: float, rng: np.random.Generator | Uniforms
+) -> tuple[int, list[float] | np.ndarray]:
+    """:func:`choose`, its probabilities left as the Python floats they were computed as
+    below :data:`SCALAR_BELOW` actions (an array from there): what an expert puts in its
+    :class:`~decision.base.Proposal`, which makes an array of them only if one is asked for."""
     v = values.tolist() if isinstance(values, np.ndarray) else list(map(float, values))
     if len(v) >= SCALAR_BELOW or tau <= 0:
         probs = softmax(values, tau)
         return sample_index(probs, rng.random()), probs
     p = _softmax_floats(v, tau)
-    return _sample_floats(p, rng.random()), np.array(p)
+    return _sample_floats(p, rng.random()), p
 
 
 def _softmax_floats(v: list[float], tau: float) -> list[float]:

@@ -59,6 +59,31 @@ def test_mf_values_are_one_hot_weights_plus_bias() -> None:
     assert proposal.probs.tolist() == softmax(proposal.values, mf.params.tau).tolist()
 
 
+def test_proposals_and_decisions_read_as_arrays_whatever_they_were_given() -> None:
+    """An expert may give its numbers as a list of floats (the built-in experts do: no array
+    made when none is read): they read as the float64 array numpy makes of them, made once,
+    and a decision that follows the expert reads the same probabilities; an array given is
+    the array read. The layer checks a list as it checks an array: a NaN is a fault."""
+    from decision.base import MetaController, Proposal
+    from decision.errors import PluginFault
+    from decision.layer import DecisionLayer
+
+    p = Proposal(1, [0.5, 1.5, -2.0], [0.25, 0.75, 0.0], 4e-6)
+    assert p.values.dtype == np.float64 and p.values.tolist() == [0.5, 1.5, -2.0]
+    assert p.values is p.values and p.probs.tolist() == [0.25, 0.75, 0.0]
+    d = MetaController.follow("mf", p)
+    assert d.probs.tolist() == [0.25, 0.75, 0.0] and d.expert == "mf" and d.action == 1
+    given = np.array([0.5, 0.5])
+    assert Proposal(0, given, given, 0.0).values is given
+    layer = DecisionLayer.build("mf", 3, 0)
+    decision = layer.decide("s")
+    assert decision.probs.dtype == np.float64 and decision.probs.sum() == pytest.approx(1.0)
+    mf = layer.experts["mf"]
+    mf.w[0] = [0.0, float("nan"), 1.0]
+    with pytest.raises(PluginFault, match="non-finite action values"):
+        layer.decide("s")
+
+
 def test_mb_transition_and_reward_updates_eq5() -> None:
     mb = make_mb(alpha=0.5)
     mb.learn(0, 2, -0.03, 1)
@@ -276,9 +301,16 @@ def test_the_layer_s_checks_refuse_what_they_refused_before() -> None:
     assert not _all_finite(np.array([1.0] * 9 + [np.nan]))  # numpy's path
     assert _is_distribution(np.array([0.25, 0.75]), 2)
     assert not _is_distribution(np.array([0.25, 0.75]), 3)  # one per action
-    assert not _is_distribution([0.25, 0.75], 2)  # an array, not a list
+    assert not _is_distribution((0.25, 0.75), 2)  # an array or a list, not a tuple
     for bad in ([np.nan, 0.5], [0.5, np.nan], [np.inf, 0.0], [-0.1, 1.1], [0.5, 0.6]):
         assert not _is_distribution(np.array(bad), 2), bad
+        assert not _is_distribution(bad, 2), bad  # a list of floats, as the experts give
+    # a built-in expert's floats (a Proposal makes them an array when read): the same checks
+    assert _all_finite([0.1, -2.0, 3.0]) and _is_distribution([0.25, 0.75], 2)
+    for bad in ([0.1, np.nan], [np.inf, 1.0], [0.0, -np.inf], ["x", 1.0], [None]):
+        assert not _all_finite(bad), bad
+    for bad in ([0.25, 0.75, 0.0], [], ["a", "b"], [0.5, None]):
+        assert not _is_distribution(bad, 2), bad
 
 
 def test_mb_kept_sub_model_plans_exactly_as_one_rebuilt_every_decision() -> None:

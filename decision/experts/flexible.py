@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import choose
+from decision.softmax import choose_floats
 from decision.table import GrowingTable
 from decision.timing import (
     MB_BACKUP_S,
@@ -372,6 +372,6 @@ class FlexibleExpert(Expert):
         self._know(max(n_states, state + 1))
         plan = self.plan(state)
         values = self.q.data[state].copy()
-        action, probs = choose(values, self.params.tau, self.uniforms)
+        action, probs = choose_floats(values, self.params.tau, self.uniforms)
         # the plan's own dict (a new one every plan): its counts are the proposal's info
         return Proposal(action, values, probs, plan["modelled_s"], info=plan)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import choose
+from decision.softmax import choose_floats
 from decision.timing import MF_DECISION_S, TimeModel
 
 
@@ -68,8 +68,8 @@ class HabitualExpert(Expert):
 
     def propose(self, state: int, n_states: int) -> Proposal:
         values = self._values(state)
-        action, probs = choose(values, self.params.tau, self.uniforms)
-        return Proposal(action, np.array(values), probs, MF_DECISION_S)
+        action, probs = choose_floats(values, self.params.tau, self.uniforms)
+        return Proposal(action, values, probs, MF_DECISION_S)  # (floats: arrays when read)
 
     def learn(
         self, state: int, action: int, reward: float, next_state: int, terminal: bool = False

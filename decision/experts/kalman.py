@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import choose
+from decision.softmax import choose_floats
 from decision.timing import MF_DECISION_S, TimeModel
 
 WEIGHT_CONVENTIONS = ("standard", "lab")
@@ -150,7 +150,7 @@ class KalmanQExpert(Expert):
 
     def propose(self, state: int, n_states: int) -> Proposal:
         values = self.action_values(state)
-        action, probs = choose(values, self.params.tau, self.uniforms)
+        action, probs = choose_floats(values, self.params.tau, self.uniforms)
         return Proposal(
             action, values, probs, MF_DECISION_S, info={"variance": self.uncertainty(state)}
         )

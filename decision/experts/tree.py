@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decision.base import Expert, Proposal, param
-from decision.softmax import choose
+from decision.softmax import choose_floats
 from decision.table import GrowingTable
 from decision.timing import TimeModel
 
@@ -160,5 +160,5 @@ class TreeSearchExpert(Expert):
     def propose(self, state: int, n_states: int) -> Proposal:
         self._know(max(n_states, state + 1))
         values = self.action_values(state)
-        action, probs = choose(values, self.params.tau, self.uniforms)
+        action, probs = choose_floats(values, self.params.tau, self.uniforms)
         return Proposal(action, values, probs, self.params.cost_s)
