@@ -175,9 +175,50 @@ def test_visit_entropy_ratio_and_focus_size_eqs7_to_10() -> None:
 def test_focus_takes_most_visited_states_plus_current() -> None:
     mb = make_mb(sigma=0.25)
     mb._know(8)
-    mb.visits.data[:8] = [8, 4, 2, 1, 1, 0, 0, 0]
+    for state, count in enumerate([8, 4, 2, 1, 1, 0, 0, 0]):
+        for _ in range(count):
+            mb.visits.visit(state)
     np.testing.assert_array_equal(mb.focus_states(0), [0, 1, 2, 3, 4, 5])
     np.testing.assert_array_equal(mb.focus_states(7), [0, 1, 2, 3, 4, 5, 7])
+
+
+def _focus_recomputed(counts: np.ndarray, sigma: float, current: int) -> np.ndarray:
+    """The focus as MB computed it before it kept its ranking: numpy's stable argsort of the
+    counts, the N most visited as a mask, and the current state."""
+    n = len(counts)
+    k = focus_size(counts, sigma)
+    if k >= n and current < n:
+        return np.arange(n)
+    chosen = np.zeros(max(n, current + 1), dtype=bool)
+    chosen[(-counts).argsort(kind="stable")[:k]] = True
+    chosen[current] = True
+    return chosen.nonzero()[0]
+
+
+def test_kept_visit_counts_and_focus_are_those_recomputed_every_decision() -> None:
+    """MB keeps its visits' total, ranking and focus as states are visited: over runs of
+    visits to few and to many states, new states, ties and currents outside the focus, the
+    focus is the one recomputed from the counts every time, the entropy the same bits, and
+    the ranking numpy's stable argsort."""
+    rng = np.random.default_rng(3)
+    for sigma, spread in ((0.05, 3), (0.25, 12), (1.0, 40), (0.01, 200)):
+        mb = make_mb(sigma=sigma)
+        for step in range(600):
+            n = min(2 + step // 6, spread)
+            state = (
+                int(rng.integers(n)) if rng.random() < 0.7 else int(rng.integers(max(1, n // 3)))
+            )
+            mb._know(n)
+            if rng.random() < 0.9:  # (a state known, but not visited yet, sometimes)
+                mb.visits.visit(state)
+            counts = mb.visits.counts.view.copy()
+            assert mb.visits.total == counts.sum()
+            assert mb.visits.ranking == (-counts).argsort(kind="stable").tolist()
+            assert mb.visits.entropy() == visit_entropy(counts)
+            for current in (state, int(rng.integers(n)), n - 1, n + 2):
+                mine = mb.focus_states(current)
+                assert mine.dtype == np.intp
+                np.testing.assert_array_equal(mine, _focus_recomputed(counts, sigma, current))
 
 
 def test_softmax_is_stable_at_tiny_temperature_and_huge_values() -> None:

@@ -26,6 +26,7 @@ and a sweep is a ``bincount`` over the focused edges: no dicts of dicts in the h
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -125,14 +126,101 @@ def focus_size(visits: np.ndarray, sigma: float) -> int:
     ``visits`` holds the counts of the |S| known states. With a single known state
     (H_max = 0) the ratio R_c is taken as 1. N is rounded up, and at least 1.
     """
-    n = len(visits)
+    return _focus_size(len(visits), lambda: visit_entropy(visits), sigma)
+
+
+def _focus_size(n: int, entropy: Callable[[], float], sigma: float) -> int:
+    """:func:`focus_size` of ``n`` states whose visits' entropy ``entropy()`` gives (asked
+    only when it is needed)."""
     if n == 0:
         return 0
     h_max = math.log2(n)
-    r_c = visit_entropy(visits) / h_max if h_max > 0 else 1.0
+    r_c = entropy() / h_max if h_max > 0 else 1.0
     omega = 1.0 / (1.0 + math.exp(-sigma * n))
     r_n = (1.0 - omega) + omega * r_c
     return max(1, min(n, math.ceil(r_n * n - 1e-9)))
+
+
+class VisitCounts:
+    """How often each known state was the state of a transition learned (Eq. 7's counts), and
+    what the focus reads of them every decision, kept up to date visit by visit: their total,
+    how many states have none, and the states ranked (most visits first, the lower id first
+    among ties).
+
+    Why kept: a plan's focus read them whole every decision, numpy's sum, mask and stable
+    argsort over the known states, a quarter of MB's decision in the loop; one visit changes
+    one count, moves one state a few places up the ranking, and changes which states are
+    the N most visited far less often than that. The counts are whole numbers, so their
+    running total is the sum's very float (exact below 2^53 visits), and the ranking is the
+    stable sort's order, so the focus is the same states, and every plan the same bits.
+    """
+
+    def __init__(self) -> None:
+        self.counts = _Growable(np.float64)  # the counts (the entropy's input)
+        self.total = 0.0
+        self.unvisited = 0  # known states never visited yet
+        self.ranking: list[int] = []  # the states, most visited first
+        self._count: list[int] = []  # the counts as ints (the ranking's comparisons)
+        self.place: list[int] = []  # each state's place in the ranking (0: most visited)
+        #: the latest place a state moved up from since :meth:`rank_moves_since` last asked,
+        #: and the earliest it moved to (none: -1 and beyond every place)
+        self._moved_from, self._moved_to = -1, 1 << 62
+
+    def __len__(self) -> int:
+        return self.counts.n
+
+    def grow(self, n_states: int) -> None:
+        """Known states up to ``n_states``, each new one unvisited: last in the ranking (no
+        visits, and a higher id than any before it)."""
+        while self.counts.n < n_states:
+            state = self.counts.append(0.0)
+            self._count.append(0)
+            self.place.append(len(self.ranking))
+            self.ranking.append(state)
+            self.unvisited += 1
+
+    def visit(self, state: int) -> None:
+        """One more visit of a known ``state``: counted, and the state moved up the ranking
+        past those it now outranks (fewer visits, or as many and a higher id)."""
+        count, ranking, place = self._count, self.ranking, self.place
+        self.counts.data[state] += 1.0
+        self.total += 1.0
+        c = count[state] = count[state] + 1
+        if c == 1:
+            self.unvisited -= 1
+        i = start = place[state]
+        while i:
+            ahead = ranking[i - 1]
+            if count[ahead] > c or (count[ahead] == c and ahead < state):
+                break
+            ranking[i] = ahead
+            place[ahead] = i
+            i -= 1
+        if i != start:
+            ranking[i] = state
+            place[state] = i
+            self._moved_from = max(self._moved_from, start)
+            self._moved_to = min(self._moved_to, i)
+
+    def rank_moves_since(self) -> tuple[int, int]:
+        """``(from, to)`` of the moves up the ranking since the last call: the latest place
+        a state left and the earliest one reached (none: ``(-1, 2**62)``). The N most visited
+        states changed only if ``to < N <= from`` (a move crossed the Nth place; with
+        several moves this may also hold when none did), or N did."""
+        moved = self._moved_from, self._moved_to
+        self._moved_from, self._moved_to = -1, 1 << 62
+        return moved
+
+    def entropy(self) -> float:
+        """:func:`visit_entropy` of the counts, the same bits: with every state visited, the
+        mask of visited states takes them all, so it is not made."""
+        visits = self.counts.view
+        if self.total <= 0:
+            return 0.0
+        if self.unvisited:
+            return visit_entropy(visits)
+        p = visits / self.total
+        return float(-_sum(p * np.log2(p)))
 
 
 class _Growable:
@@ -172,7 +260,7 @@ class FlexibleExpert(Expert):
         super().__init__(n_actions, params, rng, time_model)
         self.q = GrowingTable(n_actions, params.initial_value)
         self.r = GrowingTable(n_actions, 0.0)
-        self.visits = _Growable(np.float64)
+        self.visits = VisitCounts()
         self.edge_sa = _Growable(np.int64)
         self.edge_next = _Growable(np.int64)
         self.edge_p = _Growable(np.float64)
@@ -180,6 +268,9 @@ class FlexibleExpert(Expert):
         self._edges_by_sa: dict[int, list[int]] = {}
         self.n_states = 0
         self.last_plan: dict[str, float] = {}
+        #: the focus kept (:meth:`focus_states`): N, the known states, the N most visited
+        #: (ids ascending), and the focus for current states outside them
+        self._focus: tuple[int, int, np.ndarray, dict[int, np.ndarray]] | None = None
         self._sub_key: tuple[bytes, int, int] | None = None
         self._sub: tuple[np.ndarray, ...] = ()
 
@@ -188,8 +279,7 @@ class FlexibleExpert(Expert):
         if n_states > self.n_states:
             self.q.ensure(n_states)
             self.r.ensure(n_states)
-            while self.visits.n < n_states:
-                self.visits.append(0.0)
+            self.visits.grow(n_states)
             self.n_states = n_states
 
     def learn(
@@ -197,7 +287,7 @@ class FlexibleExpert(Expert):
     ) -> None:
         if state >= self.n_states or next_state >= self.n_states:
             self._know(max(state, next_state) + 1)
-        self.visits.data[state] += 1.0
+        self.visits.visit(state)
         self.r.data[state, action] = reward  # R_t(S, A) = the last reward obtained
         if terminal:
             return  # a trial ended: no successor to learn
@@ -230,21 +320,36 @@ class FlexibleExpert(Expert):
 
     # -- planning ---------------------------------------------------------------------
     def focus_states(self, current: int) -> np.ndarray:
-        """Ids of the states to sweep: the N most visited (Eqs. 7-10) and ``current``."""
+        """Ids of the states to sweep, ascending: the N most visited (Eqs. 7-10; most visits
+        first, the lower id first among ties) and ``current``.
+
+        The N most visited are kept with their ids sorted while N and they stay (a state
+        crossing the Nth place changes them: :meth:`VisitCounts.rank_moves_since`), and the
+        focus for each current state outside them beside it; the arrays are never changed
+        once made (the sub-model's structure is kept while its focus is the same array)."""
         n = self.n_states
+        visits = self.visits
+        moved_from, moved_to = visits.rank_moves_since()
         if not self.params.focus or n == 0:
             return np.arange(max(n, current + 1))
-        visits = self.visits.view[:n]
-        k = focus_size(visits, self.params.sigma)
+        k = _focus_size(n, visits.entropy, self.params.sigma)
         if k >= n and current < n:
-            return np.arange(n)
-        # stable ranking: most visits first, lower id first among ties (deterministic);
-        # the ids in ascending order, as a mask (cheaper than sorting and searching)
-        # (the array methods, not numpy's Python functions that call them: 1.5 µs less)
-        chosen = np.zeros(max(n, current + 1), dtype=bool)
-        chosen[(-visits).argsort(kind="stable")[:k]] = True
-        chosen[current] = True
-        return chosen.nonzero()[0]
+            k = n  # every known state: the ranking's order does not matter
+        kept = self._focus
+        if kept is None or kept[0] != k or kept[1] != n or moved_to < k <= moved_from:
+            top = np.array(sorted(visits.ranking[:k]), dtype=np.intp)
+            kept = self._focus = (k, n, top, {})
+        top, with_current = kept[2], kept[3]
+        if current < n and visits.place[current] < k:
+            return top
+        focus = with_current.get(current)
+        if focus is None:
+            focus = with_current[current] = (
+                np.append(top, current)
+                if current >= n
+                else (np.insert(top, int(np.searchsorted(top, current)), current))
+            )
+        return focus
 
     def plan(self, current: int) -> dict[str, float]:
         """Value iteration on the focused sub-model, bounded by the planning budget."""
