@@ -88,6 +88,8 @@ class DecisionLayer:
         self.states = StateIndex()
         self.labels = dict(labels or {})
         self._consulted: dict[str, Proposal] = {}
+        #: each consulted role's charged latency this decision (the decision's ``consulted``)
+        self._latencies: dict[str, float] = {}
         self._state = 0
         #: the keys whose ids the layer last looked up (the decided state's, the successor
         #: learned from): the loop hands each back once more (learn's state, the next
@@ -149,7 +151,7 @@ class DecisionLayer:
         s = self._next_id if state_key is self._next_key else self.states.id(state_key)
         self._state, self._state_key = s, state_key
         self.meta.signals = signals or {}
-        self._consulted = {}
+        self._consulted, self._latencies = {}, {}
         try:
             with self._guard:
                 decision = self.meta.decide(s, self._consult)
@@ -165,7 +167,7 @@ class DecisionLayer:
                 f"{self.labels.get('meta', 'meta-controller')} raised {type(exc).__name__}: {exc}"
             ) from exc
         self._check_decision(decision)
-        decision.info["consulted"] = {r: p.latency_s for r, p in self._consulted.items()}
+        decision.info["consulted"] = self._latencies
         return decision
 
     _current: str | None = None
@@ -191,8 +193,9 @@ class DecisionLayer:
         self._current = None
         self._check_proposal(role, proposal)
         proposal.measured_ns = measured
-        proposal.latency_s = self.time_model.charge(proposal.modelled_s, measured)
+        latency = proposal.latency_s = self.time_model.charge(proposal.modelled_s, measured)
         self._consulted[role] = proposal
+        self._latencies[role] = latency
         return proposal
 
     def learn(

@@ -217,7 +217,7 @@ def test_kept_visit_counts_and_focus_are_those_recomputed_every_decision() -> No
             assert mb.visits.entropy() == visit_entropy(counts)
             for current in (state, int(rng.integers(n)), n - 1, n + 2):
                 mine = mb.focus_states(current)
-                assert mine.dtype == np.intp
+                assert mine.dtype == np.intp and not mine.flags.writeable  # kept: never changed
                 np.testing.assert_array_equal(mine, _focus_recomputed(counts, sigma, current))
 
 

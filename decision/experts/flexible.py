@@ -141,6 +141,12 @@ def _focus_size(n: int, entropy: Callable[[], float], sigma: float) -> int:
     return max(1, min(n, math.ceil(r_n * n - 1e-9)))
 
 
+def _frozen(array: np.ndarray) -> np.ndarray:
+    """``array``, read-only: a focus kept is the same states as long as it is the same array."""
+    array.flags.writeable = False
+    return array
+
+
 class VisitCounts:
     """How often each known state was the state of a transition learned (Eq. 7's counts), and
     what the focus reads of them every decision, kept up to date visit by visit: their total,
@@ -271,7 +277,9 @@ class FlexibleExpert(Expert):
         #: the focus kept (:meth:`focus_states`): N, the known states, the N most visited
         #: (ids ascending), and the focus for current states outside them
         self._focus: tuple[int, int, np.ndarray, dict[int, np.ndarray]] | None = None
-        self._sub_key: tuple[bytes, int, int] | None = None
+        #: what the sub-model kept was made for: the focus, the edges and states known, and
+        #: the focus's bytes
+        self._sub_key: tuple[np.ndarray, int, int, bytes] | None = None
         self._sub: tuple[np.ndarray, ...] = ()
 
     # -- model learning ---------------------------------------------------------------
@@ -337,17 +345,17 @@ class FlexibleExpert(Expert):
             k = n  # every known state: the ranking's order does not matter
         kept = self._focus
         if kept is None or kept[0] != k or kept[1] != n or moved_to < k <= moved_from:
-            top = np.array(sorted(visits.ranking[:k]), dtype=np.intp)
+            top = _frozen(np.array(sorted(visits.ranking[:k]), dtype=np.intp))
             kept = self._focus = (k, n, top, {})
         top, with_current = kept[2], kept[3]
         if current < n and visits.place[current] < k:
             return top
         focus = with_current.get(current)
         if focus is None:
-            focus = with_current[current] = (
+            focus = with_current[current] = _frozen(
                 np.append(top, current)
                 if current >= n
-                else (np.insert(top, int(np.searchsorted(top, current)), current))
+                else np.insert(top, int(np.searchsorted(top, current)), current)
             )
         return focus
 
@@ -454,9 +462,13 @@ class FlexibleExpert(Expert):
         than T's probabilities: it is kept between decisions (probabilities are gathered
         afresh each time).
         """
-        key = (focus.tobytes(), self.edge_sa.n, self.n_states)
-        if self._sub_key == key:
-            return self._sub
+        kept, edges_n, n = self._sub_key, self.edge_sa.n, self.n_states
+        # the focus kept is the same array while it stays (:meth:`focus_states`); another
+        # array may still hold the same states
+        if kept is not None and kept[1] == edges_n and kept[2] == n:
+            if kept[0] is focus or kept[3] == focus.tobytes():
+                return self._sub
+        key = (focus, edges_n, n, focus.tobytes())
         n_a, n = self.n_actions, self.n_states
         sa_focus = (focus[:, None] * n_a + np.arange(n_a)).ravel()
         in_focus = np.zeros(n, dtype=bool)

@@ -47,7 +47,9 @@ class Step:
     def signals(self) -> dict[str, float]:
         """What the world tells the meta-controller before the next decision."""
         r = self.result
-        return {**r.info.get("signals", {}), "step_s": (r.end_ns - r.start_ns) * 1e-9}
+        step_s = (r.end_ns - r.start_ns) * 1e-9
+        signals = r.info.get("signals")
+        return {"step_s": step_s} if signals is None else {**signals, "step_s": step_s}
 
 
 class Episode:
