@@ -94,13 +94,20 @@ class MemoryPerception:
 
     def memories(self) -> np.ndarray:
         """Memories as a ``(n_modalities, length)`` uint8 array, element 0 first (a fresh
-        copy of the state's decoding, which is kept: a run meets few states, each every few
-        decisions, and decoding bit by bit cost more than the task's step)."""
-        state = self.state
+        copy of :meth:`memories_view`)."""
+        return self.memories_view().copy()
+
+    def memories_view(self) -> np.ndarray:
+        """:meth:`memories`, read-only and not copied: the state's decoding, kept (a run
+        meets few states, each every few decisions, and decoding bit by bit cost more than
+        the task's step). What a decision's record reads: the copy cost 3 % of a habitual
+        decision, for an array nothing writes to."""
+        state = self._code
         decoded = self._decoded.get(state)
         if decoded is None:
             decoded = self._decoded[state] = self.decode(state)
-        return decoded.copy()
+            decoded.flags.writeable = False
+        return decoded
 
     def decode(self, state: int) -> np.ndarray:
         out = np.zeros((self.n_modalities, self.length), dtype=np.uint8)

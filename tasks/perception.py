@@ -34,7 +34,9 @@ class MemoryStates:
         return self.memory.observe(k, datum, result.sense_time_ns, result.end_ns)
 
     def state_array(self) -> np.ndarray:
-        return self.memory.memories()
+        """The memories, read-only (:meth:`MemoryPerception.memories_view`: the array kept
+        for the state; the Gymnasium env's observation is a copy)."""
+        return self.memory.memories_view()
 
 
 class DirectStates:

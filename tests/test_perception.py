@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from decision.perception import MemoryPerception, StateIndex
 
@@ -78,6 +79,25 @@ def test_memories_are_a_fresh_array_of_the_state_each_time() -> None:
     again = m.memories()
     assert again[BS].tolist() == [1, 0, 0, 0, 0, 0, 0, 0] and again is not first
     assert np.array_equal(again, m.decode(m.state)) and again.dtype == np.uint8
+
+
+def test_the_memories_view_is_the_kept_decoding_read_only() -> None:
+    """What a decision's record reads (the conveyor's ``state_array``): the same numbers
+    as ``memories``, without a copy, and read-only, so no caller can change the decoding a
+    later decision in the same state reads."""
+    from tasks.perception import MemoryStates
+
+    states = MemoryStates(("bs", "bt"), 8, 100 * MS)
+    m = states.memory
+    m.observe(BT, 1, 50 * MS, 100 * MS)
+    view = states.state_array()
+    assert np.array_equal(view, m.memories()) and view.dtype == np.uint8
+    assert view is m.memories_view() and not view.flags.writeable
+    with pytest.raises(ValueError):
+        view[0, 0] = 1
+    copy = m.memories()
+    copy[:] = 3  # a copy is the caller's own
+    assert m.memories_view()[BT].tolist() == [1, 0, 0, 0, 0, 0, 0, 0]
 
 
 def _memories_model(n: int, length: int, dur: int, events: list) -> list[int]:
