@@ -68,6 +68,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "handler", None):
         parser.print_help()
         return EXIT_USAGE
+    if argv is None:  # the command line's own process (not a caller's: main([...]))
+        from habitbench.studies.parallel import freeze_heap
+
+        freeze_heap()
     try:
         out = getattr(args, "out", None)
         if out is not None:  # every command's --out, checked in one place before any work

@@ -19,6 +19,7 @@ unfinished ones have no summary and are redone on the next call.
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import shutil
@@ -205,6 +206,16 @@ def _worker_signals(parent: int | None = None) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if parent is not None:
         _die_with_parent(parent)
+    freeze_heap()
+
+
+def freeze_heap() -> None:
+    """Leave what the process holds now (modules, numpy's and rosbags' types: a worker
+    forks with its parent's) out of the garbage collector's later passes (``gc.freeze``):
+    a run makes few objects that outlive it, and a full collection walked them all (about
+    10 ms each, half of the collector's time over a series of runs). Only in processes
+    of habitbench's own (a worker; the command line freezes its own, :func:`freeze_heap`)."""
+    gc.freeze()
 
 
 def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
