@@ -298,12 +298,9 @@ class PusherArm:
         # PyBullet's position motor asks for the velocity v_target + kp (q_target - q) / dt
         # by the step's end: with kp = step_gain(TRACK_GAIN, dt) the error decays as
         # exp(-TRACK_GAIN t) whatever the step's length
-        # positional (half the cost of keywords, every step): targetPosition,
-        # targetVelocity, force, positionGain, velocityGain, maxVelocity
-        self.client.motor(
+        self.client.motor_position(
             self.body,
             self.joints[0],
-            pybullet.POSITION_CONTROL,
             q0 + sign * q_a,
             sign * v_b,
             EFFORT_LIMITS[0],

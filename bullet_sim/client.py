@@ -22,6 +22,7 @@ from pybullet_utils.bullet_client import BulletClient
 from bullet_sim.errors import UrdfError, WorldError
 
 GRAVITY = -9.81
+_POSITION_CONTROL = pybullet.POSITION_CONTROL
 
 
 @contextlib.contextmanager
@@ -85,35 +86,62 @@ class PhysicsClient:
         #: joint or dynamics reset, a body loaded or removed, a snapshot restored): a cache of
         #: anything read from, or written to, the physics is valid while this is unchanged
         self.writes = 0
-        # hot-path calls bound to this client once (BulletClient re-binds on every access)
+        # hot-path calls bound to this client once (BulletClient re-binds on every access).
+        # The world's frequent reads and writes (the methods below) pass the client id
+        # positionally: as a keyword it costs a dict per call (~0.2 us), and a sweep makes
+        # ~90 of them a decision. (The step's own calls keep theirs.)
         cid = self.bullet._client
         self.id = cid
         self._step = partial(pybullet.stepSimulation, physicsClientId=cid)
-        self._set_pose = partial(pybullet.resetBasePositionAndOrientation, physicsClientId=cid)
-        self._set_velocity = partial(pybullet.resetBaseVelocity, physicsClientId=cid)
-        self.get_pose = partial(pybullet.getBasePositionAndOrientation, physicsClientId=cid)
-        self._reset_joints = partial(pybullet.resetJointStatesMultiDof, physicsClientId=cid)
+        self._set_pose = pybullet.resetBasePositionAndOrientation
+        self._set_velocity = pybullet.resetBaseVelocity
+        self._get_pose = pybullet.getBasePositionAndOrientation
+        self._reset_joints = pybullet.resetJointStatesMultiDof
         self.motor = partial(pybullet.setJointMotorControl2, physicsClientId=cid)
-        self._reset_joint = partial(pybullet.resetJointState, physicsClientId=cid)
-        self.get_velocity = partial(pybullet.getBaseVelocity, physicsClientId=cid)
-        self.contact_points = partial(pybullet.getContactPoints, physicsClientId=cid)
-        self.joint_states = partial(pybullet.getJointStates, physicsClientId=cid)
-        self.link_state = partial(pybullet.getLinkState, physicsClientId=cid)
+        self._motor = pybullet.setJointMotorControl2
+        self._reset_joint = pybullet.resetJointState
+        self._get_velocity = pybullet.getBaseVelocity
+        self._contact_points = pybullet.getContactPoints
+        self._joint_states = pybullet.getJointStates
+        self._link_state = pybullet.getLinkState
         self._change_dynamics = partial(pybullet.changeDynamics, physicsClientId=cid)
         self.closest_points = partial(pybullet.getClosestPoints, physicsClientId=cid)
         self.motor_array = partial(pybullet.setJointMotorControlArray, physicsClientId=cid)
         self._engine = partial(pybullet.setPhysicsEngineParameter, physicsClientId=cid)
 
+    # -- reads ----------------------------------------------------------------------
+    def get_pose(self, body: int) -> tuple:
+        """A body's base position and orientation (``getBasePositionAndOrientation``)."""
+        return self._get_pose(body, self.id)
+
+    def get_velocity(self, body: int) -> tuple:
+        """A body's base linear and angular velocity (``getBaseVelocity``)."""
+        return self._get_velocity(body, self.id)
+
+    def joint_states(self, body: int, joints: Sequence[int]) -> tuple:
+        """(position, velocity, reaction, motor torque) of each joint (``getJointStates``)."""
+        return self._joint_states(body, joints, self.id)
+
+    def link_state(self, body: int, link: int, velocity: int = 0, kinematics: int = 0) -> tuple:
+        """A link's state (``getLinkState`` with ``computeLinkVelocity=velocity``,
+        ``computeForwardKinematics=kinematics``)."""
+        return self._link_state(body, link, velocity, kinematics, self.id)
+
+    def contact_points(self, body_a: int, body_b: int, link_a: int = -2, link_b: int = -2) -> tuple:
+        """The contact points of the last step between two bodies (``getContactPoints``; a
+        link of -2, PyBullet's default, is any link of its body)."""
+        return self._contact_points(body_a, body_b, link_a, link_b, self.id)
+
     # -- writes (each counted in ``writes``) -------------------------------------------
     def set_pose(self, body: int, position: Sequence[float], orientation: Sequence[float]) -> None:
         """Place a body's base (``resetBasePositionAndOrientation``)."""
         self.writes += 1
-        self._set_pose(body, position, orientation)
+        self._set_pose(body, position, orientation, self.id)
 
     def set_velocity(self, body: int, linear: Sequence[float], angular: Sequence[float]) -> None:
         """Set a body's base velocity (``resetBaseVelocity``)."""
         self.writes += 1
-        self._set_velocity(body, linear, angular)
+        self._set_velocity(body, linear, angular, self.id)
 
     def place(
         self,
@@ -126,18 +154,48 @@ class PhysicsClient:
         """Place a body's base and set its velocity (:meth:`set_pose` then
         :meth:`set_velocity` in one call: the riding cubes are placed so every step)."""
         self.writes += 1
-        self._set_pose(body, position, orientation)
-        self._set_velocity(body, linear, angular)
+        cid = self.id
+        self._set_pose(body, position, orientation, cid)
+        self._set_velocity(body, linear, angular, cid)
 
-    def reset_joints(self, body: int, joints: Sequence[int], *states: Sequence) -> None:
-        """Set several joints' positions (and velocities) (``resetJointStatesMultiDof``)."""
+    def reset_joints(
+        self, body: int, joints: Sequence[int], positions: Sequence, velocities: Sequence
+    ) -> None:
+        """Set several joints' positions and velocities (``resetJointStatesMultiDof``)."""
         self.writes += 1
-        self._reset_joints(body, joints, *states)
+        self._reset_joints(body, joints, positions, velocities, self.id)
 
     def reset_joint(self, body: int, joint: int, position: float, velocity: float = 0.0) -> None:
         """Set one joint's position and velocity (``resetJointState``)."""
         self.writes += 1
-        self._reset_joint(body, joint, position, velocity)
+        self._reset_joint(body, joint, position, velocity, self.id)
+
+    def motor_position(
+        self,
+        body: int,
+        joint: int,
+        target: float,
+        velocity: float,
+        force: float,
+        position_gain: float,
+        velocity_gain: float,
+        max_velocity: float,
+    ) -> None:
+        """A position-control command with every term given (``setJointMotorControl2``,
+        ``POSITION_CONTROL``): what a planned sweep's tracking sends before every step. (A
+        motor command is no change of the bodies' state: not counted in ``writes``.)"""
+        self._motor(
+            body,
+            joint,
+            _POSITION_CONTROL,
+            target,
+            velocity,
+            force,
+            position_gain,
+            velocity_gain,
+            max_velocity,
+            self.id,
+        )
 
     def change_dynamics(self, body: int, link: int, **dynamics: float) -> None:
         """Change a link's dynamics, its mass for instance (``changeDynamics``)."""

@@ -319,11 +319,12 @@ class CubeLedger:
 
     def check_falling(self, t_ns: int) -> None:
         """Collect the cubes that fell off the belt once they lie on the table."""
-        contact = self.client.contact_points
+        contact, table = self.client.contact_points, self.table
+        assert table is not None  # a cube falls only where there is a table (:meth:`_leave`)
         for body, since in list(self.falling.items()):
             if since < 0:
                 self.falling[body] = t_ns  # the instant it left, now known
-            elif contact(body, self.table) or t_ns - since >= FALL_TIMEOUT_NS:
+            elif contact(body, table) or t_ns - since >= FALL_TIMEOUT_NS:
                 del self.falling[body]
                 self._park(body)
 
