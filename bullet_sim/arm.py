@@ -242,7 +242,7 @@ class PusherArm:
         if t_ns is None:
             self._command_pan(goal, omega)
             return
-        q0 = self.client.joint_states(self.body, self.joints[:1])[0][0]
+        q0 = self.raw_joint_states()[0][0]  # (often read already for the samples)
         self._pan_target = goal
         self._set_profile((t_ns, q0, goal - q0, omega))
 
@@ -330,26 +330,30 @@ class PusherArm:
             fk = self._fk = (key, self.client.link_state(self.body, self.pusher_link, 0, 1)[0])
         return fk[1]
 
-    def _joint_states(self) -> tuple:
-        """``getJointStates`` of the six joints, read once per state."""
+    def raw_joint_states(self) -> tuple:
+        """``getJointStates`` of the six joints, read once per state (until a step or a
+        joint reset)."""
         key = (self.client.steps, self._resets)
         cached = self._states
         if cached is None or cached[0] != key:
-            states = self.client.joint_states(self.body, self.joints)
-            cached = self._states = (key, states, None)
+            cached = self._states = (key, self.client.joint_states(self.body, self.joints), None)
         return cached[1]
 
     def joint_tuple(self) -> _JointTuple:
         """(position, velocity, effort) of the six joints now, as tuples (read once per
-        state, like :meth:`joint_state`)."""
-        states = self._joint_states()
+        state, like :meth:`raw_joint_states`, and split once: the joint-state samples ask
+        for it before and after every step)."""
+        key = (self.client.steps, self._resets)
         cached = self._states
-        assert cached is not None
-        split = cached[2]
-        if split is None:
-            q, qd, _, tau = zip(*states, strict=True)  # (position, velocity, reaction, torque)
-            split = (q, qd, tau)
-            self._states = (cached[0], states, split)
+        if cached is not None and cached[0] == key:
+            if cached[2] is not None:
+                return cached[2]
+            states = cached[1]
+        else:
+            states = self.client.joint_states(self.body, self.joints)
+        q, qd, _, tau = zip(*states, strict=True)  # (position, velocity, reaction, torque)
+        split = (q, qd, tau)
+        self._states = (key, states, split)
         return split
 
     def joint_state(self) -> tuple[tuple[str, ...], list[float], list[float], list[float]]:
@@ -359,7 +363,7 @@ class PusherArm:
     def settled(self, tol_rad: float = 1e-3, tol_rad_s: float = 1e-2) -> bool:
         """At rest in the rest pose: every joint within ``tol_rad`` of it (the pan of its
         target) and slower than ``tol_rad_s``."""
-        states = self._joint_states()
+        states = self.raw_joint_states()
         if abs(states[0][0] - self._pan_target) > tol_rad:
             return False
         for s, q in zip(states[1:], self._hold_targets, strict=True):

@@ -79,19 +79,15 @@ class JointSampler:
         qb, vb, tau = b
         span = t_b - t_a
         tau = tuple(tau)
-        # x + f * (y - x) with each y - x taken once for all the step's samples (the same
-        # arithmetic in the same order)
-        q_steps = [(x, y - x) for x, y in zip(qa, qb, strict=True)]
-        v_steps = [(x, y - x) for x, y in zip(va, vb, strict=True)]
         append, period, stamp = self.samples.append, self.period_ns, self.next_ns
-        while stamp < t_b:
+        while stamp < t_b:  # (one sample a step at the default rates)
             f = (stamp - t_a) / span
             append(
                 (
                     stamp,
                     names,
-                    tuple([x + f * d for x, d in q_steps]),
-                    tuple([x + f * d for x, d in v_steps]),
+                    tuple([x + f * (y - x) for x, y in zip(qa, qb, strict=True)]),
+                    tuple([x + f * (y - x) for x, y in zip(va, vb, strict=True)]),
                     tau,
                 )
             )

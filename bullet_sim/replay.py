@@ -55,7 +55,7 @@ class SweepReplay:
         self.free_sweep = None
         if not approach.brake or t_ns != start + approach.brake_t[0]:
             return
-        states = self.client.joint_states(self.arm.body, self.arm.joints)
+        states = self.arm.raw_joint_states()  # (often read already for the samples)
         q0, qd0, _ = approach.brake[0]
         if (
             max(abs(s[0] - q) for s, q in zip(states, q0, strict=True)) <= BRAKE_MATCH_RAD
