@@ -373,6 +373,8 @@ class BagRecorder:
         self._writer = bag_writer(self.path, compression)
         self._conns: dict[str, Any] = {}
         self._prefixes: dict[Hashable, bytes] = {}
+        #: (names, lengths) -> the joint states' constant bytes and packer (:meth:`_joint_state`)
+        self._joint_packers: dict[tuple, tuple[bytes, Callable[..., bytes]]] = {}
         self._generic_conns: dict[str, Any] = {}
         self._open = False
         self._written = 0  # message records handed to the writer
@@ -488,21 +490,32 @@ class BagRecorder:
         """sensor_msgs/JointState ``(names, position, velocity, effort)`` stamped ``t_ns``,
         serialized directly (a PyBullet run at ``full`` writes ~13 per decision): the header
         (seq 0, the stamp, frame ``base_link``, as :meth:`Messages.joint_state` builds it),
-        the names' bytes made once per tuple of names, then the three float64 arrays.
-        ``tests/test_bag.py`` compares the bytes with rosbags' serialization."""
+        the names, then the three float64 arrays, in one ``struct`` call (1.5 us; 2.5 as one
+        call per part), its format and the names' bytes made once per tuple of names and
+        lengths. ``tests/test_bag.py`` compares the bytes with rosbags' serialization."""
         names, position, velocity, effort = value
-        key = ("joint names", tuple(names))
-        names_raw = self._prefixes.get(key)
-        if names_raw is None:
-            names_raw = self._prefixes[key] = _U32.pack(len(names)) + b"".join(
-                _prefixed(name.encode()) for name in names
-            )
+        key = (tuple(names), len(position), len(velocity), len(effort))
+        packer = self._joint_packers.get(key)
+        if packer is None:
+            n_p, n_v, n_e = key[1:]
+            fixed = _BASE_LINK + _U32.pack(len(names))
+            fixed += b"".join(_prefixed(name.encode()) for name in names)
+            fmt = f"<III{len(fixed)}sI{n_p}dI{n_v}dI{n_e}d"
+            packer = self._joint_packers[key] = (fixed, struct.Struct(fmt).pack)
+        fixed, pack = packer
         t = int(t_ns)
-        parts = [_HEADER.pack(0, t // 1_000_000_000, t % 1_000_000_000), _BASE_LINK, names_raw]
-        for values in (position, velocity, effort):
-            n = len(values)
-            parts.append(_U32.pack(n) + _packer("d", n)(*values))
-        return b"".join(parts)
+        return pack(
+            0,  # seq
+            t // 1_000_000_000,
+            t % 1_000_000_000,
+            fixed,  # frame id, names
+            key[1],
+            *position,
+            key[2],
+            *velocity,
+            key[3],
+            *effort,
+        )
 
     def _prefix(self, msgtype: str, label: str, n: int) -> bytes:
         """A one-dimensional multi-array's serialized layout and length (its bytes up to its
@@ -612,7 +625,6 @@ _U8S = "std_msgs/msg/UInt8MultiArray"
 #: one-dimensional multi-arrays serialized directly: struct format and size of an element
 _ARRAYS = {_F64S: "d", "std_msgs/msg/UInt32MultiArray": "I", _U8S: "B"}
 _JOINT_STATE = "sensor_msgs/msg/JointState"
-_HEADER = struct.Struct("<III")  # std_msgs/Header up to its frame id: seq, stamp (sec, nsec)
 _SIZES = {_F64S: 8, "std_msgs/msg/UInt32MultiArray": 4, _U8S: 1}
 
 
