@@ -315,8 +315,9 @@ class CubeLedger:
         if not self._open():
             return 0
         for body in [b for b, f in self.free.items() if f.touched_in == self.push_count]:
-            if self._off_belt(body):
-                over_side = not self.one_push_rule or not self._beyond_end(body)
+            pose = self.client.get_pose(body)
+            if self._off_belt(pose):
+                over_side = not self.one_push_rule or not self._beyond_end(pose)
                 j = self.free.pop(body).block
                 self._resolve(j, pushed=over_side)
                 self._leave(body, over_side, j)
@@ -336,18 +337,20 @@ class CubeLedger:
 
     def check_free(self, t_ns: int, sweeping: bool) -> None:
         """Free cubes that left the belt without earning a reward are collected as missed;
-        a bumped cube that rides the belt again is carried from where it is (at ``t_ns``)."""
+        a bumped cube that rides the belt again is carried from where it is (at ``t_ns``).
+        (Each cube's pose is read once: nothing moves it in between.)"""
         for body in [
             b
             for b, f in self.free.items()
             if f.touched_in != self.push_count or not sweeping or not self._open()
         ]:
-            if self._off_belt(body):
+            pose = self.client.get_pose(body)
+            if self._off_belt(pose):
                 j = self.free.pop(body).block
                 self._resolve(j, pushed=False)
-                self._leave(body, not self._beyond_end(body), j)
-            elif self._riding_again(body):
-                self._recapture(body, t_ns)
+                self._leave(body, not self._beyond_end(pose), j)
+            elif self._riding_again(body, pose):
+                self._recapture(body, t_ns, pose)
 
     # -- internals ----------------------------------------------------------------------
     def _resolve(self, j: int, pushed: bool) -> None:
@@ -385,21 +388,23 @@ class CubeLedger:
     def _open(self) -> bool:
         return self.push_open or not self.one_push_rule
 
-    def _beyond_end(self, body: int) -> bool:
-        x = self.client.get_pose(body)[0][0]
+    def _beyond_end(self, pose: tuple) -> bool:
+        """A cube at ``pose`` (position, orientation) is past the belt's end."""
+        x = pose[0][0]
         return x >= scene.BELT_START_X + self.belt_length * self.space_length_m
 
-    def _off_belt(self, body: int) -> bool:
-        (x, y, z), _ = self.client.get_pose(body)
+    def _off_belt(self, pose: tuple) -> bool:
+        """A cube at ``pose`` (position, orientation) has left the belt."""
+        (x, y, z), _ = pose
         beyond_end = x >= scene.BELT_START_X + self.belt_length * self.space_length_m
         beside = abs(y) > (scene.BELT_WIDTH + scene.CUBE_SIZE) / 2
         return beyond_end or beside or z < scene.BELT_TOP_Z - scene.CUBE_SIZE / 2
 
-    def _riding_again(self, body: int) -> bool:
-        """A bumped cube that sits upright on the centre of the belt at belt speed rides it."""
-        c = self.client
-        (x, y, z), orn = c.get_pose(body)
-        (vx, vy, vz), w = c.get_velocity(body)
+    def _riding_again(self, body: int, pose: tuple) -> bool:
+        """A bumped cube (at ``pose``) that sits upright on the centre of the belt at belt
+        speed rides it."""
+        (x, y, z), orn = pose
+        (vx, vy, vz), w = self.client.get_velocity(body)
         v = self.belt.speed * self.space_length_m
         rest_z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
         return (
@@ -411,12 +416,12 @@ class CubeLedger:
             and abs(y) < 1e-3
         )
 
-    def _recapture(self, body: int, t_ns: int) -> None:
-        """Carry the cube kinematically again, from where it is (offset from its lattice
-        place) and as it is oriented."""
+    def _recapture(self, body: int, t_ns: int, pose: tuple) -> None:
+        """Carry the cube kinematically again, from where it is (``pose``: offset from its
+        lattice place) and as it is oriented."""
         cube = self.free.pop(body)
         self._event(cube.block, "recaptured")
-        (x, _, _), orn = self.client.get_pose(body)
+        (x, _, _), orn = pose
         lattice = self.belt.block_position(cube.block, t_ns)
         self.offsets[cube.block] = (
             (x - scene.BELT_START_X) / self.space_length_m - lattice,
