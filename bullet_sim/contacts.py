@@ -80,6 +80,15 @@ class PaddleContacts:
         self.client, self.arm, self.cubes = client, arm, cubes
         self.space_length_m = space_length_m
         self.dt_ns, self.contact_dt_ns = dt_ns, contact_dt_ns
+        # the geometry's bounds, asked at every step of a sweep (computed once, the same
+        # arithmetic): the paddle's centre this far from the centreline has its face past
+        # the cubes' strip; one step's travel more from it, it cannot reach the strip in a
+        # step; a cube's centre this far along the belt from the paddle's is at its edge
+        self._strip_half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
+        step_travel = VELOCITY_LIMIT * arm.push_radius * dt_ns / NS_PER_S
+        self._strip_reach = self._strip_half + step_travel
+        self._decided_y = self._strip_half + DECIDED_CLEARANCE
+        self._edge_reach = (scene.CUBE_SIZE + scene.PUSHER_WIDTH) / 2
         #: the bounding radii plus spare (:func:`reach_margin`)
         self.reach_margin = reach_margin(client, arm, cubes.bodies[0])
         self.reset()
@@ -117,8 +126,7 @@ class PaddleContacts:
         face pushes: `docs/bullet.md`, "Convergence with the time step".)
         """
         arm = self.arm
-        half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
-        if self.landings >= MAX_LANDINGS or arm.pusher_position()[1] * arm.side > half:
+        if self.landings >= MAX_LANDINGS or arm.pusher_position()[1] * arm.side > self._strip_half:
             self.landed = True  # past the cubes' strip: nothing new to meet
             return None
         v_cap = 1.02 * VELOCITY_LIMIT * arm.push_radius + belt_v  # closing speed bound
@@ -162,13 +170,11 @@ class PaddleContacts:
             return False
         cubes = self.cubes
         x_p, y_p, _ = self.arm.pusher_position()
-        half = (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2
-        step_travel = VELOCITY_LIMIT * self.arm.push_radius * self.dt_ns / NS_PER_S
-        if abs(y_p) > half + step_travel:
+        if abs(y_p) > self._strip_reach:
             return False  # the paddle is not over the cubes' strip, nor one step from it
         if any(f.bumped_in == cubes.push_count for f in cubes.free.values()):
             return True
-        reach = (scene.CUBE_SIZE + scene.PUSHER_WIDTH) / 2
+        reach = self._edge_reach
         x0, space = scene.BELT_START_X, self.space_length_m
         for _, _, position in cubes.riding_positions(t_ns):
             if abs(abs(x0 + position * space - x_p) - reach) < EDGE_BAND_M:
@@ -179,7 +185,7 @@ class PaddleContacts:
         """The paddle is past the cubes' strip and every cube it met in this push has left
         the belt: the push's outcome is known."""
         y = self.arm.pusher_position()[1] * self.arm.side
-        if y < (scene.CUBE_SIZE + scene.PUSHER_THICKNESS) / 2 + DECIDED_CLEARANCE:
+        if y < self._decided_y:
             return False  # it may still meet a cube riding the centreline
         return not self.cubes.push_pending()
 
