@@ -165,9 +165,8 @@ class WorldClock:
             before = arm.joint_tuple()
         if contacts.paddle_on:  # else only the arm moves, and it touches nothing
             cubes.sync(t)
-            riding = cubes.riding_positions(t)  # (mass changes leave them where they are)
-            cubes.update_dynamic(t, self.sweeping, riding)
-            cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic, riding)
+            cubes.update_dynamic(t, self.sweeping)
+            cubes.pin_carried(t, None if self.fidelity.pin_riding else cubes.dynamic)
         scene.pin_belt()
         arm.track(t + dt_ns, t)
         arm.hold_for_step(dt_ns / NS_PER_S)

@@ -135,7 +135,7 @@ class PaddleContacts:
         cubes = self.cubes
         t = t_ns
         cubes.sync(t)
-        riding = cubes.pin_carried(t)  # where the lattice puts them now
+        cubes.pin_carried(t)  # where the lattice puts them now
         # a cube whose centre is farther along the belt from the paddle's than the two boxes'
         # half-diagonals plus ``reach`` has no point within ``reach``: not asked
         x_p = arm.pusher_position()[0]
@@ -143,7 +143,7 @@ class PaddleContacts:
         x0, space = scene.BELT_START_X, self.space_length_m
         body_a, link = arm.body, arm.pusher_link
         gaps = []
-        for _, body, position in riding:
+        for _, body, position in cubes.riding_positions(t):
             if abs(x0 + position * space - x_p) <= far:
                 gaps += [p[8] for p in closest(body_a, body, reach, link, -1)]
         apart = [d for d in gaps if d > 0.0]

@@ -48,7 +48,6 @@ GROUP_CUBES, GROUP_BELT, GROUP_STAND, GROUP_PUSHER = 1, 2, 4, 8
 #: after it left (it fell off the table)
 FALL_TIMEOUT_NS = 500_000_000
 _UPRIGHT = (0.0, 0.0, 0.0, 1.0)
-_RIDING_Z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2  # a riding cube's centre height
 _ZERO = (0.0, 0.0, 0.0)
 RECAPTURE_SPEED_TOL = 2e-3  # m/s: a bumped cube this close to belt speed rides it again
 
@@ -76,9 +75,9 @@ class CubeLedger:
         self.events: list[tuple[int, int, str, float]] | None = None  # see reset()
         self.cube_file = cube_file
         self.bodies: list[int] = []  # every cube body, in creation order
-        #: the last placement of every riding cube (poses, velocity), and the client's write
-        #: count just after it (:meth:`pin_carried`)
-        self._placed: tuple[list, tuple, int] | None = None
+        #: the inputs of the last placement of every riding cube, and the client's write count
+        #: just after it (:meth:`pin_carried`)
+        self._placed: tuple[tuple, int] | None = None
         self.table: int | None = None  # the table cubes fall onto (None: parked at once)
         #: (body, link) of the belt's moving surface: a static cube is out of its contacts
         self.belt_surface: tuple[int, int] | None = None
@@ -168,10 +167,11 @@ class CubeLedger:
         :meth:`riding_position` gives each, in one pass (the world asks every step)."""
         belt, offsets = self.belt, self.offsets
         d, ibd = belt.displacement(t_ns), belt.inter_block_distance
-        return [
-            (j, body, d - j * ibd + (offsets[j][0] if j in offsets else 0.0))
-            for j, body in self.carried.items()
-        ]
+        out = []
+        for j, body in self.carried.items():
+            offset = offsets.get(j)
+            out.append((j, body, d - j * ibd + (offset[0] if offset else 0.0)))
+        return out
 
     def sync(self, t_ns: int) -> None:
         """Spawn the cubes the lattice says have entered; drop those at the belt's end."""
@@ -198,48 +198,42 @@ class CubeLedger:
         ends = [j * ibd + self.belt_length - self.offsets.get(j, (0.0,))[0] for j in self.carried]
         self._sync_until = min([self._next_block * ibd, *ends])
 
-    def pin_carried(
-        self,
-        t_ns: int,
-        bodies: set[int] | None = None,
-        riding: list[tuple[int, int, float]] | None = None,
-    ) -> list[tuple[int, int, float]]:
-        """Place riding cubes (all, or those in ``bodies``) where the lattice puts them at
-        ``t_ns``; returns their :meth:`riding_positions` (``riding``, if the caller has them
-        already: nothing may have changed the cubes since)."""
-        if riding is None:
-            riding = self.riding_positions(t_ns)
-        x0, space, offsets = scene.BELT_START_X, self.space_length_m, self.offsets
-        poses = [
-            (body, x0 + position * space, offsets[j][1] if j in offsets else _UPRIGHT)
-            for j, body, position in riding
-            if bodies is None or body in bodies
-        ]
-        velocity = (self.belt.speed * space, 0.0, 0.0)
-        # the same placements again, the physics untouched since (the client's write
-        # count), would set the same poses (a no-op): only then they are skipped
-        if bodies is None and self._placed == (poses, velocity, self.client.writes):
-            return riding
+    def pin_carried(self, t_ns: int, bodies: set[int] | None = None) -> None:
+        """Place riding cubes (all, or those in ``bodies``) where the lattice puts them."""
+        belt, speed = self.belt, self.belt.speed
+        # the placement's every input: placing again with the same inputs, the physics untouched
+        # since (the client's write count), would set the same poses (a no-op): only then it
+        # is skipped
+        placing = (
+            t_ns,
+            speed,
+            belt.segment_start_ns,
+            belt.segment_start_displacement,
+            tuple(self.carried.items()),
+            tuple(self.offsets.items()),
+        )
+        if bodies is None and self._placed == (placing, self.client.writes):
+            return
         place = self.client.place
-        for body, x, orn in poses:
-            place(body, (x, 0.0, _RIDING_Z), orn, velocity, _ZERO)
-        self._placed = (poses, velocity, self.client.writes) if bodies is None else None
-        return riding
+        velocity = (speed * self.space_length_m, 0.0, 0.0)
+        z = scene.BELT_TOP_Z + scene.CUBE_SIZE / 2
+        x0, space = scene.BELT_START_X, self.space_length_m
+        offsets = self.offsets
+        for j, body, position in self.riding_positions(t_ns):
+            if bodies is None or body in bodies:
+                orn = offsets[j][1] if j in offsets else _UPRIGHT
+                place(body, (x0 + position * space, 0.0, z), orn, velocity, _ZERO)
+        self._placed = (placing, self.client.writes) if bodies is None else None
 
-    def update_dynamic(
-        self, t_ns: int, sweeping: bool, riding: list[tuple[int, int, float]] | None = None
-    ) -> None:
+    def update_dynamic(self, t_ns: int, sweeping: bool) -> None:
         """Riding cubes near C_a are simulated while the arm sweeps; the others are static
-        bodies (mass 0) placed by the lattice: nothing can touch them, so nothing to solve.
-        (``riding``: the :meth:`riding_positions` at ``t_ns``, if the caller has them.)"""
+        bodies (mass 0) placed by the lattice: nothing can touch them, so nothing to solve."""
         if not sweeping and not self.dynamic:
             return
         lo, hi = self.arm_zone
         want = set()
         if sweeping:
-            if riding is None:
-                riding = self.riding_positions(t_ns)
-            for _, body, position in riding:
+            for _, body, position in self.riding_positions(t_ns):
                 if lo - 1.5 <= position < hi + 1.0:
                     want.add(body)
         if want != self.dynamic:
