@@ -62,20 +62,20 @@ def measure(decisions: int, record: str, seed: int, out: Path) -> dict[str, Any]
     steps0 = client.steps
     spent = {k: [0.0] for k in ("step", "camera", "decide", "learn", "record", "write")}
     capture = ZoneCamera.capture
-    write = RunLog.decision
+    write = RunLog._record  # one decision's recording, made now or with a batch (RunLog.add)
     episode, agent = run.episode, run.agent
     episode.step = _timed(episode.step, spent["step"])  # type: ignore[method-assign]
     episode.record = _timed(episode.record, spent["record"])  # type: ignore[method-assign]
     agent.decide = _timed(agent.decide, spent["decide"])  # type: ignore[method-assign]
     agent.learn = _timed(agent.learn, spent["learn"])  # type: ignore[method-assign]
     ZoneCamera.capture = _timed(capture, spent["camera"])  # type: ignore[method-assign]
-    RunLog.decision = _timed(write, spent["write"])  # type: ignore[method-assign]
+    RunLog._record = _timed(write, spent["write"])  # type: ignore[method-assign]
     cpu = time.process_time()
     try:
         summary = run.execute(prepare_output(out))
     finally:
         ZoneCamera.capture = capture  # type: ignore[method-assign]
-        RunLog.decision = write  # type: ignore[method-assign]
+        RunLog._record = write  # type: ignore[method-assign]
     cpu = time.process_time() - cpu
     steps = client.steps - steps0
     s = {k: v[0] for k, v in spent.items()}
