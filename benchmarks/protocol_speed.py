@@ -25,6 +25,7 @@ from pathlib import Path
 
 from hoststat import load_average_1min, steal, steal_pct
 
+from habitbench.studies.parallel import freeze_heap
 from habitbench.studies.protocol import (
     CONTROLLERS,
     NEGATIVE_CONTROLS,
@@ -44,6 +45,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error("--repeat must be at least 1")
+    # one job runs in this process, the others in workers: each with the heap frozen at
+    # its start, as ``habitbench`` itself freezes its own process and its workers'
+    freeze_heap()
     proto = Protocol(
         seeds=args.seeds,
         decisions=args.decisions,
