@@ -182,6 +182,45 @@ def test_ktd_kept_factor_is_the_cholesky_factor_of_p():
     np.testing.assert_allclose(e.q, fresh.q, atol=1e-9)
 
 
+def _downdate_by_columns(chol: np.ndarray, v: np.ndarray) -> np.ndarray | None:
+    """The rank-one downdate as first written: column slices of L, numpy scalars."""
+    out, v = chol.copy(), v.copy()
+    n = len(v)
+    for k in range(n):
+        lkk = out[k, k]
+        r2 = lkk * lkk - v[k] * v[k]
+        if not r2 > 1e-14 * lkk * lkk:
+            return None
+        r = np.sqrt(r2)
+        c, s = r / lkk, v[k] / lkk
+        out[k, k] = r
+        if k + 1 < n:
+            col = (out[k + 1 :, k] - s * v[k + 1 :]) / c
+            v[k + 1 :] = c * v[k + 1 :] - s * col
+            out[k + 1 :, k] = col
+    return out
+
+
+def test_ktd_downdate_is_the_column_by_column_one_bit_for_bit():
+    """The downdate on the factor's transpose, into buffers, gives the very bits of the
+    column-by-column rotations (and refuses the same indefinite results), in C order."""
+    from decision.experts.kalman import _downdate
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 3, 17, 150):
+        for trial in range(30):
+            a = rng.normal(size=(n, n))
+            chol = np.linalg.cholesky(a @ a.T + n * np.eye(n))
+            scale = (0.2, 0.9, 3.0)[trial % 3]  # the largest may leave it indefinite
+            v = scale * rng.normal(size=n) / math.sqrt(n)
+            mine, theirs = _downdate(chol, v), _downdate_by_columns(chol, v)
+            if theirs is None:
+                assert mine is None
+                continue
+            assert mine is not None and mine.flags.c_contiguous
+            assert mine.tobytes() == theirs.tobytes()
+
+
 @pytest.mark.parametrize("weights", ["standard", "lab"])
 def test_ktd_two_state_two_action_update_matches_reference(weights):
     rng = np.random.default_rng(3)
