@@ -213,8 +213,9 @@ def freeze_heap() -> None:
     """Leave what the process holds now (modules, numpy's and rosbags' types: a worker
     forks with its parent's) out of the garbage collector's later passes (``gc.freeze``):
     a run makes few objects that outlive it, and a full collection walked them all (about
-    10 ms each, half of the collector's time over a series of runs). Only in processes
-    of habitbench's own (a worker; the command line freezes its own, :func:`freeze_heap`)."""
+    10 ms each, half of the collector's time over a series of runs). Called only in
+    habitbench's own processes: a study's workers (their initializer) and the command
+    line's (``habitbench_cli.main`` run as the program); a library caller's heap is its own."""
     gc.freeze()
 
 
