@@ -174,9 +174,28 @@ def describe_params(params_cls: type) -> list[tuple[str, Any, str, str]]:
     return out
 
 
-def _as_array(given: Any) -> Any:
-    """What a proposal or a decision was given, as an array (None stays None)."""
-    return given if given is None or isinstance(given, np.ndarray) else np.array(given)
+class _ReadAsArray:
+    """A field of numbers read as an array (see :class:`Proposal`): what was given is kept in
+    the slot ``given_<name>`` (what the decision layer checks), and a list given is made an
+    array, once, when the field is first read; None stays None."""
+
+    __slots__ = ("slot",)
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.slot = f"given_{name}"
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return self
+        given = getattr(obj, self.slot)
+        if given is None or isinstance(given, np.ndarray):
+            return given
+        array = np.array(given)
+        setattr(obj, self.slot, array)
+        return array
+
+    def __set__(self, obj: Any, value: Any) -> None:
+        setattr(obj, self.slot, value)
 
 
 class Proposal:
@@ -227,23 +246,8 @@ class Proposal:
         self.latency_s = latency_s
         self.info = {} if info is None else info
 
-    @property
-    def values(self) -> np.ndarray:
-        values = self.given_values = _as_array(self.given_values)
-        return values
-
-    @values.setter
-    def values(self, values: np.ndarray | list[float]) -> None:
-        self.given_values = values
-
-    @property
-    def probs(self) -> np.ndarray:
-        probs = self.given_probs = _as_array(self.given_probs)
-        return probs
-
-    @probs.setter
-    def probs(self, probs: np.ndarray | list[float]) -> None:
-        self.given_probs = probs
+    values = _ReadAsArray()
+    probs = _ReadAsArray()
 
     def __repr__(self) -> str:
         return (
@@ -325,14 +329,7 @@ class Decision:
         self.given_probs = probs
         self.info = {} if info is None else info
 
-    @property
-    def probs(self) -> np.ndarray | None:
-        probs = self.given_probs = _as_array(self.given_probs)
-        return probs
-
-    @probs.setter
-    def probs(self, probs: np.ndarray | list[float] | None) -> None:
-        self.given_probs = probs
+    probs = _ReadAsArray()
 
     def __repr__(self) -> str:
         return (
