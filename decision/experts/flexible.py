@@ -172,9 +172,6 @@ class VisitCounts:
         #: and the earliest it moved to (none: -1 and beyond every place)
         self._moved_from, self._moved_to = -1, 1 << 62
 
-    def __len__(self) -> int:
-        return self.counts.n
-
     def grow(self, n_states: int) -> None:
         """Known states up to ``n_states``, each new one unvisited: last in the ranking (no
         visits, and a higher id than any before it)."""
