@@ -121,6 +121,25 @@ def test_the_spread_test_takes_its_direction_from_what_it_tests_not_from_the_sd(
     assert more_spread(b, a, "b spreads more").p_value < 0.5
 
 
+@pytest.mark.filterwarnings("error")  # scipy's division by zero must not be reached
+def test_the_spread_test_needs_variation_of_the_deviations_it_compares():
+    """Brown-Forsythe's F divides by the variation of the absolute deviations from the median
+    within the groups. With two runs a side the two deviations are equal by construction:
+    scipy gives F = inf and p = 0 whatever the data, which read as "spreads more, p = 0"
+    (2-seed protocols did). Two a side is no data; groups whose deviations are all equal
+    (0, 0, 2, 2: every one is 1) are no test; three a side is tested, F by hand."""
+    assert more_spread([0.0, 1.0], [0.0, 5.0], "a spreads more").verdict == "no data"
+    undefined = more_spread([0.0, 0.0, 2.0, 2.0], [0.0, 0.0, 4.0, 4.0], "b spreads more")
+    assert undefined.verdict == "no data" and not undefined.holds
+    assert math.isnan(undefined.p_value) and math.isnan(undefined.p_opposite)
+    # deviations from the medians: (1, 0, 1) and (5, 0, 5); means 2/3 and 10/3, grand mean 2;
+    # F = (N - k) * sum n_i (mean_i - 2)^2 / ((k - 1) * sum (z - mean_i)^2)
+    #   = 4 * (3 * 16/9 + 3 * 16/9) / (2/9 + 4/9 + 50/9 + 100/9) = (128/3) / (52/3) = 32/13
+    tested = more_spread([0.0, 5.0, 10.0], [0.0, 1.0, 2.0], "a spreads more")
+    assert tested.statistic == pytest.approx(32 / 13, rel=1e-12)
+    assert tested.p_value < 0.5 and tested.verdict != "no data"
+
+
 def test_hardly_affected_fails_on_a_29_percent_rise_and_holds_on_noise():
     rng = np.random.default_rng(3)
     before = 0.6 + 0.02 * rng.standard_normal(20)

@@ -68,7 +68,8 @@ def describe(values: Sequence[float]) -> Description:
 REPRODUCED, NOT_REPRODUCED, CONTRADICTED = "reproduced", "not reproduced", "contradicted"
 #: the test could not have come out "reproduced" at these seeds (power < :data:`MIN_POWER`)
 UNDERPOWERED = "underpowered"
-#: fewer than two runs on a side: no test, no verdict
+#: fewer than two runs on a side (three for a spread), or a test undefined on the data: no
+#: test, no verdict
 NO_DATA = "no data"
 VERDICTS = (REPRODUCED, NOT_REPRODUCED, CONTRADICTED, UNDERPOWERED, NO_DATA)
 #: below this power at the claim's margin a test that did not reproduce is "underpowered"
@@ -122,8 +123,8 @@ class Claim:
         """
         if self.holds:
             return REPRODUCED
-        if math.isnan(self.p_value) and self.detail == TOO_FEW:
-            return NO_DATA
+        if math.isnan(self.p_value) and self.detail in (TOO_FEW, SPREAD_UNDEFINED):
+            return NO_DATA  # no test could be made
         if not math.isnan(self.power) and self.power < MIN_POWER:
             return UNDERPOWERED
         if not math.isnan(self.p_opposite) and self.p_opposite < ALPHA_LEVEL:
@@ -305,23 +306,36 @@ def alike(a: Sequence[float], b: Sequence[float], text: str, margin: float) -> C
     return _powered(claim, lambda n: power_equivalence(sa, sb, n, n, margin), min(len(xa), len(xb)))
 
 
+#: Brown-Forsythe compares each group's absolute deviations from its median: with two runs
+#: a side those are equal by construction, the test's denominator is 0 and its p-value 0 (or
+#: NaN) whatever the data, so it needs three runs a side
+SPREAD_MIN_RUNS = 3
+SPREAD_UNDEFINED = "Brown-Forsythe undefined: all deviations from the median equal in each group"
+
+
 def more_spread(
     a: Sequence[float], b: Sequence[float], text: str, ratio: float = math.nan
 ) -> Claim:
     """Claim ``sd(a) > sd(b)``: Brown-Forsythe test, one-sided by the observed direction;
-    power at a true sd ratio of ``ratio`` (:func:`power_spread`)."""
+    power at a true sd ratio of ``ratio`` (:func:`power_spread`). Fewer than
+    :data:`SPREAD_MIN_RUNS` runs a side: no data; no variation of the deviations within
+    either group (the test's F is 0/0 or x/0): no test, not a p-value of 0."""
     xa, xb = _clean(a), _clean(b)
     test = "Brown-Forsythe (one-sided)"
-    if len(xa) < 2 or len(xb) < 2:
+    if len(xa) < SPREAD_MIN_RUNS or len(xb) < SPREAD_MIN_RUNS:
         return _too_few(text, test, ratio)
     sa, sb = float(xa.std(ddof=1)), float(xb.std(ddof=1))
     if sa == 0 and sb == 0:
         return Claim(text, test, math.nan, 1.0, False, "no spread", margin=ratio)
+    za, zb = np.abs(xa - np.median(xa)), np.abs(xb - np.median(xb))
+    if np.all(za == za[0]) and np.all(zb == zb[0]):
+        # the test's F divides by the deviations' variation within the groups: none, and
+        # scipy's statistic is inf (p = 0) or NaN, whatever the data say
+        return Claim(text, test, math.nan, math.nan, False, SPREAD_UNDEFINED, margin=ratio)
     res = stats.levene(xa, xb, center="median")
     p2 = float(res.pvalue)
     # the direction of what the test compares: mean absolute deviations from the medians
-    da = float(np.abs(xa - np.median(xa)).mean())
-    db = float(np.abs(xb - np.median(xb)).mean())
+    da, db = float(za.mean()), float(zb.mean())
     p = p2 / 2 if da > db else 1 - p2 / 2
     q = p2 / 2 if db > da else 1 - p2 / 2
     claim = Claim(
