@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from behaviour.digests import DIGESTS, cases, compare, compute
+from behaviour.digests import DIGESTS, READ_DIGESTS, cases, compare, compute
 
 pytestmark = [pytest.mark.slow, pytest.mark.bullet]
 
@@ -37,3 +37,13 @@ def test_every_golden_bag_and_summary_is_byte_identical(digests) -> None:
         if recorded[name][key] != now.get(name, {}).get(key)
     ]
     assert changed == []
+
+
+def test_every_golden_bag_reads_as_it_read_before_the_readers_speed_up(digests) -> None:
+    """What the reader makes of each golden bag (every field of its record, all topics and
+    the analysed ones, and the analysed result) is what it made before the reader was made
+    faster (``read_digests.json``, recorded with the reader of ``a213192``)."""
+    _, now = digests
+    recorded = json.loads(READ_DIGESTS.read_text())
+    assert sorted(recorded) == sorted(now)
+    assert [name for name in sorted(now) if now[name]["read"] != recorded[name]] == []

@@ -25,6 +25,9 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 DIGESTS = HERE / "digests.json"
+#: what the reader makes of each golden bag (recorded before the reader's speed-up, apart
+#: from the bags' and summaries' digests, which keep their provenance)
+READ_DIGESTS = HERE / "read_digests.json"
 CONTROLLERS = (
     "mf",
     "mb",
@@ -149,6 +152,52 @@ def _description_free(d: dict) -> dict:
     return {k: v for k, v in d.items() if k not in ("spec", "habitbench")}
 
 
+def _canonical(value: object) -> bytes:
+    """Bytes that differ when ``value`` does: an array by dtype, shape and bytes; a float by
+    its shortest repr (NaN, -0.0); containers element by element (sets and dicts sorted)."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return f"a{value.dtype.str}{value.shape}".encode() + value.tobytes()
+    if isinstance(value, dict):
+        items = sorted(value.items(), key=lambda kv: repr(kv[0]))
+        return b"d{" + b",".join(_canonical(k) + b":" + _canonical(v) for k, v in items) + b"}"
+    if isinstance(value, set | frozenset):
+        return b"s{" + b",".join(sorted(_canonical(v) for v in value)) + b"}"
+    if isinstance(value, list | tuple):
+        return f"{type(value).__name__}[".encode() + b",".join(map(_canonical, value)) + b"]"
+    return f"{type(value).__name__}:{value!r}".encode()
+
+
+def read_digests(bag: Path) -> dict[str, str]:
+    """What the reader makes of ``bag``: every field of its :class:`recording.RunRecord`
+    (every topic, and the analysed ones a sweep reads), and of the analysed result, but for
+    the bag's place and the version (the run's description: hashed apart)."""
+    import dataclasses
+
+    from habitbench.analysis.runs import ANALYSED_TOPICS, result_of
+    from recording import read_run
+
+    out = {}
+    for name, topics in (("record", None), ("record_analysed", ANALYSED_TOPICS)):
+        rec = read_run(bag, topics)
+        h = hashlib.sha256()
+        for f in dataclasses.fields(rec):
+            value = getattr(rec, f.name)
+            if f.name == "path":
+                continue
+            if f.name == "info":
+                value = {k: v for k, v in value.items() if k != "habitbench"}
+            h.update(f.name.encode() + b"=" + _canonical(value) + b";")
+        out[name] = h.hexdigest()
+        if topics is ANALYSED_TOPICS:
+            result = dataclasses.asdict(result_of(rec))
+            result.pop("path")
+            result["spec"] = {k: v for k, v in result["spec"].items() if k != "habitbench"}
+            out["result"] = hashlib.sha256(_canonical(result)).hexdigest()
+    return out
+
+
 def digest_run(args: list[str], tmp: Path) -> dict[str, str]:
     out = tmp / hashlib.sha1(" ".join(args).encode()).hexdigest()[:12]
     cmd = [sys.executable, "-m", "habitbench_cli", "run", *args, "--out", str(out)]
@@ -170,6 +219,7 @@ def digest_run(args: list[str], tmp: Path) -> dict[str, str]:
         "summary_file": hashlib.sha256((out / "summary.json").read_bytes()).hexdigest(),
         "spec": sha(summary.get("spec")),
         "topics": topics,
+        "read": read_digests(bag),
     }
 
 
@@ -207,15 +257,25 @@ def compare(recorded: dict, now: dict) -> list[str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", action="store_true", help="record the digests (overwrites)")
+    ap.add_argument(
+        "--write-reads",
+        action="store_true",
+        help=f"record only what the reader makes of the bags, in {READ_DIGESTS.name}",
+    )
     ap.add_argument("--jobs", type=int, default=2)
     a = ap.parse_args()
     now = compute(a.jobs)
-    if a.write:
-        DIGESTS.write_text(json.dumps(now, indent=1, sort_keys=True) + "\n")
-        print(f"wrote {len(now)} digests to {DIGESTS}")
+    reads = {name: d.pop("read") for name, d in now.items()}
+    if a.write or a.write_reads:
+        if a.write:
+            DIGESTS.write_text(json.dumps(now, indent=1, sort_keys=True) + "\n")
+        READ_DIGESTS.write_text(json.dumps(reads, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {len(now)} digests to {DIGESTS if a.write else READ_DIGESTS}")
         return 0
     recorded = json.loads(DIGESTS.read_text())
     bad = compare(recorded, now)
+    recorded_reads = json.loads(READ_DIGESTS.read_text()) if READ_DIGESTS.exists() else {}
+    bad += [f"{n}: reads differently" for n in sorted(reads) if reads[n] != recorded_reads.get(n)]
     same_files = sum(
         recorded[n]["bag_file"] == now[n]["bag_file"]
         and recorded[n]["summary_file"] == now[n]["summary_file"]
