@@ -350,32 +350,16 @@ def _by_index(
     problems: list[str],
 ) -> _Rows:
     """Rows from the decision records, joined by their index."""
-    rows: dict[int, tuple[int, dict[str, Any]]] = {}
-    texts: dict[int, str] = {}
-    bad = twice = 0
-    for t_ns, text in items:
-        try:
-            r = _json_record(text)
-            i = int(r["i"])
-            float(r["reward"])
-        except (ValueError, KeyError, TypeError):
-            bad += 1
-            continue
-        if i < 0:
-            bad += 1
-        elif i in rows:
-            twice += 1 if rows[i][1] != r else 0
-        else:
-            rows[i] = (t_ns, r)
-            texts[i] = text
+    joined = _in_index_order(items)
+    if joined is None:  # out of order, or twice: the join by index
+        joined = _joined_by_index(items)
+    order, recs, stamps, texts, bad, twice = joined
     if bad:
         problems.append(f"{bad} malformed decision records")
     if twice:
         problems.append(f"{twice} decisions recorded twice with different contents")
-    if not rows:
+    if not recs:
         raise BagError(f"{path}: no readable {T.DECISION} records, not a habitbench run")
-    order = sorted(rows)
-    recs = [rows[i][1] for i in order]
     for r in recs:
         r.setdefault("state", [])  # a record without a state holds the empty one
     n = len(recs)
@@ -386,14 +370,88 @@ def _by_index(
     per_topic = [] if level == "decisions" else [*VALUE_TOPICS, *task_topics]
     return _Rows(
         records=recs,
-        stamps=[rows[i][0] for i in order],
+        stamps=stamps,
         indices=order,
         joined="index",
-        texts=[texts[i] for i in order],
+        texts=texts,
         missing=[t for t in per_topic if counts.get(t, 0) == 0],
         short={t: counts[t] for t in per_topic if 0 < counts.get(t, 0) < n},
         unknown={c.topic for c in columns if c.topic not in task_topics},
     )
+
+
+#: a join of decision records: (indices ascending, records, their stamps, their texts, how
+#: many were malformed, how many came twice with other contents)
+_Joined = tuple[list[int], list[dict[str, Any]], list[int], list[str], int, int]
+
+
+def _readable(text: str) -> tuple[int, dict[str, Any]] | None:
+    """A decision record's index and the record, or None for a malformed one (not JSON,
+    without an index or a reward that are numbers, or a negative index)."""
+    try:
+        r = _json_record(text)
+        i = int(r["i"])
+        float(r["reward"])
+    except (ValueError, KeyError, TypeError):
+        return None
+    return (i, r) if i >= 0 else None
+
+
+def _in_index_order(items: list[tuple[int, Any]]) -> _Joined | None:
+    """The join when the readable records come in ascending index order, each once (as the
+    runner writes them): kept in order as read, no lookup. None as soon as one does not:
+    then :func:`_joined_by_index`, from the start, makes the join."""
+    order: list[int] = []
+    recs: list[dict[str, Any]] = []
+    stamps: list[int] = []
+    texts: list[str] = []
+    bad, last = 0, -1
+    loads, malformed = orjson.loads, orjson.JSONDecodeError
+    for t_ns, text in items:  # (:func:`_readable`, inline: the loop runs once a decision)
+        try:
+            try:
+                r = loads(text)
+            except malformed:  # (:func:`_json_record`'s second reading)
+                r = json.loads(text)
+            i = int(r["i"])
+            float(r["reward"])
+        except (ValueError, KeyError, TypeError):
+            bad += 1
+            continue
+        if i < 0:
+            bad += 1
+            continue
+        if i <= last:
+            return None
+        last = i
+        order.append(i)
+        recs.append(r)
+        stamps.append(t_ns)
+        texts.append(text)
+    return order, recs, stamps, texts, bad, 0
+
+
+def _joined_by_index(items: list[tuple[int, Any]]) -> _Joined:
+    """The join of records in any order: by index, the first of a repeated one kept (the
+    repeats that differ from it counted)."""
+    rows: dict[int, tuple[int, dict[str, Any]]] = {}
+    by_text: dict[int, str] = {}
+    bad = twice = 0
+    for t_ns, text in items:
+        read = _readable(text)
+        if read is None:
+            bad += 1
+            continue
+        i, r = read
+        if i in rows:
+            twice += 1 if rows[i][1] != r else 0
+        else:
+            rows[i] = (t_ns, r)
+            by_text[i] = text
+    order = sorted(rows)
+    recs = [rows[i][1] for i in order]
+    stamps = [rows[i][0] for i in order]
+    return order, recs, stamps, [by_text[i] for i in order], bad, twice
 
 
 def _by_position(
@@ -465,27 +523,32 @@ def _record(
     recs, order = rows.records, rows.indices
     n = len(recs)
 
-    def col(topic: str, get: Any) -> list[Any]:
-        return [get(r) for r in recs] if topic in chosen else []
-
     role_labels = [str(r.get("roles", "")) for r in recs]
     cost_roles: list[str] = []
-    for label in role_labels:
+    for label in dict.fromkeys(role_labels):  # each label once, in order of first use
         for role in label.split(",") if label else []:
             if role not in cost_roles:
                 cost_roles.append(role)
     width = len(cost_roles)
     costs = np.full((0, width), np.nan)
     if T.EXPERT_COST in chosen:  # each row's costs under its label's roles (NaN: not given)
-        columns_of: dict[str, list[int]] = {}  # a label's roles' columns, found once
+        # a label's roles' columns, found once, and whether they are all the columns in order
+        columns_of: dict[str, tuple[list[int], bool]] = {}
+        every = list(range(width))
         by_row = []
         for label, r in zip(role_labels, recs, strict=True):
-            at = columns_of.get(label)
-            if at is None:
+            found = columns_of.get(label)
+            if found is None:
                 roles = label.split(",") if label else []
-                at = columns_of[label] = [cost_roles.index(role) for role in roles]
+                at = [cost_roles.index(role) for role in roles]
+                found = columns_of[label] = (at, at == every)
+            at, whole = found
+            given = r.get("cost", [])
+            if whole and type(given) is list and len(given) == width:
+                by_row.append(list(map(float, given)))  # (the loop below's row, made at once)
+                continue
             row = [math.nan] * width
-            for j, c in zip(at, r.get("cost", []), strict=False):
+            for j, c in zip(at, given, strict=False):
                 row[j] = float(c)
             by_row.append(row)
         costs = np.array(by_row, dtype=float).reshape(n, width)
@@ -501,19 +564,22 @@ def _record(
             f"mixed controllers: the cost roles change at decision {order[k]} "
             f"({role_labels[0] or '-'} -> {role_labels[k] or '-'})"
         )
+    task_data = [r.get("task") or {} for r in recs] if chosen & {c.topic for c in columns} else []
     return RunRecord(
         path=path,
         info=info,
         rewards=np.array([float(r["reward"]) for r in recs], dtype=float),
-        actions=col(T.ACTION, lambda r: str(r.get("action", ""))),
-        experts=col(T.EXPERT, lambda r: str(r.get("expert", ""))),
-        latencies=np.array(col(T.LATENCY, lambda r: float(r.get("latency", np.nan))), float),
-        columns={c.name: _column(c, col(c.topic, lambda r: r.get("task") or {})) for c in columns},
+        actions=[str(r.get("action", "")) for r in recs] if T.ACTION in chosen else [],
+        experts=[str(r.get("expert", "")) for r in recs] if T.EXPERT in chosen else [],
+        latencies=np.array(
+            [float(r.get("latency", np.nan)) for r in recs] if T.LATENCY in chosen else [], float
+        ),
+        columns={c.name: _column(c, task_data if c.topic in chosen else []) for c in columns},
         expert_cost=costs,
         cost_roles=cost_roles,
         clock_ns=np.zeros(0, dtype=np.int64),
         decision_times_ns=np.array(rows.stamps, dtype=np.int64),
-        states=[bytes(np.asarray(r["state"], dtype=np.uint8)) for r in recs if "state" in r]
+        states=[_state_bytes(r["state"]) for r in recs if "state" in r]
         if T.STATE in chosen
         else [],
         indices=np.array(order, dtype=np.int64),
@@ -525,6 +591,18 @@ def _record(
         unknown=rows.unknown,
         problems=problems,
     )
+
+
+def _state_bytes(state: Any) -> bytes:
+    """A record's state as the bytes of its uint8 array. A list of ints 0-255 (every
+    record the runner writes) is its own bytes; anything else goes through numpy, which
+    converts or refuses it as it always did."""
+    if type(state) is list:
+        try:
+            return bytes(state)  # only whole numbers 0-255 pass: numpy's very bytes
+        except (TypeError, ValueError):
+            pass
+    return bytes(np.asarray(state, dtype=np.uint8))
 
 
 def _column(column: Column, data: list[dict[str, Any]]) -> np.ndarray:
@@ -562,7 +640,7 @@ def _judge(
         digest = end.get("records_sha256")
         first = int(rec.indices[0]) if rec.indices.size else -1
         if rec.joined == "index" and isinstance(digest, str) and first == 0 and rec.texts:
-            records = RecordsDigest(text.encode() for text in rec.texts)
+            records = RecordsDigest.of_texts(rec.texts)
             if records.hexdigest(int(clock if isinstance(clock, int) else -1)) != digest:
                 p.append("the decision records do not match the run's digest (a damaged bag)")
     if end is None:

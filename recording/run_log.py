@@ -37,6 +37,15 @@ class RecordsDigest:
         for text in texts:
             self.add(text)
 
+    @classmethod
+    def of_texts(cls, texts: list[str]) -> RecordsDigest:
+        """The digest of every record's JSON text (in index order) at once: UTF-8 of the
+        texts joined is the texts' UTF-8 joined, so the hash is :meth:`add`'s of each."""
+        digest = cls()
+        if texts:
+            digest._records.update(("\n".join(texts) + "\n").encode())
+        return digest
+
     def add(self, text: bytes) -> None:
         """Count one decision record's JSON (the next in index order). Hashed a batch at a
         time: SHA-256 of the batch's bytes joined is that of each in turn (the hash's code

@@ -4,6 +4,8 @@ its bag back; it must be exactly what a reader of the bag gets, field by field."
 from __future__ import annotations
 
 import dataclasses
+import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +15,7 @@ import habitbench.studies.parallel as par
 from habitbench.analysis import read_record
 from habitbench.analysis.runs import ANALYSED_TOPICS, result_of
 from habitbench.loop.runner import Run, RunSpec, prepare_output
-from recording import RECORD_TOPICS, BagRecorder, read_run, read_written
+from recording import RECORD_TOPICS, BagRecorder, read_run, read_written, reader
 
 
 def _differences(a: object, b: object) -> list[str]:
@@ -91,3 +93,45 @@ def test_a_fresh_outcome_is_what_a_resumed_one_reads_from_the_bag(tmp_path: Path
         assert a.result is not None and b.result is not None
         assert a.result.summary == b.result.summary
         assert np.array_equal(a.result.cumulative, b.result.cumulative)
+
+
+def _text(i: int, reward: float = 0.5, **extra: object) -> str:
+    return json.dumps({"i": i, "reward": reward, **extra})
+
+
+def test_decision_records_are_joined_by_index_in_any_order() -> None:
+    """A bag's records joined by index (a live bag holds them in the order received): the
+    first of a repeated index kept, a repeat with other contents counted, a malformed one
+    (not JSON, no reward, a negative index) counted and left out; NaN read by ``json``."""
+    items = [
+        (10, _text(0)),
+        (11, _text(2)),
+        (12, "not json"),
+        (13, _text(1)),
+        (14, _text(2)),  # the same again: not counted
+        (15, _text(1, reward=9.0)),  # other contents: counted
+        (16, _text(-1)),
+        (17, '{"i": 3}'),
+        (18, '{"i": 4, "reward": NaN}'),  # orjson refuses it, json reads it
+    ]
+    order, recs, stamps, texts, bad, twice = reader._joined_by_index(items)
+    assert order == [0, 1, 2, 4] and stamps == [10, 13, 11, 18] and (bad, twice) == (3, 1)
+    assert [r["reward"] for r in recs[:3]] == [0.5, 0.5, 0.5] and math.isnan(recs[3]["reward"])
+    assert texts == [items[0][1], items[3][1], items[1][1], items[8][1]]
+    assert reader._in_index_order(items) is None  # 2 before 1: the join by index decides
+
+
+def test_records_in_index_order_are_joined_as_the_join_by_index_joins_them() -> None:
+    """The runner's order (ascending, each once) is kept as read: the very join of the
+    general path, malformed records counted alike; a repeat or a step back leaves it."""
+    items = [(10 + i, _text(i)) for i in range(5)]
+    items[2:2] = [(99, "{"), (98, _text(-3)), (97, '{"i": "x", "reward": 1}')]
+    items.append((20, _text(7, reward=float("nan"))))
+    fast = reader._in_index_order(items)
+    assert fast is not None and fast[4] == 3
+    slow = reader._joined_by_index(items)
+    assert fast[0] == slow[0] and fast[2:] == slow[2:]
+    assert len(fast[1]) == len(slow[1]) == 6
+    assert all(a is not b and a.keys() == b.keys() for a, b in zip(fast[1], slow[1], strict=True))
+    assert reader._in_index_order([*items, (30, _text(7))]) is None  # a repeat
+    assert reader._in_index_order([*items, (30, _text(6))]) is None  # a step back
