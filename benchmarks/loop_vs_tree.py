@@ -10,11 +10,17 @@ its least in-process CPU per decision; the ratio baseline / this is taken round 
 Both trees must give the same run (the same cumulative reward and final sim time), which is
 checked.
 
+``--what job`` times a sweep's job instead (:func:`habitbench.studies.parallel.complete_job`,
+in a process whose heap is frozen as a worker's: the run, then its record read back from the
+bytes written, as every run of ``paper``, ``compare`` and ``map`` is), and ``--what read``
+the read back alone (``read_written`` and ``result_of`` of one run's kept bytes).
+
 Prints one JSON object: per controller, each round's µs per decision of both trees and their
 ratio, the median ratio, whether the runs were identical; the host's steal and load.
 
     .venv/bin/python benchmarks/loop_vs_tree.py --baseline TREE [--controllers mf mb random]
         [--record decisions|full] [--decisions 2500] [--rounds 4] [--repeats 3]
+        [--what run|job|read]
 """
 
 from __future__ import annotations
@@ -33,16 +39,35 @@ HERE = Path(__file__).resolve().parents[1]
 
 #: one process's measurement: its tree first on the path, pinned to one core by the parent
 MEASURE = """
-import json, sys, tempfile, time
+import gc, json, sys, tempfile, time
 from pathlib import Path
-from habitbench.loop.runner import RunSpec, run
+from habitbench.loop.runner import Run, RunSpec, prepare_output, run
 controller, record, n, repeats = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+what = sys.argv[5]
 best, summary = float("inf"), {}
 with tempfile.TemporaryDirectory() as tmp:
+    spec = RunSpec(controller=controller, decisions=n, seed=0, record=record)
+    if what == "read":
+        from habitbench.analysis.runs import ANALYSED_TOPICS, result_of
+        from recording import read_written
+        runner = Run(spec)
+        summary = runner.execute(prepare_output(Path(tmp) / "r"), keep=True)
+        gc.freeze()  # the run's heap: a worker's is frozen (parallel.freeze_heap)
+        def once(k):
+            result_of(read_written(runner.recorder, ANALYSED_TOPICS))
+            return summary
+    elif what == "job":
+        from habitbench.studies.parallel import complete_job
+        gc.freeze()  # as a sweep's worker does (parallel.freeze_heap)
+        def once(k):
+            outcome = complete_job(spec, Path(tmp) / f"r{k}")
+            return outcome.result.summary
+    else:
+        def once(k):
+            return run(spec, Path(tmp) / f"r{k}")
     for k in range(repeats + 1):  # the first warms the imports and caches: not counted
-        spec = RunSpec(controller=controller, decisions=n, seed=0, record=record)
         t = time.process_time()
-        summary = run(spec, Path(tmp) / f"r{k}")
+        summary = once(k)
         if k:
             best = min(best, time.process_time() - t)
 print(json.dumps({"us": best / n * 1e6, "reward": summary["cumulative_reward"],
@@ -53,7 +78,7 @@ print(json.dumps({"us": best / n * 1e6, "reward": summary["cumulative_reward"],
 def start(tree: Path, cpu: int | None, args: argparse.Namespace, controller: str):
     """The measuring process of ``tree`` on core ``cpu`` (None: wherever the kernel puts it)."""
     cmd = [sys.executable, "-c", MEASURE, controller, args.record, str(args.decisions)]
-    cmd.append(str(args.repeats))
+    cmd += [str(args.repeats), args.what]
     env = dict(os.environ, PYTHONPATH=str(tree))
 
     def pin() -> None:
@@ -86,6 +111,13 @@ def main() -> None:
     ap.add_argument("--decisions", type=int, default=2500)
     ap.add_argument("--rounds", type=int, default=4, help="pairs of runs (cores swapped)")
     ap.add_argument("--repeats", type=int, default=3, help="counted runs in each process")
+    ap.add_argument(
+        "--what",
+        choices=("run", "job", "read"),
+        default="run",
+        help="what is timed: a run (default), a sweep's job (the run and its read back), or "
+        "the read back alone",
+    )
     args = ap.parse_args()
     baseline = Path(args.baseline).resolve()
     if not (baseline / "habitbench" / "loop").is_dir():
@@ -128,6 +160,7 @@ def main() -> None:
             {
                 "trees": {"this": str(HERE), "baseline": str(baseline)},
                 "record": args.record,
+                "what": args.what,
                 "decisions": args.decisions,
                 "at_once": pair is not None,
                 "controllers": out,
