@@ -9,7 +9,14 @@ import pytest
 
 from decision import timing as T
 from decision.base import build_params
-from decision.experts.flexible import FlexibleExpert, FlexibleParams, focus_size, visit_entropy
+from decision.experts.flexible import (
+    FlexibleExpert,
+    FlexibleParams,
+    VisitCounts,
+    _focus_unrounded,
+    focus_size,
+    visit_entropy,
+)
 from decision.experts.habitual import HabitualExpert, HabitualParams
 from decision.softmax import sample_index, softmax
 from decision.timing import TimeModel
@@ -219,6 +226,110 @@ def test_kept_visit_counts_and_focus_are_those_recomputed_every_decision() -> No
                 mine = mb.focus_states(current)
                 assert mine.dtype == np.intp and not mine.flags.writeable  # kept: never changed
                 np.testing.assert_array_equal(mine, _focus_recomputed(counts, sigma, current))
+
+
+def _visited(n: int, states: list[int]) -> VisitCounts:
+    counts = VisitCounts()
+    counts.grow(n)
+    for state in states:
+        counts.visit(state)
+    return counts
+
+
+SIGMAS = (0.0, 0.01, 0.05, 0.25, 1.0, 5.0)
+
+
+def test_focus_size_from_the_kept_entropy_is_the_one_recomputed_every_decision() -> None:
+    """MB keeps its visits' entropy (``Σ c·log2 c``, re-summed exactly every RESYNC visits)
+    and takes N from it unless N could differ there: over random runs of visits to few and
+    to many states, states added over time, ties, a long run, several σ, N at every step is
+    the one recomputed from the counts with numpy's entropy; the kept entropy stays far
+    inside the margin's bound, and numpy's is asked seldom."""
+    rng = np.random.default_rng(11)
+    asked = 0
+    # (states at most, visits, share of visits to the first fifth of the states)
+    for spread, steps, skew in (
+        (2, 1500, 0.0),
+        (3, 900, 0.0),
+        (12, 3000, 0.3),
+        (50, 20000, 0.6),
+        (400, 4000, 0.9),
+    ):
+        visits = VisitCounts()
+        for step in range(steps):
+            n = min(1 + step // 4, spread)
+            visits.grow(n)
+            if step == 0 or rng.random() < 0.9:  # (a state known, not visited yet)
+                few = rng.random() < skew
+                visits.visit(int(rng.integers(max(1, n // 5) if few else n)))
+            counts = visits.counts.view.copy()
+            assert abs(visits.kept_entropy() - visit_entropy(counts)) < 1e-12
+            for sigma in SIGMAS:
+                assert visits.focus_size(sigma) == focus_size(counts, sigma)
+                asked += 1
+        assert visits.exact_focus_sizes < 0.01 * steps * len(SIGMAS)
+    # ties: every state as often (H = log2 n: N = n), or one state alone (H = 0)
+    for n in (2, 3, 7, 64):
+        for states in (list(range(n)) * 30, [n - 1] * 200):
+            visits = _visited(n, [])
+            for state in states:
+                visits.visit(state)
+                counts = visits.counts.view
+                for sigma in SIGMAS:
+                    assert visits.focus_size(sigma) == focus_size(counts, sigma)
+    # no state, one state (no entropy: H_max = 0), no visit yet
+    for n in (0, 1, 5):
+        for sigma in SIGMAS:
+            assert _visited(n, []).focus_size(sigma) == focus_size(np.zeros(n), sigma)
+            assert _visited(max(n, 1), [0] * 9).focus_size(sigma) == focus_size(
+                np.array([9.0] + [0.0] * (n - 1)), sigma
+            )
+
+
+def _sigma_crossing(counts: np.ndarray, target: float) -> tuple[float, float]:
+    """Two σ a float apart where N before rounding, with numpy's entropy of ``counts``,
+    crosses ``target``: above it at the first, at or below at the second (it falls as σ
+    grows)."""
+    n, h = len(counts), visit_entropy(counts)
+
+    def unrounded(sigma: float) -> float:
+        return _focus_unrounded(n, lambda: h, sigma)
+
+    lo, hi = 0.0, 50.0
+    assert unrounded(lo) > target >= unrounded(hi)
+    while (mid := (lo + hi) / 2) not in (lo, hi):
+        lo, hi = (mid, hi) if unrounded(mid) > target else (lo, mid)
+    return lo, hi
+
+
+def test_focus_size_on_a_step_of_its_rounding_is_numpy_s() -> None:
+    """Where N before rounding lands on an integer, or within 1e-12 of one, the kept entropy
+    cannot tell which way it rounds up: numpy's entropy gives N, as it did every decision
+    (the two σ a float apart round to N and N + 1)."""
+    rng = np.random.default_rng(5)
+    checked = 0
+    for _ in range(80):
+        n = int(rng.integers(3, 80))
+        counts = rng.integers(0, 30, n).astype(float)
+        counts[rng.integers(n)] += 1.0  # (some state visited)
+        states = np.repeat(np.arange(n), counts.astype(int))
+        visits = _visited(n, [int(s) for s in rng.permutation(states)])
+        assert np.array_equal(visits.counts.view, counts)
+        r_c = visit_entropy(counts) / math.log2(n)
+        # σ from 0 to ∞ takes N before rounding from n·(1 + R_c)/2 down to n·R_c: the
+        # integers between, the lowest, highest and middle one
+        steps = range(max(1, math.floor(n * r_c) + 1), math.ceil(n * (1 + r_c) / 2))
+        for j in {steps[0], steps[len(steps) // 2], steps[-1]} if steps else ():
+            for target in (j - 5e-13, float(j), j + 5e-13):
+                for sigma in _sigma_crossing(counts, target):
+                    before = visits.exact_focus_sizes
+                    n_focus = visits.focus_size(sigma)
+                    assert n_focus == focus_size(counts, sigma)
+                    assert visits.exact_focus_sizes == before + 1  # numpy's entropy asked
+                    checked += 1
+            above, on = _sigma_crossing(counts, float(j))
+            assert (visits.focus_size(above), visits.focus_size(on)) == (j + 1, j)
+    assert checked > 300
 
 
 def test_softmax_is_stable_at_tiny_temperature_and_huge_values() -> None:

@@ -134,11 +134,38 @@ def _focus_size(n: int, entropy: Callable[[], float], sigma: float) -> int:
     only when it is needed)."""
     if n == 0:
         return 0
+    return _rounded_up(n, _focus_unrounded(n, entropy, sigma))
+
+
+def _focus_unrounded(n: int, entropy: Callable[[], float], sigma: float) -> float:
+    """``R_n·n − 1e-9`` of ``n >= 1`` states, the N of :func:`focus_size` before it is
+    rounded up: one function, so that every entropy given goes through the same float
+    operations (each rounding monotone: a larger entropy never gives a smaller value)."""
     h_max = math.log2(n)
     r_c = entropy() / h_max if h_max > 0 else 1.0
     omega = 1.0 / (1.0 + math.exp(-sigma * n))
     r_n = (1.0 - omega) + omega * r_c
-    return max(1, min(n, math.ceil(r_n * n - 1e-9)))
+    return r_n * n - 1e-9
+
+
+def _rounded_up(n: int, unrounded: float) -> int:
+    """N from :func:`_focus_unrounded`: rounded up, at least 1 and at most ``n``."""
+    return max(1, min(n, math.ceil(unrounded)))
+
+
+#: how far the kept entropy's N before rounding (:meth:`VisitCounts.focus_size`) may lie
+#: from numpy's entropy's. With ε = 2^-53, T visits (below 2^53), n known states, libm's
+#: log2 within 1 ulp and numpy's within 4: the kept ``Σ c·log2 c`` drifts by at most
+#: ``RESYNC``·ε·(S + 2·log2 T + 4) between exact re-summings and its terms are within 3 ulp,
+#: so |H_kept − H| ≤ ε·(RESYNC + 8)·(log2 T + 4); numpy's |H_numpy − H| ≤ ε·(n + 12)·log2 n
+#: (its n-term sum within n ulp of the terms' magnitudes). At 4096 states and 2^53 visits the
+#: two differ by under 1.2e-11; N before rounding moves by at most n times as much (its
+#: slope in H is ω·n/log2 n ≤ n), plus 5·n ulp of its own rounding each: under 5e-8, a
+#: twentieth of the margin
+FOCUS_MARGIN = 1e-6
+#: above so many known states the bound above no longer stays under the margin: the focus
+#: size comes from numpy's entropy every time
+KEPT_ENTROPY_STATES = 4096
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
@@ -159,7 +186,19 @@ class VisitCounts:
     the N most visited far less often than that. The counts are whole numbers, so their
     running total is the sum's very float (exact below 2^53 visits), and the ranking is the
     stable sort's order, so the focus is the same states, and every plan the same bits.
+
+    The focus size N needs the counts' entropy (Eq. 7), numpy's division, log2 and sum over
+    the known states every decision (two thirds of a focus step when nothing moved): it is
+    kept too, as ``S = Σ c·log2 c`` changed by one count's terms a visit (H = log2 T − S/T),
+    and re-summed exactly every :attr:`RESYNC` visits so that its rounding errors stay far
+    below :data:`FOCUS_MARGIN` however long the run. N is a step function of the entropy;
+    only where the kept entropy's N before rounding is within the margin of a step could
+    numpy's entropy give another N, and there numpy's entropy gives it (:meth:`focus_size`).
     """
+
+    #: visits between exact re-summings of the kept ``Σ c·log2 c`` (the drift they allow is
+    #: in :data:`FOCUS_MARGIN`'s bound)
+    RESYNC = 1024
 
     def __init__(self) -> None:
         self.counts = _Growable(np.float64)  # the counts (the entropy's input)
@@ -171,6 +210,10 @@ class VisitCounts:
         #: the latest place a state moved up from since :meth:`rank_moves_since` last asked,
         #: and the earliest it moved to (none: -1 and beyond every place)
         self._moved_from, self._moved_to = -1, 1 << 62
+        self._terms: list[float] = []  # each count's c·log2 c (0 for 0 and 1)
+        self._sum_terms = 0.0  # their sum, kept visit by visit
+        self._since_resync = 0  # visits since it was last summed exactly
+        self.exact_focus_sizes = 0  # focus sizes that needed numpy's entropy (tests)
 
     def grow(self, n_states: int) -> None:
         """Known states up to ``n_states``, each new one unvisited: last in the ranking (no
@@ -178,6 +221,7 @@ class VisitCounts:
         while self.counts.n < n_states:
             state = self.counts.append(0.0)
             self._count.append(0)
+            self._terms.append(0.0)
             self.place.append(len(self.ranking))
             self.ranking.append(state)
             self.unvisited += 1
@@ -191,6 +235,13 @@ class VisitCounts:
         c = count[state] = count[state] + 1
         if c == 1:
             self.unvisited -= 1
+        term = c * math.log2(c)
+        self._sum_terms += term - self._terms[state]
+        self._terms[state] = term
+        self._since_resync += 1
+        if self._since_resync == self.RESYNC:
+            self._sum_terms = math.fsum(self._terms)  # the terms' sum, correctly rounded
+            self._since_resync = 0
         i = start = place[state]
         while i:
             ahead = ranking[i - 1]
@@ -224,6 +275,29 @@ class VisitCounts:
             return visit_entropy(visits)
         p = visits / self.total
         return float(-_sum(p * np.log2(p)))
+
+    def kept_entropy(self) -> float:
+        """The counts' entropy from ``Σ c·log2 c`` kept: :meth:`entropy` to within
+        :data:`FOCUS_MARGIN`'s bound, not its bits."""
+        total = self.total
+        if total <= 0:
+            return 0.0
+        return math.log2(total) - self._sum_terms / total
+
+    def focus_size(self, sigma: float) -> int:
+        """:func:`focus_size` of the counts, the same N: from :meth:`kept_entropy` when both
+        ends of the margin around its N before rounding round up to the one N (numpy's
+        entropy's lies between them, and rounding up is monotone), else from numpy's
+        :meth:`entropy`."""
+        n = self.counts.n
+        if n < 2 or n > KEPT_ENTROPY_STATES:  # (one state: no entropy asked)
+            return _focus_size(n, self.entropy, sigma)
+        unrounded = _focus_unrounded(n, self.kept_entropy, sigma)
+        low = _rounded_up(n, unrounded - FOCUS_MARGIN)
+        if low == _rounded_up(n, unrounded + FOCUS_MARGIN):
+            return low
+        self.exact_focus_sizes += 1
+        return _focus_size(n, self.entropy, sigma)
 
 
 class _Growable:
@@ -337,7 +411,7 @@ class FlexibleExpert(Expert):
         moved_from, moved_to = visits.rank_moves_since()
         if not self.params.focus or n == 0:
             return np.arange(max(n, current + 1))
-        k = _focus_size(n, visits.entropy, self.params.sigma)
+        k = visits.focus_size(self.params.sigma)
         if k >= n and current < n:
             k = n  # every known state: the ranking's order does not matter
         kept = self._focus
