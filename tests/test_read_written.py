@@ -135,3 +135,30 @@ def test_records_in_index_order_are_joined_as_the_join_by_index_joins_them() -> 
     assert all(a is not b and a.keys() == b.keys() for a, b in zip(fast[1], slow[1], strict=True))
     assert reader._in_index_order([*items, (30, _text(7))]) is None  # a repeat
     assert reader._in_index_order([*items, (30, _text(6))]) is None  # a step back
+
+
+def test_reading_leaves_the_garbage_collector_as_it_found_it(tmp_path: Path) -> None:
+    """A read pauses the collector (``reader._collector_paused``); a read that fails on a
+    damaged bag must restart it too, and a caller that had it off finds it off."""
+    import gc
+
+    runner = Run(RunSpec(controller="mf", decisions=40))
+    runner.execute(prepare_output(tmp_path / "run"), keep=True)
+    bag = tmp_path / "run" / "run.bag"
+    damaged = tmp_path / "damaged.bag"
+    damaged.write_bytes(bag.read_bytes()[: bag.stat().st_size // 2])
+    assert runner.recorder is not None and gc.isenabled()
+    seen: list[bool] = []
+    assert read_run(bag).decisions == 40 and gc.isenabled()
+    assert read_written(runner.recorder).decisions == 40 and gc.isenabled()
+    with pytest.raises(reader.BagError, match="damaged.bag"):
+        read_run(damaged)
+    seen.append(gc.isenabled())
+    gc.disable()
+    try:
+        read_run(bag)
+        read_written(runner.recorder)
+        seen.append(gc.isenabled())
+    finally:
+        gc.enable()
+    assert seen == [True, False]
