@@ -249,6 +249,12 @@ class SafeWriter(Writer):
             super().close()
         except OSError as exc:
             self._fail(exc)
+        finally:
+            # each connection holds its writer (rosbags' ``Connection.owner``) and the writer
+            # their list: a cycle that kept a closed run's chunk index (~27,500 tuples at
+            # ``full``) until a full collection. Without the list the recorder's own
+            # connections still reach the writer, and all is freed with the recorder.
+            self.connections = []
 
     def _fail(self, exc: OSError) -> None:
         """Close the bag as far as it got, then raise :class:`WriteFailed`."""

@@ -422,3 +422,27 @@ def test_a_state_s_json_is_that_of_its_int64_array_whatever_its_dtype() -> None:
         as_int64 = np.asarray(state, dtype=np.int64).ravel()
         expected = orjson.dumps(as_int64, option=orjson.OPT_SERIALIZE_NUMPY)
         assert orjson.dumps(_state_list(state), option=orjson.OPT_SERIALIZE_NUMPY) == expected
+
+
+def test_a_closed_recorder_is_freed_without_the_cycle_collector(tmp_path: Path) -> None:
+    """rosbags' connections hold their writer; the writer's list of them made a cycle that
+    kept every closed run's chunk index alive until a full collection (habitbench's own
+    processes collect rarely: ``parallel.COLLECTOR_THRESHOLDS``). Closed, the recorder, its
+    writer and their index go with the last reference to the recorder."""
+    import gc
+    import weakref
+
+    gc.disable()
+    try:
+        with BagRecorder(tmp_path / "a.bag") as bag:
+            bag.write(T.RUN_INFO, 0, Messages.string("{}"))
+            for i in range(50):
+                bag.write_decision(_decision(i, "mf", 0.5, [i % 4]))
+        assert bag.counts()[T.DECISION] == 50  # what the closed recorder still tells
+        writer, chunk = weakref.ref(bag._writer), bag._writer.chunks[0]
+        index = weakref.ref(chunk.data)
+        del bag, chunk
+        assert writer() is None and index() is None
+    finally:
+        gc.enable()
+    assert read_run(tmp_path / "a.bag").decisions == 50

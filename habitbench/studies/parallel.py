@@ -209,14 +209,26 @@ def _worker_signals(parent: int | None = None) -> None:
     freeze_heap()
 
 
+#: the cyclic collector's thresholds in habitbench's own processes (:func:`freeze_heap`):
+#: a young collection every 20,000 net new containers, not Python's 700. A decision makes a
+#: few containers that live until its record is written (a run's 2,500 records, kept for the
+#: read back) and no cycles, so the default passes found nothing to free: 3,141 young, 284
+#: middle and 14 full collections in a paper protocol (163 runs, one process), 1.6-2.1 s
+#: of the collector; with these 65 and 3, 0.7 s (``gc.callbacks``, four runs each). Cycles
+#: still die at the next young pass, 20,000 containers later (a few MB at most)
+COLLECTOR_THRESHOLDS = (20_000, 20, 20)
+
+
 def freeze_heap() -> None:
     """Leave what the process holds now (modules, numpy's and rosbags' types: a worker
     forks with its parent's) out of the garbage collector's later passes (``gc.freeze``):
     a run makes few objects that outlive it, and a full collection walked them all (about
-    10 ms each, half of the collector's time over a series of runs). Called only in
-    habitbench's own processes: a study's workers (their initializer) and the command
-    line's (``habitbench_cli.main`` run as the program); a library caller's heap is its own."""
+    10 ms each, half of the collector's time over a series of runs); and collect less often
+    (:data:`COLLECTOR_THRESHOLDS`). Called only in habitbench's own processes: a study's
+    workers (their initializer) and the command line's (``habitbench_cli.main`` run as the
+    program); a library caller's heap and collector are its own."""
     gc.freeze()
+    gc.set_threshold(*COLLECTOR_THRESHOLDS)
 
 
 def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
