@@ -20,11 +20,13 @@ Timed apart, the two moved with the host's speed from minute to minute: 2.2x to 
 runs of the same tree.
 
     .venv/bin/python benchmarks/floor.py [--decisions 2500] [--repeats 3] [--seed 0]
+        [--collector habitbench|python]
 """
 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import platform
@@ -265,10 +267,21 @@ def main() -> int:
     ap.add_argument("--decisions", type=int, default=2500)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--collector",
+        choices=("habitbench", "python"),
+        default="habitbench",
+        help="the garbage collector as habitbench's own processes run it (heap frozen, "
+        "parallel.COLLECTOR_THRESHOLDS; the default) or Python's defaults",
+    )
     a = ap.parse_args()
     if a.decisions < 1 or a.repeats < 1:
         ap.error("--decisions and --repeats must be >= 1")
     from habitbench.loop.runner import RunSpec, run
+    from habitbench.studies.parallel import freeze_heap
+
+    if a.collector == "habitbench":  # as the command line and a sweep's workers run
+        freeze_heap()
 
     floor = floor_mf(a.seed, a.decisions)
     with tempfile.TemporaryDirectory() as tmp:
@@ -302,6 +315,7 @@ def main() -> int:
             {
                 "decisions": a.decisions,
                 "seed": a.seed,
+                "collector": {"as": a.collector, "thresholds": list(gc.get_threshold())},
                 "reproduces_project_run": bool(same),
                 "floor_reward": round(sum(floor.rewards), 6),
                 "us_per_decision": us,
