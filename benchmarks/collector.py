@@ -19,13 +19,10 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from hoststat import load_average_1min, steal, steal_pct
-from protocol_vs_tree import _summaries
-
-HERE = Path(__file__).resolve().parents[1]
+from protocol_vs_tree import HERE, alternating, protocol_arguments, summaries_digest
 
 #: what each timed process runs: the protocol through the command line's own entry point,
 #: every collection timed (argv: out, seeds, search seeds, decisions)
@@ -69,31 +66,16 @@ def run_once(tree: Path, args: argparse.Namespace, out: Path) -> dict:
     if proc.returncode:
         raise SystemExit(f"{tree}: habitbench paper failed: {proc.stderr.strip()[-400:]}")
     result = json.loads(proc.stdout.strip().splitlines()[-1])
-    result["summaries_sha256"] = _summaries(out)
+    result["summaries_sha256"] = summaries_digest(out)
     result["steal_pct"] = steal_pct(j0, steal())
     result["load_average_1min"] = [load0, load_average_1min()]
     return result
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--baseline", required=True, metavar="TREE", help="another source tree")
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--search-seeds", type=int, default=1)
-    ap.add_argument("--decisions", type=int, default=2500)
-    ap.add_argument("--repeats", type=int, default=2)
-    args = ap.parse_args()
-    baseline = Path(args.baseline).resolve()
-    if not (baseline / "habitbench_cli").is_dir():
-        ap.error(f"--baseline {baseline} is not a habitbench source tree")
-    if min(args.seeds, args.search_seeds, args.decisions, args.repeats) < 1:
-        ap.error("--seeds, --search-seeds, --decisions and --repeats must be >= 1")
-    trees = {"this": HERE, "baseline": baseline}
-    runs: dict[str, list[dict]] = {name: [] for name in trees}
-    with tempfile.TemporaryDirectory() as tmp:
-        for k in range(args.repeats):
-            for name, tree in trees.items():
-                runs[name].append(run_once(tree, args, Path(tmp) / f"{name}{k}"))
+    args = protocol_arguments(__doc__.splitlines()[0], jobs=False)
+    trees = {"this": HERE, "baseline": args.baseline}
+    runs = alternating(args, run_once)
     digests = {r.pop("summaries_sha256") for rs in runs.values() for r in rs}
     print(
         json.dumps(

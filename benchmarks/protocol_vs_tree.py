@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from hoststat import load_average_1min, steal, steal_pct
@@ -31,7 +32,7 @@ from hoststat import load_average_1min, steal, steal_pct
 HERE = Path(__file__).resolve().parents[1]
 
 
-def _summaries(out: Path) -> str:
+def summaries_digest(out: Path) -> str:
     """One digest of every run's summary.json (path and bytes), in path order."""
     h = hashlib.sha256()
     for path in sorted(out.glob("runs/**/summary.json")):
@@ -59,32 +60,51 @@ def run_once(tree: Path, args: argparse.Namespace, out: Path) -> dict:
         "wall_s": round(wall, 2),
         "cpu_s": round(_cpu_children() - cpu0, 2),
         "runs": len(list(out.glob("runs/**/summary.json"))),
-        "summaries_sha256": _summaries(out),
+        "summaries_sha256": summaries_digest(out),
         "steal_pct": steal_pct(j0, steal()),
         "load_average_1min": [load0, load_average_1min()],
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def protocol_arguments(description: str, jobs: bool = True) -> argparse.Namespace:
+    """The options of a benchmark that runs the protocol in this tree and ``--baseline``,
+    checked (also ``benchmarks/collector.py``'s)."""
+    ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--baseline", required=True, metavar="TREE", help="another source tree")
     ap.add_argument("--seeds", type=int, default=2)
     ap.add_argument("--search-seeds", type=int, default=1)
     ap.add_argument("--decisions", type=int, default=2500)
-    ap.add_argument("--jobs", type=int, default=1)
+    if jobs:
+        ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args()
-    baseline = Path(args.baseline).resolve()
-    if not (baseline / "habitbench_cli").is_dir():
-        ap.error(f"--baseline {baseline} is not a habitbench source tree")
-    if min(args.seeds, args.search_seeds, args.decisions, args.jobs, args.repeats) < 1:
+    args.baseline = Path(args.baseline).resolve()
+    if not (args.baseline / "habitbench_cli").is_dir():
+        ap.error(f"--baseline {args.baseline} is not a habitbench source tree")
+    counts = ("seeds", "search_seeds", "decisions", "jobs", "repeats")
+    if min(getattr(args, name, 1) for name in counts) < 1:
         ap.error("--seeds, --search-seeds, --decisions, --jobs and --repeats must be >= 1")
-    trees = {"this": HERE, "baseline": baseline}
+    return args
+
+
+def alternating(
+    args: argparse.Namespace, run: Callable[[Path, argparse.Namespace, Path], dict]
+) -> dict[str, list[dict]]:
+    """``run(tree, args, out)`` in this tree then the baseline, ``--repeats`` times, each
+    into its own temporary output directory: both trees see the same machine load."""
+    trees = {"this": HERE, "baseline": args.baseline}
     runs: dict[str, list[dict]] = {name: [] for name in trees}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeats):
             for name, tree in trees.items():
-                runs[name].append(run_once(tree, args, Path(tmp) / f"{name}{k}"))
+                runs[name].append(run(tree, args, Path(tmp) / f"{name}{k}"))
+    return runs
+
+
+def main() -> None:
+    args = protocol_arguments(__doc__.splitlines()[0])
+    trees = {"this": HERE, "baseline": args.baseline}
+    runs = alternating(args, run_once)
     median = {
         name: {f: statistics.median(r[f] for r in rs) for f in ("wall_s", "cpu_s")}
         for name, rs in runs.items()
