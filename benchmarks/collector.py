@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 from hoststat import load_average_1min, steal, steal_pct
-from protocol_vs_tree import HERE, alternating, protocol_arguments, summaries_digest
+from protocol_vs_tree import alternating, compared_trees, protocol_arguments, summaries_digest
 
 #: what each timed process runs: the protocol through the command line's own entry point,
 #: every collection timed (argv: out, seeds, search seeds, decisions)
@@ -74,7 +74,7 @@ def run_once(tree: Path, args: argparse.Namespace, out: Path) -> dict:
 
 def main() -> None:
     args = protocol_arguments(__doc__.splitlines()[0], jobs=False)
-    trees = {"this": HERE, "baseline": args.baseline}
+    trees = compared_trees(args)
     runs = alternating(args, run_once)
     digests = {r.pop("summaries_sha256") for rs in runs.values() for r in rs}
     print(

@@ -87,12 +87,17 @@ def protocol_arguments(description: str, jobs: bool = True) -> argparse.Namespac
     return args
 
 
+def compared_trees(args: argparse.Namespace) -> dict[str, Path]:
+    """The two trees by the names the JSON gives them."""
+    return {"this": HERE, "baseline": args.baseline}
+
+
 def alternating(
     args: argparse.Namespace, run: Callable[[Path, argparse.Namespace, Path], dict]
 ) -> dict[str, list[dict]]:
     """``run(tree, args, out)`` in this tree then the baseline, ``--repeats`` times, each
     into its own temporary output directory: both trees see the same machine load."""
-    trees = {"this": HERE, "baseline": args.baseline}
+    trees = compared_trees(args)
     runs: dict[str, list[dict]] = {name: [] for name in trees}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeats):
@@ -103,7 +108,7 @@ def alternating(
 
 def main() -> None:
     args = protocol_arguments(__doc__.splitlines()[0])
-    trees = {"this": HERE, "baseline": args.baseline}
+    trees = compared_trees(args)
     runs = alternating(args, run_once)
     median = {
         name: {f: statistics.median(r[f] for r in rs) for f in ("wall_s", "cpu_s")}

@@ -168,6 +168,28 @@ END_STATUSES = ("ok", "failed", "finished", "stopped")
 VALUE_TOPICS = (T.STATE, T.ACTION, T.EXPERT, T.LATENCY, T.EXPERT_COST, T.PERCEPTION, T.REWARD)
 
 
+@contextmanager
+def _collector_paused() -> Iterator[None]:
+    """The cyclic garbage collector paused while a run is read (restarted after, if it ran).
+
+    Why: reading a run makes a few dicts and lists per decision, tens of thousands that live
+    until the record is made, and no reference cycles. Their number set off the collector's
+    full passes over the whole heap: in ``habitbench paper`` (163 runs in one process, Python's
+    thresholds), 42 of its 66 full collections came while a run was read, 2.6 of the
+    protocol's 53 s. (habitbench's own processes also collect less often:
+    ``parallel.COLLECTOR_THRESHOLDS``; this is for a library caller's.) What the reading
+    leaves is freed by reference counting as before."""
+    if not gc.isenabled():
+        yield
+        return
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.enable()
+
+
+@_collector_paused()
 def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunRecord:
     """Read a habitbench run from any ROS 1 bag holding its topics.
 
@@ -184,37 +206,17 @@ def read_run(path: str | Path, topics: Iterable[str] | None = None) -> RunRecord
     if not path.is_file():
         raise BagError(f"{path}: no such bag")
     chosen = _chosen(topics)
-    with _collector_paused():
-        try:
-            with Reader(path) as reader:
-                counts: dict[str, int] = {}
-                for c in reader.connections:
-                    counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-                msgs = _messages(reader, _wanted(counts, chosen))
-        except BagError:
-            raise
-        except Exception as exc:  # rosbags raises several types for damaged files
-            raise BagError(f"{path}: unreadable bag ({type(exc).__name__}: {exc})") from None
-        return _assemble(path, counts, msgs, chosen, topics is None)
-
-
-@contextmanager
-def _collector_paused() -> Iterator[None]:
-    """The cyclic garbage collector paused while a run is read (restarted after, if it ran).
-
-    Why: reading a run makes a few dicts and lists per decision, tens of thousands that live
-    until the record is made, and no reference cycles. Their number set off the collector's
-    full passes over the whole heap: in ``habitbench paper`` (163 runs in one process), 42 of
-    its 66 full collections came while a run was read, 2.6 of the protocol's 53 s. What the
-    reading leaves is freed by reference counting as before."""
-    if not gc.isenabled():
-        yield
-        return
-    gc.disable()
     try:
-        yield
-    finally:
-        gc.enable()
+        with Reader(path) as reader:
+            counts: dict[str, int] = {}
+            for c in reader.connections:
+                counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+            msgs = _messages(reader, _wanted(counts, chosen))
+    except BagError:
+        raise
+    except Exception as exc:  # rosbags raises several types for damaged files
+        raise BagError(f"{path}: unreadable bag ({type(exc).__name__}: {exc})") from None
+    return _assemble(path, counts, msgs, chosen, topics is None)
 
 
 def check_whole(rec: RunRecord) -> RunRecord:
@@ -243,6 +245,7 @@ def read_whole_run(path: str | Path, topics: Iterable[str] | None = None) -> Run
     return check_whole(read_run(path, topics))
 
 
+@_collector_paused()
 def read_written(recorder: BagRecorder, topics: Iterable[str] | None = None) -> RunRecord:
     """The run a closed :class:`BagRecorder` (made with ``keep=True``) wrote, as
     :func:`read_run` would read it from the bag: the same decoding and checks, applied to
@@ -257,12 +260,11 @@ def read_written(recorder: BagRecorder, topics: Iterable[str] | None = None) -> 
     chosen = _chosen(topics)
     counts = recorder.counts()
     msgs: dict[str, list[tuple[int, Any]]] = {t: [] for t in _wanted(counts, chosen)}
-    with _collector_paused():
-        for topic, items in recorder.kept.items():
-            if topic in msgs:
-                decode = _DECODERS[T.TYPES[topic]]
-                msgs[topic] = [(t_ns, decode(raw)) for t_ns, raw in items]
-        return _assemble(recorder.path, counts, msgs, chosen, topics is None)
+    for topic, items in recorder.kept.items():
+        if topic in msgs:
+            decode = _DECODERS[T.TYPES[topic]]
+            msgs[topic] = [(t_ns, decode(raw)) for t_ns, raw in items]
+    return _assemble(recorder.path, counts, msgs, chosen, topics is None)
 
 
 def _chosen(topics: Iterable[str] | None) -> set[str]:

@@ -3,7 +3,9 @@ reads equal full ones."""
 
 from __future__ import annotations
 
+import gc
 import json
+import weakref
 from dataclasses import replace
 from pathlib import Path
 
@@ -429,9 +431,6 @@ def test_a_closed_recorder_is_freed_without_the_cycle_collector(tmp_path: Path) 
     kept every closed run's chunk index alive until a full collection (habitbench's own
     processes collect rarely: ``parallel.COLLECTOR_THRESHOLDS``). Closed, the recorder, its
     writer and their index go with the last reference to the recorder."""
-    import gc
-    import weakref
-
     gc.disable()
     try:
         with BagRecorder(tmp_path / "a.bag") as bag:

@@ -4,6 +4,7 @@ its bag back; it must be exactly what a reader of the bag gets, field by field."
 from __future__ import annotations
 
 import dataclasses
+import gc
 import json
 import math
 from pathlib import Path
@@ -140,8 +141,6 @@ def test_records_in_index_order_are_joined_as_the_join_by_index_joins_them() -> 
 def test_reading_leaves_the_garbage_collector_as_it_found_it(tmp_path: Path) -> None:
     """A read pauses the collector (``reader._collector_paused``); a read that fails on a
     damaged bag must restart it too, and a caller that had it off finds it off."""
-    import gc
-
     runner = Run(RunSpec(controller="mf", decisions=40))
     runner.execute(prepare_output(tmp_path / "run"), keep=True)
     bag = tmp_path / "run" / "run.bag"

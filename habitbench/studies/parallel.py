@@ -210,12 +210,13 @@ def _worker_signals(parent: int | None = None) -> None:
 
 
 #: the cyclic collector's thresholds in habitbench's own processes (:func:`freeze_heap`):
-#: a young collection every 20,000 net new containers, not Python's 700. A decision makes a
-#: few containers that live until its record is written (a run's 2,500 records, kept for the
-#: read back) and no cycles, so the default passes found nothing to free: 3,141 young, 284
-#: middle and 14 full collections in a paper protocol (163 runs, one process), 1.6-2.1 s
-#: of the collector; with these 65 and 3, 0.7 s (``gc.callbacks``, four runs each). Cycles
-#: still die at the next young pass, 20,000 containers later (a few MB at most)
+#: a young collection every 20,000 net new containers, not Python's 700. A run keeps its few
+#: containers a decision until it ends (its records, for the read back) and leaves no cycles
+#: (a closed bag's writer is freed by reference counting: ``SafeWriter.close``), so the
+#: default passes walked them and found little to free: in a paper protocol (163 runs, one
+#: process, ``benchmarks/collector.py``) 8,182 young, 743 middle and 66 full collections,
+#: 4.8-6.4 s; with these 89 young and 6 middle, 0.11-0.18 s, and the same peak memory. A
+#: cycle made all the same is freed by a later pass
 COLLECTOR_THRESHOLDS = (20_000, 20, 20)
 
 
