@@ -212,15 +212,6 @@ def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> MBFloor:
 
     runner = Run(RunSpec(controller="mb", decisions=decisions, seed=seed, record="decisions"))
     mb = runner.agent.layer.experts["mb"]
-    counted: list[int] = []
-    plan = mb.plan
-
-    def counting(current: int) -> dict[str, float]:
-        done = plan(current)
-        counted.append(int(done["sweeps"]))
-        return done
-
-    mb.plan = counting  # this run's expert only
     runner.execute(prepare_output(out), progress=False)
     current = mb.n_states - 1
     focus = mb.focus_states(current)
@@ -239,7 +230,7 @@ def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> MBFloor:
         np.maximum.reduce(np.abs(backed - q2.reshape(-1)[sa]))
 
     return MBFloor(
-        sweeps_per_decision=round(sum(counted) / max(len(counted), 1), 2),
+        sweeps_per_decision=round(mb.sweeps_made / max(mb.plans_made, 1), 2),
         focus_states=int(len(focus)),
         known_states=int(mb.n_states),
         one_sweep=one_sweep,

@@ -345,6 +345,10 @@ class FlexibleExpert(Expert):
         self._edges_by_sa: dict[int, list[int]] = {}
         self.n_states = 0
         self.last_plan: dict[str, float] = {}
+        #: plans made and their sweeps, over the expert's life (what a benchmark counts: a
+        #: method wrapped from outside is not seen by callers compiled with mypyc)
+        self.plans_made = 0
+        self.sweeps_made = 0
         #: the focus kept (:meth:`focus_states`): N, the known states, the N most visited
         #: (ids ascending), and the focus for current states outside them
         self._focus: tuple[int, int, np.ndarray, dict[int, np.ndarray]] | None = None
@@ -485,6 +489,8 @@ class FlexibleExpert(Expert):
             spent += sweep_cost
             if delta < prm.tolerance:
                 break
+        self.plans_made += 1
+        self.sweeps_made += sweeps
         self.last_plan = {
             "sweeps": sweeps,
             "backups": sweeps * len(sa_focus),
