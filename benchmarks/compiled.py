@@ -164,8 +164,9 @@ def main() -> int:
         ap.error("--rounds and --repeats must be >= 1")
     before, load = steal(), load_average_1min()
     try:
-        if a.keep is not None and a.keep.exists() and any(a.keep.iterdir()):
-            raise Refused(f"--keep {a.keep}: the directory is not empty")
+        if a.keep is not None and a.keep.exists():
+            if not a.keep.is_dir() or any(a.keep.iterdir()):
+                raise Refused(f"--keep {a.keep}: not an empty directory")
         with tempfile.TemporaryDirectory(prefix="habitbench-compiled-") as tmp:
             tree = Path(tmp) if a.keep is None else a.keep.resolve()
             copy_tracked(tree)
