@@ -28,6 +28,7 @@ every install needs a C toolchain. See the README, "Measured speed".
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import shutil
@@ -83,15 +84,21 @@ def copy_tracked(dst: Path) -> None:
             shutil.copy2(src, target)
 
 
-def compile_modules(tree: Path, modules: list[str]) -> None:
-    """Build ``modules`` of ``tree`` in place with mypyc (each ``.py`` gets its ``.so``)."""
+def check_toolchain(modules: list[str]) -> None:
+    """What compiling needs, checked before anything is copied."""
+    if importlib.util.find_spec("mypyc") is None:
+        raise Refused("mypyc is not installed: pip install mypy (the dev extra has it)")
     if not (shutil.which("cc") or shutil.which("gcc")):
         raise Refused("no C compiler: apt-get install gcc python3-dev")
     if not (Path(sysconfig.get_paths()["include"]) / "Python.h").is_file():
         raise Refused("Python's headers are missing: apt-get install python3-dev")
-    missing = [m for m in modules if not (tree / m).is_file()]
+    missing = [m for m in modules if not (HERE / m).is_file()]
     if missing:
         raise Refused(f"no such module in the checkout: {', '.join(missing)}")
+
+
+def compile_modules(tree: Path, modules: list[str]) -> None:
+    """Build ``modules`` of ``tree`` in place with mypyc (each ``.py`` gets its ``.so``)."""
     done = subprocess.run(
         [sys.executable, "-m", "mypyc", *modules], cwd=tree, capture_output=True, text=True
     )
@@ -164,6 +171,7 @@ def main() -> int:
         ap.error("--rounds and --repeats must be >= 1")
     before, load = steal(), load_average_1min()
     try:
+        check_toolchain(a.modules)
         if a.keep is not None and a.keep.exists():
             if not a.keep.is_dir() or any(a.keep.iterdir()):
                 raise Refused(f"--keep {a.keep}: not an empty directory")
