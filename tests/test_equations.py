@@ -165,6 +165,16 @@ def test_mb_planning_stops_at_budget_and_keeps_approximate_values() -> None:
     assert tight.q.data[2, 0] == pytest.approx(1.0)  # one sweep: R of (2, 0)
 
 
+def test_mb_counts_its_plans_and_their_sweeps() -> None:
+    """What floor.py reads (a wrapped ``plan`` would not be seen by a compiled caller)."""
+    mb = _cycle_model("standard")
+    assert (mb.plans_made, mb.sweeps_made) == (0, 0)
+    first = mb.plan(0)["sweeps"]
+    second = mb.plan(1)["sweeps"]  # converged already: fewer sweeps, still counted
+    assert first > second >= 1
+    assert (mb.plans_made, mb.sweeps_made) == (2, first + second)
+
+
 def test_visit_entropy_ratio_and_focus_size_eqs7_to_10() -> None:
     visits = np.array([8, 4, 2, 1, 1, 0, 0, 0], dtype=float)
     # P = 1/2, 1/4, 1/8, 1/16, 1/16: H = 0.5·1 + 0.25·2 + 0.125·3 + 2·(1/16)·4 = 1.875 bits
