@@ -444,18 +444,20 @@ class FlexibleExpert(Expert):
         focus = self.focus_states(current)
         sa_focus, src, dst, edges = self._sub_model(focus)
         prob = self.edge_p.data[edges]
-        q = self.q.data[:n].reshape(-1)  # view: (state, action) flattened
-        r = self.r.data[:n].reshape(-1)[sa_focus]
+        # the tables' rows flattened, (state, action) by (state, action): the first n rows
+        # are the first n·|A| elements, so a focused (state, action) is the same element
+        q = self.q.data.reshape(-1)  # a view: the sweeps write into the table
+        r = self.r.data.take(sa_focus)
         if not prm.warm_start:
             q[sa_focus] = prm.initial_value
         scale = prm.cost_scale  # sensitivity studies: how slow may MB be (docs/paper.md)
         # a slower computer (--time-scale under the modelled clock) charges each unit of work
         # more sim time, so fewer sweeps fit the budget (which is in sim seconds)
         clock = self.time_model.modelled_scale
-        sweep_cost = scale * (MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src))
+        units = MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src)
+        sweep_cost = scale * units
         spent = scale * (MB_DECISION_S + MB_FOCUS_PER_STATE_S * n)
         budget_ns = self.time_model.real_budget_ns(prm.budget_s) if measured else 0
-        units = MB_SWEEP_S + MB_BACKUP_S * len(sa_focus) + MB_EDGE_S * len(src)
         sweeps = 0
         delta = math.inf
         state_values = self._state_values(n)
@@ -565,7 +567,9 @@ class FlexibleExpert(Expert):
     def propose(self, state: int, n_states: int) -> Proposal:
         self._know(max(n_states, state + 1))
         plan = self.plan(state)
-        values = self.q.data[state].copy()
+        # the row as Python floats (a copy: later plans change the table), what the softmax
+        # and the layer's checks read (an array is made of them only if one is asked for)
+        values = self.q.data[state].tolist()
         action, probs = choose_floats(values, self.params.tau, self.uniforms)
         # the plan's own dict (a new one every plan): its counts are the proposal's info
         return Proposal(action, values, probs, plan["modelled_s"], info=plan)
