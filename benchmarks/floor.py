@@ -16,6 +16,8 @@ the floor; MB's run against the floor of its sweeps (:func:`mb_sweeps_floor`: sw
 times one bare numpy sweep of its focused model, plus the focus step), with the host's steal
 and load beside them. The sweep and the focus step are timed just after each MB run, and
 ``mb_multiple_paired`` gives each MB run over the floor timed beside it, with their median.
+``mb_rest_of_loop`` splits an MB decision in its plans and the rest of the loop, each as a
+multiple of the same floor: where the rest alone is near the bar, no plan meets it.
 Timed apart, the two moved with the host's speed from minute to minute: 2.2x to 4.3x in three
 runs of the same tree.
 
@@ -238,6 +240,31 @@ def mb_sweeps_floor(seed: int, decisions: int, out: Path) -> MBFloor:
     )
 
 
+def mb_rest_of_loop(seed: int, decisions: int, out: Path) -> tuple[float, float] | None:
+    """``(decision µs, plan µs)`` of one MB run (``--record decisions``), each plan timed with
+    the process clock around it: what the rest of the loop (the task, learning, recording,
+    the softmax and the layer) costs beside MB's plans. The wrapper is put on the expert
+    itself; a copy of the loop compiled with mypyc calls its own method, and this is None."""
+    from habitbench.loop.runner import Run, RunSpec, prepare_output
+
+    runner = Run(RunSpec(controller="mb", decisions=decisions, seed=seed, record="decisions"))
+    mb = runner.agent.layer.experts["mb"]
+    plan, clock, spent = mb.plan, time.process_time_ns, [0]
+
+    def timed_plan(current: int) -> dict[str, float]:
+        t0 = clock()
+        try:
+            return plan(current)
+        finally:
+            spent[0] += clock() - t0
+
+    mb.plan = timed_plan
+    whole = _cpu(lambda: runner.execute(prepare_output(out), progress=False))
+    if not spent[0]:
+        return None
+    return whole / decisions * 1e6, spent[0] / decisions / 1e3
+
+
 def matches(floor: FloorRun, rec) -> bool:
     """Whether the floor's run is the project's: every reward and action, and the clock."""
     return (
@@ -245,6 +272,22 @@ def matches(floor: FloorRun, rec) -> bool:
         and [ACTIONS.index(x) for x in rec.actions] == floor.actions
         and rec.end_clock_ns == floor.clock_ns
     )
+
+
+def _rest_of_loop(split: list[tuple[float, float, float]]) -> dict[str, object] | None:
+    """The MB run whose plans were timed, its least costly repeat: per decision, the plans,
+    the rest of the loop, and that rest alone as a multiple of MB's floor timed beside it.
+    Where the rest alone is above the bar (2.5x), no plan, however fast, meets it."""
+    if not split:
+        return None
+    whole, plans, floor_us = min(split)
+    return {
+        "decision_us": round(whole, 2),
+        "plans_us": round(plans, 2),
+        "rest_us": round(whole - plans, 2),
+        "plans_multiple_of_its_sweeps": round(plans / floor_us, 2),
+        "rest_multiple_of_its_sweeps": round((whole - plans) / floor_us, 2),
+    }
 
 
 def _cpu(fn) -> float:
@@ -282,6 +325,7 @@ def main() -> int:
         before = steal()
         times: dict[str, list[float]] = {"floor": [], "decisions": [], "full": [], "mb": []}
         mb_timed: list[tuple[float, float]] = []  # (sweep µs, focus µs) beside each MB run
+        mb_split: list[tuple[float, float, float]] = []  # (decision, plan, floor µs), timed
         for k in range(a.repeats):
             times["floor"].append(_cpu(lambda: floor_mf(a.seed, a.decisions)))
             for level in ("decisions", "full"):
@@ -292,6 +336,9 @@ def main() -> int:
             spec = RunSpec(controller="mb", decisions=a.decisions, seed=a.seed, record="decisions")
             times["mb"].append(_cpu(lambda spec=spec, out=out: run(spec, out)))
             mb_timed.append(mb_floor.time())
+            rest = mb_rest_of_loop(a.seed, a.decisions, Path(tmp) / f"mb_rest{k}")
+            if rest is not None:
+                mb_split.append((*rest, mb_floor.floor_us(*mb_timed[-1])))
         stolen = steal_pct(before, steal())
     us = {k: round(min(v) / a.decisions * 1e6, 2) for k, v in times.items()}
     sweep_us, focus_us = min(t[0] for t in mb_timed), min(t[1] for t in mb_timed)
@@ -328,6 +375,7 @@ def main() -> int:
                     "each_repeat": [round(x, 2) for x in paired],
                     "median": round(statistics.median(paired), 2),
                 },
+                "mb_rest_of_loop": _rest_of_loop(mb_split),
                 "host": {
                     "steal_pct": stolen,
                     "load_1min": load_average_1min(),

@@ -27,3 +27,12 @@ def test_the_comparison_sees_one_changed_reward(tmp_path):
     _, rec = floor.project_run(0, 300, "decisions", tmp_path / "run")
     mine.rewards[150] += 1e-12
     assert not floor.matches(mine, rec)
+
+
+def test_mb_rest_of_loop_times_every_plan_inside_the_decision(tmp_path):
+    """The split of an MB decision into its plans and the rest: the wrapper sees the plans
+    (a run without them would give None), and they are a part of the whole, not all of it."""
+    split = floor.mb_rest_of_loop(0, 200, tmp_path / "run")
+    assert split is not None
+    whole_us, plans_us = split
+    assert 0 < plans_us < whole_us
